@@ -483,7 +483,7 @@ mod tests {
             (50.0, 0.05, -1.2),
             (600.0, 0.999999, 0.0),
             (0.01, 0.5, 2.0),
-            (1e4, 0.3, 1.5707963),
+            (1e4, 0.3, 1.57),
         ] {
             let e = Ellipse::new(Point2::new(640.0, 480.0), scale, scale * ratio, angle).unwrap();
             let fit = fit_ellipse(&sample(&e, 16, 0.3, std::f64::consts::TAU)).unwrap();

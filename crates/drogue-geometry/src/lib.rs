@@ -47,6 +47,7 @@ mod metrics;
 mod pose;
 mod projection;
 mod scheme;
+mod truth;
 
 pub use nalgebra;
 
@@ -65,3 +66,4 @@ pub use projection::Circle3;
 pub use scheme::{
     AutoLabel, INNER_LANDMARKS, LandmarkScheme, OUTER_LANDMARKS, TOTAL_LANDMARKS, auto_label,
 };
+pub use truth::{DroguePose, ProjectedDrogue};
