@@ -19,7 +19,7 @@ use nalgebra::{Matrix2, Vector2, Vector3};
 use crate::camera::Camera;
 use crate::conic::Ellipse;
 use crate::error::{GeometryError, Result};
-use crate::measure::DrogueGeometry;
+use crate::measure::{DrogueGeometry, DrogueMeasurement};
 
 /// An ideal-pixel ellipse in normalised camera coordinates.
 fn normalised(camera: &Camera, ellipse: &Ellipse) -> Result<Ellipse> {
@@ -78,6 +78,47 @@ pub fn yin(camera: &Camera, geometry: &DrogueGeometry, hub: &Ellipse) -> Result<
     let z = geometry.inner_radius() / (e.semi_major() * e.semi_minor()).sqrt();
     let c = e.centre();
     finite(Vector3::new(c.x * z, c.y * z, z), "Yin position")
+}
+
+/// Both baselines on the ellipses a [`DrogueMeasurement`] fitted, where each circle was usable.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Baselines {
+    /// Martinez et al. from the rim ellipse.
+    pub martinez: Option<Vector3<f64>>,
+    /// Yin from the hub ellipse.
+    pub yin: Option<Vector3<f64>>,
+}
+
+/// Run both baselines on a measurement's fitted ellipses (the same landmarks, the same fits).
+///
+/// ```
+/// use drogue_geometry::*;
+/// use nalgebra::Vector3;
+/// let cam = Camera::platform_default();
+/// let g = DrogueGeometry::default();
+/// let pose = DroguePose::new(Vector3::new(0.0, 0.0, 8.0), -Vector3::z()).unwrap();
+/// let img = pose.project(&cam, &g, LandmarkScheme::MajorAxis).unwrap();
+/// let m = measure(&cam, &g, &MeasureConfig::default(), &img.landmarks, &img.bbox).unwrap();
+/// let b = baselines(&cam, &g, &m);
+/// assert!((b.yin.unwrap() - pose.position).norm() < 1e-9);
+/// ```
+pub fn baselines(
+    camera: &Camera,
+    geometry: &DrogueGeometry,
+    measurement: &DrogueMeasurement,
+) -> Baselines {
+    Baselines {
+        martinez: measurement
+            .outer
+            .as_ref()
+            .ok()
+            .and_then(|c| martinez(camera, geometry, &c.fit.ellipse).ok()),
+        yin: measurement
+            .inner
+            .as_ref()
+            .ok()
+            .and_then(|c| yin(camera, geometry, &c.fit.ellipse).ok()),
+    }
 }
 
 #[cfg(test)]

@@ -51,7 +51,7 @@ mod truth;
 
 pub use nalgebra;
 
-pub use baselines::{martinez, yin};
+pub use baselines::{Baselines, baselines, martinez, yin};
 pub use camera::{Camera, Distortion, Intrinsics};
 pub use conic::{Conic, Ellipse};
 pub use error::{GeometryError, Result};

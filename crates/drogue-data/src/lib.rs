@@ -1,0 +1,25 @@
+//! File formats of the drogue measurement system (DESIGN §6).
+//!
+//! * camera files: the project's JSON and ROS `camera_info` YAML ([`load_camera`]);
+//! * drogue geometry files ([`load_geometry`]);
+//! * landmark JSON lines, read frame by frame so that one bad line is reported and the
+//!   others are still measured ([`read_landmark_lines`]);
+//! * measurement output records ([`MeasurementRecord`], [`ErrorRecord`]).
+//!
+//! Every error is a [`DataError`] (or, per frame, a [`FrameError`]) that names the file
+//! and, where known, the line, column and field.
+
+mod camera_file;
+mod error;
+mod geometry_file;
+mod landmarks_file;
+mod parse;
+mod record;
+
+pub use camera_file::{CameraSpec, load_camera};
+pub use error::{DataError, Result};
+pub use geometry_file::{GeometrySpec, load_geometry};
+pub use landmarks_file::{DrogueTruth, FrameError, LandmarkFrame, read_landmark_lines};
+pub use record::{
+    EllipseRecord, ErrorRecord, ErrorsRecord, MeasurementRecord, PositionErrorRecord,
+};

@@ -1,0 +1,234 @@
+//! Measurement output records (DESIGN §6): one JSON object per frame.
+
+use drogue_geometry::nalgebra::Vector3;
+use drogue_geometry::{Baselines, CircleMeasurement, DrogueMeasurement, PositionError, axis_angle};
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+use crate::landmarks_file::DrogueTruth;
+
+/// An ellipse in a record: ideal (undistorted) pixels.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EllipseRecord {
+    /// Centre (u, v).
+    pub centre: [f64; 2],
+    /// Semi-major axis.
+    pub semi_major: f64,
+    /// Semi-minor axis.
+    pub semi_minor: f64,
+    /// Angle of the major axis from +u towards +v, degrees.
+    pub angle_deg: f64,
+    /// RMS first-order distance of the landmarks to the fitted ellipse, pixels.
+    pub rms_residual_px: f64,
+}
+
+impl EllipseRecord {
+    fn from_circle(c: &CircleMeasurement) -> Self {
+        let e = &c.fit.ellipse;
+        Self {
+            centre: [e.centre().x, e.centre().y],
+            semi_major: e.semi_major(),
+            semi_minor: e.semi_minor(),
+            angle_deg: e.angle().to_degrees(),
+            rms_residual_px: c.fit.rms_residual,
+        }
+    }
+}
+
+/// Position errors of one estimate against the reference (DESIGN §4).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PositionErrorRecord {
+    /// `|Ô − O|` per axis, metres.
+    pub absolute: [f64; 3],
+    /// Per-axis absolute error over the reference Z.
+    pub relative: [f64; 3],
+    /// Mean of the three relative errors.
+    pub average_relative: f64,
+    /// Euclidean error, millimetres.
+    pub euclidean_mm: f64,
+    /// Angle between the estimated and the reference axis, degrees.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub axis_angle_deg: Option<f64>,
+}
+
+impl PositionErrorRecord {
+    /// Errors of `estimate` (and its axis, if any) against a reference.
+    ///
+    /// ```
+    /// use drogue_data::{DrogueTruth, PositionErrorRecord};
+    /// use drogue_geometry::nalgebra::Vector3;
+    /// let truth = DrogueTruth { position: [0.0, 0.0, 10.0], axis: None, inner_radius: None, outer_radius: None, depth: None, scheme: None };
+    /// let e = PositionErrorRecord::new(&Vector3::new(0.0, 0.0, 10.1), None, &truth).unwrap();
+    /// assert!((e.euclidean_mm - 100.0).abs() < 1e-9);
+    /// ```
+    pub fn new(
+        estimate: &Vector3<f64>,
+        axis: Option<&Vector3<f64>>,
+        truth: &DrogueTruth,
+    ) -> Option<Self> {
+        let e = PositionError::new(estimate, &truth.position_vector()).ok()?;
+        Some(Self {
+            absolute: e.absolute.into(),
+            relative: e.relative.into(),
+            average_relative: e.average_relative,
+            euclidean_mm: e.euclidean * 1000.0,
+            axis_angle_deg: match (axis, truth.axis_vector()) {
+                (Some(a), Some(t)) => Some(axis_angle(a, &t).to_degrees()),
+                _ => None,
+            },
+        })
+    }
+}
+
+/// Errors of every method on one frame, when its ground truth is known.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ErrorsRecord {
+    /// The fused measurement (equation 11).
+    pub fused: PositionErrorRecord,
+    /// The hub's own measurement 1O.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inner_only: Option<PositionErrorRecord>,
+    /// The hub through the rim, 1O' (equation 9).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub outer_only: Option<PositionErrorRecord>,
+    /// Martinez et al.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub martinez: Option<PositionErrorRecord>,
+    /// Yin.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub yin: Option<PositionErrorRecord>,
+}
+
+/// One measured frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MeasurementRecord {
+    /// The frame's id from the input.
+    pub id: Value,
+    /// Dataset image id, for frames from a dataset.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub image_id: Option<Value>,
+    /// Dataset image file, for frames from a dataset.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub file_name: Option<String>,
+    /// The drogue position O (hub centre), metres, camera frame.
+    pub position: [f64; 3],
+    /// The drogue axis n, unit.
+    pub axis: [f64; 3],
+    /// Which case of equation 11 gave the position: `average`, `inner`, `outer`,
+    /// `inner-fallback` or `outer-fallback`.
+    pub fusion: String,
+    /// The hub from the inner circle alone, 1O.
+    pub inner_position: Option<[f64; 3]>,
+    /// The hub from the rim alone, 1O' = 2O − d·2n (equation 9).
+    pub inner_from_outer: Option<[f64; 3]>,
+    /// The rim centre 2O.
+    pub outer_centre: Option<[f64; 3]>,
+    /// e1 of equation 10, pixels.
+    pub e1: Option<f64>,
+    /// e2 of equation 10, pixels.
+    pub e2: Option<f64>,
+    /// The hub's fitted ellipse.
+    pub inner_ellipse: Option<EllipseRecord>,
+    /// The rim's fitted ellipse.
+    pub outer_ellipse: Option<EllipseRecord>,
+    /// Angle between the chosen hub and rim normals, degrees.
+    pub coaxial_angle_deg: Option<f64>,
+    /// `|2O − 1O − d·n̄|`, metres.
+    pub coaxial_offset_m: Option<f64>,
+    /// Martinez et al.'s position.
+    pub martinez: Option<[f64; 3]>,
+    /// Yin's position.
+    pub yin: Option<[f64; 3]>,
+    /// Why the hub was unusable, if it was.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inner_failure: Option<String>,
+    /// Why the rim was unusable, if it was.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub outer_failure: Option<String>,
+    /// Fallbacks, unresolved ambiguities, head-on views.
+    pub notes: Vec<String>,
+    /// Errors against the ground truth, when the input carried it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub errors: Option<ErrorsRecord>,
+}
+
+impl MeasurementRecord {
+    /// The record of one measurement, with errors where the truth is known.
+    ///
+    /// ```
+    /// use drogue_geometry::*;
+    /// use drogue_geometry::nalgebra::Vector3;
+    /// let cam = Camera::platform_default();
+    /// let g = DrogueGeometry::default();
+    /// let pose = DroguePose::new(Vector3::new(0.1, 0.0, 8.0), Vector3::new(0.2, 0.0, -1.0)).unwrap();
+    /// let img = pose.project(&cam, &g, LandmarkScheme::MajorAxis).unwrap();
+    /// let m = measure(&cam, &g, &MeasureConfig::default(), &img.landmarks, &img.bbox).unwrap();
+    /// let r = drogue_data::MeasurementRecord::new("f1".into(), &m, &baselines(&cam, &g, &m), None);
+    /// assert_eq!(r.fusion, m.case.name());
+    /// assert!(serde_json::to_string(&r).unwrap().contains("\"position\""));
+    /// ```
+    pub fn new(
+        id: Value,
+        m: &DrogueMeasurement,
+        baselines: &Baselines,
+        truth: Option<&DrogueTruth>,
+    ) -> Self {
+        let array = |v: &Vector3<f64>| -> [f64; 3] { (*v).into() };
+        let inner = m.inner.as_ref().ok();
+        let outer = m.outer.as_ref().ok();
+        let errors = truth.and_then(|t| {
+            let fused = PositionErrorRecord::new(&m.position, Some(&m.axis), t)?;
+            Some(ErrorsRecord {
+                fused,
+                inner_only: inner.and_then(|c| {
+                    PositionErrorRecord::new(&c.pose.centre, Some(&c.pose.normal), t)
+                }),
+                outer_only: match (&m.inner_from_outer, outer) {
+                    (Some(p), Some(c)) => PositionErrorRecord::new(p, Some(&c.pose.normal), t),
+                    _ => None,
+                },
+                martinez: baselines
+                    .martinez
+                    .and_then(|p| PositionErrorRecord::new(&p, None, t)),
+                yin: baselines
+                    .yin
+                    .and_then(|p| PositionErrorRecord::new(&p, None, t)),
+            })
+        });
+        Self {
+            id,
+            image_id: None,
+            file_name: None,
+            position: array(&m.position),
+            axis: array(&m.axis),
+            fusion: m.case.name().to_string(),
+            inner_position: m.inner_position.as_ref().map(array),
+            inner_from_outer: m.inner_from_outer.as_ref().map(array),
+            outer_centre: outer.map(|c| array(&c.pose.centre)),
+            e1: m.e1,
+            e2: m.e2,
+            inner_ellipse: inner.map(EllipseRecord::from_circle),
+            outer_ellipse: outer.map(EllipseRecord::from_circle),
+            coaxial_angle_deg: m.coaxial.map(|c| c.normal_angle.to_degrees()),
+            coaxial_offset_m: m.coaxial.map(|c| c.offset),
+            martinez: baselines.martinez.as_ref().map(array),
+            yin: baselines.yin.as_ref().map(array),
+            inner_failure: m.inner.as_ref().err().map(ToString::to_string),
+            outer_failure: m.outer.as_ref().err().map(ToString::to_string),
+            notes: m.notes.clone(),
+            errors,
+        }
+    }
+}
+
+/// A frame that could not be measured: its id (if known), line (if from a file), and why.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ErrorRecord {
+    /// The frame's id, when it could be read.
+    pub id: Option<Value>,
+    /// Line of the input file, for landmark files.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub line: Option<usize>,
+    /// What went wrong.
+    pub error: String,
+}
