@@ -1,1 +1,48 @@
-fn main() {}
+//! `drogue`: monocular drogue position measurement for probe-and-drogue aerial refuelling.
+
+mod measure;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// Monocular drogue position measurement for probe-and-drogue autonomous aerial refuelling.
+///
+/// From the drogue's 48 landmarks (16 on the black hub, 32 on the canopy rim) the system
+/// fits an ellipse to each contour, computes each circle's 3-D pose, combines the two
+/// through the drogue's known geometry and reports the drogue's position and axis in the
+/// camera frame (X right, Y down, Z forward, metres).
+#[derive(Debug, Parser)]
+#[command(name = "drogue", version, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    Measure(measure::MeasureArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Measure(args) => measure::run(&args),
+    };
+    match result {
+        Ok(code) => code,
+        // A closed pipe (`drogue … | head`) is the reader's choice, not an error.
+        Err(error)
+            if error
+                .chain()
+                .filter_map(|e| e.downcast_ref::<std::io::Error>())
+                .any(|e| e.kind() == std::io::ErrorKind::BrokenPipe) =>
+        {
+            ExitCode::SUCCESS
+        }
+        Err(error) => {
+            eprintln!("error: {error:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

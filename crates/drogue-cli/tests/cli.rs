@@ -1,0 +1,353 @@
+//! The `drogue` command end to end: the shipped sample, JSON output, and bad input.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+
+use drogue_data::{ErrorRecord, MeasurementRecord};
+
+fn drogue(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_drogue"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn sample(name: &str) -> String {
+    repo()
+        .join("samples")
+        .join(name)
+        .to_string_lossy()
+        .into_owned()
+}
+
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
+fn assert_no_panic(out: &Output) {
+    let stderr = text(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
+
+#[test]
+fn the_readme_sample_is_measured_with_a_summary() {
+    let out = drogue(&["measure", "--landmarks", &sample("landmarks.jsonl")]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let stdout = text(&out.stdout);
+    assert!(stdout.contains("measured 12 of 12 frames"), "{stdout}");
+    for method in [
+        "fused (eq. 11)",
+        "inner only",
+        "outer only (eq. 9)",
+        "Martinez [3]",
+        "Yin [37]",
+    ] {
+        assert!(stdout.contains(method), "{method} missing from\n{stdout}");
+    }
+    assert!(stdout.contains("close-tilt-30"));
+}
+
+#[test]
+fn json_output_has_one_record_per_frame_with_errors_against_the_truth() {
+    let out = drogue(&[
+        "measure",
+        "--landmarks",
+        &sample("landmarks.jsonl"),
+        "--camera",
+        &sample("camera_info.yaml"),
+        "--geometry",
+        &sample("drogue.json"),
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let records: Vec<MeasurementRecord> = text(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("a measurement record"))
+        .collect();
+    assert_eq!(records.len(), 12);
+    assert_eq!(records[0].id, serde_json::Value::from("far-head-on"));
+    for r in &records {
+        let errors = r.errors.as_ref().expect("the sample has ground truth");
+        // Half-pixel noise: within a few percent at 25 m, and always far better than 10 %.
+        assert!(
+            errors.fused.average_relative < 0.02,
+            "{}: {:?}",
+            r.id,
+            errors.fused
+        );
+        assert!(r.position.iter().all(|v| v.is_finite()));
+        assert!(["average", "inner", "outer"].contains(&r.fusion.as_str()));
+        assert!(r.inner_position.is_some() && r.inner_from_outer.is_some());
+    }
+    // The close, tilted frames are decided by the rim (e1 is large there).
+    let close = records
+        .iter()
+        .find(|r| r.id == "close-tilt-30")
+        .expect("frame");
+    assert_eq!(close.fusion, "outer");
+    assert!(close.errors.as_ref().expect("truth").fused.euclidean_mm < 20.0);
+}
+
+#[test]
+fn threshold_zero_never_averages() {
+    let out = drogue(&[
+        "measure",
+        "--landmarks",
+        &sample("landmarks.jsonl"),
+        "--threshold",
+        "0",
+        "--json",
+    ]);
+    assert!(out.status.success());
+    for line in text(&out.stdout).lines() {
+        let r: MeasurementRecord = serde_json::from_str(line).expect("record");
+        assert_ne!(r.fusion, "average");
+    }
+}
+
+/// A landmark file whose lines are the sample's first line, broken in different ways.
+fn broken_file(dir: &Path) -> PathBuf {
+    let good = std::fs::read_to_string(sample("landmarks.jsonl"))
+        .expect("sample")
+        .lines()
+        .next()
+        .expect("a line")
+        .to_string();
+    let value: serde_json::Value = serde_json::from_str(&good).expect("json");
+    let with = |key: &str, v: serde_json::Value| {
+        let mut x = value.clone();
+        x[key] = v;
+        x.to_string()
+    };
+    let collinear: Vec<[f64; 2]> = (0..16).map(|i| [i as f64, 2.0 * i as f64]).collect();
+    let repeated: Vec<[f64; 2]> = (0..32).map(|i| [(i % 3) as f64, 5.0]).collect();
+    let lines = [
+        good.clone(),
+        "{\"id\": \"truncated\", \"bbox\": [1, 2,".to_string(),
+        with(
+            "inner",
+            serde_json::json!(value["inner"].as_array().expect("inner")[..15]),
+        ),
+        with("bbox", serde_json::json!([10, 10, -5, 20])),
+        with("inner", serde_json::json!(collinear)),
+        {
+            let mut x = value.clone();
+            x["inner"] = serde_json::json!(collinear);
+            x["outer"] = serde_json::json!(repeated);
+            x.to_string()
+        },
+        with("outer", serde_json::json!("not points")),
+        good.replacen("639", "1e999", 1),
+        good,
+    ];
+    let path = dir.join("frames.jsonl");
+    std::fs::write(&path, lines.join("\n")).expect("write");
+    path
+}
+
+#[test]
+fn bad_lines_give_error_records_and_the_rest_are_measured() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = broken_file(dir.path());
+    let out = drogue(&["measure", "--landmarks", &path.to_string_lossy(), "--json"]);
+    assert_no_panic(&out);
+    assert_eq!(out.status.code(), Some(1), "some frames failed");
+    let stdout = text(&out.stdout);
+    let lines: Vec<&str> = stdout.lines().collect();
+    assert_eq!(lines.len(), 9);
+    let measured: Vec<MeasurementRecord> = lines
+        .iter()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect();
+    let errors: Vec<ErrorRecord> = lines
+        .iter()
+        .filter(|l| l.contains("\"error\""))
+        .map(|l| serde_json::from_str(l).expect("error record"))
+        .collect();
+    // Lines 1 and 9 are good; line 5 (collinear hub) is measured from the rim alone.
+    assert_eq!(measured.len(), 3, "{stdout}");
+    let fallback = measured
+        .iter()
+        .find(|r| r.fusion == "outer-fallback")
+        .expect("fallback frame");
+    assert!(
+        fallback
+            .inner_failure
+            .as_deref()
+            .unwrap_or("")
+            .contains("collinear")
+    );
+    assert!(
+        fallback
+            .notes
+            .iter()
+            .any(|n| n.contains("inner hub unusable"))
+    );
+    let line_error = |line: usize| -> String {
+        errors
+            .iter()
+            .find(|e| e.line == Some(line))
+            .map(|e| e.error.clone())
+            .unwrap_or_default()
+    };
+    assert!(line_error(2).contains("EOF"), "{}", line_error(2));
+    assert!(line_error(3).contains("field `inner`: expected 16 landmarks, got 15"));
+    assert!(line_error(4).contains("field `bbox`"));
+    assert!(
+        line_error(6).contains("neither circle is usable"),
+        "{}",
+        line_error(6)
+    );
+    assert!(line_error(7).contains("field `outer`"), "{}", line_error(7));
+    assert!(
+        line_error(8).contains("number out of range"),
+        "{}",
+        line_error(8)
+    );
+    let stderr = text(&out.stderr);
+    assert!(
+        stderr.contains(&format!("{}:3:", path.display())),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn unreadable_or_invalid_files_fail_with_the_file_and_field_named() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let camera = dir.path().join("camera.json");
+    std::fs::write(&camera, r#"{"fx": 0, "fy": 1000, "cx": 640, "cy": 480}"#).expect("write");
+    let geometry = dir.path().join("drogue.json");
+    std::fs::write(
+        &geometry,
+        r#"{"inner_radius": 0.3, "outer_radius": 0.12, "depth": 0.25}"#,
+    )
+    .expect("write");
+    let missing = dir
+        .path()
+        .join("missing.jsonl")
+        .to_string_lossy()
+        .into_owned();
+    let camera = camera.to_string_lossy().into_owned();
+    let geometry = geometry.to_string_lossy().into_owned();
+    let landmarks = sample("landmarks.jsonl");
+    let cases: [(Vec<&str>, &str); 4] = [
+        (
+            vec!["measure", "--landmarks", &missing],
+            "missing.jsonl: cannot read",
+        ),
+        (
+            vec!["measure", "--landmarks", &landmarks, "--camera", &camera],
+            "field `fx`",
+        ),
+        (
+            vec![
+                "measure",
+                "--landmarks",
+                &landmarks,
+                "--geometry",
+                &geometry,
+            ],
+            "must be smaller",
+        ),
+        (
+            vec![
+                "measure",
+                "--landmarks",
+                &landmarks,
+                "--camera",
+                "camera.txt",
+            ],
+            "unsupported file type",
+        ),
+    ];
+    for (args, expected) in cases {
+        let out = drogue(&args);
+        assert_no_panic(&out);
+        assert_eq!(out.status.code(), Some(1), "{args:?}");
+        let stderr = text(&out.stderr);
+        assert!(stderr.contains(expected), "{args:?}: {stderr}");
+    }
+}
+
+#[test]
+fn invalid_flag_values_are_usage_errors() {
+    let landmarks = sample("landmarks.jsonl");
+    for (flag, value) in [
+        ("--threshold", "-1"),
+        ("--min-semi-minor", "-2"),
+        ("--threshold", "NaN"),
+        ("--min-semi-minor", "x"),
+        ("--ransac-threshold", "0"),
+        ("--fit", "hough"),
+    ] {
+        let out = drogue(&["measure", "--landmarks", &landmarks, flag, value]);
+        assert_no_panic(&out);
+        assert_eq!(out.status.code(), Some(2), "{flag} {value}");
+        let stderr = text(&out.stderr);
+        assert!(stderr.contains(flag), "{flag}: {stderr}");
+        if value == "-1" {
+            assert!(stderr.contains("must be ≥ 0"), "{stderr}");
+        }
+    }
+}
+
+#[test]
+fn standard_input_and_ransac_fit() {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_drogue"))
+        .args([
+            "measure",
+            "--landmarks",
+            "-",
+            "--fit",
+            "ransac",
+            "--seed",
+            "4",
+            "--json",
+        ])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    let input = std::fs::read(sample("landmarks.jsonl")).expect("sample");
+    child
+        .stdin
+        .take()
+        .expect("stdin")
+        .write_all(&input)
+        .expect("write");
+    let out = child.wait_with_output().expect("wait");
+    assert!(out.status.success());
+    assert_eq!(text(&out.stdout).lines().count(), 12);
+}
+
+#[test]
+fn help_explains_every_flag() {
+    let out = drogue(&["measure", "--help"]);
+    let help = text(&out.stdout)
+        .split_whitespace()
+        .collect::<Vec<_>>()
+        .join(" ");
+    for flag in [
+        "--landmarks",
+        "--camera",
+        "--geometry",
+        "--threshold",
+        "--fit",
+        "--ransac-threshold",
+        "--seed",
+        "--min-semi-minor",
+        "--json",
+    ] {
+        assert!(help.contains(flag), "{flag}");
+    }
+    assert!(
+        help.contains("1333.33") && help.contains("r1 = 0.12"),
+        "defaults are documented"
+    );
+}
