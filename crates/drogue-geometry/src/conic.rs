@@ -572,9 +572,13 @@ mod tests {
         fn conic_round_trip(e in ellipse_strategy()) {
             let back = e.conic().to_ellipse().unwrap();
             let scale = e.semi_major();
-            prop_assert!((back.centre() - e.centre()).norm() < 1e-9 * scale.max(1.0) * 100.0);
-            prop_assert!((back.semi_major() - e.semi_major()).abs() < 1e-9 * scale);
-            prop_assert!((back.semi_minor() - e.semi_minor()).abs() < 1e-9 * scale);
+            // A conic in pixel coordinates holds a small ellipse far from the origin only to
+            // about ε·(|centre| / b)² relative (the constant term cancels against the others).
+            let condition = (1.0 + e.centre().coords.norm() / e.semi_minor()).powi(2);
+            let tolerance = 1e-9 + 64.0 * f64::EPSILON * condition;
+            prop_assert!((back.centre() - e.centre()).norm() < tolerance * scale);
+            prop_assert!((back.semi_major() - e.semi_major()).abs() < tolerance * scale);
+            prop_assert!((back.semi_minor() - e.semi_minor()).abs() < tolerance * scale);
             if e.semi_minor() < 0.99 * e.semi_major() {
                 let d = wrap_axis_angle(back.angle() - e.angle());
                 prop_assert!(d.abs() < 1e-7, "angle {} vs {}", back.angle(), e.angle());

@@ -178,12 +178,14 @@ pub struct ChenHuang {
 
 /// The paper's circle pose (Algorithm 1, steps 2–6) from the viewing cone of a fitted ellipse.
 ///
-/// 2. **LAA.** The largest apex angle of the cone lies in the plane of its two principal
-///    axes of widest opening (DESIGN §5); its generators meet the image plane at p and q,
-///    and the cosine theorem on the triangle G p q gives θm. (The plane is taken from the
-///    cone's principal axes rather than by searching pairs of ellipse points, which is
-///    slower and only approximate.)
-/// 3. **R = [w, v, u]**: v along the bisector of angle pGq, u along `p̂ − q̂`, w = v × u.
+/// 2. **LAA.** The largest apex angle of the cone lies in the plane of its axis v3 and its
+///    direction of widest opening v2 (DESIGN §5). Where that plane cuts the ellipse are p
+///    and q (the roots of the cone's quadratic in the plane), and the cosine theorem on
+///    the triangle G p q, in its numerically stable half-angle form, gives θm. (The plane
+///    is taken from the cone's principal axes rather than by searching pairs of ellipse
+///    points, which is slower and only approximate.)
+/// 3. **R = [w, v, u]**: v = v3 bisects the angle pGq, u = v2 lies in the LAA plane
+///    perpendicular to it (along `p̂ − q̂`), w = v × u is normal to the LAA plane.
 /// 4. **b, c**: the ellipse points with `b·u = c·u = 0`; the back-projection plane of bc
 ///    bisects the LAA, so bc is the image of a diameter BC (length 2r) of the circle.
 /// 5. **Imagined frame.** In the plane (w, v) the circle's diameter BC is a segment from
@@ -212,42 +214,42 @@ pub fn chen_huang(cone: &Conic, radius: f64) -> Result<ChenHuang> {
     require_positive("radius", radius)?;
     let q_matrix = cone.matrix();
     let axes = cone_axes(cone)?;
-    let [_, l2, l3] = axes.lambda;
     let [_, v2, v3] = axes.v;
     // The cone's bilinear form, signed so that it is negative inside the cone.
     let sign = axes_sign(&axes, &q_matrix);
     let form = |x: &Vector3<f64>, y: &Vector3<f64>| sign * x.dot(&(q_matrix * y));
 
-    // Step 2: the LAA's generators and their image points p, q on z = 1.
-    let spread = (-l3 / l2).sqrt();
-    let (dp, dq) = (v3 + v2 * spread, v3 - v2 * spread);
+    // Step 2: the LAA lies in the plane of the cone's axis v3 and its widest direction v2;
+    // its generators are where that plane cuts the cone, p and q their image points.
+    // Both chords below are solved against the same axis v, so that θm and α, β share
+    // its rounding: their difference decides the tilt of a near head-on circle.
+    let (v, u) = (v3, v2);
+    let (t_p, t_q) = chord(&form, &v, &u).ok_or_else(|| {
+        GeometryError::NoCirclePose("the LAA plane does not cut the ellipse in two points".into())
+    })?;
+    let (dp, dq) = (v + u * t_p, v + u * t_q);
     if !(dp.z > 0.0 && dq.z > 0.0) {
         return Err(GeometryError::NoCirclePose(
             "the ellipse's viewing cone reaches behind the camera".into(),
         ));
     }
     let (p, q) = (dp / dp.z, dq / dq.z);
-    let (gp, gq, pq) = (p.norm(), q.norm(), (p - q).norm());
-    let cos_apex = ((gp * gp + gq * gq - pq * pq) / (2.0 * gp * gq)).clamp(-1.0, 1.0);
-    let apex_angle = cos_apex.acos();
+    // The cosine theorem on triangle G p q, in its half-angle form (`acos` of the law of
+    // cosines loses half the digits at the small apex angles of a distant drogue).
+    let (p_unit, q_unit) = (p.normalize(), q.normalize());
+    let apex_angle = 2.0 * (p_unit - q_unit).norm().atan2((p_unit + q_unit).norm());
 
-    // Step 3: the imagined frame.
-    let (p_unit, q_unit) = (p / gp, q / gq);
-    let v = (p_unit + q_unit).normalize();
-    let u = (p_unit - q_unit).normalize();
+    // Step 3: the imagined frame: v bisects the LAA (the cone is symmetric about the
+    // plane ⊥ u through v3), u ∥ p̂ − q̂, w = v × u.
     let w = v.cross(&u);
     let rotation = Matrix3::from_columns(&[w, v, u]);
 
     // Step 4: b and c, where the plane ⊥ u through G cuts the cone: X = v + t·w.
-    let (q_vv, q_vw, q_ww) = (form(&v, &v), form(&v, &w), form(&w, &w));
-    let discriminant = q_vw * q_vw - q_ww * q_vv;
-    if !(q_ww > 0.0 && q_vv < 0.0 && discriminant > 0.0) {
-        return Err(GeometryError::NoCirclePose(
+    let (t_b, t_c) = chord(&form, &v, &w).ok_or_else(|| {
+        GeometryError::NoCirclePose(
             "the bisecting plane does not cut the ellipse in two points".into(),
-        ));
-    }
-    let root = discriminant.sqrt();
-    let (t_b, t_c) = ((-q_vw + root) / q_ww, (-q_vw - root) / q_ww);
+        )
+    })?;
     let (dir_b, dir_c) = (v + w * t_b, v + w * t_c);
     let (b, c) = (dir_b / dir_b.z, dir_c / dir_c.z);
     let alpha = t_b.atan(); // angle of Gb from the bisector towards +w
@@ -292,6 +294,35 @@ pub fn chen_huang(cone: &Conic, radius: f64) -> Result<ChenHuang> {
         rotation,
         candidates,
     })
+}
+
+/// Where the plane through G spanned by `axis` (inside the cone) and `direction` cuts the
+/// cone: the roots `t+ > 0 > t−` of `form(axis + t·direction) = 0`.
+fn chord(
+    form: &impl Fn(&Vector3<f64>, &Vector3<f64>) -> f64,
+    axis: &Vector3<f64>,
+    direction: &Vector3<f64>,
+) -> Option<(f64, f64)> {
+    let (q_aa, q_ad, q_dd) = (
+        form(axis, axis),
+        form(axis, direction),
+        form(direction, direction),
+    );
+    let discriminant = q_ad * q_ad - q_dd * q_aa;
+    if !(q_dd > 0.0 && q_aa < 0.0 && discriminant > 0.0) {
+        return None;
+    }
+    let root = discriminant.sqrt();
+    // The larger-magnitude root directly, the other from the product t+·t− = q_aa/q_dd:
+    // no cancellation.
+    let (plus, minus) = if q_ad <= 0.0 {
+        let t_plus = (-q_ad + root) / q_dd;
+        (t_plus, q_aa / (q_dd * t_plus))
+    } else {
+        let t_minus = (-q_ad - root) / q_dd;
+        (q_aa / (q_dd * t_minus), t_minus)
+    };
+    Some((plus, minus))
 }
 
 /// +1 or −1 so that the cone's quadratic form is negative inside (along its axis).
@@ -357,10 +388,16 @@ mod tests {
             let ch = chen_huang(&cone, truth.radius).unwrap();
             let cf = closed_form(&cone, truth.radius).unwrap();
             let range = truth.centre.norm();
+            // Within about 0.5° of facing the line of sight the tilt is the square root of a
+            // rounding-limited difference (λ1 − λ2 in the closed form, θm/2 − α in
+            // Chen–Huang), so either normal is fixed only to ~1e-8 (20 000 such poses: at
+            // most 6.5e-9 and 7.3e-10, 1.3e-8 exactly head-on); elsewhere they agree to 1e-9.
+            let separation = (ch.candidates[0].normal - ch.candidates[1].normal).norm();
+            let normal_tolerance = if separation > 1e-2 { 1e-9 } else { 1e-9 + 8.0 * f64::EPSILON.sqrt() };
             for pose in &ch.candidates {
                 let twin = nearest(&cf, &Circle3 { centre: pose.centre, normal: pose.normal, radius: 1.0 });
                 prop_assert!((twin.centre - pose.centre).norm() <= 1e-9 * range);
-                prop_assert!((twin.normal - pose.normal).norm() <= 1e-9);
+                prop_assert!((twin.normal - pose.normal).norm() <= normal_tolerance, "sep {separation:e} dn {:e} tol {normal_tolerance:e}", (twin.normal - pose.normal).norm());
             }
             let best = nearest(&ch.candidates, &truth);
             prop_assert!((best.centre - truth.centre).norm() <= 1e-9 * range, "{:?} vs {:?}", best, truth);
