@@ -404,6 +404,21 @@ mod tests {
             prop_assert!((best.normal - truth.normal).norm() <= 1e-8);
         }
 
+        /// Project a circle of known pose, sample points on it (not on the ellipse), fit,
+        /// and recover the pose.
+        #[test]
+        fn sampled_points_fitted_recover_the_pose(truth in pose_strategy(), phase in 0.0..6.3f64, count in 6usize..40) {
+            let cam = Camera::platform_default();
+            let points = truth.project_points(&cam, count, phase).unwrap();
+            let fit = crate::fit_ellipse(&points).unwrap();
+            let cone = viewing_cone(&cam, &fit.conic);
+            let ch = chen_huang(&cone, truth.radius).unwrap();
+            let best = nearest(&ch.candidates, &truth);
+            let range = truth.centre.norm();
+            prop_assert!((best.centre - truth.centre).norm() <= 1e-9 * range, "{:?} vs {:?}", best, truth);
+            prop_assert!((best.normal - truth.normal).norm() <= 1e-7);
+        }
+
         #[test]
         fn the_laa_is_the_largest_angle_between_generators(truth in pose_strategy()) {
             let cam = Camera::platform_default();
