@@ -4,12 +4,15 @@
 //! * drogue geometry files ([`load_geometry`]);
 //! * landmark JSON lines, read frame by frame so that one bad line is reported and the
 //!   others are still measured ([`read_landmark_lines`]);
+//! * datasets: COCO keypoint annotations and their images ([`Dataset`], [`CocoDataset`]),
+//!   written atomically ([`write_json_atomic`]);
 //! * measurement output records ([`MeasurementRecord`], [`ErrorRecord`]).
 //!
 //! Every error is a [`DataError`] (or, per frame, a [`FrameError`]) that names the file
 //! and, where known, the line, column and field.
 
 mod camera_file;
+mod coco;
 mod error;
 mod geometry_file;
 mod landmarks_file;
@@ -17,6 +20,11 @@ mod parse;
 mod record;
 
 pub use camera_file::{CameraSpec, load_camera};
+pub use coco::{
+    ANNOTATIONS_FILE, CocoAnnotation, CocoCategory, CocoDataset, CocoImage, ContourPoints, Dataset,
+    EllipsePair, EllipseSpec, LabelledLandmarks, keypoint_names, write_bytes_atomic,
+    write_json_atomic,
+};
 pub use error::{DataError, Result};
 pub use geometry_file::{GeometrySpec, load_geometry};
 pub use landmarks_file::{DrogueTruth, FrameError, LandmarkFrame, read_landmark_lines};
