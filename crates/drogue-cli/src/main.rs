@@ -1,6 +1,8 @@
 //! `drogue`: monocular drogue position measurement for probe-and-drogue aerial refuelling.
 
 mod measure;
+mod show;
+mod synth;
 
 use std::process::ExitCode;
 
@@ -22,12 +24,16 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     Measure(measure::MeasureArgs),
+    Synth(synth::SynthArgs),
+    Show(show::ShowArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Measure(args) => measure::run(&args),
+        Command::Synth(args) => synth::run(&args),
+        Command::Show(args) => show::run(&args),
     };
     match result {
         Ok(code) => code,

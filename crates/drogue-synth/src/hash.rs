@@ -15,16 +15,14 @@ pub(crate) fn hash(keys: &[u64]) -> u64 {
         .fold(0x1234_5678_9ABC_DEF0, |acc, k| mix(acc ^ mix(*k)))
 }
 
-/// A uniform number in [0, 1) from a hash.
-pub(crate) fn unit(h: u64) -> f32 {
-    (h >> 40) as f32 / (1u64 << 24) as f32
-}
-
-/// A standard normal number from two keys' hashes (Box–Muller).
+/// An approximately standard normal number from a hash: the sum of four uniform 16-bit
+/// parts (Irwin–Hall), centred and scaled to unit variance. Cheap, and smooth enough for
+/// sensor noise (its tails end at ±3.46σ).
 pub(crate) fn normal(h: u64) -> f32 {
-    let u1 = ((h >> 11) as f64 + 1.0) / (1u64 << 53) as f64;
-    let u2 = unit(mix(h)) as f64;
-    ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
+    let parts = (h & 0xFFFF) + ((h >> 16) & 0xFFFF) + ((h >> 32) & 0xFFFF) + (h >> 48);
+    let mean = 2.0 * 65535.0;
+    // Variance of one part: (2^16)² / 12; of four: (2^16)² / 3.
+    (parts as f32 - mean) / (65536.0 / 3f32.sqrt())
 }
 
 #[cfg(test)]
@@ -46,6 +44,5 @@ mod tests {
             mean.abs() < 0.02 && (var - 1.0).abs() < 0.03,
             "{mean} {var}"
         );
-        assert!((0..1000).all(|i| (0.0..1.0).contains(&unit(hash(&[i])))));
     }
 }

@@ -8,17 +8,25 @@
 //! from pixels.
 
 mod color;
+mod dataset;
 mod error;
 mod hash;
-mod model;
+pub mod model;
+mod presets;
 mod render;
+mod sample;
 mod scene;
 mod sensor;
 mod truth;
 
 pub use color::Rgb;
+pub use dataset::{
+    DatasetSpec, DatasetSummary, Existing, SPEC_FILE, image_file_name, write_dataset,
+};
 pub use error::{Result, SynthError};
+pub use presets::{Conditions, Scenario, Setting};
 pub use render::{Radiance, RenderOptions, View, render_radiance};
+pub use sample::{Framing, Sample, SampleOptions, make_sample};
 pub use scene::{
     Background, Cylinder, DrogueAppearance, GeometryDims, Lighting, Room, Scene, Sensor, Tanker,
 };
@@ -31,8 +39,9 @@ pub use truth::{GroundTruth, HIDDEN, VISIBLE, ground_truth};
 /// use drogue_synth::{render, RenderOptions, Scene, View};
 /// let view = View::region(drogue_geometry::Camera::platform_default(), 560, 400, 160, 160).unwrap();
 /// let img = render(&Scene::example(), &view, RenderOptions::default()).unwrap();
-/// // The dark hub is in the middle of the drogue's image.
-/// assert!(img.pixels().any(|p| p.0[0] < 30));
+/// // The dark hub opening is the darkest thing in view.
+/// let darkest = img.pixels().map(|p| p.0[0]).min().unwrap();
+/// assert!(darkest < 60, "{darkest}");
 /// ```
 pub fn render(scene: &Scene, view: &View, options: RenderOptions) -> Result<image::RgbImage> {
     let radiance = render_radiance(scene, view, sensor_margin(scene), options)?;

@@ -32,6 +32,9 @@ pub(crate) mod object {
     pub const CLUTTER: u32 = 14;
 }
 
+/// The bits of a sample id that name the object (the rest name texture regions).
+pub(crate) const OBJECT_MASK: u32 = 0x1f;
+
 /// Which surfaces can hide a landmark.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Occluder {
@@ -53,10 +56,9 @@ struct Hit {
 enum Surface {
     Hole,
     Hub,
-    /// Canopy at slant `s` (0 hub .. 1 rim) and angle `theta` (drogue frame), inside or not.
+    /// Canopy at a point of the drogue frame, seen from inside or not.
     Canopy {
-        s: f64,
-        theta: f64,
+        point: Vector3<f64>,
         inside: bool,
     },
     Hose,
@@ -94,6 +96,9 @@ pub(crate) struct Prepared<'a> {
     /// Probe, tanker fuselage and pod, room clutter, with their object ids.
     cylinders: Vec<(&'a Cylinder, u32)>,
     sun_cos: f64,
+    /// Bounding sphere of hub and canopy (camera frame): centre and squared radius.
+    bound_centre: Vector3<f64>,
+    bound_radius2: f64,
 }
 
 fn noise(seed: i32, frequency: f32, octaves: i32) -> FastNoiseLite {
@@ -128,6 +133,14 @@ fn cylinder_hit(c: &Cylinder, dir: &Vector3<f64>) -> Option<(f64, Vector3<f64>)>
     let axis_vec = c.end - c.start;
     let length = axis_vec.norm();
     if length <= 0.0 {
+        return None;
+    }
+    // Early out against the bounding sphere.
+    let mid = (c.start + c.end) * 0.5;
+    let along = mid.dot(dir);
+    if along < -(0.5 * length + c.radius)
+        || mid.norm_squared() - along * along > 0.25 * length * length + c.radius * c.radius
+    {
         return None;
     }
     let a = axis_vec / length;
@@ -218,36 +231,38 @@ impl<'a> Prepared<'a> {
             up,
             east,
             north: forward,
-            clouds: noise(seed, 0.0015, 4),
-            wear: noise(scene.appearance.wear_seed, 6.0, 3),
+            clouds: noise(seed, 0.0015, 2),
+            wear: noise(scene.appearance.wear_seed, 6.0, 1),
             cylinders,
             sun_cos: (0.27f64).to_radians().cos(),
+            bound_centre: scene.position + scene.axis.normalize() * (0.5 * g.depth),
+            bound_radius2: g.outer_radius.max(r_face).powi(2) + (0.5 * g.depth).powi(2),
         }
     }
 
-    /// The nearest drogue surface (hub or canopy) along `dir`.
-    fn drogue_hit(&self, dir: &Vector3<f64>, include_hub: bool) -> Option<Hit> {
+    /// The nearest drogue surface (hub or canopy) along `dir` (`d` is `dir` in the drogue
+    /// frame).
+    fn drogue_hit(&self, dir: &Vector3<f64>, d: &Vector3<f64>, include_hub: bool) -> Option<Hit> {
+        // Early out: the ray misses the sphere around hub and canopy.
+        let along = self.bound_centre.dot(dir);
+        if self.bound_centre.norm_squared() - along * along > self.bound_radius2 {
+            return None;
+        }
         let o = self.origin_d;
-        let d = self.rotation_t * dir;
         let mut best: Option<Hit> = None;
-        let mut keep = |h: Hit| {
-            if h.t > 1e-9 && best.is_none_or(|b| h.t < b.t) {
-                best = Some(h);
-            }
-        };
         if include_hub && d.z.abs() > 1e-15 {
             let t = -o.z / d.z;
             let p = o + d * t;
             let rho2 = p.x * p.x + p.y * p.y;
-            if rho2 <= self.r_face * self.r_face {
+            if t > 1e-9 && rho2 <= self.r_face * self.r_face {
                 let normal = if o.z > 0.0 {
                     Vector3::z()
                 } else {
                     -Vector3::z()
                 };
-                keep(Hit {
+                best = Some(Hit {
                     t,
-                    normal: self.rotation * normal,
+                    normal,
                     surface: if rho2 <= self.r1 * self.r1 {
                         Surface::Hole
                     } else {
@@ -265,36 +280,35 @@ impl<'a> Prepared<'a> {
             o.x * o.x + o.y * o.y - k * k,
         ) {
             for t in [t1, t2] {
+                if t <= 1e-9 || best.is_some_and(|h| h.t <= t) {
+                    continue;
+                }
                 let p = o + d * t;
                 if !(0.0..=self.depth).contains(&p.z) || a + b * p.z < 0.0 {
                     continue;
                 }
+                // Outward normal direction (x, y, −b·ρ) up to scale.
                 let rho = (p.x * p.x + p.y * p.y).sqrt().max(1e-12);
-                let outward = Vector3::new(p.x / rho, p.y / rho, -b).normalize();
+                let outward = Vector3::new(p.x, p.y, -b * rho);
                 let inside = d.dot(&outward) > 0.0;
-                let n = if inside { -outward } else { outward };
-                keep(Hit {
+                best = Some(Hit {
                     t,
-                    normal: self.rotation * n,
-                    surface: Surface::Canopy {
-                        s: if self.depth > 0.0 {
-                            p.z / self.depth
-                        } else {
-                            1.0
-                        },
-                        theta: p.y.atan2(p.x),
-                        inside,
-                    },
+                    normal: if inside { -outward } else { outward },
+                    surface: Surface::Canopy { point: p, inside },
                 });
+                break;
             }
         }
-        best
+        // Normals were found in the drogue frame.
+        best.map(|h| Hit {
+            normal: (self.rotation * h.normal).normalize(),
+            ..h
+        })
     }
 
-    fn hose_hit(&self, dir: &Vector3<f64>) -> Option<Hit> {
+    fn hose_hit(&self, d: &Vector3<f64>) -> Option<Hit> {
         let (radius, length, _) = self.scene.hose?;
         let o = self.origin_d;
-        let d = self.rotation_t * dir;
         let (t1, t2) = quadratic_roots(
             d.x * d.x + d.y * d.y,
             2.0 * (o.x * d.x + o.y * d.y),
@@ -327,51 +341,27 @@ impl<'a> Prepared<'a> {
                 }
             }
         }
-        match &self.scene.background {
-            Background::Sky {
-                tanker: Some(t), ..
-            } => {
-                if let Some(h) = quad_hit(&t.wing, dir) {
-                    if best.is_none_or(|b| h.0 < b.t) {
-                        best = Some(Hit {
-                            t: h.0,
-                            normal: h.1,
-                            surface: Surface::Wing,
-                        });
-                    }
+        if let Background::Sky {
+            tanker: Some(t), ..
+        } = &self.scene.background
+        {
+            if let Some(h) = quad_hit(&t.wing, dir) {
+                if best.is_none_or(|b| h.0 < b.t) {
+                    best = Some(Hit {
+                        t: h.0,
+                        normal: h.1,
+                        surface: Surface::Wing,
+                    });
                 }
             }
-            Background::Room(room) => {
-                if dir.z > 1e-9 {
-                    let t = room.wall_distance / dir.z;
-                    if best.is_none_or(|b| t < b.t) {
-                        best = Some(Hit {
-                            t,
-                            normal: -Vector3::z(),
-                            surface: Surface::Wall { point: dir * t },
-                        });
-                    }
-                }
-                let down = -dir.dot(&self.up);
-                if down > 1e-9 {
-                    let t = room.floor_depth / down;
-                    if best.is_none_or(|b| t < b.t) {
-                        best = Some(Hit {
-                            t,
-                            normal: self.up,
-                            surface: Surface::Floor { point: dir * t },
-                        });
-                    }
-                }
-            }
-            _ => {}
         }
         best
     }
 
     fn nearest(&self, dir: &Vector3<f64>) -> Option<Hit> {
-        let mut best = self.drogue_hit(dir, true);
-        for h in [self.hose_hit(dir), self.scenery_hit(dir)]
+        let d = self.rotation_t * dir;
+        let mut best = self.drogue_hit(dir, &d, true);
+        for h in [self.hose_hit(&d), self.scenery_hit(dir)]
             .into_iter()
             .flatten()
         {
@@ -385,18 +375,15 @@ impl<'a> Prepared<'a> {
     /// Distance along `dir` to the nearest surface of the given kind (for landmark
     /// visibility): the canopy alone, or everything that is not the drogue.
     pub(crate) fn occluder_distance(&self, dir: &Vector3<f64>, kind: Occluder) -> Option<f64> {
+        let d = self.rotation_t * dir;
         match kind {
-            Occluder::Canopy => self.drogue_hit(dir, false).map(|h| h.t),
+            Occluder::Canopy => self.drogue_hit(dir, &d, false).map(|h| h.t),
             Occluder::Other => {
                 let mut t: Option<f64> = None;
-                for h in [self.hose_hit(dir), self.scenery_hit(dir)]
+                for h in [self.hose_hit(&d), self.scenery_hit(dir)]
                     .into_iter()
                     .flatten()
                 {
-                    // Walls and floors lie behind the drogue; only solid clutter can hide it.
-                    if matches!(h.surface, Surface::Wall { .. } | Surface::Floor { .. }) {
-                        continue;
-                    }
                     t = Some(t.map_or(h.t, |x: f64| x.min(h.t)));
                 }
                 t
@@ -406,10 +393,24 @@ impl<'a> Prepared<'a> {
 
     /// Radiance and object id seen along the unit ray `dir`.
     pub(crate) fn trace(&self, dir: &Vector3<f64>) -> (Rgb, u32) {
-        match self.nearest(dir) {
-            Some(hit) => self.shade(dir, &hit),
-            None => self.background(dir),
-        }
+        self.trace_objects(dir)
+            .unwrap_or_else(|| self.background(dir))
+    }
+
+    /// Radiance and id of the nearest object along `dir`, or `None` where the ray reaches
+    /// the background (sky and ground, or the room's far wall).
+    pub(crate) fn trace_objects(&self, dir: &Vector3<f64>) -> Option<(Rgb, u32)> {
+        self.nearest(dir).map(|hit| self.shade(dir, &hit))
+    }
+
+    /// Whether the background is smooth enough at `id` to be interpolated between samples
+    /// (sky, ground, and one wall panel or floor tile: the id names the panel or tile, so
+    /// seams are never interpolated across).
+    pub(crate) fn smooth_background(id: u32) -> bool {
+        matches!(
+            id & OBJECT_MASK,
+            object::SKY | object::GROUND | object::WALL | object::FLOOR
+        )
     }
 
     fn light(
@@ -430,7 +431,7 @@ impl<'a> Prepared<'a> {
         let mut c = albedo * diffuse;
         if specular > 0.0 && n_dot_l > 0.0 {
             let h = (sun - dir).normalize();
-            let s = (normal.dot(&h).max(0.0) as f32).powf(40.0);
+            let s = (normal.dot(&h).max(0.0) as f32).powi(40);
             c += Rgb::grey(specular * l.sun * s);
         }
         c
@@ -447,10 +448,22 @@ impl<'a> Prepared<'a> {
                 self.light(a.hub, &hit.normal, dir, a.metal_specular, false),
                 object::HUB,
             ),
-            Surface::Canopy { s, theta, inside } => {
-                let panel_angle = std::f64::consts::TAU / a.ribs as f64;
-                let u = theta.rem_euclid(panel_angle) / panel_angle; // 0..1 across a panel
-                let panel = ((theta.rem_euclid(std::f64::consts::TAU) / panel_angle) as u32) % 2;
+            Surface::Canopy { point, inside } => {
+                let s = if self.depth > 0.0 {
+                    point.z / self.depth
+                } else {
+                    1.0
+                };
+                let theta = point.y.atan2(point.x);
+                // Position around the canopy in panels: 0 ≤ x < ribs.
+                let turns = if theta < 0.0 {
+                    theta + std::f64::consts::TAU
+                } else {
+                    theta
+                } / std::f64::consts::TAU;
+                let x = turns * a.ribs as f64;
+                let u = x - x.floor(); // 0..1 across a panel
+                let panel = (x as u32) % 2;
                 let rib = u < 0.5 * a.rib_width || u > 1.0 - 0.5 * a.rib_width;
                 let band = if s > 1.0 - a.rim_width {
                     2
@@ -520,11 +533,14 @@ impl<'a> Prepared<'a> {
                 let x = point.dot(&self.east) as f32;
                 let y = point.dot(&self.up) as f32;
                 let texture = 0.85 + 0.15 * self.clouds.get_noise_2d(x * 400.0, y * 400.0);
-                let seam = ((x * 1.2).rem_euclid(1.0) < 0.01) || ((y * 1.2).rem_euclid(1.0) < 0.01);
+                let (px, py) = ((x * 1.2).floor(), (y * 1.2).floor());
+                let seam = (x * 1.2 - px) < 0.01 || (y * 1.2 - py) < 0.01;
                 let c = room.wall * if seam { 0.7 } else { texture };
+                // The id names the panel, so that interpolation never crosses a seam.
+                let panel = ((px as i64 & 7) as u32) << 6 | ((py as i64 & 7) as u32) << 9;
                 (
                     self.light(c, &hit.normal, dir, 0.0, false),
-                    object::WALL | (u32::from(seam) << 5),
+                    object::WALL | (u32::from(seam) << 5) | panel,
                 )
             }
             Surface::Floor { point } => {
@@ -543,9 +559,35 @@ impl<'a> Prepared<'a> {
         }
     }
 
-    fn background(&self, dir: &Vector3<f64>) -> (Rgb, u32) {
+    pub(crate) fn background(&self, dir: &Vector3<f64>) -> (Rgb, u32) {
         match &self.scene.background {
-            Background::Room(room) => (room.wall * self.scene.lighting.ambient, object::WALL),
+            Background::Room(room) => {
+                // The far wall or the floor, whichever the ray meets first.
+                let mut best: Option<Hit> = None;
+                if dir.z > 1e-9 {
+                    let t = room.wall_distance / dir.z;
+                    best = Some(Hit {
+                        t,
+                        normal: -Vector3::z(),
+                        surface: Surface::Wall { point: dir * t },
+                    });
+                }
+                let down = -dir.dot(&self.up);
+                if down > 1e-9 {
+                    let t = room.floor_depth / down;
+                    if best.is_none_or(|b| t < b.t) {
+                        best = Some(Hit {
+                            t,
+                            normal: self.up,
+                            surface: Surface::Floor { point: dir * t },
+                        });
+                    }
+                }
+                match best {
+                    Some(hit) => self.shade(dir, &hit),
+                    None => (room.wall * self.scene.lighting.ambient, object::WALL),
+                }
+            }
             Background::Sky {
                 zenith,
                 horizon,

@@ -12,7 +12,7 @@ use rayon::prelude::*;
 
 use crate::color::Rgb;
 use crate::error::{Result, SynthError};
-use crate::model::Prepared;
+use crate::model::{OBJECT_MASK, Prepared};
 use crate::scene::Scene;
 
 /// Which pixels to render: a camera and a rectangle of its frame.
@@ -73,14 +73,16 @@ impl View {
 /// Rendering quality.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct RenderOptions {
-    /// Sub-samples per axis in pixels where the surface changes (k × k samples).
+    /// Sub-samples per axis in pixels where the object under the pixel changes (k × k
+    /// samples); where only the texture changes (ribs, panels, stripes), 2 × 2.
     pub supersampling: u32,
 }
 
 impl Default for RenderOptions {
-    /// 4 × 4 samples at edges: coverage in 1/16 steps, edges placed to about 0.03 px.
+    /// 3 × 3 samples at contrasted object edges: the hub's rendered edge lies within 0.02 px
+    /// of the exact ellipse (tested); 4 × 4 changed that by less than 0.005 px.
     fn default() -> Self {
-        Self { supersampling: 4 }
+        Self { supersampling: 3 }
     }
 }
 
@@ -99,10 +101,46 @@ pub struct Radiance {
     pub pixels: Vec<Rgb>,
 }
 
-fn ray(camera: &Camera, u: f64, v: f64) -> Option<Vector3<f64>> {
-    let n = camera.normalize(Point2::new(u, v)).ok()?;
-    Some(Vector3::new(n.x, n.y, 1.0).normalize())
+/// Pixel → unit viewing ray, with a fast path for cameras without distortion.
+#[derive(Clone, Copy)]
+struct Rays {
+    camera: Camera,
+    inverse_f: [f64; 2],
+    centre: [f64; 2],
+    distorted: bool,
 }
+
+impl Rays {
+    fn new(camera: Camera) -> Self {
+        let k = camera.intrinsics();
+        Self {
+            camera,
+            inverse_f: [1.0 / k.fx, 1.0 / k.fy],
+            centre: [k.cx, k.cy],
+            distorted: camera.distortion().is_some(),
+        }
+    }
+
+    #[inline]
+    fn at(&self, u: f64, v: f64) -> Option<Vector3<f64>> {
+        let (x, y) = if self.distorted {
+            let n = self.camera.normalize(Point2::new(u, v)).ok()?;
+            (n.x, n.y)
+        } else {
+            (
+                (u - self.centre[0]) * self.inverse_f[0],
+                (v - self.centre[1]) * self.inverse_f[1],
+            )
+        };
+        Some(Vector3::new(x, y, 1.0).normalize())
+    }
+}
+
+/// Spacing of the background's interpolation grid, frame pixels.
+const GRID: i64 = 4;
+
+/// Relative luma contrast above which an object boundary gets the full k × k samples.
+const CONTRAST: f32 = 0.04;
 
 /// Render the scene's radiance over `view` plus `margin` pixels on every side.
 ///
@@ -132,49 +170,104 @@ pub fn render_radiance(
     let (ew, eh) = (w + 2, h + 2);
     let ex0 = view.origin[0] - m - 1;
     let ey0 = view.origin[1] - m - 1;
-    let camera = view.camera;
-    let centre: Vec<(Rgb, u32)> = (0..eh)
-        .into_par_iter()
-        .flat_map_iter(|j| {
-            let prepared = &prepared;
-            (0..ew).map(
-                move |i| match ray(&camera, (ex0 + i) as f64, (ey0 + j) as f64) {
-                    Some(d) => prepared.trace(&d),
+    let rays = Rays::new(view.camera);
+    // The background (sky, clouds, ground) is smooth: it is evaluated on a grid of every
+    // GRID-th frame pixel and interpolated where the four surrounding nodes agree. The grid
+    // is anchored to frame coordinates, so regions still match the full frame exactly.
+    let (gx0, gy0) = (ex0.div_euclid(GRID), ey0.div_euclid(GRID));
+    let (gx1, gy1) = (
+        (ex0 + ew - 1).div_euclid(GRID) + 1,
+        (ey0 + eh - 1).div_euclid(GRID) + 1,
+    );
+    let gw = (gx1 - gx0 + 1) as usize;
+    let mut grid = vec![(Rgb::BLACK, u32::MAX); gw * (gy1 - gy0 + 1) as usize];
+    grid.par_chunks_mut(gw).enumerate().for_each(|(j, row)| {
+        for (i, node) in row.iter_mut().enumerate() {
+            let (u, v) = ((gx0 + i as i64) * GRID, (gy0 + j as i64) * GRID);
+            if let Some(d) = rays.at(u as f64, v as f64) {
+                *node = prepared.background(&d);
+            }
+        }
+    });
+    let background = |u: i64, v: i64, d: &Vector3<f64>| -> (Rgb, u32) {
+        let (cx, cy) = (u.div_euclid(GRID), v.div_euclid(GRID));
+        let (fx, fy) = (
+            (u - cx * GRID) as f32 / GRID as f32,
+            (v - cy * GRID) as f32 / GRID as f32,
+        );
+        let node = |a: i64, b: i64| grid[((cy + b - gy0) as usize) * gw + (cx + a - gx0) as usize];
+        let corners = [node(0, 0), node(1, 0), node(0, 1), node(1, 1)];
+        let id = corners[0].1;
+        if Prepared::smooth_background(id) && corners.iter().all(|c| c.1 == id) {
+            let top = corners[0].0.lerp(corners[1].0, fx);
+            let bottom = corners[2].0.lerp(corners[3].0, fx);
+            (top.lerp(bottom, fy), id)
+        } else {
+            prepared.background(d)
+        }
+    };
+    let mut centre = vec![(Rgb::BLACK, 0u32); (ew * eh) as usize];
+    centre
+        .par_chunks_mut(ew as usize)
+        .enumerate()
+        .for_each(|(j, row)| {
+            for (i, out) in row.iter_mut().enumerate() {
+                let (u, v) = (ex0 + i as i64, ey0 + j as i64);
+                *out = match rays.at(u as f64, v as f64) {
+                    Some(d) => prepared
+                        .trace_objects(&d)
+                        .unwrap_or_else(|| background(u, v, &d)),
                     None => (Rgb::BLACK, u32::MAX),
-                },
-            )
-        })
-        .collect();
+                };
+            }
+        });
     let k = options.supersampling as i64;
-    let pixels: Vec<Rgb> = (0..h)
-        .into_par_iter()
-        .flat_map_iter(|j| {
-            let (prepared, centre) = (&prepared, &centre);
-            (0..w).map(move |i| {
+    let mut pixels = vec![Rgb::BLACK; (w * h) as usize];
+    pixels
+        .par_chunks_mut(w as usize)
+        .enumerate()
+        .for_each(|(j, row)| {
+            let j = j as i64;
+            for (i, out) in row.iter_mut().enumerate() {
+                let i = i as i64;
                 let at = |di: i64, dj: i64| centre[((j + 1 + dj) * ew + (i + 1 + di)) as usize];
                 let (c, id) = at(0, 0);
-                let edge = [(1, 0), (-1, 0), (0, 1), (0, -1)]
-                    .iter()
-                    .any(|(a, b)| at(*a, *b).1 != id);
-                if !edge || k == 1 {
-                    return c;
+                // Contrasted object boundaries (the landmark contours among them) get k × k
+                // samples; texture boundaries (ribs, panels, stripes) and faint ones 2 × 2.
+                let mut samples = 1;
+                let luma = c.luma();
+                for (a, b) in [(1, 0), (-1, 0), (0, 1), (0, -1)] {
+                    let (oc, other) = at(a, b);
+                    if other == id {
+                        continue;
+                    }
+                    let ol = oc.luma();
+                    let contrast = (luma - ol).abs() / (luma + ol + 1e-3);
+                    if other & OBJECT_MASK != id & OBJECT_MASK && contrast > CONTRAST {
+                        samples = k;
+                        break;
+                    }
+                    samples = samples.max(k.min(2));
+                }
+                if samples == 1 {
+                    *out = c;
+                    continue;
                 }
                 let (u, v) = ((ex0 + 1 + i) as f64, (ey0 + 1 + j) as f64);
                 let mut sum = Rgb::BLACK;
-                for sj in 0..k {
-                    for si in 0..k {
-                        let su = u - 0.5 + (si as f64 + 0.5) / k as f64;
-                        let sv = v - 0.5 + (sj as f64 + 0.5) / k as f64;
-                        sum += match ray(&camera, su, sv) {
+                for sj in 0..samples {
+                    for si in 0..samples {
+                        let su = u - 0.5 + (si as f64 + 0.5) / samples as f64;
+                        let sv = v - 0.5 + (sj as f64 + 0.5) / samples as f64;
+                        sum += match rays.at(su, sv) {
                             Some(d) => prepared.trace(&d).0,
                             None => Rgb::BLACK,
                         };
                     }
                 }
-                sum * (1.0 / (k * k) as f32)
-            })
-        })
-        .collect();
+                *out = sum * (1.0 / (samples * samples) as f32);
+            }
+        });
     Ok(Radiance {
         width: w as usize,
         height: h as usize,

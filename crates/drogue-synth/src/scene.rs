@@ -105,6 +105,8 @@ pub struct Room {
 }
 
 /// What lies behind the drogue.
+// One per scene, never in bulk: the size difference of the variants does not matter.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Background {
     /// Open sky with optional clouds, horizon and ground, and an optional tanker.
@@ -123,7 +125,7 @@ pub enum Background {
         tanker: Option<Tanker>,
     },
     /// Indoors.
-    Room(Room),
+    Room(Box<Room>),
 }
 
 /// The sensor's imperfections, applied to the rendered radiance.

@@ -5,6 +5,7 @@
 //! full frame cropped there (blur reads the margin the renderer adds).
 
 use image::{ImageEncoder, RgbImage};
+use rayon::prelude::*;
 
 use crate::color::Rgb;
 use crate::error::{Result, SynthError};
@@ -35,7 +36,8 @@ fn gaussian_kernel(sigma: f32) -> Vec<f32> {
     k
 }
 
-/// Separable convolution with clamped borders (the margin keeps borders out of the view).
+/// Separable convolution with clamped borders (the margin keeps borders out of the view),
+/// rows in parallel.
 fn convolve(
     pixels: &[Rgb],
     width: usize,
@@ -45,21 +47,21 @@ fn convolve(
 ) -> Vec<Rgb> {
     let r = (kernel.len() / 2) as i64;
     let mut out = vec![Rgb::BLACK; pixels.len()];
-    for y in 0..height {
-        for x in 0..width {
+    out.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
+        for (x, o) in row.iter_mut().enumerate() {
             let mut acc = Rgb::BLACK;
             for (i, w) in kernel.iter().enumerate() {
-                let o = i as i64 - r;
+                let off = i as i64 - r;
                 let (sx, sy) = if horizontal {
-                    ((x as i64 + o).clamp(0, width as i64 - 1) as usize, y)
+                    ((x as i64 + off).clamp(0, width as i64 - 1) as usize, y)
                 } else {
-                    (x, (y as i64 + o).clamp(0, height as i64 - 1) as usize)
+                    (x, (y as i64 + off).clamp(0, height as i64 - 1) as usize)
                 };
                 acc += pixels[sy * width + sx] * *w;
             }
-            out[y * width + x] = acc;
+            *o = acc;
         }
-    }
+    });
     out
 }
 
@@ -102,26 +104,27 @@ pub fn develop(scene: &Scene, view: &View, radiance: &Radiance) -> Result<RgbIma
     let sensor = &scene.sensor;
     let mut pixels = radiance.pixels.clone();
 
-    // Veiling glare around the sun's image.
-    if lighting.glare > 0.0 {
-        if let Some(sun) = view.camera.project(&(lighting.sun_direction * 1e6)) {
-            let diagonal = ((view.width as f64).hypot(view.height as f64)) as f32;
-            for y in 0..h {
-                for x in 0..w {
-                    let u = (radiance.origin[0] + x as i64) as f64 - sun.x;
-                    let v = (radiance.origin[1] + y as i64) as f64 - sun.y;
-                    let r = (u.hypot(v) as f32) / diagonal;
-                    let g = lighting.glare
-                        * lighting.sun
-                        * (0.8 / (1.0 + (r / 0.04).powi(2)) + 0.25 * (-r / 0.35).exp());
-                    pixels[y * w + x] += Rgb::grey(g);
-                }
+    // Veiling glare around the sun's image, then the exposure.
+    let sun_pixel = if lighting.glare > 0.0 {
+        view.camera.project(&(lighting.sun_direction * 1e6))
+    } else {
+        None
+    };
+    let diagonal = ((view.width as f64).hypot(view.height as f64)) as f32;
+    pixels.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+        for (x, p) in row.iter_mut().enumerate() {
+            if let Some(sun) = sun_pixel {
+                let u = (radiance.origin[0] + x as i64) as f64 - sun.x;
+                let v = (radiance.origin[1] + y as i64) as f64 - sun.y;
+                let r = (u.hypot(v) as f32) / diagonal;
+                let g = lighting.glare
+                    * lighting.sun
+                    * (0.8 / (1.0 + (r / 0.04).powi(2)) + 0.25 * (-r / 0.35).exp());
+                *p += Rgb::grey(g);
             }
+            *p = *p * lighting.exposure;
         }
-    }
-    for p in &mut pixels {
-        *p = *p * lighting.exposure;
-    }
+    });
     if sensor.defocus_px > 0.05 {
         let k = gaussian_kernel(sensor.defocus_px);
         pixels = convolve(&pixels, w, h, &k, true);
@@ -131,41 +134,73 @@ pub fn develop(scene: &Scene, view: &View, radiance: &Radiance) -> Result<RgbIma
         let steps = sensor.motion_px.ceil() as usize + 1;
         let (dy, dx) = sensor.motion_angle.sin_cos();
         let source = pixels.clone();
-        for y in 0..h {
-            for x in 0..w {
+        pixels.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+            for (x, p) in row.iter_mut().enumerate() {
                 let mut acc = Rgb::BLACK;
                 for s in 0..steps {
                     let t = sensor.motion_px * (s as f32 / (steps - 1) as f32 - 0.5);
                     acc += bilinear(&source, w, h, x as f32 + t * dx, y as f32 + t * dy);
                 }
-                pixels[y * w + x] = acc * (1.0 / steps as f32);
+                *p = acc * (1.0 / steps as f32);
             }
-        }
+        });
     }
-    let mut image = RgbImage::new(view.width, view.height);
-    let inverse_gamma = 1.0 / sensor.gamma.max(0.1);
-    for y in 0..view.height as usize {
-        for x in 0..view.width as usize {
-            let p = pixels[(y + m) * w + (x + m)];
-            let (fx, fy) = (view.origin[0] + x as i64, view.origin[1] + y as i64);
-            let mut out = [0u8; 3];
-            for c in 0..3 {
-                let mut v = p.0[c];
-                if sensor.read_noise > 0.0 || sensor.shot_noise > 0.0 {
-                    let sigma =
-                        (sensor.read_noise.powi(2) + sensor.shot_noise.powi(2) * v.max(0.0)).sqrt();
-                    v += sigma * normal(hash(&[scene.noise_seed, fx as u64, fy as u64, c as u64]));
+    let tone = ToneCurve::new(sensor.gamma);
+    let (vw, vh) = (view.width as usize, view.height as usize);
+    let mut bytes = vec![0u8; vw * vh * 3];
+    bytes
+        .par_chunks_mut(vw * 3)
+        .enumerate()
+        .for_each(|(y, row)| {
+            for x in 0..vw {
+                let p = pixels[(y + m) * w + (x + m)];
+                let (fx, fy) = (view.origin[0] + x as i64, view.origin[1] + y as i64);
+                for c in 0..3 {
+                    let mut v = p.0[c];
+                    if sensor.read_noise > 0.0 || sensor.shot_noise > 0.0 {
+                        let sigma = (sensor.read_noise.powi(2)
+                            + sensor.shot_noise.powi(2) * v.max(0.0))
+                        .sqrt();
+                        v += sigma
+                            * normal(hash(&[scene.noise_seed, fx as u64, fy as u64, c as u64]));
+                    }
+                    row[x * 3 + c] = tone.encode(v);
                 }
-                let encoded = v.clamp(0.0, 1.0).powf(inverse_gamma);
-                out[c] = (encoded * 255.0 + 0.5) as u8;
             }
-            image.put_pixel(x as u32, y as u32, image::Rgb(out));
-        }
-    }
+        });
+    let mut image = RgbImage::from_raw(view.width, view.height, bytes)
+        .ok_or_else(|| SynthError::Invalid("image buffer size".into()))?;
     if let Some(quality) = sensor.jpeg_quality {
         image = jpeg_round_trip(&image, quality)?;
     }
     Ok(image)
+}
+
+/// The display gamma as a table: `powf` per pixel and channel was a tenth of the time.
+struct ToneCurve {
+    table: Vec<f32>,
+}
+
+impl ToneCurve {
+    const STEPS: usize = 4096;
+
+    fn new(gamma: f32) -> Self {
+        let inverse = 1.0 / gamma.max(0.1);
+        Self {
+            table: (0..=Self::STEPS)
+                .map(|i| (i as f32 / Self::STEPS as f32).powf(inverse) * 255.0)
+                .collect(),
+        }
+    }
+
+    /// Clamp to [0, 1], gamma-encode by linear interpolation in the table, quantise.
+    #[inline]
+    fn encode(&self, v: f32) -> u8 {
+        let x = v.clamp(0.0, 1.0) * Self::STEPS as f32;
+        let i = (x as usize).min(Self::STEPS - 1);
+        let f = x - i as f32;
+        (self.table[i] + (self.table[i + 1] - self.table[i]) * f + 0.5) as u8
+    }
 }
 
 /// Compress and decompress, to add JPEG's block artefacts.

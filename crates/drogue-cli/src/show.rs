@@ -1,0 +1,130 @@
+//! `drogue show`: a dataset's labels drawn over its images, and a contact sheet.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use drogue_data::Dataset;
+use drogue_viz::{Overlay, contact_sheet, draw};
+
+/// Draw each image's box, landmarks (hub cyan, rim magenta, landmark 1 yellow, hidden ones
+/// hollow) and both ellipses, and a contact sheet of them all.
+///
+/// Writes OUT/<image file name> per image and OUT/contact_sheet.png.
+#[derive(Debug, Args)]
+pub struct ShowArgs {
+    /// The dataset folder (with annotations.json).
+    dataset: PathBuf,
+
+    /// Output folder; refused if it exists and is not empty unless --force.
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+
+    /// Draw at most this many images (the first ones).
+    #[arg(long, default_value_t = 64)]
+    limit: usize,
+
+    /// Upscale factor of the drawings (small crops need 3–4).
+    #[arg(
+        long,
+        default_value_t = 0,
+        help = "Upscale factor of the drawings [default: 4 for images under 200 px, else 1]"
+    )]
+    zoom: u32,
+
+    /// Columns of the contact sheet.
+    #[arg(long, default_value_t = 8)]
+    columns: u32,
+
+    /// Tile size of the contact sheet, pixels.
+    #[arg(long, default_value_t = 192)]
+    tile: u32,
+
+    /// Write into a non-empty output folder (files of the same names are replaced).
+    #[arg(long)]
+    force: bool,
+}
+
+/// Run `drogue show`.
+pub fn run(args: &ShowArgs) -> Result<ExitCode> {
+    let dataset = Dataset::open(&args.dataset)?;
+    if args.out.is_dir() && std::fs::read_dir(&args.out)?.next().is_some() && !args.force {
+        bail!(
+            "{}: exists and is not empty (use --force to write into it)",
+            args.out.display()
+        );
+    }
+    let by_image = dataset.coco.annotations_by_image();
+    let mut tiles = Vec::new();
+    let mut failures = 0;
+    for image in dataset.coco.images.iter().take(args.limit) {
+        let path = dataset.image_path(image);
+        let pixels = match image::open(&path) {
+            Ok(p) => p.to_rgb8(),
+            Err(e) => {
+                eprintln!("error: {}: {e}", path.display());
+                failures += 1;
+                continue;
+            }
+        };
+        let mut overlay = Overlay::default();
+        for a in by_image.get(&image.id).into_iter().flatten() {
+            overlay.bbox = a.bounding_box().ok();
+            if let Ok(l) = a.labelled_landmarks() {
+                overlay.inner = l
+                    .landmarks
+                    .inner()
+                    .iter()
+                    .copied()
+                    .zip(l.visibility[..16].iter().copied())
+                    .collect();
+                overlay.outer = l
+                    .landmarks
+                    .outer()
+                    .iter()
+                    .copied()
+                    .zip(l.visibility[16..].iter().copied())
+                    .collect();
+            }
+            if let Some(e) = &a.ellipses {
+                overlay.inner_ellipse = e.inner.to_ellipse().ok();
+                overlay.outer_ellipse = e.outer.to_ellipse().ok();
+            }
+        }
+        let zoom = if args.zoom > 0 {
+            args.zoom
+        } else if pixels.width().max(pixels.height()) < 200 {
+            4
+        } else {
+            1
+        };
+        let drawn = draw(&pixels, &overlay, zoom)?;
+        let out = args.out.join(&image.file_name);
+        if let Some(parent) = out.parent() {
+            std::fs::create_dir_all(parent)
+                .with_context(|| format!("{}: cannot create", parent.display()))?;
+        }
+        drawn
+            .save(&out)
+            .with_context(|| format!("{}: cannot write", out.display()))?;
+        tiles.push(drawn);
+    }
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("{}: cannot create", args.out.display()))?;
+    let sheet_path = args.out.join("contact_sheet.png");
+    contact_sheet(&tiles, args.columns, args.tile)
+        .save(&sheet_path)
+        .with_context(|| format!("{}: cannot write", sheet_path.display()))?;
+    eprintln!(
+        "drew {} images into {} ({})",
+        tiles.len(),
+        args.out.display(),
+        sheet_path.display()
+    );
+    Ok(if failures == 0 {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
+}

@@ -1,0 +1,179 @@
+//! `drogue synth`: synthetic datasets with exact ground truth.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use drogue_geometry::LandmarkScheme;
+use drogue_synth::{DatasetSpec, Existing, Framing, SampleOptions, Scenario, write_dataset};
+use indicatif::{ProgressBar, ProgressStyle};
+
+/// Render a synthetic dataset: images and COCO keypoint annotations with exact labels.
+///
+/// Sample i depends only on (--seed, i): the same command gives the same files, on any
+/// number of threads. The output is DIR/images/NNNNNN.png, DIR/annotations.json (DESIGN
+/// §6) and DIR/synth.json (the settings, for --resume). Presets: flight (refuelling, 3–30 m,
+/// sky and tanker clutter), platform (the paper's two-robot bench, 1/3-scale drogue at
+/// 0.8–3 m, indoors), hard (heavy occlusion, glare, strong tilt, small scale); see
+/// --print-preset for every range.
+#[derive(Debug, Args)]
+pub struct SynthArgs {
+    /// A built-in scenario: flight, platform or hard.
+    #[arg(long, conflicts_with = "config", required_unless_present_any = ["config", "print_preset"])]
+    preset: Option<String>,
+
+    /// A scenario file (JSON, the format --print-preset prints) instead of a preset.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+
+    /// Print a preset's scenario as JSON (a starting point for --config) and exit.
+    #[arg(long, value_name = "NAME", exclusive = true)]
+    print_preset: Option<String>,
+
+    /// Number of samples.
+    #[arg(long, required_unless_present = "print_preset", value_parser = clap::value_parser!(u64).range(1..))]
+    count: Option<u64>,
+
+    /// Seed of the run.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+
+    /// Output folder; refused if it exists and is not empty (see --force, --resume).
+    #[arg(long, value_name = "DIR", required_unless_present = "print_preset")]
+    out: Option<PathBuf>,
+
+    /// Side of the square training crops, pixels.
+    #[arg(
+        long,
+        value_name = "PX",
+        default_value_t = 96,
+        conflicts_with = "full_frame"
+    )]
+    crop: u32,
+
+    /// Margin of a crop on each side of the rim box, as a fraction of the box's larger side.
+    #[arg(long, default_value_t = 0.25, conflicts_with = "full_frame")]
+    margin: f64,
+
+    /// Store whole camera frames instead of crops.
+    #[arg(long)]
+    full_frame: bool,
+
+    /// Landmark scheme of the labels: major-axis (the paper's) or image-axis.
+    #[arg(long, default_value = "major-axis", value_parser = parse_scheme)]
+    scheme: LandmarkScheme,
+
+    /// Store 8-bit grey images instead of RGB.
+    #[arg(long)]
+    grey: bool,
+
+    /// Sub-samples per axis where the surface under a pixel changes (antialiasing).
+    #[arg(long, value_name = "K", default_value_t = 3)]
+    supersampling: u32,
+
+    /// Write into a non-empty folder: this run's files are replaced, nothing else is touched.
+    #[arg(long, conflicts_with = "resume")]
+    force: bool,
+
+    /// Continue an interrupted run with the same settings, keeping images already written.
+    #[arg(long)]
+    resume: bool,
+
+    /// Worker threads [default: all cores].
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+fn parse_scheme(s: &str) -> std::result::Result<LandmarkScheme, String> {
+    s.parse::<LandmarkScheme>().map_err(|e| e.to_string())
+}
+
+/// Run `drogue synth`.
+pub fn run(args: &SynthArgs) -> Result<ExitCode> {
+    if let Some(name) = &args.print_preset {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&Scenario::preset(name)?)?
+        );
+        return Ok(ExitCode::SUCCESS);
+    }
+    let scenario = match (&args.preset, &args.config) {
+        (Some(name), _) => Scenario::preset(name)?,
+        (None, Some(path)) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("{}: cannot read", path.display()))?;
+            let scenario: Scenario = serde_json::from_str(&text)
+                .with_context(|| format!("{}: not a valid scenario", path.display()))?;
+            scenario
+                .validate()
+                .with_context(|| format!("{}", path.display()))?;
+            scenario
+        }
+        (None, None) => bail!("give --preset or --config"),
+    };
+    let (Some(count), Some(out)) = (args.count, &args.out) else {
+        bail!("--count and --out are required");
+    };
+    let spec = DatasetSpec {
+        scenario,
+        count,
+        seed: args.seed,
+        options: SampleOptions {
+            framing: if args.full_frame {
+                Framing::FullFrame
+            } else {
+                Framing::Crop {
+                    size: args.crop,
+                    margin: args.margin,
+                }
+            },
+            scheme: args.scheme,
+            grey: args.grey,
+            supersampling: args.supersampling,
+        },
+    };
+    let existing = if args.resume {
+        Existing::Resume
+    } else if args.force {
+        Existing::Force
+    } else {
+        Existing::Refuse
+    };
+    let bar = ProgressBar::new(count);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{prefix} [{bar:40}] {pos}/{len} samples, {per_sec}, eta {eta}",
+        )
+        .map_err(|e| anyhow::anyhow!("{e}"))?
+        .progress_chars("=> "),
+    );
+    bar.set_prefix(format!("synth {}", spec.scenario.name));
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(args.threads.unwrap_or(0))
+        .build()
+        .context("starting worker threads")?;
+    let start = std::time::Instant::now();
+    let summary = pool.install(|| write_dataset(&spec, out, existing, |n| bar.set_position(n)))?;
+    bar.finish_and_clear();
+    let seconds = start.elapsed().as_secs_f64();
+    eprintln!(
+        "wrote {} samples to {} in {seconds:.1} s ({:.0} samples/s){}",
+        summary.written,
+        out.display(),
+        (summary.written - summary.resumed) as f64 / seconds.max(1e-9),
+        if summary.resumed > 0 {
+            format!(", {} kept from the interrupted run", summary.resumed)
+        } else {
+            String::new()
+        }
+    );
+    for (index, why) in &summary.failures {
+        eprintln!("error: sample {index}: {why}");
+    }
+    Ok(if summary.failures.is_empty() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
+}

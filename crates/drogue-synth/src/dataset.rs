@@ -1,0 +1,264 @@
+//! Datasets on disk (DESIGN §6): `images/NNNNNN.png` and `annotations.json`, made in
+//! parallel. Sample i depends only on (seed, i), so the same command gives the same bytes,
+//! and an interrupted run can be resumed: every image is written atomically, existing ones
+//! are kept, and `annotations.json` is written (atomically) at the end.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use drogue_data::{
+    CameraSpec, CocoAnnotation, CocoDataset, CocoImage, DrogueTruth, EllipsePair, EllipseSpec,
+    write_bytes_atomic, write_json_atomic,
+};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use serde_json::{Map, Value, json};
+
+use crate::error::{Result, SynthError};
+use crate::presets::Scenario;
+use crate::sample::{Sample, SampleOptions, make_sample};
+
+/// The run's settings, stored as `synth.json` beside the data (and checked on `--resume`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DatasetSpec {
+    /// The scenario drawn from.
+    pub scenario: Scenario,
+    /// Number of samples.
+    pub count: u64,
+    /// Seed of the run.
+    pub seed: u64,
+    /// Rendering and labelling options.
+    pub options: SampleOptions,
+}
+
+/// What to do when the output folder already has files.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Existing {
+    /// Refuse unless the folder is empty or absent.
+    Refuse,
+    /// Write into it, replacing this run's own file names only (nothing is deleted).
+    Force,
+    /// Continue an interrupted run with the same settings: keep images already written.
+    Resume,
+}
+
+/// The settings file's name.
+pub const SPEC_FILE: &str = "synth.json";
+
+/// The outcome of a run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DatasetSummary {
+    /// Samples written (rendered now or kept from an interrupted run).
+    pub written: u64,
+    /// Samples kept from before (with `Existing::Resume`).
+    pub resumed: u64,
+    /// Samples that could not be made, with why (the others were made).
+    pub failures: Vec<(u64, String)>,
+}
+
+/// A sample's COCO entries and whether its image was kept from before, or why it failed.
+type SampleOutcome = std::result::Result<((CocoImage, CocoAnnotation), bool), String>;
+
+/// The file name of sample `index`.
+///
+/// ```
+/// assert_eq!(drogue_synth::image_file_name(42), "images/000042.png");
+/// ```
+pub fn image_file_name(index: u64) -> String {
+    format!("images/{index:06}.png")
+}
+
+impl DatasetSpec {
+    /// Check every setting.
+    ///
+    /// ```
+    /// use drogue_synth::{DatasetSpec, SampleOptions, Scenario};
+    /// let spec = DatasetSpec { scenario: Scenario::preset("flight").unwrap(), count: 0, seed: 1, options: SampleOptions::default() };
+    /// assert!(spec.validate().unwrap_err().to_string().contains("count"));
+    /// ```
+    pub fn validate(&self) -> Result<()> {
+        if self.count == 0 {
+            return Err(SynthError::Invalid("count must be at least 1".into()));
+        }
+        self.scenario.validate()?;
+        self.options.validate()
+    }
+}
+
+fn prepare_output(out: &Path, spec: &DatasetSpec, existing: Existing) -> Result<()> {
+    let fail = |message: String| SynthError::Output {
+        path: out.to_path_buf(),
+        message,
+    };
+    if out.exists() && !out.is_dir() {
+        return Err(fail("exists and is not a folder".into()));
+    }
+    let non_empty = out.is_dir()
+        && std::fs::read_dir(out)
+            .map_err(|e| fail(format!("cannot read: {e}")))?
+            .next()
+            .is_some();
+    match existing {
+        Existing::Refuse if non_empty => {
+            return Err(fail(
+                "exists and is not empty; use --force to write into it (files of other names are kept) \
+                 or --resume to continue an interrupted run"
+                    .into(),
+            ));
+        }
+        Existing::Resume if non_empty => {
+            let path = out.join(SPEC_FILE);
+            let text = std::fs::read_to_string(&path).map_err(|e| {
+                fail(format!(
+                    "--resume needs {SPEC_FILE} from the interrupted run: {e}"
+                ))
+            })?;
+            let previous: DatasetSpec = serde_json::from_str(&text)
+                .map_err(|e| fail(format!("{SPEC_FILE} is not a valid run description: {e}")))?;
+            if previous != *spec {
+                return Err(fail(format!(
+                    "--resume: the settings differ from the interrupted run's ({SPEC_FILE}); run with the same \
+                     preset, count, seed and options, or write to a new folder"
+                )));
+            }
+        }
+        _ => {}
+    }
+    std::fs::create_dir_all(out.join("images")).map_err(|e| fail(format!("cannot create: {e}")))?;
+    write_json_atomic(&out.join(SPEC_FILE), spec)?;
+    Ok(())
+}
+
+/// The COCO image and annotation of a sample.
+fn coco_entries(index: u64, sample: &Sample, spec: &DatasetSpec) -> (CocoImage, CocoAnnotation) {
+    let id = index + 1;
+    let t = &sample.truth;
+    let b = t.projected.bbox;
+    let image = CocoImage {
+        id,
+        file_name: image_file_name(index),
+        width: sample.image.width(),
+        height: sample.image.height(),
+        camera: Some(CameraSpec::from_camera(&sample.camera)),
+        extra: Map::new(),
+    };
+    let g = sample.scene.geometry;
+    let mut conditions = serde_json::to_value(&sample.conditions).unwrap_or(Value::Null);
+    if let Value::Object(map) = &mut conditions {
+        map.insert("self_occluded".into(), json!(t.self_occluded));
+        map.insert("occluded".into(), json!(t.occluded));
+        map.insert("outside".into(), json!(t.outside));
+        map.insert(
+            "rim_diameter_px".into(),
+            json!(2.0 * t.projected.outer_ellipse.semi_major()),
+        );
+    }
+    let mut annotation = CocoAnnotation {
+        id,
+        image_id: id,
+        category_id: 1,
+        bbox: [b.x, b.y, b.width, b.height],
+        area: b.width * b.height,
+        iscrowd: 0,
+        num_keypoints: 0,
+        keypoints: Vec::new(),
+        drogue: Some(DrogueTruth {
+            position: sample.scene.position.into(),
+            axis: Some(sample.scene.axis.into()),
+            inner_radius: Some(g.inner_radius),
+            outer_radius: Some(g.outer_radius),
+            depth: Some(g.depth),
+            scheme: Some(spec.options.scheme.name().to_string()),
+        }),
+        ellipses: Some(EllipsePair {
+            inner: EllipseSpec::from_ellipse(&t.projected.inner_ellipse),
+            outer: EllipseSpec::from_ellipse(&t.projected.outer_ellipse),
+        }),
+        contours: None,
+        conditions: Some(conditions),
+        extra: Map::new(),
+    };
+    annotation.set_landmarks(&t.projected.landmarks, &t.visibility);
+    (image, annotation)
+}
+
+fn encode_png(image: &image::DynamicImage, path: &Path) -> Result<Vec<u8>> {
+    let mut bytes = Vec::new();
+    image
+        .write_to(
+            &mut std::io::Cursor::new(&mut bytes),
+            image::ImageFormat::Png,
+        )
+        .map_err(|e| SynthError::Image {
+            path: path.to_path_buf(),
+            message: format!("PNG encoding: {e}"),
+        })?;
+    Ok(bytes)
+}
+
+/// Make (or resume) a dataset in `out`. `progress` is called with the number of samples
+/// done so far, from the worker threads.
+///
+/// ```no_run
+/// use drogue_synth::{write_dataset, DatasetSpec, Existing, SampleOptions, Scenario};
+/// let spec = DatasetSpec { scenario: Scenario::preset("flight").unwrap(), count: 100, seed: 1, options: SampleOptions::default() };
+/// let summary = write_dataset(&spec, "data/flight".as_ref(), Existing::Refuse, |_| {}).unwrap();
+/// assert_eq!(summary.written, 100);
+/// ```
+pub fn write_dataset(
+    spec: &DatasetSpec,
+    out: &Path,
+    existing: Existing,
+    progress: impl Fn(u64) + Sync,
+) -> Result<DatasetSummary> {
+    spec.validate()?;
+    prepare_output(out, spec, existing)?;
+    let done = AtomicU64::new(0);
+    let results: Vec<(u64, SampleOutcome)> = (0..spec.count)
+        .into_par_iter()
+        .map(|index| {
+            let path: PathBuf = out.join(image_file_name(index));
+            let result = (|| -> Result<((CocoImage, CocoAnnotation), bool)> {
+                let keep = existing == Existing::Resume && path.is_file();
+                let sample = make_sample(&spec.scenario, spec.seed, index, &spec.options)?;
+                if !keep {
+                    write_bytes_atomic(&path, &encode_png(&sample.image, &path)?)?;
+                }
+                Ok((coco_entries(index, &sample, spec), keep))
+            })()
+            .map_err(|e| e.to_string());
+            progress(done.fetch_add(1, Ordering::Relaxed) + 1);
+            (index, result)
+        })
+        .collect();
+    let mut coco = CocoDataset::new(json!({
+        "generator": "drogue synth",
+        "version": env!("CARGO_PKG_VERSION"),
+        "scenario": spec.scenario.name,
+        "seed": spec.seed,
+        "count": spec.count,
+        "framing": spec.options.framing,
+        "scheme": spec.options.scheme.name(),
+        "grey": spec.options.grey,
+        "coordinates": "DESIGN §2: pixel centres at integer coordinates, the top-left pixel's centre at (0, 0)",
+        "settings": SPEC_FILE,
+    }));
+    let mut summary = DatasetSummary {
+        written: 0,
+        resumed: 0,
+        failures: Vec::new(),
+    };
+    for (index, result) in results {
+        match result {
+            Ok(((image, annotation), kept)) => {
+                coco.images.push(image);
+                coco.annotations.push(annotation);
+                summary.written += 1;
+                summary.resumed += u64::from(kept);
+            }
+            Err(e) => summary.failures.push((index, e)),
+        }
+    }
+    write_json_atomic(&out.join(drogue_data::ANNOTATIONS_FILE), &coco)?;
+    Ok(summary)
+}
