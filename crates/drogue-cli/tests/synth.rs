@@ -1,0 +1,177 @@
+//! `drogue synth` and `drogue show` end to end, and their refusals.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::process::{Command, Output};
+
+fn drogue(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_drogue"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+#[test]
+fn synth_then_show_makes_images_annotations_and_a_contact_sheet() {
+    let root = tempfile::tempdir().unwrap();
+    let data = root.path().join("data");
+    let shown = root.path().join("shown");
+    let out = drogue(&[
+        "synth",
+        "--preset",
+        "hard",
+        "--count",
+        "4",
+        "--seed",
+        "3",
+        "--out",
+        data.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(text(&out.stderr).contains("wrote 4 samples"));
+    for i in 0..4 {
+        assert!(data.join(format!("images/{i:06}.png")).is_file());
+    }
+    let coco: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(data.join("annotations.json")).unwrap()).unwrap();
+    assert_eq!(coco["annotations"].as_array().unwrap().len(), 4);
+    assert_eq!(
+        coco["categories"][0]["keypoints"].as_array().unwrap().len(),
+        48
+    );
+    let out = drogue(&[
+        "show",
+        data.to_str().unwrap(),
+        "--out",
+        shown.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let sheet = image::open(shown.join("contact_sheet.png")).unwrap();
+    assert!(sheet.width() > 400);
+    let drawn = image::open(shown.join("images/000000.png")).unwrap();
+    assert_eq!(drawn.width(), 96 * 4, "small crops are drawn at 4×");
+    // Running again into the same folders is refused without --force.
+    let out = drogue(&[
+        "synth",
+        "--preset",
+        "hard",
+        "--count",
+        "4",
+        "--out",
+        data.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        text(&out.stderr).contains("not empty"),
+        "{}",
+        text(&out.stderr)
+    );
+    let out = drogue(&[
+        "show",
+        data.to_str().unwrap(),
+        "--out",
+        shown.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    let out = drogue(&[
+        "show",
+        data.to_str().unwrap(),
+        "--out",
+        shown.to_str().unwrap(),
+        "--force",
+    ]);
+    assert!(out.status.success());
+}
+
+#[test]
+fn bad_requests_are_refused_clearly() {
+    let root = tempfile::tempdir().unwrap();
+    let out_dir = root.path().join("x");
+    let o = out_dir.to_str().unwrap();
+    let cases: [(&[&str], i32, &str); 5] = [
+        (
+            &["synth", "--preset", "night", "--count", "2", "--out", o],
+            1,
+            "unknown preset `night` (expected one of: flight, platform, hard)",
+        ),
+        (
+            &["synth", "--preset", "flight", "--count", "0", "--out", o],
+            2,
+            "--count",
+        ),
+        (
+            &[
+                "synth", "--preset", "flight", "--count", "2", "--out", o, "--crop", "3",
+            ],
+            1,
+            "crop size 3",
+        ),
+        (
+            &[
+                "synth", "--preset", "flight", "--count", "2", "--out", o, "--scheme", "spiral",
+            ],
+            2,
+            "unknown landmark scheme",
+        ),
+        (&["synth", "--preset", "flight", "--count", "2"], 2, "--out"),
+    ];
+    for (args, code, expected) in cases {
+        let out = drogue(args);
+        let stderr = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(code), "{args:?}: {stderr}");
+        assert!(stderr.contains(expected), "{args:?}: {stderr}");
+        assert!(!stderr.contains("panicked"));
+    }
+    // A user scenario with min > max names the field.
+    let preset = drogue(&["synth", "--print-preset", "flight"]);
+    let mut scenario: serde_json::Value = serde_json::from_slice(&preset.stdout).unwrap();
+    scenario["tilt"] = serde_json::json!([40.0, 10.0]);
+    let config = root.path().join("scenario.json");
+    std::fs::write(&config, scenario.to_string()).unwrap();
+    let out = drogue(&[
+        "synth",
+        "--config",
+        config.to_str().unwrap(),
+        "--count",
+        "2",
+        "--out",
+        o,
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        text(&out.stderr).contains("field `tilt`"),
+        "{}",
+        text(&out.stderr)
+    );
+    // A dataset whose annotations name a missing image.
+    let data = root.path().join("data");
+    assert!(
+        drogue(&[
+            "synth",
+            "--preset",
+            "flight",
+            "--count",
+            "2",
+            "--out",
+            data.to_str().unwrap()
+        ])
+        .status
+        .success()
+    );
+    std::fs::remove_file(data.join("images/000001.png")).unwrap();
+    let out = drogue(&[
+        "show",
+        data.to_str().unwrap(),
+        "--out",
+        root.path().join("s").to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        text(&out.stderr).contains("missing: images/000001.png"),
+        "{}",
+        text(&out.stderr)
+    );
+}
