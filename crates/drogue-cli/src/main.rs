@@ -1,5 +1,6 @@
 //! `drogue`: monocular drogue position measurement for probe-and-drogue aerial refuelling.
 
+mod label;
 mod measure;
 mod show;
 mod synth;
@@ -26,6 +27,7 @@ enum Command {
     Measure(measure::MeasureArgs),
     Synth(synth::SynthArgs),
     Show(show::ShowArgs),
+    Label(label::LabelArgs),
 }
 
 fn main() -> ExitCode {
@@ -34,6 +36,7 @@ fn main() -> ExitCode {
         Command::Measure(args) => measure::run(&args),
         Command::Synth(args) => synth::run(&args),
         Command::Show(args) => show::run(&args),
+        Command::Label(args) => label::run(&args),
     };
     match result {
         Ok(code) => code,

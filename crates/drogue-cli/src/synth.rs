@@ -31,9 +31,34 @@ pub struct SynthArgs {
     #[arg(long, value_name = "NAME", exclusive = true)]
     print_preset: Option<String>,
 
-    /// Number of samples.
-    #[arg(long, required_unless_present = "print_preset", value_parser = clap::value_parser!(u64).range(1..))]
+    /// Number of samples [default with --platform-sequence: 67, the paper's].
+    #[arg(long, required_unless_present_any = ["print_preset", "platform_sequence"], value_parser = clap::value_parser!(u64).range(1..))]
     count: Option<u64>,
+
+    /// Make the platform experiment's measurement sequence (section VI-B: head-on, tilted,
+    /// self-occluded and illumination-changed views of one drogue held by robot 1, seen from
+    /// robot 2's flange), with each image's reference position from the robots' transforms
+    /// (equations 18–19). Full frames unless --crop is given.
+    #[arg(long)]
+    platform_sequence: bool,
+
+    /// Hand-eye calibration error of the platform sequence's reference: rotation, degrees.
+    #[arg(
+        long,
+        value_name = "DEG",
+        default_value_t = 0.2,
+        requires = "platform_sequence"
+    )]
+    hand_eye_rotation: f64,
+
+    /// Hand-eye calibration error of the platform sequence's reference: translation, mm.
+    #[arg(
+        long,
+        value_name = "MM",
+        default_value_t = 1.0,
+        requires = "platform_sequence"
+    )]
+    hand_eye_translation: f64,
 
     /// Seed of the run.
     #[arg(long, default_value_t = 0)]
@@ -43,14 +68,9 @@ pub struct SynthArgs {
     #[arg(long, value_name = "DIR", required_unless_present = "print_preset")]
     out: Option<PathBuf>,
 
-    /// Side of the square training crops, pixels.
-    #[arg(
-        long,
-        value_name = "PX",
-        default_value_t = 96,
-        conflicts_with = "full_frame"
-    )]
-    crop: u32,
+    /// Side of the square training crops, pixels [default: 96].
+    #[arg(long, value_name = "PX", conflicts_with = "full_frame")]
+    crop: Option<u32>,
 
     /// Margin of a crop on each side of the rim box, as a fraction of the box's larger side.
     #[arg(long, default_value_t = 0.25, conflicts_with = "full_frame")]
@@ -112,19 +132,33 @@ pub fn run(args: &SynthArgs) -> Result<ExitCode> {
         }
         (None, None) => bail!("give --preset or --config"),
     };
-    let (Some(count), Some(out)) = (args.count, &args.out) else {
-        bail!("--count and --out are required");
+    let count = match (args.count, args.platform_sequence) {
+        (Some(c), _) => c,
+        (None, true) => 67,
+        (None, false) => bail!("--count is required"),
     };
+    let Some(out) = &args.out else {
+        bail!("--out is required");
+    };
+    if args.platform_sequence
+        && !(args.hand_eye_rotation.is_finite()
+            && args.hand_eye_rotation >= 0.0
+            && args.hand_eye_translation.is_finite()
+            && args.hand_eye_translation >= 0.0)
+    {
+        bail!("--hand-eye-rotation and --hand-eye-translation must be finite and ≥ 0");
+    }
+    let full_frame = args.full_frame || (args.platform_sequence && args.crop.is_none());
     let spec = DatasetSpec {
         scenario,
         count,
         seed: args.seed,
         options: SampleOptions {
-            framing: if args.full_frame {
+            framing: if full_frame {
                 Framing::FullFrame
             } else {
                 Framing::Crop {
-                    size: args.crop,
+                    size: args.crop.unwrap_or(96),
                     margin: args.margin,
                 }
             },
@@ -132,6 +166,12 @@ pub fn run(args: &SynthArgs) -> Result<ExitCode> {
             grey: args.grey,
             supersampling: args.supersampling,
         },
+        platform: args
+            .platform_sequence
+            .then_some(drogue_synth::HandEyeError {
+                rotation_deg: args.hand_eye_rotation,
+                translation_mm: args.hand_eye_translation,
+            }),
     };
     let existing = if args.resume {
         Existing::Resume

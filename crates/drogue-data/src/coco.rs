@@ -174,7 +174,8 @@ pub struct CocoAnnotation {
     pub image_id: u64,
     /// The category (the `drogue` category's id).
     pub category_id: u64,
-    /// The drogue box `[x, y, w, h]` (the tight box of the rim).
+    /// The drogue box `[x, y, w, h]` (the tight box of the rim); zeros when not given.
+    #[serde(default)]
     pub bbox: [f64; 4],
     /// Box area (COCO).
     #[serde(default)]

@@ -15,8 +15,9 @@ use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value, json};
 
 use crate::error::{Result, SynthError};
+use crate::platform::{HandEyeError, platform_measurement};
 use crate::presets::Scenario;
-use crate::sample::{Sample, SampleOptions, make_sample};
+use crate::sample::{Sample, SampleOptions, make_sample, render_sample};
 
 /// The run's settings, stored as `synth.json` beside the data (and checked on `--resume`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -29,6 +30,10 @@ pub struct DatasetSpec {
     pub seed: u64,
     /// Rendering and labelling options.
     pub options: SampleOptions,
+    /// Make the platform experiment's measurement sequence (section VI-B) instead of
+    /// independent samples, with this hand-eye calibration error.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub platform: Option<HandEyeError>,
 }
 
 /// What to do when the output folder already has files.
@@ -73,7 +78,7 @@ impl DatasetSpec {
     ///
     /// ```
     /// use drogue_synth::{DatasetSpec, SampleOptions, Scenario};
-    /// let spec = DatasetSpec { scenario: Scenario::preset("flight").unwrap(), count: 0, seed: 1, options: SampleOptions::default() };
+    /// let spec = DatasetSpec { scenario: Scenario::preset("flight").unwrap(), count: 0, seed: 1, options: SampleOptions::default(), platform: None };
     /// assert!(spec.validate().unwrap_err().to_string().contains("count"));
     /// ```
     pub fn validate(&self) -> Result<()> {
@@ -178,6 +183,11 @@ fn coco_entries(index: u64, sample: &Sample, spec: &DatasetSpec) -> (CocoImage, 
         conditions: Some(conditions),
         extra: Map::new(),
     };
+    if let Some(record) = &sample.platform {
+        if let Ok(value) = serde_json::to_value(record) {
+            annotation.extra.insert("platform".into(), value);
+        }
+    }
     annotation.set_landmarks(&t.projected.landmarks, &t.visibility);
     (image, annotation)
 }
@@ -201,7 +211,7 @@ fn encode_png(image: &image::DynamicImage, path: &Path) -> Result<Vec<u8>> {
 ///
 /// ```no_run
 /// use drogue_synth::{write_dataset, DatasetSpec, Existing, SampleOptions, Scenario};
-/// let spec = DatasetSpec { scenario: Scenario::preset("flight").unwrap(), count: 100, seed: 1, options: SampleOptions::default() };
+/// let spec = DatasetSpec { scenario: Scenario::preset("flight").unwrap(), count: 100, seed: 1, options: SampleOptions::default(), platform: None };
 /// let summary = write_dataset(&spec, "data/flight".as_ref(), Existing::Refuse, |_| {}).unwrap();
 /// assert_eq!(summary.written, 100);
 /// ```
@@ -220,7 +230,26 @@ pub fn write_dataset(
             let path: PathBuf = out.join(image_file_name(index));
             let result = (|| -> Result<((CocoImage, CocoAnnotation), bool)> {
                 let keep = existing == Existing::Resume && path.is_file();
-                let sample = make_sample(&spec.scenario, spec.seed, index, &spec.options)?;
+                let sample = match &spec.platform {
+                    None => make_sample(&spec.scenario, spec.seed, index, &spec.options)?,
+                    Some(error) => {
+                        let (scene, conditions, record) = platform_measurement(
+                            &spec.scenario,
+                            spec.seed,
+                            index,
+                            spec.count,
+                            error,
+                        )?;
+                        let mut sample = render_sample(
+                            scene,
+                            conditions,
+                            &spec.scenario.camera()?,
+                            &spec.options,
+                        )?;
+                        sample.platform = Some(record);
+                        sample
+                    }
+                };
                 if !keep {
                     write_bytes_atomic(&path, &encode_png(&sample.image, &path)?)?;
                 }
@@ -242,6 +271,7 @@ pub fn write_dataset(
         "grey": spec.options.grey,
         "coordinates": "DESIGN §2: pixel centres at integer coordinates, the top-left pixel's centre at (0, 0)",
         "settings": SPEC_FILE,
+        "platform_sequence": spec.platform.is_some(),
     }));
     let mut summary = DatasetSummary {
         written: 0,

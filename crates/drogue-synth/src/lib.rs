@@ -12,6 +12,7 @@ mod dataset;
 mod error;
 mod hash;
 pub mod model;
+mod platform;
 mod presets;
 mod render;
 mod sample;
@@ -24,9 +25,10 @@ pub use dataset::{
     DatasetSpec, DatasetSummary, Existing, SPEC_FILE, image_file_name, write_dataset,
 };
 pub use error::{Result, SynthError};
+pub use platform::{Bench, HandEyeError, PlatformRecord, Rigid, platform_measurement};
 pub use presets::{Conditions, Scenario, Setting};
 pub use render::{Radiance, RenderOptions, View, render_radiance};
-pub use sample::{Framing, Sample, SampleOptions, make_sample};
+pub use sample::{Framing, Sample, SampleOptions, make_sample, render_sample};
 pub use scene::{
     Background, Cylinder, DrogueAppearance, GeometryDims, Lighting, Room, Scene, Sensor, Tanker,
 };

@@ -457,6 +457,26 @@ impl Scenario {
     /// assert_ne!(a, s.sample(8, 3).unwrap().0);
     /// ```
     pub fn sample(&self, seed: u64, index: u64) -> Result<(Scene, Conditions)> {
+        self.sample_at(seed, index, None)
+    }
+
+    /// Like [`Scenario::sample`], with the drogue's pose (hub position, axis) given instead
+    /// of drawn; everything else is drawn from the same stream.
+    ///
+    /// ```
+    /// use drogue_geometry::nalgebra::Vector3;
+    /// let s = drogue_synth::Scenario::preset("platform").unwrap();
+    /// let pose = (Vector3::new(0.0, 0.0, 1.5), -Vector3::z());
+    /// let (scene, c) = s.sample_at(1, 0, Some(pose)).unwrap();
+    /// assert_eq!(scene.position, pose.0);
+    /// assert!(c.tilt_deg.abs() < 1e-9);
+    /// ```
+    pub fn sample_at(
+        &self,
+        seed: u64,
+        index: u64,
+        pose: Option<(Vector3<f64>, Vector3<f64>)>,
+    ) -> Result<(Scene, Conditions)> {
         self.validate()?;
         let camera = self.camera()?;
         let geometry = self.drogue()?;
@@ -466,7 +486,11 @@ impl Scenario {
         let scale = geometry.outer_radius() / 0.30;
 
         // Pose: distance log-uniform, hub anywhere with the rim box inside the border.
-        let (position, axis, tilt) = {
+        let (position, axis, tilt) = if let Some((position, axis)) = pose {
+            let axis = drogue_geometry::DroguePose::new(position, axis)?.axis;
+            let tilt = axis.dot(&(-position.normalize())).clamp(-1.0, 1.0).acos();
+            (position, axis, tilt)
+        } else {
             let mut attempt = 0;
             loop {
                 attempt += 1;

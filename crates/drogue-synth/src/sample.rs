@@ -15,6 +15,7 @@ use image::{DynamicImage, RgbImage};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SynthError};
+use crate::platform::PlatformRecord;
 use crate::presets::{Conditions, Scenario};
 use crate::render::{RenderOptions, View};
 use crate::scene::Scene;
@@ -115,6 +116,8 @@ pub struct Sample {
     pub scene: Scene,
     /// The conditions drawn.
     pub conditions: Conditions,
+    /// The bench's record, for a platform measurement.
+    pub platform: Option<PlatformRecord>,
 }
 
 /// Triangle-filter weights for resampling one axis: for each output pixel, the first input
@@ -211,9 +214,27 @@ pub fn make_sample(
     index: u64,
     options: &SampleOptions,
 ) -> Result<Sample> {
-    options.validate()?;
-    let frame_camera = scenario.camera()?;
     let (scene, conditions) = scenario.sample(seed, index)?;
+    render_sample(scene, conditions, &scenario.camera()?, options)
+}
+
+/// Render and label a given scene, seen by the full-frame `frame_camera`, as `options` ask.
+///
+/// ```
+/// use drogue_synth::{render_sample, Conditions, SampleOptions, Scene};
+/// let scene = Scene::example();
+/// let conditions = Conditions { scenario: "example".into(), distance_m: 8.0, tilt_deg: 20.0, glare: false, low_light: false, probe: false, tanker: false, motion_px: 0.0, jpeg_quality: None };
+/// let s = render_sample(scene, conditions, &drogue_geometry::Camera::platform_default(), &SampleOptions::default()).unwrap();
+/// assert_eq!(s.image.width(), 96);
+/// ```
+pub fn render_sample(
+    scene: Scene,
+    conditions: Conditions,
+    frame_camera: &Camera,
+    options: &SampleOptions,
+) -> Result<Sample> {
+    options.validate()?;
+    let frame_camera = *frame_camera;
     let render_options = RenderOptions {
         supersampling: options.supersampling,
     };
@@ -274,6 +295,7 @@ pub fn make_sample(
         truth,
         scene,
         conditions,
+        platform: None,
     })
 }
 

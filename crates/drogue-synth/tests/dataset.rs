@@ -16,6 +16,7 @@ fn spec(preset: &str, count: u64, seed: u64) -> DatasetSpec {
         count,
         seed,
         options: SampleOptions::default(),
+        platform: None,
     }
 }
 
