@@ -11,7 +11,8 @@ use drogue_viz::{Overlay, contact_sheet, draw};
 /// Draw each image's box, landmarks (hub cyan, rim magenta, landmark 1 yellow, hidden ones
 /// hollow) and both ellipses, and a contact sheet of them all.
 ///
-/// Writes OUT/<image file name> per image and OUT/contact_sheet.png.
+/// Writes OUT/IMAGE for each image (its file name in the dataset) and the contact sheet
+/// OUT/contact_sheet.png.
 #[derive(Debug, Args)]
 pub struct ShowArgs {
     /// The dataset folder (with annotations.json).
@@ -40,6 +41,10 @@ pub struct ShowArgs {
     /// Tile size of the contact sheet, pixels.
     #[arg(long, default_value_t = 192)]
     tile: u32,
+
+    /// File name of the contact sheet inside OUT; its extension picks the format (.png, .jpg).
+    #[arg(long, value_name = "NAME", default_value = "contact_sheet.png")]
+    sheet: String,
 
     /// Write into a non-empty output folder (files of the same names are replaced).
     #[arg(long)]
@@ -112,7 +117,7 @@ pub fn run(args: &ShowArgs) -> Result<ExitCode> {
     }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("{}: cannot create", args.out.display()))?;
-    let sheet_path = args.out.join("contact_sheet.png");
+    let sheet_path = args.out.join(&args.sheet);
     contact_sheet(&tiles, args.columns, args.tile)
         .save(&sheet_path)
         .with_context(|| format!("{}: cannot write", sheet_path.display()))?;

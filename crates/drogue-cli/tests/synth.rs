@@ -175,3 +175,69 @@ fn bad_requests_are_refused_clearly() {
         text(&out.stderr)
     );
 }
+
+#[test]
+fn the_platform_sequence_records_the_robot_chain() {
+    let root = tempfile::tempdir().unwrap();
+    let data = root.path().join("platform");
+    let out = drogue(&[
+        "synth",
+        "--preset",
+        "platform",
+        "--platform-sequence",
+        "--count",
+        "4",
+        "--crop",
+        "64",
+        "--seed",
+        "2",
+        "--out",
+        data.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let coco: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(data.join("annotations.json")).unwrap()).unwrap();
+    let annotations = coco["annotations"].as_array().unwrap();
+    assert_eq!(annotations.len(), 4);
+    for (k, a) in annotations.iter().enumerate() {
+        let p = &a["platform"];
+        assert_eq!(p["measurement"], k as u64 + 1);
+        let reference: Vec<f64> = p["reference_position"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        let truth: Vec<f64> = a["drogue"]["position"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        let d: f64 = reference
+            .iter()
+            .zip(&truth)
+            .map(|(r, t)| (r - t).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        // The default hand-eye error (0.2°, 1 mm) moves the reference by millimetres.
+        assert!(d > 1e-5 && d < 0.02, "measurement {k}: {d} m");
+        assert_eq!(p["base1_from_drogue"].as_array().unwrap().len(), 4);
+    }
+    let out = drogue(&[
+        "synth",
+        "--preset",
+        "platform",
+        "--hand-eye-rotation",
+        "0.5",
+        "--count",
+        "1",
+        "--out",
+        root.path().join("x").to_str().unwrap(),
+    ]);
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "--hand-eye-rotation needs --platform-sequence"
+    );
+}

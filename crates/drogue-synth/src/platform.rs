@@ -25,7 +25,11 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SynthError};
 use crate::hash::hash;
-use crate::presets::{Conditions, Scenario};
+use crate::presets::{Conditions, NOISE_STREAM, Scenario};
+
+/// Keys of the bench's and the sequence's random streams.
+const BENCH_STREAM: u64 = 0x0062_656e_6368;
+const SEQUENCE_STREAM: u64 = 0x706c_6174;
 use crate::scene::Scene;
 
 /// A rigid transform `A_T_B`: `p_A = rotation · p_B + translation`.
@@ -187,7 +191,7 @@ impl Bench {
     /// assert_ne!(b.flange_from_camera.rotation, b.flange_from_camera_calibrated.rotation);
     /// ```
     pub fn new(seed: u64, error: &HandEyeError) -> Self {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(hash(&[seed, 0x6265_6e63_68]));
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(hash(&[seed, BENCH_STREAM]));
         // Base 1 faces base 2 across the lab: rotated 180° about the vertical (−Y... here Z up
         // in base frames), 3.5 m away.
         let base2_from_base1 = Rigid::new(
@@ -281,7 +285,7 @@ pub fn platform_measurement(
             "measurement {k} of a {n}-measurement sequence"
         )));
     }
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(hash(&[seed, k, 0x706c_6174]));
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(hash(&[seed, k, SEQUENCE_STREAM]));
     let kind = kind_of(k, n);
     let [d0, d1] = scenario.distance;
     let mut frac = |a: f64, b: f64| rng.random_range(a..b);
@@ -314,7 +318,7 @@ pub fn platform_measurement(
 
     // One drogue and one lab for the whole sequence: the scene is drawn from stream 0.
     let (mut scene, mut conditions) = scenario.sample_at(seed, 0, Some((position, axis)))?;
-    scene.noise_seed = hash(&[seed, k, 0x6e6f_6973_65]);
+    scene.noise_seed = hash(&[seed, k, NOISE_STREAM]);
     if kind == "illumination-changed" {
         match k % 3 {
             0 => {

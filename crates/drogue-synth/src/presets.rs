@@ -22,7 +22,7 @@ use crate::scene::{
 };
 
 /// Key of the per-pixel noise stream (distinct from the scene's random stream).
-const NOISE_STREAM: u64 = 0x006e_6f69_7365;
+pub(crate) const NOISE_STREAM: u64 = 0x006e_6f69_7365;
 
 /// Where the drogue is seen.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -411,9 +411,12 @@ impl Scenario {
                     an indoor laboratory with a wall, a floor and robot links, lamp light with \
                     illumination changes, tilt up to 45°, no probe."
                     .into(),
-                geometry: GeometrySpec::from_geometry(
-                    &DrogueGeometry::default().scaled(1.0 / 3.0).map_err(SynthError::Geometry)?,
-                ),
+                // The full-size drogue (DESIGN §2) scaled by 1/3.
+                geometry: GeometrySpec {
+                    inner_radius: 0.04,
+                    outer_radius: 0.10,
+                    depth: 0.25 / 3.0,
+                },
                 distance: [0.8, 3.0],
                 tilt: [0.0, 45.0],
                 camera_roll: [-5.0, 5.0],
