@@ -1,18 +1,15 @@
 //! The `drogue` command end to end: the shipped sample, JSON output, and bad input.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod common;
+
+use common::{drogue, text};
+
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 
 use drogue_data::{ErrorRecord, MeasurementRecord};
-
-fn drogue(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_drogue"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
 
 fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
@@ -24,10 +21,6 @@ fn sample(name: &str) -> String {
         .join(name)
         .to_string_lossy()
         .into_owned()
-}
-
-fn text(bytes: &[u8]) -> String {
-    String::from_utf8_lossy(bytes).into_owned()
 }
 
 fn assert_no_panic(out: &Output) {

@@ -1,18 +1,10 @@
 //! `drogue synth` and `drogue show` end to end, and their refusals.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::process::{Command, Output};
+mod common;
 
-fn drogue(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_drogue"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
+use common::{drogue, text};
 
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
-}
 
 #[test]
 fn synth_then_show_makes_images_annotations_and_a_contact_sheet() {

@@ -62,7 +62,7 @@ pub use measure::{
 };
 pub use metrics::{LandmarkErrors, PositionError, PositionErrorSummary, axis_angle};
 pub use pose::{ChenHuang, CirclePose, chen_huang, closed_form, viewing_cone};
-pub use projection::Circle3;
+pub use projection::{Circle3, orthonormal_basis, tilted};
 pub use scheme::{
     AutoLabel, INNER_LANDMARKS, LandmarkScheme, OUTER_LANDMARKS, TOTAL_LANDMARKS, auto_label,
 };

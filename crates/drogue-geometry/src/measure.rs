@@ -686,6 +686,21 @@ mod tests {
         (l, BoundingBox::around_ellipse(&rim))
     }
 
+    /// The platform camera and the full-size drogue.
+    fn measured(
+        l: &DrogueLandmarks,
+        b: &BoundingBox,
+        config: &MeasureConfig,
+    ) -> Result<DrogueMeasurement> {
+        measure(
+            &Camera::platform_default(),
+            &DrogueGeometry::default(),
+            config,
+            l,
+            b,
+        )
+    }
+
     #[test]
     fn fusion_cases_cover_equations_12_to_14() {
         assert_eq!(fusion_case(10.0, 10.0, 10.0), FusionCase::Average);
@@ -701,14 +716,7 @@ mod tests {
         let hub = Vector3::new(-0.4, 0.3, 5.0);
         let axis = Vector3::new(0.5, 0.3, -1.0);
         let (l, b) = scene(hub, axis);
-        let m = measure(
-            &Camera::platform_default(),
-            &DrogueGeometry::default(),
-            &MeasureConfig::default(),
-            &l,
-            &b,
-        )
-        .unwrap();
+        let m = measured(&l, &b, &MeasureConfig::default()).unwrap();
         assert!((m.position - hub).norm() < 1e-9 * 5.0);
         assert!((m.axis - axis.normalize()).norm() < 1e-9);
         let c = m.coaxial.unwrap();
@@ -727,14 +735,7 @@ mod tests {
             .map(|i| Point2::new(i as f64, 2.0 * i as f64))
             .collect();
         let broken = DrogueLandmarks::new(collinear, l.outer().to_vec()).unwrap();
-        let m = measure(
-            &Camera::platform_default(),
-            &DrogueGeometry::default(),
-            &MeasureConfig::default(),
-            &broken,
-            &b,
-        )
-        .unwrap();
+        let m = measured(&broken, &b, &MeasureConfig::default()).unwrap();
         assert_eq!(m.case, FusionCase::OuterFallback);
         assert!(m.inner.is_err());
         assert!(m.notes.iter().any(|n| n.contains("inner hub unusable")));
@@ -751,14 +752,7 @@ mod tests {
             min_semi_minor_px: 40.0, // the hub (≈27 px) and the rim (≈ 62 px): only the rim passes
             ..Default::default()
         };
-        let m = measure(
-            &Camera::platform_default(),
-            &DrogueGeometry::default(),
-            &config,
-            &l,
-            &b,
-        )
-        .unwrap();
+        let m = measured(&l, &b, &config).unwrap();
         assert_eq!(m.case, FusionCase::OuterFallback);
         assert!(matches!(
             m.inner,
@@ -769,13 +763,7 @@ mod tests {
             ..Default::default()
         };
         assert!(matches!(
-            measure(
-                &Camera::platform_default(),
-                &DrogueGeometry::default(),
-                &config,
-                &l,
-                &b
-            ),
+            measured(&l, &b, &config),
             Err(GeometryError::NoUsableCircle { .. })
         ));
     }
@@ -784,14 +772,7 @@ mod tests {
     fn head_on_view_is_measured_and_noted() {
         let hub = Vector3::new(0.0, 0.0, 10.0);
         let (l, b) = scene(hub, Vector3::new(0.0, 0.0, -1.0));
-        let m = measure(
-            &Camera::platform_default(),
-            &DrogueGeometry::default(),
-            &MeasureConfig::default(),
-            &l,
-            &b,
-        )
-        .unwrap();
+        let m = measured(&l, &b, &MeasureConfig::default()).unwrap();
         assert_eq!(m.case, FusionCase::Average);
         // Head-on the axis is determined only to √ε of the conic's rounding (≈1e-7 rad),
         // which the rim's depth d carries into 1O'; the position stays within 1e-8 relative.
@@ -804,14 +785,7 @@ mod tests {
         // Strong tilt at close range: the hub's ellipse centre is far from the rim box centre.
         let hub = Vector3::new(0.0, 0.0, 2.5);
         let (l, b) = scene(hub, Vector3::new(0.6, 0.0, -1.0));
-        let m = measure(
-            &Camera::platform_default(),
-            &DrogueGeometry::default(),
-            &MeasureConfig::default(),
-            &l,
-            &b,
-        )
-        .unwrap();
+        let m = measured(&l, &b, &MeasureConfig::default()).unwrap();
         assert!(m.e1.unwrap() > 10.0);
         assert_eq!(m.case, FusionCase::Outer);
     }

@@ -353,17 +353,11 @@ mod tests {
             .prop_map(|(z, fu, fv, tilt_deg, azimuth_deg, radius)| {
                 // Anywhere in a 1280×960 view (half-angles ≈ 25.6°, 19.8°): x/z ≤ 0.48, y/z ≤ 0.36.
                 let centre = Vector3::new(fu * z, fv * z, z);
-                let toward_camera = -centre.normalize();
-                let (tilt, az) = (tilt_deg.to_radians(), azimuth_deg.to_radians());
-                let helper = if toward_camera.x.abs() < 0.9 {
-                    Vector3::x()
-                } else {
-                    Vector3::y()
-                };
-                let e1 = helper.cross(&toward_camera).normalize();
-                let e2 = toward_camera.cross(&e1);
-                let normal =
-                    toward_camera * tilt.cos() + (e1 * az.cos() + e2 * az.sin()) * tilt.sin();
+                let normal = crate::tilted(
+                    &-centre.normalize(),
+                    tilt_deg.to_radians(),
+                    azimuth_deg.to_radians(),
+                );
                 Circle3::new(centre, normal, radius).unwrap()
             })
     }

@@ -6,6 +6,45 @@ use crate::camera::Camera;
 use crate::conic::Conic;
 use crate::error::{GeometryError, Result, require_positive};
 
+/// Two unit vectors completing the unit vector `n` to a right-handed orthonormal basis
+/// `(e1, e2, n)`.
+///
+/// ```
+/// use drogue_geometry::orthonormal_basis;
+/// use nalgebra::Vector3;
+/// let n = Vector3::new(0.3, -0.4, 0.866).normalize();
+/// let (e1, e2) = orthonormal_basis(&n);
+/// assert!(e1.dot(&n).abs() < 1e-15 && e2.dot(&n).abs() < 1e-15 && e1.dot(&e2).abs() < 1e-15);
+/// assert!((e1.cross(&e2) - n).norm() < 1e-15);
+/// ```
+pub fn orthonormal_basis(n: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+    // Cross with the axis least aligned with n, for a well-conditioned e1.
+    let helper = if n.x.abs() <= n.y.abs() && n.x.abs() <= n.z.abs() {
+        Vector3::x()
+    } else if n.y.abs() <= n.z.abs() {
+        Vector3::y()
+    } else {
+        Vector3::z()
+    };
+    let e1 = helper.cross(n).normalize();
+    let e2 = n.cross(&e1);
+    (e1, e2)
+}
+
+/// The unit vector at angle `polar` (radians) from the unit vector `axis`, turned by
+/// `azimuth` about it from the first vector of [`orthonormal_basis`]`(axis)`.
+///
+/// ```
+/// use drogue_geometry::tilted;
+/// use nalgebra::Vector3;
+/// let v = tilted(&-Vector3::z(), 30f64.to_radians(), 1.0);
+/// assert!((v.dot(&-Vector3::z()) - 30f64.to_radians().cos()).abs() < 1e-15);
+/// ```
+pub fn tilted(axis: &Vector3<f64>, polar: f64, azimuth: f64) -> Vector3<f64> {
+    let (e1, e2) = orthonormal_basis(axis);
+    (axis * polar.cos() + (e1 * azimuth.cos() + e2 * azimuth.sin()) * polar.sin()).normalize()
+}
+
 /// A circle in the camera frame: centre, unit normal and radius (metres).
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
@@ -53,17 +92,7 @@ impl Circle3 {
     /// assert!(e1.dot(&c.normal).abs() < 1e-15 && e1.cross(&e2).dot(&c.normal) > 0.999);
     /// ```
     pub fn plane_basis(&self) -> (Vector3<f64>, Vector3<f64>) {
-        let n = self.normal;
-        let helper = if n.x.abs() <= n.y.abs() && n.x.abs() <= n.z.abs() {
-            Vector3::x()
-        } else if n.y.abs() <= n.z.abs() {
-            Vector3::y()
-        } else {
-            Vector3::z()
-        };
-        let e1 = helper.cross(&n).normalize();
-        let e2 = n.cross(&e1);
-        (e1, e2)
+        orthonormal_basis(&self.normal)
     }
 
     /// The point at angle `t` of the circle, `centre + r(cos t·e1 + sin t·e2)`.

@@ -9,7 +9,7 @@ use std::f64::consts::TAU;
 
 use drogue_data::{CameraSpec, GeometrySpec};
 use drogue_geometry::nalgebra::{Point2, Vector3};
-use drogue_geometry::{Camera, DrogueGeometry};
+use drogue_geometry::{Camera, DrogueGeometry, tilted};
 use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -187,18 +187,6 @@ const STRIPES: [Rgb; 4] = [
     Rgb([0.1, 0.1, 0.1]),
     Rgb([0.95, 0.95, 0.95]),
 ];
-
-/// A unit vector at `angle` (radians) from `axis`, at azimuth `azimuth` about it.
-fn tilted(axis: &Vector3<f64>, angle: f64, azimuth: f64) -> Vector3<f64> {
-    let helper = if axis.x.abs() < 0.9 {
-        Vector3::x()
-    } else {
-        Vector3::y()
-    };
-    let e1 = helper.cross(axis).normalize();
-    let e2 = axis.cross(&e1);
-    (axis * angle.cos() + (e1 * azimuth.cos() + e2 * azimuth.sin()) * angle.sin()).normalize()
-}
 
 /// The conditions a sample was drawn with, stored in its annotation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
