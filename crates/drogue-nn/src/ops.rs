@@ -1,0 +1,200 @@
+//! The numerical kernels of the landmark networks: im2col convolution lowering, the fused
+//! tanh → |·| → 2×2 max-pool stage, a vectorisable tanh, and layout changes.
+//!
+//! Activations of convolution layers are stored channel-major, `[C][N][H][W]`, so that a
+//! convolution is one matrix product `Z[O, N·H·W] = W[O, C·k·k] · cols[C·k·k, N·H·W]`.
+
+/// `tanh` as a rational function (the [13/6] approximation used by Eigen), accurate to a few
+/// ulp in f32 and written so that the compiler vectorises loops over it.
+#[inline]
+pub(crate) fn tanh(x: f32) -> f32 {
+    const CLAMP: f32 = 7.905_311;
+    let x = x.clamp(-CLAMP, CLAMP);
+    let x2 = x * x;
+    let p = x2 * -2.760_768_5e-16 + 2.000_187_9e-13;
+    let p = x2 * p - 8.604_671_5e-11;
+    let p = x2 * p + 5.122_297e-8;
+    let p = x2 * p + 1.485_722_4e-5;
+    let p = x2 * p + 6.372_619e-4;
+    let p = x2 * p + 4.893_524_6e-3;
+    let p = x * p;
+    let q = x2 * 1.198_258_4e-6 + 1.185_347_1e-4;
+    let q = x2 * q + 2.268_434_6e-3;
+    let q = x2 * q + 4.893_525e-3;
+    p / q
+}
+
+/// Apply [`tanh`] in place.
+pub(crate) fn tanh_in_place(values: &mut [f32]) {
+    for v in values {
+        *v = tanh(*v);
+    }
+}
+
+/// Lower a `[C][N][H][W]` activation to the `[C·k·k][N·Ho·Wo]` matrix of a valid, stride-1
+/// `k × k` convolution (`Ho = H − k + 1`).
+pub(crate) fn im2col(x: &[f32], c: usize, n: usize, h: usize, w: usize, k: usize, cols: &mut Vec<f32>) {
+    let (ho, wo) = (h + 1 - k, w + 1 - k);
+    let plane = n * ho * wo;
+    cols.resize(c * k * k * plane, 0.0);
+    for ci in 0..c {
+        for ky in 0..k {
+            for kx in 0..k {
+                let row = ((ci * k + ky) * k + kx) * plane;
+                for ni in 0..n {
+                    let src = (ci * n + ni) * h * w;
+                    let dst = row + ni * ho * wo;
+                    for y in 0..ho {
+                        let s = src + (y + ky) * w + kx;
+                        let d = dst + y * wo;
+                        cols[d..d + wo].copy_from_slice(&x[s..s + wo]);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The adjoint of [`im2col`]: accumulate `[C·k·k][N·Ho·Wo]` back into `[C][N][H][W]`.
+pub(crate) fn col2im(cols: &[f32], c: usize, n: usize, h: usize, w: usize, k: usize, x: &mut [f32]) {
+    let (ho, wo) = (h + 1 - k, w + 1 - k);
+    let plane = n * ho * wo;
+    x[..c * n * h * w].fill(0.0);
+    for ci in 0..c {
+        for ky in 0..k {
+            for kx in 0..k {
+                let row = ((ci * k + ky) * k + kx) * plane;
+                for ni in 0..n {
+                    let dst = (ci * n + ni) * h * w;
+                    let src = row + ni * ho * wo;
+                    for y in 0..ho {
+                        let d = dst + (y + ky) * w + kx;
+                        let s = src + y * wo;
+                        for (o, v) in x[d..d + wo].iter_mut().zip(&cols[s..s + wo]) {
+                            *o += v;
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The fused stage after a convolution: `t = tanh(z)` (kept for the backward pass, in
+/// place of `z`), `|t|`, then 2 × 2 max pooling with stride 2 (a trailing odd row or column
+/// is dropped). `argmax` records the winner of each window (0–3).
+pub(crate) fn tanh_abs_pool(z: &mut [f32], planes: usize, h: usize, w: usize, pooled: &mut Vec<f32>, argmax: &mut Vec<u8>) {
+    tanh_in_place(&mut z[..planes * h * w]);
+    let (ph, pw) = (h / 2, w / 2);
+    pooled.resize(planes * ph * pw, 0.0);
+    argmax.resize(planes * ph * pw, 0);
+    for p in 0..planes {
+        let base = p * h * w;
+        for y in 0..ph {
+            for x in 0..pw {
+                let i = base + 2 * y * w + 2 * x;
+                let candidates = [z[i].abs(), z[i + 1].abs(), z[i + w].abs(), z[i + w + 1].abs()];
+                let mut best = 0;
+                for (j, v) in candidates.iter().enumerate().skip(1) {
+                    if *v > candidates[best] {
+                        best = j;
+                    }
+                }
+                let o = (p * ph + y) * pw + x;
+                pooled[o] = candidates[best];
+                argmax[o] = best as u8;
+            }
+        }
+    }
+}
+
+/// Backward of [`tanh_abs_pool`]: from the pooled gradient to the gradient of `z`, given the
+/// kept `t = tanh(z)`.
+pub(crate) fn tanh_abs_pool_backward(d_pooled: &[f32], t: &[f32], argmax: &[u8], planes: usize, h: usize, w: usize, dz: &mut Vec<f32>) {
+    let (ph, pw) = (h / 2, w / 2);
+    dz.clear();
+    dz.resize(planes * h * w, 0.0);
+    for p in 0..planes {
+        let base = p * h * w;
+        for y in 0..ph {
+            for x in 0..pw {
+                let o = (p * ph + y) * pw + x;
+                let a = argmax[o] as usize;
+                let i = base + (2 * y + a / 2) * w + 2 * x + a % 2;
+                let ti = t[i];
+                let sign = if ti >= 0.0 { 1.0 } else { -1.0 };
+                dz[i] = d_pooled[o] * sign * (1.0 - ti * ti);
+            }
+        }
+    }
+}
+
+/// `[C][N][S]` → `[N][C·S]` (per-sample feature vectors, channel-major within a sample),
+/// written into columns `offset..offset + C·S` of rows of width `row`.
+pub(crate) fn to_rows(x: &[f32], c: usize, n: usize, s: usize, out: &mut [f32], row: usize, offset: usize) {
+    for ci in 0..c {
+        for ni in 0..n {
+            let src = (ci * n + ni) * s;
+            let dst = ni * row + offset + ci * s;
+            out[dst..dst + s].copy_from_slice(&x[src..src + s]);
+        }
+    }
+}
+
+/// The adjoint of [`to_rows`]: add columns `offset..offset + C·S` of `rows` into `[C][N][S]`.
+pub(crate) fn from_rows_add(rows: &[f32], row: usize, offset: usize, c: usize, n: usize, s: usize, x: &mut [f32]) {
+    for ci in 0..c {
+        for ni in 0..n {
+            let dst = (ci * n + ni) * s;
+            let src = ni * row + offset + ci * s;
+            for (o, v) in x[dst..dst + s].iter_mut().zip(&rows[src..src + s]) {
+                *o += v;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fast_tanh_is_accurate() {
+        let mut worst = 0.0f32;
+        for i in -20000..=20000 {
+            let x = i as f32 * 0.001;
+            worst = worst.max((tanh(x) - x.tanh()).abs());
+        }
+        assert!(worst < 5e-7, "{worst}");
+        assert_eq!(tanh(100.0), tanh(7.905_311));
+        assert!((tanh(100.0) - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn col2im_is_the_adjoint_of_im2col() {
+        // <im2col(x), y> = <x, col2im(y)> for random x, y.
+        let (c, n, h, w, k) = (2, 3, 6, 5, 3);
+        let x: Vec<f32> = (0..c * n * h * w).map(|i| ((i * 37 % 101) as f32 / 50.0) - 1.0).collect();
+        let mut cols = Vec::new();
+        im2col(&x, c, n, h, w, k, &mut cols);
+        let y: Vec<f32> = (0..cols.len()).map(|i| ((i * 53 % 97) as f32 / 48.0) - 1.0).collect();
+        let mut back = vec![0.0; x.len()];
+        col2im(&y, c, n, h, w, k, &mut back);
+        let lhs: f64 = cols.iter().zip(&y).map(|(a, b)| f64::from(*a) * f64::from(*b)).sum();
+        let rhs: f64 = x.iter().zip(&back).map(|(a, b)| f64::from(*a) * f64::from(*b)).sum();
+        assert!((lhs - rhs).abs() < 1e-3, "{lhs} {rhs}");
+    }
+
+    #[test]
+    fn rows_round_trip() {
+        let (c, n, s) = (3, 2, 4);
+        let x: Vec<f32> = (0..c * n * s).map(|i| i as f32).collect();
+        let mut rows = vec![0.0; n * 20];
+        to_rows(&x, c, n, s, &mut rows, 20, 5);
+        // Sample 1, channel 2, element 3.
+        assert_eq!(rows[20 + 5 + 2 * 4 + 3], x[(2 * n + 1) * s + 3]);
+        let mut back = vec![0.0; x.len()];
+        from_rows_add(&rows, 20, 5, c, n, s, &mut back);
+        assert_eq!(back, x);
+    }
+}
