@@ -5,7 +5,6 @@ mod common;
 
 use common::{drogue, text};
 
-
 #[test]
 fn synth_then_show_makes_images_annotations_and_a_contact_sheet() {
     let root = tempfile::tempdir().unwrap();

@@ -11,25 +11,51 @@ pub(crate) struct View<'a> {
 impl<'a> View<'a> {
     /// A row-major `rows × cols` matrix.
     pub fn rows(data: &'a [f32], cols: usize) -> Self {
-        Self { data, row_stride: cols, col_stride: 1 }
+        Self {
+            data,
+            row_stride: cols,
+            col_stride: 1,
+        }
     }
 
     /// The transpose of a row-major matrix with `cols` columns, as a view.
     pub fn transposed(data: &'a [f32], cols: usize) -> Self {
-        Self { data, row_stride: 1, col_stride: cols }
+        Self {
+            data,
+            row_stride: 1,
+            col_stride: cols,
+        }
     }
 
     fn fits(&self, rows: usize, cols: usize) -> bool {
-        rows == 0 || cols == 0 || (rows - 1) * self.row_stride + (cols - 1) * self.col_stride < self.data.len()
+        rows == 0
+            || cols == 0
+            || (rows - 1) * self.row_stride + (cols - 1) * self.col_stride < self.data.len()
     }
 }
 
 /// `C = A·B` (or `C += A·B` with `accumulate`), C row-major `m × n`, A `m × k`, B `k × n`.
 ///
 /// Panics only on a shape mismatch, a bug of this crate's own layers (never user input).
-pub(crate) fn matmul(c: &mut [f32], m: usize, n: usize, k: usize, a: View<'_>, b: View<'_>, accumulate: bool) {
-    assert!(c.len() >= m * n, "matmul: C has {} values, needs {}", c.len(), m * n);
-    assert!(a.fits(m, k) && b.fits(k, n), "matmul: operand views out of bounds");
+pub(crate) fn matmul(
+    c: &mut [f32],
+    m: usize,
+    n: usize,
+    k: usize,
+    a: View<'_>,
+    b: View<'_>,
+    accumulate: bool,
+) {
+    assert!(
+        c.len() >= m * n,
+        "matmul: C has {} values, needs {}",
+        c.len(),
+        m * n
+    );
+    assert!(
+        a.fits(m, k) && b.fits(k, n),
+        "matmul: operand views out of bounds"
+    );
     if m == 0 || n == 0 {
         return;
     }
@@ -86,7 +112,15 @@ mod tests {
         }
         // Accumulate, with A given as the transpose of a k × m matrix.
         let at: Vec<f32> = (0..k * m).map(|idx| a[(idx % m) * k + idx / m]).collect();
-        matmul(&mut c, m, n, k, View::transposed(&at, m), View::rows(&b, n), true);
+        matmul(
+            &mut c,
+            m,
+            n,
+            k,
+            View::transposed(&at, m),
+            View::rows(&b, n),
+            true,
+        );
         for i in 0..m {
             for j in 0..n {
                 assert!((c[i * n + j] - 2.0 * naive(i, j)).abs() < 1e-5);

@@ -45,7 +45,13 @@ pub enum Arch {
 
 impl Arch {
     /// All architectures, MPDCNN first.
-    pub const ALL: [Arch; 5] = [Arch::Mpdcnn, Arch::Sc1, Arch::Sc2, Arch::Flownet, Arch::Smnet];
+    pub const ALL: [Arch; 5] = [
+        Arch::Mpdcnn,
+        Arch::Sc1,
+        Arch::Sc2,
+        Arch::Flownet,
+        Arch::Smnet,
+    ];
 
     /// The name used in files and on the command line.
     ///
@@ -87,7 +93,11 @@ impl std::str::FromStr for Arch {
         Arch::ALL
             .into_iter()
             .find(|a| a.name() == s)
-            .ok_or_else(|| NnError::Config(format!("unknown architecture `{s}` (expected mpdcnn, sc1, sc2, flownet or smnet)")))
+            .ok_or_else(|| {
+                NnError::Config(format!(
+                    "unknown architecture `{s}` (expected mpdcnn, sc1, sc2, flownet or smnet)"
+                ))
+            })
     }
 }
 
@@ -144,10 +154,22 @@ impl NetConfig {
             arch,
             input: 64,
             convs: [
-                ConvSpec { channels: 20, kernel: 5 },
-                ConvSpec { channels: 40, kernel: 3 },
-                ConvSpec { channels: 60, kernel: 3 },
-                ConvSpec { channels: 80, kernel: 3 },
+                ConvSpec {
+                    channels: 20,
+                    kernel: 5,
+                },
+                ConvSpec {
+                    channels: 40,
+                    kernel: 3,
+                },
+                ConvSpec {
+                    channels: 60,
+                    kernel: 3,
+                },
+                ConvSpec {
+                    channels: 80,
+                    kernel: 3,
+                },
             ],
             hidden: 120,
             scheme: LandmarkScheme::MajorAxis,
@@ -164,10 +186,22 @@ impl NetConfig {
         Self {
             input: 39,
             convs: [
-                ConvSpec { channels: 20, kernel: 4 },
-                ConvSpec { channels: 40, kernel: 3 },
-                ConvSpec { channels: 60, kernel: 3 },
-                ConvSpec { channels: 80, kernel: 2 },
+                ConvSpec {
+                    channels: 20,
+                    kernel: 4,
+                },
+                ConvSpec {
+                    channels: 40,
+                    kernel: 3,
+                },
+                ConvSpec {
+                    channels: 60,
+                    kernel: 3,
+                },
+                ConvSpec {
+                    channels: 80,
+                    kernel: 2,
+                },
             ],
             ..Self::preset(arch)
         }
@@ -194,7 +228,11 @@ impl NetConfig {
             let out = side - c.kernel + 1;
             side = if i < 3 { out / 2 } else { out };
             if side == 0 {
-                return Err(NnError::Config(format!("conv{} leaves no pixels (input {} too small)", i + 1, self.input)));
+                return Err(NnError::Config(format!(
+                    "conv{} leaves no pixels (input {} too small)",
+                    i + 1,
+                    self.input
+                )));
             }
         }
         sides[4] = side;
@@ -232,7 +270,12 @@ impl NetConfig {
         let mut branch = 0u64;
         for i in 0..4 {
             let out = s.sides[i] - self.convs[i].kernel + 1;
-            branch += (out * out * self.convs[i].channels * s.channels_in[i] * self.convs[i].kernel * self.convs[i].kernel) as u64;
+            branch += (out
+                * out
+                * self.convs[i].channels
+                * s.channels_in[i]
+                * self.convs[i].kernel
+                * self.convs[i].kernel) as u64;
         }
         let layout = Layout::of(self, &s);
         let heads: u64 = layout
@@ -314,11 +357,17 @@ impl Layout {
         match config.arch {
             Arch::Mpdcnn => Layout {
                 branches: vec!["inner", "outer"],
-                heads: vec![head("inner_head", vec![0, 1], Part::Inner), head("outer_head", vec![0, 1], Part::Outer)],
+                heads: vec![
+                    head("inner_head", vec![0, 1], Part::Inner),
+                    head("outer_head", vec![0, 1], Part::Outer),
+                ],
             },
             Arch::Smnet => Layout {
                 branches: vec!["inner", "outer"],
-                heads: vec![head("inner_head", vec![0], Part::Inner), head("outer_head", vec![1], Part::Outer)],
+                heads: vec![
+                    head("inner_head", vec![0], Part::Inner),
+                    head("outer_head", vec![1], Part::Outer),
+                ],
             },
             Arch::Flownet => Layout {
                 branches: vec!["inner", "outer"],
@@ -490,7 +539,10 @@ impl Network {
         }
         for (h, layers) in self.layout.heads.iter().zip(&self.heads) {
             for (i, d) in layers.iter().enumerate() {
-                out.push((format!("{}.fc{}.weight", h.name, i + 1), d.weight.as_slice()));
+                out.push((
+                    format!("{}.fc{}.weight", h.name, i + 1),
+                    d.weight.as_slice(),
+                ));
                 out.push((format!("{}.fc{}.bias", h.name, i + 1), d.bias.as_slice()));
             }
         }
@@ -510,6 +562,24 @@ impl Network {
             for d in layers {
                 out.push(vec![d.outputs, d.inputs]);
                 out.push(vec![d.outputs]);
+            }
+        }
+        out
+    }
+
+    /// Every parameter tensor, mutably, in the order of [`Network::parameters`].
+    pub fn tensors_mut(&mut self) -> Vec<&mut [f32]> {
+        let mut out: Vec<&mut [f32]> = Vec::new();
+        for b in self.branches.iter_mut() {
+            for c in b.iter_mut() {
+                out.push(&mut c.weight);
+                out.push(&mut c.bias);
+            }
+        }
+        for layers in self.heads.iter_mut() {
+            for d in layers.iter_mut() {
+                out.push(&mut d.weight);
+                out.push(&mut d.bias);
             }
         }
         out
@@ -554,10 +624,14 @@ impl Network {
     pub fn copy_branch_from(&mut self, other: &Network, branch: &str) -> Result<()> {
         let find = |n: &Network| n.layout.branches.iter().position(|b| *b == branch);
         let (Some(to), Some(from)) = (find(self), find(other)) else {
-            return Err(NnError::Config(format!("both networks need a branch `{branch}`")));
+            return Err(NnError::Config(format!(
+                "both networks need a branch `{branch}`"
+            )));
         };
         if self.config.convs != other.config.convs || self.config.input != other.config.input {
-            return Err(NnError::Config("the two networks' branches differ in size".into()));
+            return Err(NnError::Config(
+                "the two networks' branches differ in size".into(),
+            ));
         }
         self.branches[to] = other.branches[from].clone();
         Ok(())
@@ -597,7 +671,8 @@ impl Network {
 
     fn forward_into(&self, images: &[f32], n: usize, ws: &mut Workspace) {
         let s = self.shape;
-        ws.branches.resize_with(self.branches.len(), BranchCache::default);
+        ws.branches
+            .resize_with(self.branches.len(), BranchCache::default);
         ws.heads.resize_with(self.heads.len(), HeadCache::default);
         for (b, cache) in self.branches.iter().zip(ws.branches.iter_mut()) {
             for i in 0..4 {
@@ -606,19 +681,37 @@ impl Network {
                 let out = side - conv.kernel + 1;
                 let p = n * out * out;
                 let input: &[f32] = if i == 0 { images } else { &cache.pooled[i - 1] };
-                ops::im2col(input, conv.inputs, n, side, side, conv.kernel, &mut cache.cols[i]);
+                ops::im2col(
+                    input,
+                    conv.inputs,
+                    n,
+                    side,
+                    side,
+                    conv.kernel,
+                    &mut cache.cols[i],
+                );
                 let z = &mut cache.t[i];
                 z.resize(conv.outputs * p, 0.0);
                 let k = conv.inputs * conv.kernel * conv.kernel;
-                matmul(z, conv.outputs, p, k, View::rows(&conv.weight, k), View::rows(&cache.cols[i], p), false);
-                for (o, row) in z.chunks_exact_mut(p).enumerate() {
-                    let bias = conv.bias[o];
-                    for v in row {
-                        *v += bias;
-                    }
-                }
+                matmul(
+                    z,
+                    conv.outputs,
+                    p,
+                    k,
+                    View::rows(&conv.weight, k),
+                    View::rows(&cache.cols[i], p),
+                    false,
+                );
+                ops::add_row_bias(z, p, &conv.bias);
                 if i < 3 {
-                    ops::tanh_abs_pool(z, conv.outputs * n, out, out, &mut cache.pooled[i], &mut cache.argmax[i]);
+                    ops::tanh_abs_pool(
+                        z,
+                        conv.outputs * n,
+                        out,
+                        out,
+                        &mut cache.pooled[i],
+                        &mut cache.argmax[i],
+                    );
                 } else {
                     ops::tanh_in_place(z);
                 }
@@ -630,11 +723,40 @@ impl Network {
         ws.features.resize(n * width, 0.0);
         for (bi, cache) in ws.branches.iter().enumerate() {
             let (c3, c4) = (self.config.convs[2].channels, self.config.convs[3].channels);
-            ops::to_rows(&cache.pooled[2], c3, n, s.sides[3] * s.sides[3], &mut ws.features, width, bi * per_branch);
-            ops::to_rows(&cache.t[3], c4, n, s.sides[4] * s.sides[4], &mut ws.features, width, bi * per_branch + s.flat3);
+            ops::to_rows(
+                &cache.pooled[2],
+                c3,
+                n,
+                s.sides[3] * s.sides[3],
+                &mut ws.features,
+                width,
+                bi * per_branch,
+            );
+            ops::to_rows(
+                &cache.t[3],
+                c4,
+                n,
+                s.sides[4] * s.sides[4],
+                &mut ws.features,
+                width,
+                bi * per_branch + s.flat3,
+            );
         }
-        for ((h, layers), cache) in self.layout.heads.iter().zip(&self.heads).zip(ws.heads.iter_mut()) {
-            gather(&ws.features, width, per_branch, &h.sources, n, &mut cache.input);
+        for ((h, layers), cache) in self
+            .layout
+            .heads
+            .iter()
+            .zip(&self.heads)
+            .zip(ws.heads.iter_mut())
+        {
+            gather(
+                &ws.features,
+                width,
+                per_branch,
+                &h.sources,
+                n,
+                &mut cache.input,
+            );
             let [fc1, fc2] = layers;
             dense_forward(fc1, &cache.input, n, &mut cache.hidden);
             ops::tanh_in_place(&mut cache.hidden);
@@ -645,7 +767,15 @@ impl Network {
     /// Loss of equation 1 (the sum of the parts' Euclidean losses, `1/(2N)·Σ‖p − p̂‖²` each)
     /// over a batch, and its gradient added into `grads` (scaled for a batch of `total`
     /// samples, of which these `count` are a share).
-    fn loss_and_backward(&self, images: &[f32], targets: &[f32], count: usize, total: usize, ws: &mut Workspace, grads: &mut Network) -> f64 {
+    fn loss_and_backward(
+        &self,
+        images: &[f32],
+        targets: &[f32],
+        count: usize,
+        total: usize,
+        ws: &mut Workspace,
+        grads: &mut Network,
+    ) -> f64 {
         self.forward_into(images, count, ws);
         let s = self.shape;
         let per_branch = s.flat3 + s.flat4;
@@ -675,12 +805,24 @@ impl Network {
             // fc2.
             let d_hidden = &mut ws.scratch2;
             dense_backward(fc2, g2, &cache.hidden, d_out, count, Some(d_hidden));
-            for (d, t) in d_hidden.iter_mut().zip(&cache.hidden) {
-                *d *= 1.0 - t * t;
-            }
+            ops::through_tanh(d_hidden, &cache.hidden);
             // fc1, into this head's input features.
-            dense_backward(fc1, g1, &cache.input, d_hidden, count, Some(&mut ws.d_input));
-            scatter_add(&ws.d_input, &h.sources, per_branch, width, count, &mut ws.d_features);
+            dense_backward(
+                fc1,
+                g1,
+                &cache.input,
+                d_hidden,
+                count,
+                Some(&mut ws.d_input),
+            );
+            scatter_add(
+                &ws.d_input,
+                &h.sources,
+                per_branch,
+                width,
+                count,
+                &mut ws.d_features,
+            );
         }
         for (bi, (b, cache)) in self.branches.iter().zip(ws.branches.iter_mut()).enumerate() {
             let g = &mut grads.branches[bi];
@@ -688,25 +830,55 @@ impl Network {
             let (a3, a4) = (s.sides[3] * s.sides[3], s.sides[4] * s.sides[4]);
             // d conv4 output (after tanh) from Flat4, then through tanh.
             let mut dz = vec![0.0f32; c4 * count * a4];
-            ops::from_rows_add(&ws.d_features, width, bi * per_branch + s.flat3, c4, count, a4, &mut dz);
-            for (d, t) in dz.iter_mut().zip(&cache.t[3]) {
-                *d *= 1.0 - t * t;
-            }
+            ops::from_rows_add(
+                &ws.d_features,
+                width,
+                bi * per_branch + s.flat3,
+                c4,
+                count,
+                a4,
+                &mut dz,
+            );
+            ops::through_tanh(&mut dz, &cache.t[3]);
             // d maxp3 from Flat3.
             cache.d_pooled[2].clear();
             cache.d_pooled[2].resize(c3 * count * a3, 0.0);
-            ops::from_rows_add(&ws.d_features, width, bi * per_branch, c3, count, a3, &mut cache.d_pooled[2]);
+            ops::from_rows_add(
+                &ws.d_features,
+                width,
+                bi * per_branch,
+                c3,
+                count,
+                a3,
+                &mut cache.d_pooled[2],
+            );
             for i in (0..4).rev() {
                 let conv = &b[i];
                 let side = s.sides[i];
                 let out = side - conv.kernel + 1;
                 if i < 3 {
-                    ops::tanh_abs_pool_backward(&cache.d_pooled[i], &cache.t[i], &cache.argmax[i], conv.outputs * count, out, out, &mut dz);
+                    ops::tanh_abs_pool_backward(
+                        &cache.d_pooled[i],
+                        &cache.t[i],
+                        &cache.argmax[i],
+                        conv.outputs * count,
+                        out,
+                        out,
+                        &mut dz,
+                    );
                 }
                 let p = count * out * out;
                 let k = conv.inputs * conv.kernel * conv.kernel;
                 // dW += dz · colsᵀ, db += Σ dz.
-                matmul(&mut g[i].weight, conv.outputs, k, p, View::rows(&dz, p), View::transposed(&cache.cols[i], p), true);
+                matmul(
+                    &mut g[i].weight,
+                    conv.outputs,
+                    k,
+                    p,
+                    View::rows(&dz, p),
+                    View::transposed(&cache.cols[i], p),
+                    true,
+                );
                 for (o, row) in dz.chunks_exact(p).enumerate() {
                     g[i].bias[o] += row.iter().sum::<f32>();
                 }
@@ -716,7 +888,15 @@ impl Network {
                 // d input = col2im(Wᵀ · dz), added to the previous pooled gradient.
                 let dcols = &mut ws.scratch;
                 dcols.resize(k * p, 0.0);
-                matmul(dcols, k, p, conv.outputs, View::transposed(&conv.weight, k), View::rows(&dz, p), false);
+                matmul(
+                    dcols,
+                    k,
+                    p,
+                    conv.outputs,
+                    View::transposed(&conv.weight, k),
+                    View::rows(&dz, p),
+                    false,
+                );
                 let prev = &mut cache.d_pooled[i - 1];
                 let extra = &mut ws.scratch2;
                 extra.resize(conv.inputs * count * side * side, 0.0);
@@ -735,23 +915,41 @@ impl Network {
     }
 }
 
-fn gather(features: &[f32], width: usize, per_branch: usize, sources: &[usize], n: usize, out: &mut Vec<f32>) {
+fn gather(
+    features: &[f32],
+    width: usize,
+    per_branch: usize,
+    sources: &[usize],
+    n: usize,
+    out: &mut Vec<f32>,
+) {
     let w = per_branch * sources.len();
     out.resize(n * w, 0.0);
     for i in 0..n {
         for (k, b) in sources.iter().enumerate() {
             let src = i * width + b * per_branch;
-            out[i * w + k * per_branch..i * w + (k + 1) * per_branch].copy_from_slice(&features[src..src + per_branch]);
+            out[i * w + k * per_branch..i * w + (k + 1) * per_branch]
+                .copy_from_slice(&features[src..src + per_branch]);
         }
     }
 }
 
-fn scatter_add(d: &[f32], sources: &[usize], per_branch: usize, width: usize, n: usize, out: &mut [f32]) {
+fn scatter_add(
+    d: &[f32],
+    sources: &[usize],
+    per_branch: usize,
+    width: usize,
+    n: usize,
+    out: &mut [f32],
+) {
     let w = per_branch * sources.len();
     for i in 0..n {
         for (k, b) in sources.iter().enumerate() {
             let dst = i * width + b * per_branch;
-            for (o, v) in out[dst..dst + per_branch].iter_mut().zip(&d[i * w + k * per_branch..i * w + (k + 1) * per_branch]) {
+            for (o, v) in out[dst..dst + per_branch]
+                .iter_mut()
+                .zip(&d[i * w + k * per_branch..i * w + (k + 1) * per_branch])
+            {
                 *o += v;
             }
         }
@@ -760,17 +958,36 @@ fn scatter_add(d: &[f32], sources: &[usize], per_branch: usize, width: usize, n:
 
 fn dense_forward(layer: &Dense, x: &[f32], n: usize, y: &mut Vec<f32>) {
     y.resize(n * layer.outputs, 0.0);
-    matmul(y, n, layer.outputs, layer.inputs, View::rows(x, layer.inputs), View::transposed(&layer.weight, layer.inputs), false);
-    for row in y.chunks_exact_mut(layer.outputs) {
-        for (v, b) in row.iter_mut().zip(&layer.bias) {
-            *v += b;
-        }
-    }
+    matmul(
+        y,
+        n,
+        layer.outputs,
+        layer.inputs,
+        View::rows(x, layer.inputs),
+        View::transposed(&layer.weight, layer.inputs),
+        false,
+    );
+    ops::add_column_bias(y, &layer.bias);
 }
 
 /// Accumulate the layer's gradients; write `dx = dy · W` if asked.
-fn dense_backward(layer: &Dense, grad: &mut Dense, x: &[f32], dy: &[f32], n: usize, dx: Option<&mut Vec<f32>>) {
-    matmul(&mut grad.weight, layer.outputs, layer.inputs, n, View::transposed(dy, layer.outputs), View::rows(x, layer.inputs), true);
+fn dense_backward(
+    layer: &Dense,
+    grad: &mut Dense,
+    x: &[f32],
+    dy: &[f32],
+    n: usize,
+    dx: Option<&mut Vec<f32>>,
+) {
+    matmul(
+        &mut grad.weight,
+        layer.outputs,
+        layer.inputs,
+        n,
+        View::transposed(dy, layer.outputs),
+        View::rows(x, layer.inputs),
+        true,
+    );
     for row in dy.chunks_exact(layer.outputs) {
         for (g, d) in grad.bias.iter_mut().zip(row) {
             *g += d;
@@ -778,15 +995,34 @@ fn dense_backward(layer: &Dense, grad: &mut Dense, x: &[f32], dy: &[f32], n: usi
     }
     if let Some(dx) = dx {
         dx.resize(n * layer.inputs, 0.0);
-        matmul(dx, n, layer.inputs, layer.outputs, View::rows(dy, layer.outputs), View::rows(&layer.weight, layer.inputs), false);
+        matmul(
+            dx,
+            n,
+            layer.inputs,
+            layer.outputs,
+            View::rows(dy, layer.outputs),
+            View::rows(&layer.weight, layer.inputs),
+            false,
+        );
     }
 }
+
+/// Samples per forward–backward pass within a thread: small enough for the pass's buffers
+/// to stay in cache, large enough for efficient matrix products.
+const MICRO_BATCH: usize = 8;
 
 /// One batch's loss and gradients, computed data-parallel over `workspaces.len()` threads.
 ///
 /// `images` holds `count` grey images of the network's input size; `targets` `count × 96`
 /// normalised landmark values (the parts an architecture does not predict are ignored).
-pub fn loss_and_gradients(network: &Network, images: &[f32], targets: &[f32], count: usize, workspaces: &mut [Workspace], grads: &mut [Network]) -> Result<f64> {
+pub fn loss_and_gradients(
+    network: &Network,
+    images: &[f32],
+    targets: &[f32],
+    count: usize,
+    workspaces: &mut [Workspace],
+    grads: &mut [Network],
+) -> Result<f64> {
     let side = network.config.input;
     if images.len() != count * side * side || targets.len() != count * 96 {
         return Err(NnError::Shape(format!(
@@ -796,7 +1032,9 @@ pub fn loss_and_gradients(network: &Network, images: &[f32], targets: &[f32], co
         )));
     }
     if workspaces.is_empty() || workspaces.len() != grads.len() {
-        return Err(NnError::Shape("one workspace and one gradient buffer per thread".into()));
+        return Err(NnError::Shape(
+            "one workspace and one gradient buffer per thread".into(),
+        ));
     }
     let threads = workspaces.len().min(count.max(1));
     let chunk = count.div_ceil(threads);
@@ -813,14 +1051,22 @@ pub fn loss_and_gradients(network: &Network, images: &[f32], targets: &[f32], co
             if start == end {
                 return 0.0;
             }
-            network.loss_and_backward(
-                &images[start * side * side..end * side * side],
-                &targets[start * 96..end * 96],
-                end - start,
-                count,
-                ws,
-                g,
-            )
+            // Micro-batches keep every buffer of a pass in cache; gradients accumulate.
+            let mut loss = 0.0;
+            let mut s = start;
+            while s < end {
+                let e = (s + MICRO_BATCH).min(end);
+                loss += network.loss_and_backward(
+                    &images[s * side * side..e * side * side],
+                    &targets[s * 96..e * 96],
+                    e - s,
+                    count,
+                    ws,
+                    g,
+                );
+                s = e;
+            }
+            loss
         })
         .collect();
     // Sum the threads' gradients into the first.

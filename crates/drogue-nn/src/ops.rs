@@ -24,7 +24,9 @@ pub(crate) fn tanh(x: f32) -> f32 {
     p / q
 }
 
-/// Apply [`tanh`] in place.
+/// Apply [`tanh`] in place (compiled for AVX-512, AVX2+FMA and the baseline, chosen at run
+/// time).
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2+fma"))]
 pub(crate) fn tanh_in_place(values: &mut [f32]) {
     for v in values {
         *v = tanh(*v);
@@ -33,7 +35,15 @@ pub(crate) fn tanh_in_place(values: &mut [f32]) {
 
 /// Lower a `[C][N][H][W]` activation to the `[C·k·k][N·Ho·Wo]` matrix of a valid, stride-1
 /// `k × k` convolution (`Ho = H − k + 1`).
-pub(crate) fn im2col(x: &[f32], c: usize, n: usize, h: usize, w: usize, k: usize, cols: &mut Vec<f32>) {
+pub(crate) fn im2col(
+    x: &[f32],
+    c: usize,
+    n: usize,
+    h: usize,
+    w: usize,
+    k: usize,
+    cols: &mut Vec<f32>,
+) {
     let (ho, wo) = (h + 1 - k, w + 1 - k);
     let plane = n * ho * wo;
     cols.resize(c * k * k * plane, 0.0);
@@ -56,7 +66,16 @@ pub(crate) fn im2col(x: &[f32], c: usize, n: usize, h: usize, w: usize, k: usize
 }
 
 /// The adjoint of [`im2col`]: accumulate `[C·k·k][N·Ho·Wo]` back into `[C][N][H][W]`.
-pub(crate) fn col2im(cols: &[f32], c: usize, n: usize, h: usize, w: usize, k: usize, x: &mut [f32]) {
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2+fma"))]
+pub(crate) fn col2im(
+    cols: &[f32],
+    c: usize,
+    n: usize,
+    h: usize,
+    w: usize,
+    k: usize,
+    x: &mut [f32],
+) {
     let (ho, wo) = (h + 1 - k, w + 1 - k);
     let plane = n * ho * wo;
     x[..c * n * h * w].fill(0.0);
@@ -83,26 +102,36 @@ pub(crate) fn col2im(cols: &[f32], c: usize, n: usize, h: usize, w: usize, k: us
 /// The fused stage after a convolution: `t = tanh(z)` (kept for the backward pass, in
 /// place of `z`), `|t|`, then 2 × 2 max pooling with stride 2 (a trailing odd row or column
 /// is dropped). `argmax` records the winner of each window (0–3).
-pub(crate) fn tanh_abs_pool(z: &mut [f32], planes: usize, h: usize, w: usize, pooled: &mut Vec<f32>, argmax: &mut Vec<u8>) {
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2+fma"))]
+pub(crate) fn tanh_abs_pool(
+    z: &mut [f32],
+    planes: usize,
+    h: usize,
+    w: usize,
+    pooled: &mut Vec<f32>,
+    argmax: &mut Vec<u8>,
+) {
     tanh_in_place(&mut z[..planes * h * w]);
     let (ph, pw) = (h / 2, w / 2);
     pooled.resize(planes * ph * pw, 0.0);
     argmax.resize(planes * ph * pw, 0);
     for p in 0..planes {
-        let base = p * h * w;
+        let plane = &z[p * h * w..(p + 1) * h * w];
         for y in 0..ph {
+            let top = &plane[2 * y * w..2 * y * w + 2 * pw];
+            let bottom = &plane[(2 * y + 1) * w..(2 * y + 1) * w + 2 * pw];
+            let o = (p * ph + y) * pw;
+            let out = &mut pooled[o..o + pw];
+            let idx = &mut argmax[o..o + pw];
             for x in 0..pw {
-                let i = base + 2 * y * w + 2 * x;
-                let candidates = [z[i].abs(), z[i + 1].abs(), z[i + w].abs(), z[i + w + 1].abs()];
-                let mut best = 0;
-                for (j, v) in candidates.iter().enumerate().skip(1) {
-                    if *v > candidates[best] {
-                        best = j;
-                    }
-                }
-                let o = (p * ph + y) * pw + x;
-                pooled[o] = candidates[best];
-                argmax[o] = best as u8;
+                // Branch-free max and argmax of the 2 × 2 window of |t|.
+                let (a, b) = (top[2 * x].abs(), top[2 * x + 1].abs());
+                let (c, d) = (bottom[2 * x].abs(), bottom[2 * x + 1].abs());
+                let (ab, iab) = if b > a { (b, 1u8) } else { (a, 0u8) };
+                let (cd, icd) = if d > c { (d, 3u8) } else { (c, 2u8) };
+                let (m, i) = if cd > ab { (cd, icd) } else { (ab, iab) };
+                out[x] = m;
+                idx[x] = i;
             }
         }
     }
@@ -110,7 +139,16 @@ pub(crate) fn tanh_abs_pool(z: &mut [f32], planes: usize, h: usize, w: usize, po
 
 /// Backward of [`tanh_abs_pool`]: from the pooled gradient to the gradient of `z`, given the
 /// kept `t = tanh(z)`.
-pub(crate) fn tanh_abs_pool_backward(d_pooled: &[f32], t: &[f32], argmax: &[u8], planes: usize, h: usize, w: usize, dz: &mut Vec<f32>) {
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2+fma"))]
+pub(crate) fn tanh_abs_pool_backward(
+    d_pooled: &[f32],
+    t: &[f32],
+    argmax: &[u8],
+    planes: usize,
+    h: usize,
+    w: usize,
+    dz: &mut Vec<f32>,
+) {
     let (ph, pw) = (h / 2, w / 2);
     dz.clear();
     dz.resize(planes * h * w, 0.0);
@@ -129,9 +167,45 @@ pub(crate) fn tanh_abs_pool_backward(d_pooled: &[f32], t: &[f32], argmax: &[u8],
     }
 }
 
+/// `d *= 1 − t²`: through tanh, given its output `t`.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2+fma"))]
+pub(crate) fn through_tanh(d: &mut [f32], t: &[f32]) {
+    for (d, t) in d.iter_mut().zip(t) {
+        *d *= 1.0 - t * t;
+    }
+}
+
+/// Add `bias[r]` to every value of row `r` of a row-major matrix with rows of `width`.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2+fma"))]
+pub(crate) fn add_row_bias(values: &mut [f32], width: usize, bias: &[f32]) {
+    for (row, b) in values.chunks_exact_mut(width).zip(bias) {
+        for v in row {
+            *v += b;
+        }
+    }
+}
+
+/// Add `bias[c]` to column `c` of every row (rows of `bias.len()` values).
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2+fma"))]
+pub(crate) fn add_column_bias(values: &mut [f32], bias: &[f32]) {
+    for row in values.chunks_exact_mut(bias.len()) {
+        for (v, b) in row.iter_mut().zip(bias) {
+            *v += b;
+        }
+    }
+}
+
 /// `[C][N][S]` → `[N][C·S]` (per-sample feature vectors, channel-major within a sample),
 /// written into columns `offset..offset + C·S` of rows of width `row`.
-pub(crate) fn to_rows(x: &[f32], c: usize, n: usize, s: usize, out: &mut [f32], row: usize, offset: usize) {
+pub(crate) fn to_rows(
+    x: &[f32],
+    c: usize,
+    n: usize,
+    s: usize,
+    out: &mut [f32],
+    row: usize,
+    offset: usize,
+) {
     for ci in 0..c {
         for ni in 0..n {
             let src = (ci * n + ni) * s;
@@ -142,7 +216,16 @@ pub(crate) fn to_rows(x: &[f32], c: usize, n: usize, s: usize, out: &mut [f32], 
 }
 
 /// The adjoint of [`to_rows`]: add columns `offset..offset + C·S` of `rows` into `[C][N][S]`.
-pub(crate) fn from_rows_add(rows: &[f32], row: usize, offset: usize, c: usize, n: usize, s: usize, x: &mut [f32]) {
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2+fma"))]
+pub(crate) fn from_rows_add(
+    rows: &[f32],
+    row: usize,
+    offset: usize,
+    c: usize,
+    n: usize,
+    s: usize,
+    x: &mut [f32],
+) {
     for ci in 0..c {
         for ni in 0..n {
             let dst = (ci * n + ni) * s;
@@ -174,14 +257,26 @@ mod tests {
     fn col2im_is_the_adjoint_of_im2col() {
         // <im2col(x), y> = <x, col2im(y)> for random x, y.
         let (c, n, h, w, k) = (2, 3, 6, 5, 3);
-        let x: Vec<f32> = (0..c * n * h * w).map(|i| ((i * 37 % 101) as f32 / 50.0) - 1.0).collect();
+        let x: Vec<f32> = (0..c * n * h * w)
+            .map(|i| ((i * 37 % 101) as f32 / 50.0) - 1.0)
+            .collect();
         let mut cols = Vec::new();
         im2col(&x, c, n, h, w, k, &mut cols);
-        let y: Vec<f32> = (0..cols.len()).map(|i| ((i * 53 % 97) as f32 / 48.0) - 1.0).collect();
+        let y: Vec<f32> = (0..cols.len())
+            .map(|i| ((i * 53 % 97) as f32 / 48.0) - 1.0)
+            .collect();
         let mut back = vec![0.0; x.len()];
         col2im(&y, c, n, h, w, k, &mut back);
-        let lhs: f64 = cols.iter().zip(&y).map(|(a, b)| f64::from(*a) * f64::from(*b)).sum();
-        let rhs: f64 = x.iter().zip(&back).map(|(a, b)| f64::from(*a) * f64::from(*b)).sum();
+        let lhs: f64 = cols
+            .iter()
+            .zip(&y)
+            .map(|(a, b)| f64::from(*a) * f64::from(*b))
+            .sum();
+        let rhs: f64 = x
+            .iter()
+            .zip(&back)
+            .map(|(a, b)| f64::from(*a) * f64::from(*b))
+            .sum();
         assert!((lhs - rhs).abs() < 1e-3, "{lhs} {rhs}");
     }
 

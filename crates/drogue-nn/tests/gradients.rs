@@ -7,10 +7,22 @@ fn tiny(arch: Arch) -> NetConfig {
     NetConfig {
         input: 20,
         convs: [
-            ConvSpec { channels: 3, kernel: 3 },
-            ConvSpec { channels: 4, kernel: 2 },
-            ConvSpec { channels: 3, kernel: 1 },
-            ConvSpec { channels: 2, kernel: 1 },
+            ConvSpec {
+                channels: 3,
+                kernel: 3,
+            },
+            ConvSpec {
+                channels: 4,
+                kernel: 2,
+            },
+            ConvSpec {
+                channels: 3,
+                kernel: 1,
+            },
+            ConvSpec {
+                channels: 2,
+                kernel: 1,
+            },
         ],
         hidden: 5,
         seed: 7,
@@ -19,8 +31,12 @@ fn tiny(arch: Arch) -> NetConfig {
 }
 
 fn batch(n: usize, side: usize) -> (Vec<f32>, Vec<f32>) {
-    let images = (0..n * side * side).map(|i| ((i * 7919 % 1000) as f32) / 1000.0).collect();
-    let targets = (0..n * 96).map(|i| ((i * 104_729 % 1000) as f32) / 1000.0).collect();
+    let images = (0..n * side * side)
+        .map(|i| ((i * 7919 % 1000) as f32) / 1000.0)
+        .collect();
+    let targets = (0..n * 96)
+        .map(|i| ((i * 104_729 % 1000) as f32) / 1000.0)
+        .collect();
     (images, targets)
 }
 
@@ -39,8 +55,11 @@ fn gradients_match_finite_differences() {
         let mut ws = vec![Workspace::default(), Workspace::default()];
         let mut grads = vec![net.zeros_like(), net.zeros_like()];
         loss_and_gradients(&net, &images, &targets, n, &mut ws, &mut grads).unwrap();
-        let analytic: Vec<(String, Vec<f32>)> =
-            grads[0].parameters().into_iter().map(|(name, p)| (name, p.to_vec())).collect();
+        let analytic: Vec<(String, Vec<f32>)> = grads[0]
+            .parameters()
+            .into_iter()
+            .map(|(name, p)| (name, p.to_vec()))
+            .collect();
         let mut checked = 0;
         for (t, (name, values)) in analytic.iter().enumerate() {
             // A few entries of every tensor.
@@ -65,7 +84,10 @@ fn gradients_match_finite_differences() {
                         let numeric = (shifted(*h) - shifted(-*h)) / (2.0 * f64::from(*h));
                         ((numeric - a).abs(), numeric)
                     })
-                    .fold((f64::INFINITY, 0.0), |best, x| if x.0 < best.0 { x } else { best });
+                    .fold(
+                        (f64::INFINITY, 0.0),
+                        |best, x| if x.0 < best.0 { x } else { best },
+                    );
                 assert!(
                     error <= 2e-3 * numeric.abs().max(a.abs()) + 5e-5,
                     "{}: {name}[{j}]: analytic {a:e}, numeric {numeric:e}",
