@@ -3,14 +3,23 @@
 
 mod adam;
 mod checkpoint;
+mod data;
 mod error;
 mod matmul;
 mod net;
 mod ops;
+mod train;
 
 pub use adam::{Adam, AdamConfig};
 pub use checkpoint::{CONFIG_FILE, WEIGHTS_FILE, load_model, save_model};
+pub use data::{
+    Augmentation, LabelledDrogue, Prepared, Split, denormalise, load_labelled, prepare,
+};
 pub use error::{NnError, Result};
 pub use net::{
     Arch, Conv, ConvSpec, Dense, Landmarks, NetConfig, Network, Workspace, loss_and_gradients,
+};
+pub use train::{
+    Progress, Start, TrainConfig, TrainState, landmark_error, per_landmark_errors, predict_all,
+    train,
 };

@@ -675,8 +675,7 @@ impl Network {
             .resize_with(self.branches.len(), BranchCache::default);
         ws.heads.resize_with(self.heads.len(), HeadCache::default);
         for (b, cache) in self.branches.iter().zip(ws.branches.iter_mut()) {
-            for i in 0..4 {
-                let conv = &b[i];
+            for (i, conv) in b.iter().enumerate() {
                 let side = s.sides[i];
                 let out = side - conv.kernel + 1;
                 let p = n * out * out;

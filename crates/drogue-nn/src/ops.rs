@@ -7,6 +7,7 @@
 /// `tanh` as a rational function (the [13/6] approximation used by Eigen), accurate to a few
 /// ulp in f32 and written so that the compiler vectorises loops over it.
 #[inline]
+#[allow(clippy::excessive_precision)] // the published coefficients, as printed
 pub(crate) fn tanh(x: f32) -> f32 {
     const CLAMP: f32 = 7.905_311;
     let x = x.clamp(-CLAMP, CLAMP);

@@ -1,0 +1,166 @@
+//! Training end to end on a few generated samples: the loss falls, the same seed gives the
+//! same model, an interrupted run resumes to the same model, and models load back.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::Path;
+
+use drogue_nn::{
+    Arch, Augmentation, ConvSpec, NetConfig, Split, Start, TrainConfig, landmark_error,
+    load_labelled, load_model, train,
+};
+use drogue_synth::{DatasetSpec, Existing, Framing, SampleOptions, Scenario, write_dataset};
+
+fn dataset(dir: &Path) {
+    let spec = DatasetSpec {
+        scenario: Scenario::preset("flight").unwrap(),
+        count: 40,
+        seed: 1,
+        options: SampleOptions {
+            framing: Framing::Crop {
+                size: 48,
+                margin: 0.25,
+            },
+            grey: true,
+            ..Default::default()
+        },
+        platform: None,
+    };
+    write_dataset(&spec, dir, Existing::Refuse, |_| {}).unwrap();
+}
+
+fn config(arch: Arch, iterations: u64) -> TrainConfig {
+    TrainConfig {
+        batch: 8,
+        learning_rate: 2e-3,
+        iterations,
+        validate_every: 10,
+        checkpoint_every: 5,
+        seed: 3,
+        augmentation: Augmentation::default(),
+        ..TrainConfig::paper(NetConfig {
+            input: 32,
+            convs: [
+                ConvSpec {
+                    channels: 6,
+                    kernel: 3,
+                },
+                ConvSpec {
+                    channels: 8,
+                    kernel: 3,
+                },
+                ConvSpec {
+                    channels: 8,
+                    kernel: 3,
+                },
+                ConvSpec {
+                    channels: 8,
+                    kernel: 2,
+                },
+            ],
+            hidden: 24,
+            ..NetConfig::preset(arch)
+        })
+    }
+}
+
+#[test]
+fn a_tiny_model_learns_and_runs_are_reproducible_and_resumable() {
+    let root = tempfile::tempdir().unwrap();
+    dataset(&root.path().join("data"));
+    let (drogues, skipped) = load_labelled(&root.path().join("data")).unwrap();
+    assert!(skipped.is_empty(), "{skipped:?}");
+    let (train_set, val): (Vec<_>, Vec<_>) = drogues
+        .into_iter()
+        .partition(|d| Split::of(d.image_id) != Split::Validation);
+    let c = config(Arch::Mpdcnn, 30);
+    let before =
+        landmark_error(&drogue_nn::Network::new(c.network.clone()).unwrap(), &val).unwrap();
+    let a = root.path().join("a");
+    let state = train(&c, &train_set, &val, &a, &Start::default(), |_| {}).unwrap();
+    assert_eq!(state.step, 30);
+    let (first, last) = (
+        state.losses.first().unwrap().1,
+        state.losses.last().unwrap().1,
+    );
+    assert!(last < 0.7 * first, "training loss {first} → {last}");
+    let after = state.validation.last().unwrap().1;
+    assert!(after < before, "validation error {before} → {after}");
+    // The same seed: the same model, bit for bit.
+    let b = root.path().join("b");
+    train(&c, &train_set, &val, &b, &Start::default(), |_| {}).unwrap();
+    let (ma, mb) = (load_model(&a).unwrap(), load_model(&b).unwrap());
+    assert_eq!(ma, mb);
+    // Interrupted after 15 steps (a checkpoint at 15), resumed to 30: the same model.
+    let r = root.path().join("r");
+    train(
+        &config(Arch::Mpdcnn, 15),
+        &train_set,
+        &val,
+        &r,
+        &Start::default(),
+        |_| {},
+    )
+    .unwrap();
+    let resume = Start {
+        resume: true,
+        ..Default::default()
+    };
+    let resumed = train(&c, &train_set, &val, &r, &resume, |_| {}).unwrap();
+    assert_eq!(resumed.step, 30);
+    assert_eq!(load_model(&r).unwrap(), ma);
+    // Resuming with other settings is refused.
+    let mut other = c.clone();
+    other.learning_rate = 1e-3;
+    assert!(
+        train(&other, &train_set, &val, &r, &resume, |_| {})
+            .unwrap_err()
+            .to_string()
+            .contains("settings differ")
+    );
+}
+
+#[test]
+fn the_three_step_strategy_starts_mpdcnn_from_the_single_networks() {
+    let root = tempfile::tempdir().unwrap();
+    dataset(&root.path().join("data"));
+    let (drogues, _) = load_labelled(&root.path().join("data")).unwrap();
+    let (sc1_dir, sc2_dir, mp_dir) = (
+        root.path().join("sc1"),
+        root.path().join("sc2"),
+        root.path().join("mpdcnn"),
+    );
+    train(
+        &config(Arch::Sc1, 5),
+        &drogues,
+        &[],
+        &sc1_dir,
+        &Start::default(),
+        |_| {},
+    )
+    .unwrap();
+    train(
+        &config(Arch::Sc2, 5),
+        &drogues,
+        &[],
+        &sc2_dir,
+        &Start::default(),
+        |_| {},
+    )
+    .unwrap();
+    let start = Start {
+        branches: vec![
+            ("inner".into(), sc1_dir.clone()),
+            ("outer".into(), sc2_dir.clone()),
+        ],
+        ..Default::default()
+    };
+    // Zero steps are refused; one step with a tiny rate barely moves the branches.
+    let mut c = config(Arch::Mpdcnn, 1);
+    c.learning_rate = 1e-12;
+    train(&c, &drogues, &[], &mp_dir, &start, |_| {}).unwrap();
+    let (sc1, mp) = (load_model(&sc1_dir).unwrap(), load_model(&mp_dir).unwrap());
+    let first = |n: &drogue_nn::Network| n.parameters()[0].1.to_vec();
+    for (a, b) in first(&sc1).iter().zip(first(&mp)) {
+        assert!((a - b).abs() < 1e-6);
+    }
+}
