@@ -98,10 +98,11 @@ impl TrainConfig {
         if self.iterations == 0 || self.validate_every == 0 || self.checkpoint_every == 0 {
             return bad("iterations, validate_every and checkpoint_every must be at least 1");
         }
-        if !(0..=45).contains(&self.augmentation.max_rotation_deg)
-            || !(self.augmentation.jitter.is_finite()
-                && (0.0..0.5).contains(&self.augmentation.jitter))
-        {
+        let a = &self.augmentation;
+        let augmentation_ok = (0..=45).contains(&a.max_rotation_deg)
+            && a.jitter.is_finite()
+            && (0.0..0.5).contains(&a.jitter);
+        if !augmentation_ok {
             return bad("augmentation: rotation 0–45°, jitter in [0, 0.5)");
         }
         Ok(())
