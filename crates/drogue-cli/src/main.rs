@@ -4,6 +4,7 @@ mod label;
 mod measure;
 mod show;
 mod synth;
+mod train;
 
 use std::process::ExitCode;
 
@@ -28,6 +29,7 @@ enum Command {
     Synth(synth::SynthArgs),
     Show(show::ShowArgs),
     Label(label::LabelArgs),
+    Train(train::TrainArgs),
 }
 
 fn main() -> ExitCode {
@@ -37,6 +39,7 @@ fn main() -> ExitCode {
         Command::Synth(args) => synth::run(&args),
         Command::Show(args) => show::run(&args),
         Command::Label(args) => label::run(&args),
+        Command::Train(args) => train::run(&args),
     };
     match result {
         Ok(code) => code,

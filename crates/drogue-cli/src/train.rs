@@ -1,0 +1,270 @@
+//! `drogue train`: train MPDCNN or a baseline on datasets, with the paper's three-step strategy.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use drogue_nn::{Arch, LabelledDrogue, NetConfig, Split, Start, TrainConfig, load_labelled, train};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde_json::json;
+
+/// Train a landmark network on one or more datasets (their train split; the validation
+/// split is used to report progress, the test split is left for `drogue eval`).
+///
+/// The three-step strategy of the paper (--three-step with --arch mpdcnn): train SC1 (hub)
+/// and SC2 (rim) into OUT/steps/sc1 and OUT/steps/sc2, initialise MPDCNN's two branches
+/// from them, then train MPDCNN with equation 1 into OUT. Checkpoints are written
+/// atomically; --resume continues an interrupted run (each step of it). The same seed
+/// gives the same model.
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// Dataset folders (repeat for several; samples of all are pooled).
+    #[arg(long = "data", value_name = "DIR", required = true)]
+    data: Vec<PathBuf>,
+
+    /// Architecture: mpdcnn, sc1, sc2, flownet or smnet.
+    #[arg(long, default_value = "mpdcnn", value_parser = |s: &str| s.parse::<Arch>().map_err(|e| e.to_string()))]
+    arch: Arch,
+
+    /// Output folder (the model, its config, the optimiser state and the training record).
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+
+    /// Train SC1 and SC2 first and start MPDCNN's branches from them (the paper's strategy).
+    #[arg(long)]
+    three_step: bool,
+
+    /// Steps (batches) to train [default: 6000; with --three-step each single network gets
+    /// half as many].
+    #[arg(long, default_value_t = 6000, value_parser = clap::value_parser!(u64).range(1..))]
+    iterations: u64,
+
+    /// Samples per step.
+    #[arg(long, default_value_t = 128, value_parser = clap::value_parser!(u64).range(1..))]
+    batch: u64,
+
+    /// Initial learning rate of Adam.
+    #[arg(long, value_name = "RATE", default_value_t = 1e-3)]
+    lr: f32,
+
+    /// Multiply the learning rate by --gamma every this many steps [default: a third of the
+    /// iterations].
+    #[arg(long, value_name = "STEPS")]
+    step_every: Option<u64>,
+
+    /// Factor of the step schedule.
+    #[arg(long, default_value_t = 0.1)]
+    gamma: f32,
+
+    /// Side of the network's square input, pixels (the layer sizes scale with it).
+    #[arg(long, value_name = "PX", default_value_t = 64)]
+    input: usize,
+
+    /// Seed of the initial weights, the batch order and the augmentation.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+
+    /// Start from a trained model of the same architecture (fine-tuning).
+    #[arg(long, value_name = "DIR", conflicts_with = "three_step")]
+    fine_tune: Option<PathBuf>,
+
+    /// Validate (and write a checkpoint) every this many steps.
+    #[arg(long, value_name = "STEPS", default_value_t = 250)]
+    validate_every: u64,
+
+    /// Continue an interrupted run in OUT.
+    #[arg(long, conflicts_with = "force")]
+    resume: bool,
+
+    /// Train into a non-empty OUT (its model files are replaced).
+    #[arg(long)]
+    force: bool,
+}
+
+fn network_config(
+    arch: Arch,
+    input: usize,
+    seed: u64,
+    scheme: drogue_geometry::LandmarkScheme,
+) -> NetConfig {
+    let mut c = NetConfig::preset(arch);
+    if input != c.input {
+        // Keep the layer structure, scale conv1's kernel with the input.
+        c.convs[0].kernel = ((input as f64 / 64.0) * 5.0).round().clamp(2.0, 7.0) as usize;
+        c.input = input;
+    }
+    c.seed = seed;
+    c.scheme = scheme;
+    c
+}
+
+fn run_one(
+    args: &TrainArgs,
+    arch: Arch,
+    iterations: u64,
+    out: &Path,
+    start: &Start,
+    train_set: &[LabelledDrogue],
+    validation: &[LabelledDrogue],
+) -> Result<f64> {
+    let scheme = train_set.first().map(|d| d.scheme).unwrap_or_default();
+    let step_every = args.step_every.unwrap_or((iterations / 3).max(1));
+    let config = TrainConfig {
+        batch: args.batch as usize,
+        learning_rate: args.lr,
+        step_every,
+        gamma: args.gamma,
+        iterations,
+        validate_every: args.validate_every,
+        checkpoint_every: args.validate_every,
+        seed: args.seed,
+        ..TrainConfig::paper(network_config(arch, args.input, args.seed, scheme))
+    };
+    config.validate()?;
+    let bar = ProgressBar::new(iterations);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{prefix:>8} [{bar:30}] {pos}/{len} steps, {per_sec}, eta {eta}  {msg}",
+        )
+        .map_err(|e| anyhow::anyhow!("{e}"))?
+        .progress_chars("=> "),
+    );
+    bar.set_prefix(arch.name());
+    let started = std::time::Instant::now();
+    let state = train(&config, train_set, validation, out, start, |p| {
+        bar.set_position(p.step);
+        bar.set_message(format!(
+            "loss {:.4}{}",
+            p.loss,
+            p.validation
+                .map(|v| format!(", validation e {:.2} %", 100.0 * v))
+                .unwrap_or_default()
+        ));
+    })?;
+    bar.finish_and_clear();
+    let seconds = started.elapsed().as_secs_f64();
+    let validation_error = state.validation.last().map(|v| v.1).unwrap_or(f64::NAN);
+    let record = json!({
+        "arch": arch.name(),
+        "command": std::env::args().collect::<Vec<_>>().join(" "),
+        "seed": args.seed,
+        "data": args.data,
+        "training_samples": train_set.len(),
+        "validation_samples": validation.len(),
+        "iterations": iterations,
+        "batch": args.batch,
+        "learning_rate": args.lr,
+        "step_every": step_every,
+        "gamma": args.gamma,
+        "final_validation_landmark_error": validation_error,
+        "seconds_this_run": seconds,
+        "samples_per_second_this_run": (iterations as f64 * args.batch as f64) / seconds.max(1e-9),
+    });
+    drogue_data::write_json_atomic(&out.join("training.json"), &record)?;
+    eprintln!(
+        "{}: {} steps, validation landmark error e = {:.2} % → {}",
+        arch.name(),
+        state.step,
+        100.0 * validation_error,
+        out.display()
+    );
+    Ok(validation_error)
+}
+
+/// Run `drogue train`.
+pub fn run(args: &TrainArgs) -> Result<ExitCode> {
+    if args.out.is_dir()
+        && std::fs::read_dir(&args.out)?.next().is_some()
+        && !args.resume
+        && !args.force
+    {
+        bail!(
+            "{}: exists and is not empty (use --resume to continue a run or --force to replace it)",
+            args.out.display()
+        );
+    }
+    if args.three_step && args.arch != Arch::Mpdcnn {
+        bail!("--three-step trains MPDCNN (use --arch mpdcnn)");
+    }
+    let mut train_set = Vec::new();
+    let mut validation = Vec::new();
+    for dir in &args.data {
+        let (drogues, skipped) =
+            load_labelled(dir).with_context(|| format!("reading {}", dir.display()))?;
+        for s in &skipped {
+            eprintln!("warning: {}: skipped {s}", dir.display());
+        }
+        for d in drogues {
+            match Split::of(d.image_id) {
+                Split::Train => train_set.push(d),
+                Split::Validation => validation.push(d),
+                Split::Test => {}
+            }
+        }
+    }
+    eprintln!(
+        "{} training and {} validation samples from {} dataset(s)",
+        train_set.len(),
+        validation.len(),
+        args.data.len()
+    );
+    if args.three_step {
+        let steps = args.out.join("steps");
+        let single = (args.iterations / 2).max(1);
+        let sc1 = steps.join("sc1");
+        let sc2 = steps.join("sc2");
+        let resume = Start {
+            resume: args.resume,
+            ..Default::default()
+        };
+        run_one(
+            args,
+            Arch::Sc1,
+            single,
+            &sc1,
+            &resume,
+            &train_set,
+            &validation,
+        )?;
+        run_one(
+            args,
+            Arch::Sc2,
+            single,
+            &sc2,
+            &resume,
+            &train_set,
+            &validation,
+        )?;
+        let start = Start {
+            resume: args.resume,
+            fine_tune: None,
+            branches: vec![("inner".into(), sc1), ("outer".into(), sc2)],
+        };
+        run_one(
+            args,
+            Arch::Mpdcnn,
+            args.iterations,
+            &args.out,
+            &start,
+            &train_set,
+            &validation,
+        )?;
+    } else {
+        let start = Start {
+            resume: args.resume,
+            fine_tune: args.fine_tune.clone(),
+            branches: Vec::new(),
+        };
+        run_one(
+            args,
+            args.arch,
+            args.iterations,
+            &args.out,
+            &start,
+            &train_set,
+            &validation,
+        )?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
