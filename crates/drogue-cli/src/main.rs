@@ -1,5 +1,6 @@
 //! `drogue`: monocular drogue position measurement for probe-and-drogue aerial refuelling.
 
+mod eval;
 mod label;
 mod measure;
 mod show;
@@ -30,6 +31,7 @@ enum Command {
     Show(show::ShowArgs),
     Label(label::LabelArgs),
     Train(train::TrainArgs),
+    Eval(eval::EvalArgs),
 }
 
 fn main() -> ExitCode {
@@ -40,6 +42,7 @@ fn main() -> ExitCode {
         Command::Show(args) => show::run(&args),
         Command::Label(args) => label::run(&args),
         Command::Train(args) => train::run(&args),
+        Command::Eval(args) => eval::run(&args),
     };
     match result {
         Ok(code) => code,

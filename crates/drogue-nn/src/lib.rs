@@ -5,6 +5,7 @@ mod adam;
 mod checkpoint;
 mod data;
 mod error;
+mod eval;
 mod matmul;
 mod net;
 mod ops;
@@ -16,6 +17,7 @@ pub use data::{
     Augmentation, LabelledDrogue, Prepared, Split, denormalise, load_labelled, prepare,
 };
 pub use error::{NnError, Result};
+pub use eval::{Evaluation, GroupErrors, evaluate};
 pub use net::{
     Arch, Conv, ConvSpec, Dense, Landmarks, NetConfig, Network, Workspace, loss_and_gradients,
 };

@@ -1,0 +1,182 @@
+//! `drogue eval`: landmark errors of trained networks (Tables II and III of the paper).
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, ValueEnum};
+use drogue_nn::{Evaluation, Split, evaluate, load_labelled, load_model};
+
+/// Which images of the datasets to evaluate on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Which {
+    /// The test split (1 of 5 images, never trained or validated on).
+    Test,
+    /// The validation split.
+    Validation,
+    /// The training split.
+    Train,
+    /// Every image (for datasets of their own, e.g. a held-out seed).
+    All,
+}
+
+/// Evaluate landmark networks: equations 16–17 per landmark (Table II's layout: 16 hub, 32
+/// rim, mean), the scheme-free error (mean distance of the predicted points to the true
+/// ellipses), a breakdown by condition (occlusion, self-occlusion, tilt, scale, glare, low
+/// light), and the comparison of architectures (Table III's layout). Errors are fractions of
+/// the box width, printed as %.
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// Dataset folders (repeat for several).
+    #[arg(long = "data", value_name = "DIR", required = true)]
+    data: Vec<PathBuf>,
+
+    /// Model folders (repeat to compare) [default: the shipped MPDCNN, models/mpdcnn, or
+    /// $DROGUE_MODEL].
+    #[arg(long = "model", value_name = "DIR")]
+    models: Vec<PathBuf>,
+
+    /// Which images.
+    #[arg(long, value_enum, default_value_t = Which::Test)]
+    split: Which,
+
+    /// Print the per-landmark table (Table II) too.
+    #[arg(long)]
+    per_landmark: bool,
+
+    /// Print JSON instead of tables: `landmark_error` and `ellipse_error` of the first model,
+    /// and every model's full evaluation under `models`.
+    #[arg(long)]
+    json: bool,
+}
+
+/// The shipped model's folder.
+pub fn default_model() -> PathBuf {
+    std::env::var_os("DROGUE_MODEL")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/mpdcnn"))
+        })
+}
+
+fn pct(v: Option<f64>) -> String {
+    v.map_or("-".to_string(), |x| format!("{:.2}", 100.0 * x))
+}
+
+/// Run `drogue eval`.
+pub fn run(args: &EvalArgs) -> Result<ExitCode> {
+    let models = if args.models.is_empty() {
+        vec![default_model()]
+    } else {
+        args.models.clone()
+    };
+    let mut drogues = Vec::new();
+    for dir in &args.data {
+        let (all, skipped) =
+            load_labelled(dir).with_context(|| format!("reading {}", dir.display()))?;
+        for s in &skipped {
+            eprintln!("warning: {}: skipped {s}", dir.display());
+        }
+        drogues.extend(all.into_iter().filter(|d| match args.split {
+            Which::All => true,
+            Which::Test => Split::of(d.image_id) == Split::Test,
+            Which::Validation => Split::of(d.image_id) == Split::Validation,
+            Which::Train => Split::of(d.image_id) == Split::Train,
+        }));
+    }
+    if drogues.is_empty() {
+        bail!("no images in the {:?} split of the datasets", args.split);
+    }
+    let mut evaluations: Vec<(PathBuf, Evaluation)> = Vec::new();
+    for dir in &models {
+        let network = load_model(dir)?;
+        let scheme = network.config().scheme;
+        if drogues.iter().any(|d| d.scheme != scheme) {
+            eprintln!(
+                "warning: {} was trained on `{scheme}` labels, some images are labelled in another scheme: \
+                 its landmark error counts that difference (the scheme-free error does not)",
+                dir.display()
+            );
+        }
+        evaluations.push((dir.clone(), evaluate(&network, &drogues)?));
+    }
+    let stdout = std::io::stdout();
+    let mut out = stdout.lock();
+    if args.json {
+        let first = &evaluations[0].1;
+        let value = serde_json::json!({
+            "landmark_error": first.landmark_error,
+            "ellipse_error": first.ellipse_error,
+            "images": first.images,
+            "split": format!("{:?}", args.split).to_lowercase(),
+            "models": evaluations.iter().map(|(p, e)| serde_json::json!({"model": p, "evaluation": e})).collect::<Vec<_>>(),
+        });
+        writeln!(out, "{}", serde_json::to_string(&value)?)?;
+        return Ok(ExitCode::SUCCESS);
+    }
+    writeln!(
+        out,
+        "Landmark errors, % of the box width ({} images, {:?} split)",
+        drogues.len(),
+        args.split
+    )?;
+    writeln!(out)?;
+    writeln!(
+        out,
+        "{:<36} {:<8} {:>10} {:>8} {:>8} {:>12}",
+        "model", "arch", "e (eq. 16)", "hub", "rim", "scheme-free"
+    )?;
+    for (path, e) in &evaluations {
+        writeln!(
+            out,
+            "{:<36} {:<8} {:>10} {:>8} {:>8} {:>12}",
+            path.display().to_string(),
+            e.arch,
+            pct(Some(e.landmark_error)),
+            pct(e.inner_error),
+            pct(e.outer_error),
+            pct(Some(e.ellipse_error))
+        )?;
+    }
+    if args.per_landmark {
+        writeln!(out)?;
+        write!(out, "{:<10}", "landmark")?;
+        for (_, e) in &evaluations {
+            write!(out, " {:>9}", e.arch)?;
+        }
+        writeln!(out)?;
+        for i in 0..48 {
+            let name = if i < 16 {
+                format!("inner {:02}", i + 1)
+            } else {
+                format!("outer {:02}", i - 15)
+            };
+            write!(out, "{name:<10}")?;
+            for (_, e) in &evaluations {
+                write!(out, " {:>9}", pct(e.per_landmark[i]))?;
+            }
+            writeln!(out)?;
+        }
+    }
+    let first = &evaluations[0];
+    if !first.1.by_condition.is_empty() {
+        writeln!(out)?;
+        writeln!(out, "By condition ({}):", first.0.display())?;
+        writeln!(
+            out,
+            "{:<16} {:<20} {:>7} {:>10} {:>12}",
+            "condition", "group", "images", "e", "scheme-free"
+        )?;
+        for (c, g, v) in &first.1.by_condition {
+            writeln!(
+                out,
+                "{c:<16} {g:<20} {:>7} {:>10} {:>12}",
+                v.images,
+                pct(Some(v.landmark_error)),
+                pct(Some(v.ellipse_error))
+            )?;
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
