@@ -121,3 +121,63 @@ fn two_threads_give_the_one_thread_gradient() {
         }
     }
 }
+
+/// The backward pass against an independent framework's automatic differentiation (HIPS
+/// autograd, through `tools/autograd_fixture.py`).
+#[test]
+fn gradients_match_autograd() {
+    let doc: serde_json::Value =
+        serde_json::from_str(include_str!("fixtures/autograd_mpdcnn_tiny.json")).unwrap();
+    let floats = |v: &serde_json::Value| -> Vec<f32> {
+        v.as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap() as f32)
+            .collect()
+    };
+    let c = &doc["config"];
+    let convs: Vec<ConvSpec> = c["convs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| ConvSpec {
+            channels: s["channels"].as_u64().unwrap() as usize,
+            kernel: s["kernel"].as_u64().unwrap() as usize,
+        })
+        .collect();
+    let config = NetConfig {
+        input: c["input"].as_u64().unwrap() as usize,
+        convs: [convs[0], convs[1], convs[2], convs[3]],
+        hidden: c["hidden"].as_u64().unwrap() as usize,
+        ..NetConfig::preset(Arch::Mpdcnn)
+    };
+    let mut net = Network::new(config).unwrap();
+    net.visit_mut(|name, p| {
+        let values = floats(&doc["parameters"][name]);
+        assert_eq!(values.len(), p.len(), "{name}");
+        p.copy_from_slice(&values);
+    });
+    let (images, targets) = (floats(&doc["images"]), floats(&doc["targets"]));
+    let n = targets.len() / 96;
+    let mut ws = vec![Workspace::default(), Workspace::default()];
+    let mut g = vec![net.zeros_like(), net.zeros_like()];
+    let l = loss_and_gradients(&net, &images, &targets, n, &mut ws, &mut g).unwrap();
+    let expected = doc["loss"].as_f64().unwrap();
+    assert!(
+        (l - expected).abs() < 1e-5 * expected,
+        "loss {l} vs autograd {expected}"
+    );
+    let mut compared = 0;
+    for (name, values) in g[0].parameters() {
+        let reference = floats(&doc["gradients"][name.as_str()]);
+        assert_eq!(reference.len(), values.len(), "{name}");
+        for (i, (a, r)) in values.iter().zip(&reference).enumerate() {
+            assert!(
+                (a - r).abs() <= 1e-4 * r.abs().max(1e-2),
+                "{name}[{i}]: ours {a}, autograd {r}"
+            );
+            compared += 1;
+        }
+    }
+    assert!(compared > 600);
+}
