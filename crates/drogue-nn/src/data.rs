@@ -221,13 +221,14 @@ pub struct Prepared {
 /// Bilinear sample of a grey image at `(x, y)` (pixel centres at integers), clamped at the
 /// borders, as a value in [0, 1].
 fn sample(image: &GrayImage, x: f64, y: f64) -> f32 {
-    let (w, h) = (image.width() as f64, image.height() as f64);
-    let x = x.clamp(0.0, w - 1.0);
-    let y = y.clamp(0.0, h - 1.0);
-    let (x0, y0) = (x.floor(), y.floor());
-    let (x1, y1) = ((x0 + 1.0).min(w - 1.0), (y0 + 1.0).min(h - 1.0));
-    let (fx, fy) = ((x - x0) as f32, (y - y0) as f32);
-    let p = |a: f64, b: f64| f32::from(image.get_pixel(a as u32, b as u32).0[0]);
+    let (w, h) = (image.width() as usize, image.height() as usize);
+    let x = x.clamp(0.0, (w - 1) as f64);
+    let y = y.clamp(0.0, (h - 1) as f64);
+    let (x0, y0) = (x as usize, y as usize);
+    let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+    let (fx, fy) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
+    let raw = image.as_raw();
+    let p = |a: usize, b: usize| f32::from(raw[b * w + a]);
     let top = p(x0, y0) + (p(x1, y0) - p(x0, y0)) * fx;
     let bottom = p(x0, y1) + (p(x1, y1) - p(x0, y1)) * fx;
     (top + (bottom - top) * fy) / 255.0
