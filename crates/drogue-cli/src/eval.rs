@@ -101,6 +101,36 @@ pub fn run(args: &EvalArgs) -> Result<ExitCode> {
         }
         evaluations.push((dir.clone(), evaluate(&network, &drogues)?));
     }
+    // SC1 and SC2 together are the single-network baseline of the 48 landmarks.
+    let combined = {
+        let find = |arch: &str| {
+            evaluations
+                .iter()
+                .find(|(_, e)| e.arch == arch)
+                .map(|(_, e)| e)
+        };
+        match (find("sc1"), find("sc2")) {
+            (Some(a), Some(b)) => {
+                let mut per_landmark = a.per_landmark.clone();
+                per_landmark[16..].copy_from_slice(&b.per_landmark[16..]);
+                let values: Vec<f64> = per_landmark.iter().flatten().copied().collect();
+                Some(Evaluation {
+                    arch: "sc1+sc2".into(),
+                    images: a.images,
+                    landmark_error: values.iter().sum::<f64>() / values.len().max(1) as f64,
+                    ellipse_error: (16.0 * a.ellipse_error + 32.0 * b.ellipse_error) / 48.0,
+                    inner_error: a.inner_error,
+                    outer_error: b.outer_error,
+                    per_landmark,
+                    by_condition: Vec::new(),
+                })
+            }
+            _ => None,
+        }
+    };
+    if let Some(c) = combined {
+        evaluations.push((PathBuf::from("(sc1 + sc2)"), c));
+    }
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
     if args.json {

@@ -164,3 +164,87 @@ fn the_three_step_strategy_starts_mpdcnn_from_the_single_networks() {
         assert!((a - b).abs() < 1e-6);
     }
 }
+
+#[test]
+fn fine_tuning_starts_from_the_trained_model_and_a_nan_loss_keeps_the_last_checkpoint() {
+    let root = tempfile::tempdir().unwrap();
+    dataset(&root.path().join("data"));
+    let (drogues, _) = load_labelled(&root.path().join("data")).unwrap();
+    let base = root.path().join("base");
+    train(
+        &config(Arch::Sc2, 10),
+        &drogues,
+        &[],
+        &base,
+        &Start::default(),
+        |_| {},
+    )
+    .unwrap();
+    // Fine-tuning with a vanishing rate: the weights are the base model's.
+    let tuned = root.path().join("tuned");
+    let mut c = config(Arch::Sc2, 1);
+    c.learning_rate = 1e-12;
+    c.network.seed = 99; // another initialisation, overwritten by the base model
+    let start = Start {
+        fine_tune: Some(base.clone()),
+        ..Default::default()
+    };
+    train(&c, &drogues, &[], &tuned, &start, |_| {}).unwrap();
+    let (a, b) = (load_model(&base).unwrap(), load_model(&tuned).unwrap());
+    for ((_, x), (_, y)) in a.parameters().iter().zip(b.parameters().iter()) {
+        for (p, q) in x.iter().zip(y.iter()) {
+            assert!((p - q).abs() < 1e-6);
+        }
+    }
+    // A fine-tune of another architecture is refused, naming the folder.
+    let e = train(
+        &config(Arch::Sc1, 1),
+        &drogues,
+        &[],
+        &root.path().join("x"),
+        &start,
+        |_| {},
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("base") && e.contains("another architecture"),
+        "{e}"
+    );
+    // A label that is NaN makes the loss non-finite: training stops and says so, and the
+    // checkpoint written before stays the last good one.
+    let mut poisoned = drogues.clone();
+    for d in &mut poisoned {
+        d.landmarks[20].x = f64::NAN;
+    }
+    let run = root.path().join("nan");
+    let good = config(Arch::Sc2, 5);
+    let good = TrainConfig {
+        augmentation: Augmentation::NONE,
+        ..good
+    };
+    train(&good, &drogues, &[], &run, &Start::default(), |_| {}).unwrap();
+    let before = std::fs::read(run.join("model.safetensors")).unwrap();
+    let more = TrainConfig {
+        iterations: 10,
+        ..good.clone()
+    };
+    let e = train(
+        &more,
+        &poisoned,
+        &[],
+        &run,
+        &Start {
+            resume: true,
+            ..Default::default()
+        },
+        |_| {},
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("not finite"), "{e}");
+    assert_eq!(
+        std::fs::read(run.join("model.safetensors")).unwrap(),
+        before
+    );
+}
