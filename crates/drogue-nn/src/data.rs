@@ -315,9 +315,25 @@ pub fn prepare<R: Rng>(
         targets.push(((p.x - bbox.x) / bbox.width) as f32);
         targets.push(((p.y - bbox.y) / bbox.height) as f32);
     }
-    // The input: box pixel centres mapped back through the augmentation into the image;
-    // boxes much larger than the input are averaged over several taps.
     let inverse = linear.try_inverse().unwrap_or_else(Matrix2::identity);
+    let pixels = box_pixels(&drogue.image, &bbox, size, &inverse, &translation);
+    Ok(Prepared {
+        pixels,
+        targets,
+        bbox,
+    })
+}
+
+/// The network input showing `bbox` of `image`: box pixel centres mapped back through an
+/// image transform (`p = inverse·(q − translation)`) and sampled bilinearly; boxes much
+/// larger than the input are averaged over several taps per input pixel.
+fn box_pixels(
+    image: &GrayImage,
+    bbox: &BoundingBox,
+    size: usize,
+    inverse: &Matrix2<f64>,
+    translation: &Vector2<f64>,
+) -> Vec<f32> {
     let (sx, sy) = (bbox.width / size as f64, bbox.height / size as f64);
     let taps = sx.max(sy).ceil().clamp(1.0, 4.0) as usize;
     let mut pixels = Vec::with_capacity(size * size);
@@ -329,17 +345,27 @@ pub fn prepare<R: Rng>(
                     let u = bbox.x + (i as f64 + (tx as f64 + 0.5) / taps as f64) * sx - 0.5;
                     let v = bbox.y + (j as f64 + (ty as f64 + 0.5) / taps as f64) * sy - 0.5;
                     let q = inverse * (Vector2::new(u, v) - translation);
-                    acc += sample(&drogue.image, q.x, q.y);
+                    acc += sample(image, q.x, q.y);
                 }
             }
             pixels.push(acc / (taps * taps) as f32);
         }
     }
-    Ok(Prepared {
-        pixels,
-        targets,
-        bbox,
-    })
+    pixels
+}
+
+/// The network input for a drogue box of a grey image: the box resampled to `size × size`
+/// values in [0, 1] (the mapping training uses; equations 5–6 invert it).
+///
+/// ```
+/// let image = image::GrayImage::from_pixel(100, 80, image::Luma([51]));
+/// let b = drogue_geometry::BoundingBox::new(10.0, 10.0, 40.0, 30.0).unwrap();
+/// let input = drogue_nn::box_input(&image, &b, 64);
+/// assert_eq!(input.len(), 64 * 64);
+/// assert!((input[0] - 0.2).abs() < 1e-6);
+/// ```
+pub fn box_input(image: &GrayImage, bbox: &BoundingBox, size: usize) -> Vec<f32> {
+    box_pixels(image, bbox, size, &Matrix2::identity(), &Vector2::zeros())
 }
 
 /// Landmarks in pixels of the drogue image from normalised network outputs (equations 5–6).
