@@ -65,6 +65,12 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 0)]
     seed: u64,
 
+    /// With --three-step, also start MPDCNN's heads from SC1's and SC2's heads (fc1 on their
+    /// own branch's features, zero on the other's), not only the branches: MPDCNN then starts
+    /// where the single networks ended.
+    #[arg(long, requires = "three_step")]
+    transfer_heads: bool,
+
     /// Start from a trained model of the same architecture (fine-tuning).
     #[arg(long, value_name = "DIR", conflicts_with = "three_step")]
     fine_tune: Option<PathBuf>,
@@ -240,6 +246,7 @@ pub fn run(args: &TrainArgs) -> Result<ExitCode> {
             resume: args.resume,
             fine_tune: None,
             branches: vec![("inner".into(), sc1), ("outer".into(), sc2)],
+            transfer_heads: args.transfer_heads,
         };
         run_one(
             args,
@@ -255,6 +262,7 @@ pub fn run(args: &TrainArgs) -> Result<ExitCode> {
             resume: args.resume,
             fine_tune: args.fine_tune.clone(),
             branches: Vec::new(),
+            transfer_heads: false,
         };
         run_one(
             args,

@@ -637,6 +637,65 @@ impl Network {
         Ok(())
     }
 
+    /// Start head `head` from a single network's head (an extension of step 2 of the
+    /// three-step strategy): `fc1` takes the single network's weights on the columns of the
+    /// features of `branch` and zero elsewhere, `fc2` is copied. The fused network then starts
+    /// exactly where the single network ended and can only gain from the other branch.
+    ///
+    /// ```
+    /// use drogue_nn::{Arch, NetConfig, Network, Workspace};
+    /// let sc1 = Network::new(NetConfig { seed: 1, ..NetConfig::preset(Arch::Sc1) }).unwrap();
+    /// let mut mp = Network::new(NetConfig::preset(Arch::Mpdcnn)).unwrap();
+    /// mp.copy_branch_from(&sc1, "inner").unwrap();
+    /// mp.copy_head_from(&sc1, "inner_head", "inner").unwrap();
+    /// let images = vec![0.3f32; 64 * 64];
+    /// let a = sc1.forward(&images, 1, &mut Workspace::default()).unwrap();
+    /// let b = mp.forward(&images, 1, &mut Workspace::default()).unwrap();
+    /// for i in 0..32 {
+    ///     assert!((a.values[i] - b.values[i]).abs() < 1e-5);
+    /// }
+    /// ```
+    pub fn copy_head_from(&mut self, other: &Network, head: &str, branch: &str) -> Result<()> {
+        let find_head = |n: &Network| n.layout.heads.iter().position(|h| h.name == head);
+        let (Some(to), Some(from)) = (find_head(self), find_head(other)) else {
+            return Err(NnError::Config(format!(
+                "both networks need a head `{head}`"
+            )));
+        };
+        let Some(source) = self.layout.branches.iter().position(|b| *b == branch) else {
+            return Err(NnError::Config(format!("no branch `{branch}`")));
+        };
+        let per_branch = self.shape.flat3 + self.shape.flat4;
+        let Some(slot) = self.layout.heads[to]
+            .sources
+            .iter()
+            .position(|s| *s == source)
+        else {
+            return Err(NnError::Config(format!(
+                "head `{head}` does not read branch `{branch}`"
+            )));
+        };
+        let (target, single) = (&mut self.heads[to], &other.heads[from]);
+        if single[0].inputs != per_branch
+            || single[0].outputs != target[0].outputs
+            || single[1].weight.len() != target[1].weight.len()
+        {
+            return Err(NnError::Config(format!(
+                "head `{head}`: the single network's head has other sizes"
+            )));
+        }
+        let width = target[0].inputs;
+        for o in 0..target[0].outputs {
+            let row = &mut target[0].weight[o * width..(o + 1) * width];
+            row.fill(0.0);
+            row[slot * per_branch..(slot + 1) * per_branch]
+                .copy_from_slice(&single[0].weight[o * per_branch..(o + 1) * per_branch]);
+        }
+        target[0].bias.copy_from_slice(&single[0].bias);
+        target[1] = single[1].clone();
+        Ok(())
+    }
+
     /// Forward pass over `count` grey `input × input` images (row-major, values in [0, 1]).
     ///
     /// ```

@@ -311,6 +311,9 @@ pub struct Start {
     /// Initialise branches from trained models (`("inner", SC1 folder)`, `("outer", SC2
     /// folder)`: step 2 of the three-step strategy).
     pub branches: Vec<(String, PathBuf)>,
+    /// Also start each head from the single network of its branch
+    /// ([`Network::copy_head_from`]).
+    pub transfer_heads: bool,
 }
 
 /// Train `config.network` on `train`, validating on `validation`, writing into `out`.
