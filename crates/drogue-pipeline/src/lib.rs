@@ -10,6 +10,13 @@ use drogue_nn::{Network, Workspace, box_input, denormalise};
 use image::GrayImage;
 use thiserror::Error;
 
+mod experiments;
+
+pub use experiments::{
+    METHODS, MethodErrors, MethodPositions, PlatformFrame, PlatformRun, SWEEP_CASES,
+    SequenceLandmarks, best_threshold_range, method_errors, sequence_landmarks,
+};
+
 /// Why a frame could not be measured (the other frames of a batch still are).
 #[derive(Debug, Error)]
 pub enum PipelineError {
@@ -33,6 +40,9 @@ pub enum PipelineError {
     /// What the network saw is not a drogue filling the box.
     #[error("no drogue found in the box: {0}")]
     NoDrogue(String),
+    /// A dataset could not be used.
+    #[error("{0}")]
+    Data(String),
     /// The network failed.
     #[error(transparent)]
     Network(#[from] drogue_nn::NnError),

@@ -1,0 +1,333 @@
+//! The paper's position experiments (section VI-B) on a simulated platform sequence:
+//! every method on every measurement (Fig. 8, Fig. 9, Table IV) and the fusion threshold
+//! sweep (Fig. 10).
+
+use std::path::Path;
+
+use drogue_data::Dataset;
+use drogue_geometry::nalgebra::Vector3;
+use drogue_geometry::{DrogueLandmarks, MeasureConfig, PositionError, baselines, measure};
+use drogue_nn::Workspace;
+use serde::{Deserialize, Serialize};
+
+use crate::{Pipeline, PipelineError, Result};
+
+/// The methods compared, in Table IV's order.
+pub const METHODS: [&str; 5] = ["martinez", "yin", "inner_only", "outer_only", "fused"];
+
+/// Every method's position for one measurement (metres, camera frame).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MethodPositions {
+    /// The fused measurement (equation 11).
+    pub fused: [f64; 3],
+    /// The hub's own measurement 1O.
+    pub inner_only: Option<[f64; 3]>,
+    /// The hub through the rim, 1O' (equation 9).
+    pub outer_only: Option<[f64; 3]>,
+    /// Martinez et al.
+    pub martinez: Option<[f64; 3]>,
+    /// Yin.
+    pub yin: Option<[f64; 3]>,
+    /// Which case of equation 11 fired.
+    pub fusion: String,
+    /// e1 and e2 of equation 10, pixels.
+    pub e1: Option<f64>,
+    /// See `e1`.
+    pub e2: Option<f64>,
+}
+
+impl MethodPositions {
+    /// The position of method `name` (one of [`METHODS`]).
+    ///
+    /// ```
+    /// # let m = drogue_pipeline::MethodPositions { fused: [0.0, 0.0, 1.0], inner_only: None, outer_only: None, martinez: None, yin: None, fusion: "average".into(), e1: None, e2: None };
+    /// assert_eq!(m.get("fused"), Some([0.0, 0.0, 1.0]));
+    /// assert_eq!(m.get("yin"), None);
+    /// ```
+    pub fn get(&self, name: &str) -> Option<[f64; 3]> {
+        match name {
+            "fused" => Some(self.fused),
+            "inner_only" => self.inner_only,
+            "outer_only" => self.outer_only,
+            "martinez" => self.martinez,
+            "yin" => self.yin,
+            _ => None,
+        }
+    }
+}
+
+/// One measurement of the sequence.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlatformFrame {
+    /// Measurement number (1-based).
+    pub measurement: u64,
+    /// `head-on`, `tilted`, `self-occluded` or `illumination-changed`.
+    pub kind: String,
+    /// The image.
+    pub file_name: String,
+    /// Angle between the drogue axis and the line of sight, degrees.
+    pub tilt_deg: f64,
+    /// The bench's reference position (equations 18–19).
+    pub reference: [f64; 3],
+    /// The exact position the image was rendered with.
+    pub truth: [f64; 3],
+    /// Every method's position, or why the frame could not be measured.
+    pub positions: std::result::Result<MethodPositions, String>,
+}
+
+/// Errors of one method over a set of measurements.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MethodErrors {
+    /// Method name.
+    pub method: String,
+    /// Measurements with a position from this method.
+    pub measurements: usize,
+    /// Average relative error (mean over measurements and axes; Table IV), a fraction.
+    pub average_relative_error: f64,
+    /// Mean relative error per axis (X, Y, Z), fractions.
+    pub relative: [f64; 3],
+    /// Mean absolute error per axis, millimetres.
+    pub absolute_mm: [f64; 3],
+}
+
+/// The whole experiment.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlatformRun {
+    /// Every measurement.
+    pub frames: Vec<PlatformFrame>,
+    /// Errors against the bench's reference, per method (Table IV).
+    pub against_reference: Vec<MethodErrors>,
+    /// Errors against the exact positions (the simulation's own truth).
+    pub against_truth: Vec<MethodErrors>,
+    /// Errors against the reference on tilted poses (tilt ≥ 10°).
+    pub tilted: Vec<MethodErrors>,
+}
+
+/// Per-method errors of `frames` against `target` (the reference or the truth).
+pub fn method_errors(
+    frames: &[&PlatformFrame],
+    target: impl Fn(&PlatformFrame) -> [f64; 3],
+) -> Vec<MethodErrors> {
+    METHODS
+        .iter()
+        .map(|method| {
+            let mut n = 0usize;
+            let (mut rel, mut abs) = (Vector3::zeros(), Vector3::zeros());
+            for f in frames {
+                let Ok(p) = &f.positions else { continue };
+                let Some(estimate) = p.get(method) else {
+                    continue;
+                };
+                let Ok(e) = PositionError::new(&Vector3::from(estimate), &Vector3::from(target(f)))
+                else {
+                    continue;
+                };
+                n += 1;
+                rel += e.relative;
+                abs += e.absolute;
+            }
+            let k = n.max(1) as f64;
+            MethodErrors {
+                method: method.to_string(),
+                measurements: n,
+                average_relative_error: (rel / k).mean(),
+                relative: (rel / k).into(),
+                absolute_mm: (abs * (1000.0 / k)).into(),
+            }
+        })
+        .collect()
+}
+
+fn positions(
+    pipeline_config: &MeasureConfig,
+    pipeline: &Pipeline,
+    landmarks: &DrogueLandmarks,
+    bbox: &drogue_geometry::BoundingBox,
+) -> Result<MethodPositions> {
+    let m = measure(
+        pipeline.camera(),
+        pipeline.geometry(),
+        pipeline_config,
+        landmarks,
+        bbox,
+    )?;
+    let b = baselines(pipeline.camera(), pipeline.geometry(), &m);
+    let a = |v: Vector3<f64>| -> [f64; 3] { v.into() };
+    Ok(MethodPositions {
+        fused: a(m.position),
+        inner_only: m.inner_position.map(a),
+        outer_only: m.inner_from_outer.map(a),
+        martinez: b.martinez.map(a),
+        yin: b.yin.map(a),
+        fusion: m.case.name().to_string(),
+        e1: m.e1,
+        e2: m.e2,
+    })
+}
+
+/// Predicted landmarks per frame of a platform dataset (the network runs once per frame).
+pub struct SequenceLandmarks {
+    /// `(frame without positions, landmarks and box)` per image, or why none.
+    pub frames: Vec<(
+        PlatformFrame,
+        std::result::Result<(DrogueLandmarks, drogue_geometry::BoundingBox), String>,
+    )>,
+}
+
+/// Run the network on every frame of a platform sequence dataset (annotations with a
+/// `platform` record, as `drogue synth --platform-sequence` writes), boxes from the
+/// annotations.
+pub fn sequence_landmarks(dir: &Path, pipeline: &Pipeline) -> Result<SequenceLandmarks> {
+    let dataset = Dataset::open(dir).map_err(|e| PipelineError::Data(e.to_string()))?;
+    let by_image = dataset.coco.annotations_by_image();
+    let mut frames = Vec::new();
+    let mut workspace = Workspace::default();
+    for image in &dataset.coco.images {
+        for a in by_image.get(&image.id).into_iter().flatten() {
+            let Some(platform) = a.extra.get("platform") else {
+                continue;
+            };
+            let number = |k: &str| platform.get(k).and_then(|v| v.as_u64()).unwrap_or(0);
+            let vec3 = |v: Option<&serde_json::Value>| -> Option<[f64; 3]> {
+                let arr = v?.as_array()?;
+                Some([
+                    arr.first()?.as_f64()?,
+                    arr.get(1)?.as_f64()?,
+                    arr.get(2)?.as_f64()?,
+                ])
+            };
+            let (Some(reference), Some(truth)) = (
+                vec3(platform.get("reference_position")),
+                a.drogue.as_ref().map(|d| d.position),
+            ) else {
+                continue;
+            };
+            let tilt_deg = a
+                .conditions
+                .as_ref()
+                .and_then(|c| c.get("tilt_deg"))
+                .and_then(|v| v.as_f64())
+                .unwrap_or(f64::NAN);
+            let frame = PlatformFrame {
+                measurement: number("measurement"),
+                kind: platform
+                    .get("kind")
+                    .and_then(|v| v.as_str())
+                    .unwrap_or("")
+                    .to_string(),
+                file_name: image.file_name.clone(),
+                tilt_deg,
+                reference,
+                truth,
+                positions: Err(String::new()),
+            };
+            let path = dataset.image_path(image);
+            let result = (|| -> std::result::Result<_, String> {
+                let grey = image::open(&path)
+                    .map_err(|e| format!("{}: {e}", path.display()))?
+                    .to_luma8();
+                let bbox = a.bounding_box()?;
+                let fm = pipeline
+                    .measure(&grey, &bbox, &mut workspace)
+                    .map_err(|e| e.to_string())?;
+                Ok((fm.landmarks, bbox))
+            })();
+            frames.push((frame, result));
+        }
+    }
+    if frames.is_empty() {
+        return Err(PipelineError::Data(format!(
+            "{}: no platform measurements (make them with `drogue synth --preset platform --platform-sequence`)",
+            dir.display()
+        )));
+    }
+    frames.sort_by_key(|(f, _)| f.measurement);
+    Ok(SequenceLandmarks { frames })
+}
+
+impl SequenceLandmarks {
+    /// Every method on every frame with the fusion settings `config`.
+    pub fn run(&self, pipeline: &Pipeline, config: &MeasureConfig) -> PlatformRun {
+        let frames: Vec<PlatformFrame> = self
+            .frames
+            .iter()
+            .map(|(frame, landmarks)| {
+                let mut f = frame.clone();
+                f.positions = match landmarks {
+                    Ok((l, b)) => positions(config, pipeline, l, b).map_err(|e| e.to_string()),
+                    Err(e) => Err(e.clone()),
+                };
+                f
+            })
+            .collect();
+        let all: Vec<&PlatformFrame> = frames.iter().collect();
+        let tilted: Vec<&PlatformFrame> = frames.iter().filter(|f| f.tilt_deg >= 10.0).collect();
+        PlatformRun {
+            against_reference: method_errors(&all, |f| f.reference),
+            against_truth: method_errors(&all, |f| f.truth),
+            tilted: method_errors(&tilted, |f| f.reference),
+            frames,
+        }
+    }
+
+    /// Fig. 10: the fused average relative error (against the reference) for each threshold.
+    pub fn threshold_sweep(
+        &self,
+        pipeline: &Pipeline,
+        thresholds: &[f64],
+    ) -> Vec<(f64, f64, [usize; 3])> {
+        thresholds
+            .iter()
+            .map(|t| {
+                let config = MeasureConfig {
+                    threshold_px: *t,
+                    ..*pipeline.config()
+                };
+                let run = self.run(pipeline, &config);
+                let fused = run
+                    .against_reference
+                    .iter()
+                    .find(|m| m.method == "fused")
+                    .map_or(f64::NAN, |m| m.average_relative_error);
+                let mut cases = [0usize; 3];
+                for f in &run.frames {
+                    if let Ok(p) = &f.positions {
+                        let i = match p.fusion.as_str() {
+                            "average" => 0,
+                            "inner" | "inner-fallback" => 1,
+                            _ => 2,
+                        };
+                        cases[i] += 1;
+                    }
+                }
+                (*t, fused, cases)
+            })
+            .collect()
+    }
+}
+
+/// The lowest error of a sweep and the range of thresholds within 1e-6 of it.
+///
+/// ```
+/// let sweep = vec![(0.0, 0.02, [0; 3]), (1.0, 0.01, [0; 3]), (2.0, 0.01, [0; 3]), (3.0, 0.03, [0; 3])];
+/// assert_eq!(drogue_pipeline::best_threshold_range(&sweep), Some((0.01, 1.0, 2.0)));
+/// ```
+pub fn best_threshold_range(sweep: &[(f64, f64, [usize; 3])]) -> Option<(f64, f64, f64)> {
+    let best = sweep
+        .iter()
+        .map(|s| s.1)
+        .filter(|v| v.is_finite())
+        .fold(f64::INFINITY, f64::min);
+    if !best.is_finite() {
+        return None;
+    }
+    let within: Vec<f64> = sweep
+        .iter()
+        .filter(|s| (s.1 - best).abs() <= 1e-6)
+        .map(|s| s.0)
+        .collect();
+    Some((best, *within.first()?, *within.last()?))
+}
+
+/// What the sweep's case counts count: frames averaged, measured by the hub, by the rim.
+pub const SWEEP_CASES: [&str; 3] = ["average", "inner", "outer"];
