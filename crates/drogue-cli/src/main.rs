@@ -1,6 +1,7 @@
 //! `drogue`: monocular drogue position measurement for probe-and-drogue aerial refuelling.
 
 mod eval;
+mod experiment;
 mod label;
 mod measure;
 mod show;
@@ -18,10 +19,13 @@ use clap::{Parser, Subcommand};
 /// through the drogue's known geometry and reports the drogue's position and axis in the
 /// camera frame (X right, Y down, Z forward, metres).
 #[derive(Debug, Parser)]
+///
+/// Without a subcommand, runs the main job: the platform experiment (Table IV) with the
+/// shipped model, writing its report to target/drogue/report.
 #[command(name = "drogue", version, propagate_version = true)]
 struct Cli {
     #[command(subcommand)]
-    command: Command,
+    command: Option<Command>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -32,17 +36,31 @@ enum Command {
     Label(label::LabelArgs),
     Train(train::TrainArgs),
     Eval(eval::EvalArgs),
+    #[command(subcommand)]
+    Experiment(experiment::Experiment),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Measure(args) => measure::run(&args),
-        Command::Synth(args) => synth::run(&args),
-        Command::Show(args) => show::run(&args),
-        Command::Label(args) => label::run(&args),
-        Command::Train(args) => train::run(&args),
-        Command::Eval(args) => eval::run(&args),
+        None => experiment::platform(
+            &experiment::PlatformArgs {
+                data: None,
+                seed: 1,
+                model: None,
+                threshold: 10.0,
+                report: None,
+                json: false,
+            },
+            true,
+        ),
+        Some(Command::Measure(args)) => measure::run(&args),
+        Some(Command::Synth(args)) => synth::run(&args),
+        Some(Command::Show(args)) => show::run(&args),
+        Some(Command::Label(args)) => label::run(&args),
+        Some(Command::Train(args)) => train::run(&args),
+        Some(Command::Eval(args)) => eval::run(&args),
+        Some(Command::Experiment(e)) => experiment::run(&e),
     };
     match result {
         Ok(code) => code,

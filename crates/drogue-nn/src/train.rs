@@ -366,12 +366,15 @@ pub fn train(
         }
         for (branch, dir) in &start.branches {
             let trained = load_model(dir)?;
-            network
-                .copy_branch_from(&trained, branch)
-                .map_err(|e| NnError::Model {
-                    path: dir.clone(),
-                    message: e.to_string(),
-                })?;
+            let model_error = |e: NnError| NnError::Model {
+                path: dir.clone(),
+                message: e.to_string(),
+            };
+            network.copy_branch_from(&trained, branch).map_err(model_error)?;
+            if start.transfer_heads {
+                let head = format!("{branch}_head");
+                network.copy_head_from(&trained, &head, branch).map_err(model_error)?;
+            }
         }
         let adam = Adam::new(&network, config.adam);
         let state = TrainState {
