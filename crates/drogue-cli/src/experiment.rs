@@ -8,9 +8,14 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use drogue_geometry::{Camera, DrogueGeometry, MeasureConfig};
-use drogue_pipeline::{METHODS, MethodErrors, Pipeline, PlatformRun, SequenceLandmarks, best_threshold_range, sequence_landmarks};
+use drogue_pipeline::{
+    METHODS, MethodErrors, Pipeline, PlatformRun, SequenceLandmarks, best_threshold_range,
+    sequence_landmarks,
+};
 use drogue_report::{Figure, Page, Panel, Series, Table, colours, write_figure, write_table};
-use drogue_synth::{DatasetSpec, Existing, Framing, HandEyeError, SampleOptions, Scenario, write_dataset};
+use drogue_synth::{
+    DatasetSpec, Existing, Framing, HandEyeError, SampleOptions, Scenario, write_dataset,
+};
 
 /// The paper's position experiments on the simulated platform.
 #[derive(Debug, Subcommand)]
@@ -83,7 +88,10 @@ fn sequence_dataset(seed: u64) -> Result<PathBuf> {
         .is_some_and(|s| s == spec)
         && dir.join(drogue_data::ANNOTATIONS_FILE).is_file();
     if !current {
-        eprintln!("making the 67-measurement platform sequence (seed {seed}) in {} …", dir.display());
+        eprintln!(
+            "making the 67-measurement platform sequence (seed {seed}) in {} …",
+            dir.display()
+        );
         write_dataset(&spec, &dir, Existing::Force, |_| {})?;
     }
     Ok(dir)
@@ -92,14 +100,20 @@ fn sequence_dataset(seed: u64) -> Result<PathBuf> {
 fn pipeline(args: &PlatformArgs) -> Result<(Pipeline, PathBuf)> {
     let model = args.model.clone().unwrap_or_else(default_platform_model);
     let network = drogue_nn::load_model(&model).with_context(|| {
-        format!("loading the landmark model {} (train one with `drogue train`, or pass --model)", model.display())
+        format!(
+            "loading the landmark model {} (train one with `drogue train`, or pass --model)",
+            model.display()
+        )
     })?;
     let geometry = DrogueGeometry::default().scaled(1.0 / 3.0)?;
     let config = MeasureConfig {
         threshold_px: args.threshold,
         ..Default::default()
     };
-    Ok((Pipeline::new(network, Camera::platform_default(), geometry, config)?, model))
+    Ok((
+        Pipeline::new(network, Camera::platform_default(), geometry, config)?,
+        model,
+    ))
 }
 
 fn label(method: &str) -> &'static str {
@@ -121,7 +135,11 @@ fn table_iv(run: &PlatformRun) -> Table {
     let find = |list: &[MethodErrors], m: &str| list.iter().find(|e| e.method == m).cloned();
     let mut rows = Vec::new();
     for m in METHODS {
-        let (Some(r), Some(t), Some(x)) = (find(&run.against_reference, m), find(&run.tilted, m), find(&run.against_truth, m)) else {
+        let (Some(r), Some(t), Some(x)) = (
+            find(&run.against_reference, m),
+            find(&run.tilted, m),
+            find(&run.against_truth, m),
+        ) else {
             continue;
         };
         rows.push(vec![
@@ -131,7 +149,11 @@ fn table_iv(run: &PlatformRun) -> Table {
             pct(r.relative[0]),
             pct(r.relative[1]),
             pct(r.relative[2]),
-            format!("{:.1}", (r.absolute_mm[0].powi(2) + r.absolute_mm[1].powi(2) + r.absolute_mm[2].powi(2)).sqrt()),
+            format!(
+                "{:.1}",
+                (r.absolute_mm[0].powi(2) + r.absolute_mm[1].powi(2) + r.absolute_mm[2].powi(2))
+                    .sqrt()
+            ),
             pct(x.average_relative_error),
             r.measurements.to_string(),
         ]);
@@ -141,16 +163,35 @@ fn table_iv(run: &PlatformRun) -> Table {
             "Table IV: average relative errors against the bench's reference ({} measurements)",
             run.frames.len()
         ),
-        header: ["method", "all", "tilted (≥ 10°)", "X", "Y", "Z", "‖mean abs‖ mm", "vs exact truth", "measured"]
-            .map(String::from)
-            .to_vec(),
+        header: [
+            "method",
+            "all",
+            "tilted (≥ 10°)",
+            "X",
+            "Y",
+            "Z",
+            "‖mean abs‖ mm",
+            "vs exact truth",
+            "measured",
+        ]
+        .map(String::from)
+        .to_vec(),
         rows,
     }
 }
 
-fn series(run: &PlatformRun, method: &str, colour: (u8, u8, u8), value: impl Fn(&drogue_pipeline::PlatformFrame, [f64; 3]) -> f64) -> Series {
+fn series(
+    run: &PlatformRun,
+    method: &str,
+    colour: (u8, u8, u8),
+    value: impl Fn(&drogue_pipeline::PlatformFrame, [f64; 3]) -> f64,
+) -> Series {
     Series {
-        name: if method == "reference" { "reference".to_string() } else { label(method).to_string() },
+        name: if method == "reference" {
+            "reference".to_string()
+        } else {
+            label(method).to_string()
+        },
         points: run
             .frames
             .iter()
@@ -168,18 +209,44 @@ fn series(run: &PlatformRun, method: &str, colour: (u8, u8, u8), value: impl Fn(
     }
 }
 
-fn position_figures(run: &PlatformRun, dir: &Path, name: &str, title: &str, methods: &[(&str, (u8, u8, u8))]) -> Result<Vec<String>> {
+fn position_figures(
+    run: &PlatformRun,
+    dir: &Path,
+    name: &str,
+    title: &str,
+    methods: &[(&str, (u8, u8, u8))],
+) -> Result<Vec<String>> {
     let axes = ["X", "Y", "Z"];
     let mut written = Vec::new();
-    let kinds: [(&str, &str, Box<dyn Fn(usize, &drogue_pipeline::PlatformFrame, [f64; 3]) -> f64>); 3] = [
+    let kinds: [(
+        &str,
+        &str,
+        Box<dyn Fn(usize, &drogue_pipeline::PlatformFrame, [f64; 3]) -> f64>,
+    ); 3] = [
         ("positions", "position (m)", Box::new(|a, _, v| v[a])),
-        ("absolute", "absolute error (mm)", Box::new(|a, f, v| 1000.0 * (v[a] - f.reference[a]).abs())),
-        ("relative", "relative error (%)", Box::new(|a, f, v| 100.0 * (v[a] - f.reference[a]).abs() / f.reference[2])),
+        (
+            "absolute",
+            "absolute error (mm)",
+            Box::new(|a, f, v| 1000.0 * (v[a] - f.reference[a]).abs()),
+        ),
+        (
+            "relative",
+            "relative error (%)",
+            Box::new(|a, f, v| 100.0 * (v[a] - f.reference[a]).abs() / f.reference[2]),
+        ),
     ];
     for (suffix, unit, value) in kinds.iter() {
         let panels = (0..3)
             .map(|a| Panel {
-                title: format!("{} {}", axes[a], if *suffix == "positions" { "position".to_string() } else { format!("{suffix} error") }),
+                title: format!(
+                    "{} {}",
+                    axes[a],
+                    if *suffix == "positions" {
+                        "position".to_string()
+                    } else {
+                        format!("{suffix} error")
+                    }
+                ),
                 y_label: unit.to_string(),
                 series: methods
                     .iter()
@@ -200,18 +267,43 @@ fn position_figures(run: &PlatformRun, dir: &Path, name: &str, title: &str, meth
     Ok(written)
 }
 
-fn write_report(run: &PlatformRun, sweep: Option<&[(f64, f64, [usize; 3])]>, dir: &Path, model: &Path, sequence: &Path) -> Result<PathBuf> {
+fn write_report(
+    run: &PlatformRun,
+    sweep: Option<&[(f64, f64, [usize; 3])]>,
+    dir: &Path,
+    model: &Path,
+    sequence: &Path,
+) -> Result<PathBuf> {
     std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
     let t4 = table_iv(run);
     write_table(&t4, &dir.join("table4"))?;
     let per_frame = Table {
         title: "Per measurement: positions (m) and which case of equation 11 fired".into(),
-        header: ["#", "kind", "tilt °", "reference X", "Y", "Z", "fused X", "Y", "Z", "case", "e1 px", "e2 px"].map(String::from).to_vec(),
+        header: [
+            "#",
+            "kind",
+            "tilt °",
+            "reference X",
+            "Y",
+            "Z",
+            "fused X",
+            "Y",
+            "Z",
+            "case",
+            "e1 px",
+            "e2 px",
+        ]
+        .map(String::from)
+        .to_vec(),
         rows: run
             .frames
             .iter()
             .map(|f| {
-                let mut r = vec![f.measurement.to_string(), f.kind.clone(), format!("{:.1}", f.tilt_deg)];
+                let mut r = vec![
+                    f.measurement.to_string(),
+                    f.kind.clone(),
+                    format!("{:.1}", f.tilt_deg),
+                ];
                 r.extend(f.reference.iter().map(|v| format!("{v:.4}")));
                 match &f.positions {
                     Ok(p) => {
@@ -236,14 +328,24 @@ fn write_report(run: &PlatformRun, sweep: Option<&[(f64, f64, [usize; 3])]>, dir
         dir,
         "fig8",
         "Fig. 8: Martinez, Yin and the fused method",
-        &[("reference", colours::REFERENCE), ("martinez", colours::MARTINEZ), ("yin", colours::YIN), ("fused", colours::FUSED)],
+        &[
+            ("reference", colours::REFERENCE),
+            ("martinez", colours::MARTINEZ),
+            ("yin", colours::YIN),
+            ("fused", colours::FUSED),
+        ],
     )?;
     let fig9 = position_figures(
         run,
         dir,
         "fig9",
         "Fig. 9: inner ellipse, outer ellipse and both",
-        &[("reference", colours::REFERENCE), ("inner_only", colours::INNER), ("outer_only", colours::OUTER), ("fused", colours::FUSED)],
+        &[
+            ("reference", colours::REFERENCE),
+            ("inner_only", colours::INNER),
+            ("outer_only", colours::OUTER),
+            ("fused", colours::FUSED),
+        ],
     )?;
     let mut sections = vec![
         ("Table IV".to_string(), vec![t4], Vec::new()),
@@ -252,7 +354,8 @@ fn write_report(run: &PlatformRun, sweep: Option<&[(f64, f64, [usize; 3])]>, dir
     ];
     if let Some(sweep) = sweep {
         let figure = Figure {
-            title: "Fig. 10: average relative error of the fused method against the threshold t".into(),
+            title: "Fig. 10: average relative error of the fused method against the threshold t"
+                .into(),
             x_label: "threshold t (px)".into(),
             panels: vec![Panel {
                 title: "fused, against the reference".into(),
@@ -268,7 +371,11 @@ fn write_report(run: &PlatformRun, sweep: Option<&[(f64, f64, [usize; 3])]>, dir
         write_figure(&figure, &dir.join("fig10_threshold"), 1000, 420)?;
         let table = threshold_table(sweep);
         write_table(&table, &dir.join("fig10_threshold"))?;
-        sections.push(("Fig. 10".into(), vec![table], vec!["fig10_threshold.png".into()]));
+        sections.push((
+            "Fig. 10".into(),
+            vec![table],
+            vec!["fig10_threshold.png".into()],
+        ));
     }
     sections.push(("Every measurement".into(), vec![per_frame], Vec::new()));
     let page = Page {
@@ -290,11 +397,21 @@ fn write_report(run: &PlatformRun, sweep: Option<&[(f64, f64, [usize; 3])]>, dir
 fn threshold_table(sweep: &[(f64, f64, [usize; 3])]) -> Table {
     Table {
         title: "Fig. 10: fused average relative error and fusion cases by threshold".into(),
-        header: ["t (px)", "average relative error", "averaged", "hub", "rim"].map(String::from).to_vec(),
+        header: ["t (px)", "average relative error", "averaged", "hub", "rim"]
+            .map(String::from)
+            .to_vec(),
         rows: sweep
             .iter()
             .filter(|(t, _, _)| (t * 10.0).round() as i64 % 5 == 0)
-            .map(|(t, e, c)| vec![format!("{t:.1}"), pct(*e), c[0].to_string(), c[1].to_string(), c[2].to_string()])
+            .map(|(t, e, c)| {
+                vec![
+                    format!("{t:.1}"),
+                    pct(*e),
+                    c[0].to_string(),
+                    c[1].to_string(),
+                    c[2].to_string(),
+                ]
+            })
             .collect(),
     }
 }
@@ -326,14 +443,28 @@ pub fn platform(args: &PlatformArgs, main_job: bool) -> Result<ExitCode> {
     let started = std::time::Instant::now();
     let (pipeline, model, data, landmarks) = prepare(args)?;
     let run = landmarks.run(&pipeline, pipeline.config());
-    let failures: Vec<&drogue_pipeline::PlatformFrame> = run.frames.iter().filter(|f| f.positions.is_err()).collect();
-    let report = args.report.clone().or_else(|| main_job.then(|| repo().join("target/drogue/report")));
-    let sweep = report.as_ref().map(|_| landmarks.threshold_sweep(&pipeline, &thresholds()));
+    let failures: Vec<&drogue_pipeline::PlatformFrame> =
+        run.frames.iter().filter(|f| f.positions.is_err()).collect();
+    let report = args
+        .report
+        .clone()
+        .or_else(|| main_job.then(|| repo().join("target/drogue/report")));
+    let sweep = report
+        .as_ref()
+        .map(|_| landmarks.threshold_sweep(&pipeline, &thresholds()));
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
     if args.json {
         let map = |list: &[MethodErrors]| -> serde_json::Value {
-            list.iter().map(|m| (m.method.clone(), serde_json::json!(m.average_relative_error))).collect::<serde_json::Map<_, _>>().into()
+            list.iter()
+                .map(|m| {
+                    (
+                        m.method.clone(),
+                        serde_json::json!(m.average_relative_error),
+                    )
+                })
+                .collect::<serde_json::Map<_, _>>()
+                .into()
         };
         let value = serde_json::json!({
             "average_relative_error": map(&run.against_reference),
@@ -351,21 +482,46 @@ pub fn platform(args: &PlatformArgs, main_job: bool) -> Result<ExitCode> {
         let t = table_iv(&run);
         writeln!(out, "{}", t.title)?;
         writeln!(out)?;
-        writeln!(out, "{:<20} {:>9} {:>15} {:>9} {:>9} {:>9} {:>14} {:>15}", "method", "all", "tilted (≥ 10°)", "X", "Y", "Z", "‖mean abs‖ mm", "vs exact truth")?;
+        writeln!(
+            out,
+            "{:<20} {:>9} {:>15} {:>9} {:>9} {:>9} {:>14} {:>15}",
+            "method", "all", "tilted (≥ 10°)", "X", "Y", "Z", "‖mean abs‖ mm", "vs exact truth"
+        )?;
         for r in &t.rows {
-            writeln!(out, "{:<20} {:>9} {:>15} {:>9} {:>9} {:>9} {:>14} {:>15}", r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7])?;
+            writeln!(
+                out,
+                "{:<20} {:>9} {:>15} {:>9} {:>9} {:>9} {:>14} {:>15}",
+                r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7]
+            )?;
         }
         writeln!(out)?;
-        writeln!(out, "(The paper's bench: Martinez 2.46 %, Yin 5.25 %, inner 2.40 %, outer 2.29 %, fused 1.50 %.)")?;
+        writeln!(
+            out,
+            "(The paper's bench: Martinez 2.46 %, Yin 5.25 %, inner 2.40 %, outer 2.29 %, fused 1.50 %.)"
+        )?;
         for f in &failures {
-            writeln!(out, "measurement {} ({}): not measured: {}", f.measurement, f.file_name, f.positions.as_ref().err().map(String::as_str).unwrap_or(""))?;
+            writeln!(
+                out,
+                "measurement {} ({}): not measured: {}",
+                f.measurement,
+                f.file_name,
+                f.positions.as_ref().err().map(String::as_str).unwrap_or("")
+            )?;
         }
     }
     if let Some(dir) = report {
         let index = write_report(&run, sweep.as_deref(), &dir, &model, &data)?;
-        eprintln!("report written to {} ({:.1} s)", index.display(), started.elapsed().as_secs_f64());
+        eprintln!(
+            "report written to {} ({:.1} s)",
+            index.display(),
+            started.elapsed().as_secs_f64()
+        );
     }
-    Ok(if failures.is_empty() { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+    Ok(if failures.is_empty() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
 }
 
 fn threshold(args: &PlatformArgs) -> Result<ExitCode> {
@@ -386,12 +542,24 @@ fn threshold(args: &PlatformArgs) -> Result<ExitCode> {
     } else {
         let t = threshold_table(&sweep);
         writeln!(out, "{}", t.title)?;
-        writeln!(out, "{:>7} {:>24} {:>9} {:>6} {:>6}", "t (px)", "average relative error", "averaged", "hub", "rim")?;
+        writeln!(
+            out,
+            "{:>7} {:>24} {:>9} {:>6} {:>6}",
+            "t (px)", "average relative error", "averaged", "hub", "rim"
+        )?;
         for r in t.rows.iter().filter(|r| r[0].ends_with(".0")) {
-            writeln!(out, "{:>7} {:>24} {:>9} {:>6} {:>6}", r[0], r[1], r[2], r[3], r[4])?;
+            writeln!(
+                out,
+                "{:>7} {:>24} {:>9} {:>6} {:>6}",
+                r[0], r[1], r[2], r[3], r[4]
+            )?;
         }
         if let Some((e, lo, hi)) = best {
-            writeln!(out, "\nlowest: {} for t from {lo:.1} to {hi:.1} px (the paper: 1.50 % for 9.1–12.7 px)", pct(e))?;
+            writeln!(
+                out,
+                "\nlowest: {} for t from {lo:.1} to {hi:.1} px (the paper: 1.50 % for 9.1–12.7 px)",
+                pct(e)
+            )?;
         }
     }
     if let Some(dir) = &args.report {

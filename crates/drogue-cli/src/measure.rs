@@ -2,7 +2,7 @@
 
 use std::collections::BTreeMap;
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
@@ -26,18 +26,56 @@ pub enum Fit {
     Ransac,
 }
 
-/// Measure the drogue's position from its landmarks (Algorithm 1 of the paper).
+/// Measure the drogue's position: from landmark files, or from images with the landmark
+/// network (Algorithm 1 of the paper).
 ///
-/// Reads JSON lines, one frame a line: {"id": …, "bbox": [x, y, w, h], "inner": [[u, v] ×
+/// With --landmarks, reads JSON lines, one frame a line: {"id": …, "bbox": [x, y, w, h], "inner": [[u, v] ×
 /// 16], "outer": [[u, v] × 32]}, pixels, optionally with ground truth "drogue":
 /// {"position": [x, y, z], "axis": [x, y, z]}, in which case errors are reported too. A
 /// line that cannot be read or measured is reported (FILE:LINE: why) and the others are
-/// still measured; the exit status is then 1.
+/// still measured; the exit status is then 1. With --image (and --box or --boxes) or --data,
+/// the network finds the landmarks in each box first; an unreadable image, a box mostly
+/// outside the image or of a few pixels, or a box with no drogue gives an error record for
+/// that image.
 #[derive(Debug, Args)]
+#[command(group(clap::ArgGroup::new("source").required(true)))]
 pub struct MeasureArgs {
     /// The landmark file (JSON lines); `-` reads standard input.
+    #[arg(long, value_name = "FILE", group = "source")]
+    landmarks: Option<PathBuf>,
+
+    /// Images to measure (PNG or JPEG; colour is converted to grey), with --box or --boxes.
+    #[arg(long = "image", value_name = "IMG", num_args = 1.., group = "source")]
+    images: Vec<PathBuf>,
+
+    /// A dataset folder (annotations.json and images): every annotated drogue, boxes from the
+    /// annotations, cameras from the images' `camera` (else --camera), errors against the
+    /// ground truth where the annotations carry it.
+    #[arg(long, value_name = "DIR", group = "source")]
+    data: Option<PathBuf>,
+
+    /// The drogue box `x,y,w,h` (pixels, top-left corner) for every --image.
+    #[arg(long = "box", value_name = "X,Y,W,H", value_parser = parse_box, conflicts_with = "boxes")]
+    bbox: Option<[f64; 4]>,
+
+    /// Boxes per image, JSON lines `{"image": PATH, "bbox": [x, y, w, h]}` (paths relative
+    /// to the file), for --image.
     #[arg(long, value_name = "FILE")]
-    landmarks: PathBuf,
+    boxes: Option<PathBuf>,
+
+    /// The landmark model for --image and --data [default: the shipped MPDCNN,
+    /// models/mpdcnn, or $DROGUE_MODEL].
+    #[arg(long, value_name = "DIR")]
+    model: Option<PathBuf>,
+
+    /// Draw the landmarks, ellipses, box and the measured hub centre over each image into
+    /// this folder (for --image and --data; refused if it holds files, unless --force).
+    #[arg(long, value_name = "DIR")]
+    annotate: Option<PathBuf>,
+
+    /// Write into a non-empty --annotate folder.
+    #[arg(long)]
+    force: bool,
 
     /// Camera file: the project's JSON {"fx", "fy", "cx", "cy", "distortion": [k1, k2, p1,
     /// p2, k3]} or a ROS camera_info YAML (.yaml/.yml). Landmarks are undistorted before
@@ -79,6 +117,24 @@ pub struct MeasureArgs {
     /// give {"id", "line", "error"} records.
     #[arg(long)]
     json: bool,
+}
+
+fn parse_box(s: &str) -> std::result::Result<[f64; 4], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|p| {
+            p.trim()
+                .parse::<f64>()
+                .map_err(|_| format!("`{p}` is not a number"))
+        })
+        .collect::<std::result::Result<_, _>>()?;
+    match v.as_slice() {
+        [x, y, w, h] if v.iter().all(|c| c.is_finite()) && *w > 0.0 && *h > 0.0 => {
+            Ok([*x, *y, *w, *h])
+        }
+        [_, _, _, _] => Err("a box needs finite x, y and positive w, h".into()),
+        _ => Err(format!("expected x,y,w,h (4 numbers), got {}", v.len())),
+    }
 }
 
 fn parse_finite(s: &str) -> std::result::Result<f64, String> {
@@ -171,10 +227,19 @@ pub fn run(args: &MeasureArgs) -> Result<ExitCode> {
         },
     };
     config.validate()?;
-    let frames = read_landmark_lines(&args.landmarks)?;
-    let id_width = frames
+    let items = collect_items(args, &camera, &geometry, &config)?;
+    if let Some(dir) = &args.annotate {
+        if dir.is_dir() && std::fs::read_dir(dir)?.next().is_some() && !args.force {
+            anyhow::bail!(
+                "{}: exists and is not empty (use --force to write into it)",
+                dir.display()
+            );
+        }
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("{}: cannot create", dir.display()))?;
+    }
+    let id_width = items
         .iter()
-        .filter_map(|f| f.as_ref().ok())
         .map(|f| display_id(&f.id).chars().count())
         .max()
         .unwrap_or(0)
@@ -192,51 +257,37 @@ pub fn run(args: &MeasureArgs) -> Result<ExitCode> {
             "id", "fusion", "X (m)", "Y (m)", "Z (m)", "axis", "e1 px", "e2 px", "error mm"
         )?;
     }
-    for frame in frames {
-        let frame = match frame {
-            Ok(f) => f,
-            Err(e) => {
-                failures += 1;
-                report(
-                    &mut out,
-                    args.json,
-                    ErrorRecord {
-                        id: e.id.clone(),
-                        line: Some(e.line),
-                        error: e.message.clone(),
-                    },
-                    &e.to_string(),
-                )?;
-                continue;
-            }
-        };
-        let m = match measure(&camera, &geometry, &config, &frame.landmarks, &frame.bbox) {
+    for frame in items {
+        let (frame_result, camera) = match frame.result {
             Ok(m) => m,
-            Err(e) => {
+            Err(message) => {
                 failures += 1;
-                let message = format!(
-                    "{}:{}: frame {}: {e}",
-                    args.landmarks.display(),
-                    frame.line,
-                    display_id(&frame.id)
-                );
+                let context = frame.context.clone();
                 report(
                     &mut out,
                     args.json,
                     ErrorRecord {
                         id: Some(frame.id.clone()),
-                        line: Some(frame.line),
-                        error: e.to_string(),
+                        line: frame.line,
+                        error: message.clone(),
                     },
-                    &message,
+                    &format!("{context}: {message}"),
                 )?;
                 continue;
             }
         };
+        let m = &frame_result.measurement;
         measured += 1;
         *cases.entry(m.case.name()).or_default() += 1;
-        let base = baselines(&camera, &geometry, &m);
-        let record = MeasurementRecord::new(frame.id.clone(), &m, &base, frame.truth.as_ref());
+        let base = baselines(&camera, &geometry, m);
+        let mut record = MeasurementRecord::new(frame.id.clone(), m, &base, frame.truth.as_ref());
+        record.image_id = frame.image_id.map(Value::from);
+        record.file_name = frame.file_name.clone();
+        if let (Some(dir), Some(image)) = (&args.annotate, &frame_result.image) {
+            if let Err(e) = annotate(dir, image, &frame_result, &camera, &frame.id) {
+                eprintln!("warning: {}: {e:#}", image.display());
+            }
+        }
         if let Some(t) = &frame.truth {
             let inner = m.inner.as_ref().ok();
             let outer = m.outer.as_ref().ok();
@@ -294,6 +345,263 @@ pub fn run(args: &MeasureArgs) -> Result<ExitCode> {
     } else {
         ExitCode::FAILURE
     })
+}
+
+/// A measured frame: the measurement, the landmarks and box it came from, and its image.
+struct Measured {
+    measurement: drogue_geometry::DrogueMeasurement,
+    landmarks: drogue_geometry::DrogueLandmarks,
+    bbox: drogue_geometry::BoundingBox,
+    image: Option<PathBuf>,
+}
+
+/// One frame to report: its identity, its truth if known, and the measurement or why not.
+struct Item {
+    id: Value,
+    line: Option<usize>,
+    /// Where the frame came from, for error messages (`FILE:LINE` or the image path).
+    context: String,
+    image_id: Option<u64>,
+    file_name: Option<String>,
+    truth: Option<DrogueTruth>,
+    result: std::result::Result<(Measured, Camera), String>,
+}
+
+fn load_pipeline(
+    args: &MeasureArgs,
+    camera: &Camera,
+    geometry: &DrogueGeometry,
+    config: &MeasureConfig,
+) -> Result<drogue_pipeline::Pipeline> {
+    let model = args
+        .model
+        .clone()
+        .unwrap_or_else(crate::eval::default_model);
+    let network = drogue_nn::load_model(&model)
+        .with_context(|| format!("loading the landmark model {}", model.display()))?;
+    Ok(drogue_pipeline::Pipeline::new(
+        network, *camera, *geometry, *config,
+    )?)
+}
+
+fn measure_image(
+    pipeline: &drogue_pipeline::Pipeline,
+    path: &Path,
+    bbox: &drogue_geometry::BoundingBox,
+    ws: &mut drogue_nn::Workspace,
+) -> std::result::Result<Measured, String> {
+    let image = image::open(path)
+        .map_err(|e| format!("cannot read the image: {e}"))?
+        .to_luma8();
+    let fm = pipeline
+        .measure(&image, bbox, ws)
+        .map_err(|e| e.to_string())?;
+    let mut measurement = fm.measurement;
+    measurement.notes.extend(fm.notes);
+    Ok(Measured {
+        measurement,
+        landmarks: fm.landmarks,
+        bbox: *bbox,
+        image: Some(path.to_path_buf()),
+    })
+}
+
+fn collect_items(
+    args: &MeasureArgs,
+    camera: &Camera,
+    geometry: &DrogueGeometry,
+    config: &MeasureConfig,
+) -> Result<Vec<Item>> {
+    let mut items = Vec::new();
+    if let Some(path) = &args.landmarks {
+        for frame in read_landmark_lines(path)? {
+            items.push(match frame {
+                Err(e) => Item {
+                    id: e.id.clone().unwrap_or(Value::from(e.line)),
+                    line: Some(e.line),
+                    context: format!("{}:{}", path.display(), e.line),
+                    image_id: None,
+                    file_name: None,
+                    truth: None,
+                    result: Err(e.message.clone()),
+                },
+                Ok(f) => Item {
+                    id: f.id.clone(),
+                    line: Some(f.line),
+                    context: format!("{}:{}: frame {}", path.display(), f.line, display_id(&f.id)),
+                    image_id: None,
+                    file_name: None,
+                    truth: f.truth.clone(),
+                    result: measure(camera, geometry, config, &f.landmarks, &f.bbox)
+                        .map(|m| {
+                            (
+                                Measured {
+                                    measurement: m,
+                                    landmarks: f.landmarks.clone(),
+                                    bbox: f.bbox,
+                                    image: None,
+                                },
+                                *camera,
+                            )
+                        })
+                        .map_err(|e| e.to_string()),
+                },
+            });
+        }
+        return Ok(items);
+    }
+    let pipeline = load_pipeline(args, camera, geometry, config)?;
+    let mut ws = drogue_nn::Workspace::default();
+    if let Some(dir) = &args.data {
+        let dataset = drogue_data::Dataset::open(dir)?;
+        let by_image = dataset.coco.annotations_by_image();
+        for image in &dataset.coco.images {
+            let path = dataset.image_path(image);
+            let image_camera = match &image.camera {
+                Some(spec) => spec.to_camera().map_err(|e| {
+                    anyhow::anyhow!("{}: image {}: camera: {e}", dir.display(), image.id)
+                })?,
+                None => *camera,
+            };
+            let per_image = pipeline.with_camera(image_camera);
+            for a in by_image.get(&image.id).into_iter().flatten() {
+                let result = a
+                    .bounding_box()
+                    .and_then(|b| measure_image(&per_image, &path, &b, &mut ws))
+                    .map(|m| (m, image_camera));
+                items.push(Item {
+                    id: Value::from(a.id),
+                    line: None,
+                    context: format!("{} (annotation {})", path.display(), a.id),
+                    image_id: Some(image.id),
+                    file_name: Some(image.file_name.clone()),
+                    truth: a.drogue.clone(),
+                    result,
+                });
+            }
+        }
+        return Ok(items);
+    }
+    // --image with --box or --boxes.
+    let boxes: Vec<(
+        PathBuf,
+        std::result::Result<drogue_geometry::BoundingBox, String>,
+    )> = match (&args.bbox, &args.boxes) {
+        (Some([x, y, w, h]), _) => {
+            let b = drogue_geometry::BoundingBox::new(*x, *y, *w, *h).map_err(|e| e.to_string());
+            args.images.iter().map(|p| (p.clone(), b.clone())).collect()
+        }
+        (None, Some(file)) => read_boxes(file)?,
+        (None, None) => anyhow::bail!("--image needs --box x,y,w,h or --boxes FILE"),
+    };
+    let wanted: Vec<&PathBuf> = args.images.iter().collect();
+    for (path, b) in boxes {
+        if args.bbox.is_none()
+            && !wanted
+                .iter()
+                .any(|w| path.ends_with(w) || w.ends_with(&path) || **w == path)
+        {
+            continue;
+        }
+        let result = b
+            .and_then(|b| measure_image(&pipeline, &path, &b, &mut ws))
+            .map(|m| (m, *camera));
+        items.push(Item {
+            id: Value::from(path.display().to_string()),
+            line: None,
+            context: path.display().to_string(),
+            image_id: None,
+            file_name: Some(path.display().to_string()),
+            truth: None,
+            result,
+        });
+    }
+    Ok(items)
+}
+
+/// `{"image": PATH, "bbox": [x, y, w, h]}` per line; paths relative to the file's folder.
+fn read_boxes(
+    file: &Path,
+) -> Result<
+    Vec<(
+        PathBuf,
+        std::result::Result<drogue_geometry::BoundingBox, String>,
+    )>,
+> {
+    let text = std::fs::read_to_string(file)
+        .with_context(|| format!("{}: cannot read", file.display()))?;
+    let base = file.parent().unwrap_or(Path::new("."));
+    let mut out = Vec::new();
+    for (i, line) in text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+    {
+        let value: Value = serde_json::from_str(line)
+            .with_context(|| format!("{}:{}: not JSON", file.display(), i + 1))?;
+        let image = value["image"].as_str().ok_or_else(|| {
+            anyhow::anyhow!(
+                "{}:{}: field `image`: expected a path",
+                file.display(),
+                i + 1
+            )
+        })?;
+        let b = value["bbox"]
+            .as_array()
+            .filter(|a| a.len() == 4)
+            .and_then(|a| a.iter().map(Value::as_f64).collect::<Option<Vec<f64>>>())
+            .ok_or_else(|| {
+                format!(
+                    "{}:{}: field `bbox`: expected [x, y, w, h]",
+                    file.display(),
+                    i + 1
+                )
+            })
+            .and_then(|v| {
+                drogue_geometry::BoundingBox::new(v[0], v[1], v[2], v[3])
+                    .map_err(|e| format!("{}:{}: field `bbox`: {e}", file.display(), i + 1))
+            });
+        out.push((base.join(image), b));
+    }
+    Ok(out)
+}
+
+/// Draw a measured frame into `dir` (named after the image).
+fn annotate(
+    dir: &Path,
+    image: &Path,
+    measured: &Measured,
+    camera: &Camera,
+    id: &Value,
+) -> Result<()> {
+    let pixels = image::open(image)?.to_rgb8();
+    let m = &measured.measurement;
+    let mut overlay = drogue_viz::Overlay {
+        bbox: Some(measured.bbox),
+        inner: measured.landmarks.inner().iter().map(|p| (*p, 2)).collect(),
+        outer: measured.landmarks.outer().iter().map(|p| (*p, 2)).collect(),
+        inner_ellipse: m.inner.as_ref().ok().map(|c| c.fit.ellipse),
+        outer_ellipse: m.outer.as_ref().ok().map(|c| c.fit.ellipse),
+        marks: Vec::new(),
+    };
+    if let Some(p) = camera.project(&m.position) {
+        overlay.marks.push(p);
+    }
+    let zoom = if pixels.width().max(pixels.height()) < 200 {
+        4
+    } else {
+        1
+    };
+    let drawn = drogue_viz::draw(&pixels, &overlay, zoom)?;
+    let stem = image
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| display_id(id));
+    let out = dir.join(format!("{stem}_measured.png"));
+    drawn
+        .save(&out)
+        .with_context(|| format!("{}: cannot write", out.display()))?;
+    Ok(())
 }
 
 fn report(out: &mut impl Write, json: bool, record: ErrorRecord, message: &str) -> Result<()> {

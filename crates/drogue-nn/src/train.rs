@@ -370,10 +370,14 @@ pub fn train(
                 path: dir.clone(),
                 message: e.to_string(),
             };
-            network.copy_branch_from(&trained, branch).map_err(model_error)?;
+            network
+                .copy_branch_from(&trained, branch)
+                .map_err(model_error)?;
             if start.transfer_heads {
                 let head = format!("{branch}_head");
-                network.copy_head_from(&trained, &head, branch).map_err(model_error)?;
+                network
+                    .copy_head_from(&trained, &head, branch)
+                    .map_err(model_error)?;
             }
         }
         let adam = Adam::new(&network, config.adam);

@@ -164,16 +164,29 @@ fn the_three_step_strategy_starts_mpdcnn_from_the_single_networks() {
         assert!((a - b).abs() < 1e-6);
     }
     let tensor = |n: &drogue_nn::Network, name: &str| -> Vec<f32> {
-        n.parameters().into_iter().find(|(k, _)| k == name).map(|(_, v)| v.to_vec()).unwrap()
+        n.parameters()
+            .into_iter()
+            .find(|(k, _)| k == name)
+            .map(|(_, v)| v.to_vec())
+            .unwrap()
     };
     // Branches only: the heads are freshly initialised.
-    assert_ne!(tensor(&mp, "inner_head.fc2.weight"), tensor(&sc1, "inner_head.fc2.weight"));
+    assert_ne!(
+        tensor(&mp, "inner_head.fc2.weight"),
+        tensor(&sc1, "inner_head.fc2.weight")
+    );
     // With head transfer the heads start from the single networks' heads.
     let th_dir = root.path().join("mpdcnn_th");
-    let th = Start { transfer_heads: true, ..start };
+    let th = Start {
+        transfer_heads: true,
+        ..start
+    };
     train(&c, &drogues, &[], &th_dir, &th, |_| {}).unwrap();
     let th_model = load_model(&th_dir).unwrap();
-    for (a, b) in tensor(&th_model, "inner_head.fc2.weight").iter().zip(tensor(&sc1, "inner_head.fc2.weight")) {
+    for (a, b) in tensor(&th_model, "inner_head.fc2.weight")
+        .iter()
+        .zip(tensor(&sc1, "inner_head.fc2.weight"))
+    {
         assert!((a - b).abs() < 1e-6);
     }
 }

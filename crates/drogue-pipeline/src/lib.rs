@@ -148,6 +148,21 @@ impl Pipeline {
         })
     }
 
+    /// A copy for another camera (a dataset's images each carry their own).
+    ///
+    /// ```
+    /// # let net = drogue_nn::Network::new(drogue_nn::NetConfig::preset(drogue_nn::Arch::Mpdcnn)).unwrap();
+    /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
+    /// let cam = drogue_geometry::Camera::new(drogue_geometry::Intrinsics { fx: 500.0, fy: 500.0, cx: 47.5, cy: 47.5 }, None).unwrap();
+    /// assert_eq!(p.with_camera(cam).camera().intrinsics().fx, 500.0);
+    /// ```
+    pub fn with_camera(&self, camera: Camera) -> Self {
+        Self {
+            camera,
+            ..self.clone()
+        }
+    }
+
     /// The measurement settings.
     pub fn config(&self) -> &MeasureConfig {
         &self.config
