@@ -46,6 +46,10 @@ pub struct PlatformArgs {
     #[arg(long, value_name = "PX", default_value_t = 10.0)]
     pub threshold: f64,
 
+    /// Weight of the axial-offset term when the coaxial pair of candidates is chosen.
+    #[arg(long, value_name = "W", default_value_t = drogue_geometry::COAXIAL_OFFSET_WEIGHT)]
+    pub coaxial_offset_weight: f64,
+
     /// Write figures (PNG, SVG), tables (Markdown, CSV) and index.html into this folder
     /// [default for the main job: target/drogue/report].
     #[arg(long, value_name = "DIR")]
@@ -108,6 +112,7 @@ fn pipeline(args: &PlatformArgs) -> Result<(Pipeline, PathBuf)> {
     let geometry = DrogueGeometry::default().scaled(1.0 / 3.0)?;
     let config = MeasureConfig {
         threshold_px: args.threshold,
+        coaxial_offset_weight: args.coaxial_offset_weight,
         ..Default::default()
     };
     Ok((
@@ -209,6 +214,9 @@ fn series(
     }
 }
 
+/// What a figure plots on axis `a` for one frame and one method's position.
+type AxisValue = dyn Fn(usize, &drogue_pipeline::PlatformFrame, [f64; 3]) -> f64;
+
 fn position_figures(
     run: &PlatformRun,
     dir: &Path,
@@ -218,11 +226,7 @@ fn position_figures(
 ) -> Result<Vec<String>> {
     let axes = ["X", "Y", "Z"];
     let mut written = Vec::new();
-    let kinds: [(
-        &str,
-        &str,
-        Box<dyn Fn(usize, &drogue_pipeline::PlatformFrame, [f64; 3]) -> f64>,
-    ); 3] = [
+    let kinds: [(&str, &str, Box<AxisValue>); 3] = [
         ("positions", "position (m)", Box::new(|a, _, v| v[a])),
         (
             "absolute",

@@ -49,6 +49,7 @@ fn main() -> ExitCode {
                 seed: 1,
                 model: None,
                 threshold: 10.0,
+                coaxial_offset_weight: drogue_geometry::COAXIAL_OFFSET_WEIGHT,
                 report: None,
                 json: false,
             },

@@ -113,6 +113,11 @@ pub struct MeasureArgs {
     #[arg(long, value_name = "PX", default_value_t = 2.0, value_parser = non_negative, allow_negative_numbers = true)]
     min_semi_minor: f64,
 
+    /// Weight of the axial-offset term (|2O − 1O − d·n̄| / |1O|) against the angle between
+    /// the normals when the coaxial pair of candidate poses is chosen.
+    #[arg(long, value_name = "W", default_value_t = drogue_geometry::COAXIAL_OFFSET_WEIGHT, value_parser = non_negative)]
+    coaxial_offset_weight: f64,
+
     /// Print one JSON object per frame (DESIGN §6) instead of a table; frames that fail
     /// give {"id", "line", "error"} records.
     #[arg(long)]
@@ -225,6 +230,7 @@ pub fn run(args: &MeasureArgs) -> Result<ExitCode> {
                 seed: args.seed,
             },
         },
+        coaxial_offset_weight: args.coaxial_offset_weight,
     };
     config.validate()?;
     let items = collect_items(args, &camera, &geometry, &config)?;

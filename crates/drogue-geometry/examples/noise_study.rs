@@ -1,7 +1,7 @@
 //! Position error under Gaussian landmark noise, for every method the geometry crate has.
 //!
 //! ```text
-//! cargo run --release -p drogue-geometry --example noise_study -- [SIGMA_PX] [POSES] [SEED]
+//! cargo run --release -p drogue-geometry --example noise_study -- [SIGMA_PX] [POSES] [SEED] [COAXIAL_OFFSET_WEIGHT]
 //! ```
 //!
 //! Random drogue poses (hub 2.5–25 m ahead, tilt up to 40°, the whole rim in a 1280×960
@@ -36,6 +36,10 @@ fn main() {
     let sigma = parse(0, 0.5);
     let poses = parse(1, 2000.0) as usize;
     let seed = parse(2, 3.0) as u64;
+    let config = MeasureConfig {
+        coaxial_offset_weight: parse(3, drogue_geometry::COAXIAL_OFFSET_WEIGHT),
+        ..Default::default()
+    };
     let camera = Camera::platform_default();
     let geometry = DrogueGeometry::default();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
@@ -48,13 +52,7 @@ fn main() {
     for _ in 0..poses {
         let (pose, image) = support::random_pose(&mut rng, &camera, &geometry, 40.0);
         let landmarks = support::noisy(&mut rng, &image.landmarks, sigma);
-        let Ok(m) = measure(
-            &camera,
-            &geometry,
-            &MeasureConfig::default(),
-            &landmarks,
-            &image.bbox,
-        ) else {
+        let Ok(m) = measure(&camera, &geometry, &config, &landmarks, &image.bbox) else {
             failed += 1;
             continue;
         };

@@ -57,8 +57,8 @@ pub use conic::{Conic, Ellipse};
 pub use error::{GeometryError, Result};
 pub use fit::{EllipseFit, RansacConfig, RobustFit, fit_ellipse, fit_ellipse_ransac};
 pub use measure::{
-    BoundingBox, CircleMeasurement, CoaxialResidual, DrogueGeometry, DrogueLandmarks,
-    DrogueMeasurement, FitMethod, FusionCase, MeasureConfig, fusion_case, measure,
+    BoundingBox, COAXIAL_OFFSET_WEIGHT, CircleMeasurement, CoaxialResidual, DrogueGeometry,
+    DrogueLandmarks, DrogueMeasurement, FitMethod, FusionCase, MeasureConfig, fusion_case, measure,
 };
 pub use metrics::{LandmarkErrors, PositionError, PositionErrorSummary, axis_angle};
 pub use pose::{ChenHuang, CirclePose, chen_huang, closed_form, viewing_cone};

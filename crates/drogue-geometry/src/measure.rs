@@ -268,7 +268,13 @@ pub struct MeasureConfig {
     pub min_semi_minor_px: f64,
     /// How the ellipses are fitted. Default: the direct fit.
     pub fit: FitMethod,
+    /// Weight of the axial-offset term against the normal-angle term when choosing the
+    /// coaxial pair of candidates (see [`measure`]).
+    pub coaxial_offset_weight: f64,
 }
+
+/// Default weight of the coaxial choice's offset term (see [`MeasureConfig`]).
+pub const COAXIAL_OFFSET_WEIGHT: f64 = 1.0;
 
 impl Default for MeasureConfig {
     fn default() -> Self {
@@ -276,6 +282,7 @@ impl Default for MeasureConfig {
             threshold_px: 10.0,
             min_semi_minor_px: 2.0,
             fit: FitMethod::Direct,
+            coaxial_offset_weight: COAXIAL_OFFSET_WEIGHT,
         }
     }
 }
@@ -298,6 +305,13 @@ impl MeasureConfig {
             });
         }
         require_finite("min_semi_minor_px", self.min_semi_minor_px)?;
+        if !(self.coaxial_offset_weight.is_finite() && self.coaxial_offset_weight >= 0.0) {
+            return Err(GeometryError::InvalidParameter {
+                name: "coaxial_offset_weight",
+                value: self.coaxial_offset_weight,
+                expected: "a finite number ≥ 0",
+            });
+        }
         Ok(())
     }
 }
@@ -441,11 +455,13 @@ fn angle_between(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
 const MERGED_NORMALS: f64 = 1e-6;
 
 /// The coaxial pair: the inner and outer candidates with (nearly) one normal and
-/// `2O − 1O ≈ d·n`. Cost = angle between the normals (rad) + `|2O − 1O − d·n̄| / |1O|`.
+/// `2O − 1O ≈ d·n`. Cost = angle between the normals (rad) + `offset_weight ·
+/// |2O − 1O − d·n̄| / |1O|`.
 fn coaxial_pair(
     inner: &[CirclePose; 2],
     outer: &[CirclePose; 2],
     depth: f64,
+    offset_weight: f64,
 ) -> (usize, usize, CoaxialResidual) {
     let mut best = (
         0,
@@ -461,7 +477,7 @@ fn coaxial_pair(
             let mean_normal = (pi.normal + po.normal).normalize();
             let normal_angle = angle_between(&pi.normal, &po.normal);
             let offset = (po.centre - pi.centre - mean_normal * depth).norm();
-            let cost = normal_angle + offset / pi.centre.norm();
+            let cost = normal_angle + offset_weight * offset / pi.centre.norm();
             if cost < best.2 {
                 best = (
                     i,
@@ -571,7 +587,7 @@ pub fn measure(
             });
         }
         (Ok((fi, pi)), Ok((fo, po))) => {
-            let (i, j, residual) = coaxial_pair(&pi, &po, depth);
+            let (i, j, residual) = coaxial_pair(&pi, &po, depth, config.coaxial_offset_weight);
             let ci = circle(fi, pi, i, merged(&pi));
             let co = circle(fo, po, j, merged(&po));
             if residual.normal_angle > 20f64.to_radians() {

@@ -165,13 +165,14 @@ fn positions(
     })
 }
 
+/// The network's landmarks and the box they were detected in, or why there are none.
+pub type FrameLandmarks =
+    std::result::Result<(DrogueLandmarks, drogue_geometry::BoundingBox), String>;
+
 /// Predicted landmarks per frame of a platform dataset (the network runs once per frame).
 pub struct SequenceLandmarks {
     /// `(frame without positions, landmarks and box)` per image, or why none.
-    pub frames: Vec<(
-        PlatformFrame,
-        std::result::Result<(DrogueLandmarks, drogue_geometry::BoundingBox), String>,
-    )>,
+    pub frames: Vec<(PlatformFrame, FrameLandmarks)>,
 }
 
 /// Run the network on every frame of a platform sequence dataset (annotations with a
