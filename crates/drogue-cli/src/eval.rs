@@ -6,7 +6,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
-use drogue_nn::{Evaluation, Split, evaluate, load_labelled, load_model};
+use drogue_nn::{Evaluation, LabelledDrogue, Split, evaluate, load_labelled, load_model};
 
 /// Which images of the datasets to evaluate on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -64,21 +64,16 @@ fn pct(v: Option<f64>) -> String {
     v.map_or("-".to_string(), |x| format!("{:.2}", 100.0 * x))
 }
 
-/// Run `drogue eval`.
-pub fn run(args: &EvalArgs) -> Result<ExitCode> {
-    let models = if args.models.is_empty() {
-        vec![default_model()]
-    } else {
-        args.models.clone()
-    };
+/// The drogues of `split` in the datasets `data` (skipped annotations are warned about).
+pub fn load_drogues(data: &[PathBuf], split: Which) -> Result<Vec<LabelledDrogue>> {
     let mut drogues = Vec::new();
-    for dir in &args.data {
+    for dir in data {
         let (all, skipped) =
             load_labelled(dir).with_context(|| format!("reading {}", dir.display()))?;
         for s in &skipped {
             eprintln!("warning: {}: skipped {s}", dir.display());
         }
-        drogues.extend(all.into_iter().filter(|d| match args.split {
+        drogues.extend(all.into_iter().filter(|d| match split {
             Which::All => true,
             Which::Test => Split::of(d.image_id) == Split::Test,
             Which::Validation => Split::of(d.image_id) == Split::Validation,
@@ -86,10 +81,19 @@ pub fn run(args: &EvalArgs) -> Result<ExitCode> {
         }));
     }
     if drogues.is_empty() {
-        bail!("no images in the {:?} split of the datasets", args.split);
+        bail!("no images in the {split:?} split of the datasets");
     }
+    Ok(drogues)
+}
+
+/// Evaluate every model on `drogues`; where SC1 and SC2 are both among them, their
+/// combination (the single-network baseline of all 48 landmarks) is appended.
+pub fn evaluate_models(
+    models: &[PathBuf],
+    drogues: &[LabelledDrogue],
+) -> Result<Vec<(PathBuf, Evaluation)>> {
     let mut evaluations: Vec<(PathBuf, Evaluation)> = Vec::new();
-    for dir in &models {
+    for dir in models {
         let network = load_model(dir)?;
         let scheme = network.config().scheme;
         if drogues.iter().any(|d| d.scheme != scheme) {
@@ -99,38 +103,47 @@ pub fn run(args: &EvalArgs) -> Result<ExitCode> {
                 dir.display()
             );
         }
-        evaluations.push((dir.clone(), evaluate(&network, &drogues)?));
+        evaluations.push((dir.clone(), evaluate(&network, drogues)?));
     }
-    // SC1 and SC2 together are the single-network baseline of the 48 landmarks.
-    let combined = {
-        let find = |arch: &str| {
-            evaluations
-                .iter()
-                .find(|(_, e)| e.arch == arch)
-                .map(|(_, e)| e)
-        };
-        match (find("sc1"), find("sc2")) {
-            (Some(a), Some(b)) => {
-                let mut per_landmark = a.per_landmark.clone();
-                per_landmark[16..].copy_from_slice(&b.per_landmark[16..]);
-                let values: Vec<f64> = per_landmark.iter().flatten().copied().collect();
-                Some(Evaluation {
-                    arch: "sc1+sc2".into(),
-                    images: a.images,
-                    landmark_error: values.iter().sum::<f64>() / values.len().max(1) as f64,
-                    ellipse_error: (16.0 * a.ellipse_error + 32.0 * b.ellipse_error) / 48.0,
-                    inner_error: a.inner_error,
-                    outer_error: b.outer_error,
-                    per_landmark,
-                    by_condition: Vec::new(),
-                })
-            }
-            _ => None,
+    let find = |arch: &str| {
+        evaluations
+            .iter()
+            .find(|(_, e)| e.arch == arch)
+            .map(|(_, e)| e)
+    };
+    let combined = match (find("sc1"), find("sc2")) {
+        (Some(a), Some(b)) => {
+            let mut per_landmark = a.per_landmark.clone();
+            per_landmark[16..].copy_from_slice(&b.per_landmark[16..]);
+            let values: Vec<f64> = per_landmark.iter().flatten().copied().collect();
+            Some(Evaluation {
+                arch: "sc1+sc2".into(),
+                images: a.images,
+                landmark_error: values.iter().sum::<f64>() / values.len().max(1) as f64,
+                ellipse_error: (16.0 * a.ellipse_error + 32.0 * b.ellipse_error) / 48.0,
+                inner_error: a.inner_error,
+                outer_error: b.outer_error,
+                per_landmark,
+                by_condition: Vec::new(),
+            })
         }
+        _ => None,
     };
     if let Some(c) = combined {
         evaluations.push((PathBuf::from("(sc1 + sc2)"), c));
     }
+    Ok(evaluations)
+}
+
+/// Run `drogue eval`.
+pub fn run(args: &EvalArgs) -> Result<ExitCode> {
+    let models = if args.models.is_empty() {
+        vec![default_model()]
+    } else {
+        args.models.clone()
+    };
+    let drogues = load_drogues(&args.data, args.split)?;
+    let evaluations = evaluate_models(&models, &drogues)?;
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
     if args.json {

@@ -1,5 +1,5 @@
 //! `drogue experiment platform | threshold`: the paper's position experiments (section VI-B)
-//! on the simulated two-robot platform, with reports.
+//! on the simulated two-robot platform, with reports (`landmarks` is in `landmarks.rs`).
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -17,9 +17,11 @@ use drogue_synth::{
     DatasetSpec, Existing, Framing, HandEyeError, SampleOptions, Scenario, write_dataset,
 };
 
-/// The paper's position experiments on the simulated platform.
+/// The paper's experiments (section VI) on simulated data.
 #[derive(Debug, Subcommand)]
 pub enum Experiment {
+    /// Tables II and III: landmark errors of MPDCNN and the baseline networks on held-out data.
+    Landmarks(crate::landmarks::LandmarksArgs),
     /// The 67-measurement platform experiment: Fig. 8, Table IV and Fig. 9.
     Platform(PlatformArgs),
     /// Fig. 10: the average relative error as a function of the fusion threshold t.
@@ -61,8 +63,9 @@ pub struct PlatformArgs {
 }
 
 /// The repository's folder (for the shipped model and the default outputs).
-fn repo() -> PathBuf {
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../.."))
+pub(crate) fn repo() -> PathBuf {
+    let dir = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../.."));
+    std::fs::canonicalize(&dir).unwrap_or(dir)
 }
 
 /// The shipped platform model.
@@ -85,20 +88,28 @@ fn sequence_dataset(seed: u64) -> Result<PathBuf> {
         },
         platform: Some(HandEyeError::default()),
     };
+    generated(
+        &spec,
+        &dir,
+        &format!("the 67-measurement platform sequence (seed {seed})"),
+    )?;
+    Ok(dir)
+}
+
+/// Make the dataset `spec` in `dir` unless it is there already with exactly that spec
+/// (the folder is under target/drogue and owned by the project, so it may be replaced).
+pub(crate) fn generated(spec: &DatasetSpec, dir: &Path, what: &str) -> Result<()> {
     let spec_file = dir.join(drogue_synth::SPEC_FILE);
     let current = std::fs::read_to_string(&spec_file)
         .ok()
         .and_then(|t| serde_json::from_str::<DatasetSpec>(&t).ok())
-        .is_some_and(|s| s == spec)
+        .is_some_and(|s| &s == spec)
         && dir.join(drogue_data::ANNOTATIONS_FILE).is_file();
     if !current {
-        eprintln!(
-            "making the 67-measurement platform sequence (seed {seed}) in {} …",
-            dir.display()
-        );
-        write_dataset(&spec, &dir, Existing::Force, |_| {})?;
+        eprintln!("making {what} in {} …", dir.display());
+        write_dataset(spec, dir, Existing::Force, |_| {})?;
     }
-    Ok(dir)
+    Ok(())
 }
 
 fn pipeline(args: &PlatformArgs) -> Result<(Pipeline, PathBuf)> {
@@ -271,14 +282,103 @@ fn position_figures(
     Ok(written)
 }
 
+/// The first measurement of each kind, cropped around its box (25 % margin) and enlarged,
+/// with the network's landmarks, the fitted ellipses, the box and the fused hub centre drawn.
+fn annotated_frames(
+    landmarks: &SequenceLandmarks,
+    pipeline: &Pipeline,
+    sequence: &Path,
+    dir: &Path,
+) -> Result<Vec<String>> {
+    use drogue_geometry::nalgebra::{Matrix2, Point2, Vector2};
+    let mut written = Vec::new();
+    let mut kinds_done: Vec<&str> = Vec::new();
+    for (frame, result) in &landmarks.frames {
+        let Ok((points, bbox)) = result else { continue };
+        if kinds_done.contains(&frame.kind.as_str()) {
+            continue;
+        }
+        kinds_done.push(&frame.kind);
+        let path = sequence.join(&frame.file_name);
+        let image = image::open(&path)
+            .with_context(|| format!("{}: cannot read", path.display()))?
+            .to_rgb8();
+        let m = drogue_geometry::measure(
+            pipeline.camera(),
+            pipeline.geometry(),
+            pipeline.config(),
+            points,
+            bbox,
+        )?;
+        let margin = 0.25 * bbox.width.max(bbox.height);
+        let x0 = (bbox.x - margin)
+            .floor()
+            .clamp(0.0, image.width() as f64 - 1.0);
+        let y0 = (bbox.y - margin)
+            .floor()
+            .clamp(0.0, image.height() as f64 - 1.0);
+        let x1 = (bbox.x + bbox.width + margin)
+            .ceil()
+            .clamp(x0 + 1.0, image.width() as f64);
+        let y1 = (bbox.y + bbox.height + margin)
+            .ceil()
+            .clamp(y0 + 1.0, image.height() as f64);
+        let crop = image::imageops::crop_imm(
+            &image,
+            x0 as u32,
+            y0 as u32,
+            (x1 - x0) as u32,
+            (y1 - y0) as u32,
+        )
+        .to_image();
+        let shift = |p: &Point2<f64>| Point2::new(p.x - x0, p.y - y0);
+        let moved = |e: &drogue_geometry::Ellipse| {
+            e.affine_transformed(&Matrix2::identity(), &Vector2::new(-x0, -y0))
+                .ok()
+        };
+        let overlay = drogue_viz::Overlay {
+            bbox: drogue_geometry::BoundingBox::new(
+                bbox.x - x0,
+                bbox.y - y0,
+                bbox.width,
+                bbox.height,
+            )
+            .ok(),
+            inner: points.inner().iter().map(|p| (shift(p), 2)).collect(),
+            outer: points.outer().iter().map(|p| (shift(p), 2)).collect(),
+            inner_ellipse: m.inner.as_ref().ok().and_then(|c| moved(&c.fit.ellipse)),
+            outer_ellipse: m.outer.as_ref().ok().and_then(|c| moved(&c.fit.ellipse)),
+            marks: pipeline
+                .camera()
+                .project(&m.position)
+                .map(|p| shift(&p))
+                .into_iter()
+                .collect(),
+        };
+        let zoom = (360 / crop.width().max(crop.height()).max(1)).clamp(1, 6);
+        let drawn = drogue_viz::draw(&crop, &overlay, zoom)?;
+        let name = format!("measurement_{:02}_{}.png", frame.measurement, frame.kind);
+        let mut bytes = Vec::new();
+        drawn.write_to(
+            &mut std::io::Cursor::new(&mut bytes),
+            image::ImageFormat::Png,
+        )?;
+        drogue_data::write_bytes_atomic(&dir.join(&name), &bytes)?;
+        written.push(name);
+    }
+    Ok(written)
+}
+
 fn write_report(
     run: &PlatformRun,
     sweep: Option<&[(f64, f64, [usize; 3])]>,
+    examples: (&SequenceLandmarks, &Pipeline),
     dir: &Path,
     model: &Path,
     sequence: &Path,
 ) -> Result<PathBuf> {
     std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+    let annotated = annotated_frames(examples.0, examples.1, sequence, dir)?;
     let t4 = table_iv(run);
     write_table(&t4, &dir.join("table4"))?;
     let per_frame = Table {
@@ -381,6 +481,12 @@ fn write_report(
             vec!["fig10_threshold.png".into()],
         ));
     }
+    sections.push((
+        "Annotated measurements (the first of each kind; hub cyan, rim magenta, fused centre as a cross)"
+            .into(),
+        Vec::new(),
+        annotated,
+    ));
     sections.push(("Every measurement".into(), vec![per_frame], Vec::new()));
     let page = Page {
         title: "Drogue position measurement on the simulated platform".into(),
@@ -437,6 +543,7 @@ fn thresholds() -> Vec<f64> {
 /// Run `drogue experiment …`.
 pub fn run(experiment: &Experiment) -> Result<ExitCode> {
     match experiment {
+        Experiment::Landmarks(args) => crate::landmarks::run(args),
         Experiment::Platform(args) => platform(args, false),
         Experiment::Threshold(args) => threshold(args),
     }
@@ -514,7 +621,14 @@ pub fn platform(args: &PlatformArgs, main_job: bool) -> Result<ExitCode> {
         }
     }
     if let Some(dir) = report {
-        let index = write_report(&run, sweep.as_deref(), &dir, &model, &data)?;
+        let index = write_report(
+            &run,
+            sweep.as_deref(),
+            (&landmarks, &pipeline),
+            &dir,
+            &model,
+            &data,
+        )?;
         eprintln!(
             "report written to {} ({:.1} s)",
             index.display(),
@@ -568,7 +682,14 @@ fn threshold(args: &PlatformArgs) -> Result<ExitCode> {
     }
     if let Some(dir) = &args.report {
         let run = landmarks.run(&pipeline, pipeline.config());
-        let index = write_report(&run, Some(&sweep), dir, &model, &data)?;
+        let index = write_report(
+            &run,
+            Some(&sweep),
+            (&landmarks, &pipeline),
+            dir,
+            &model,
+            &data,
+        )?;
         eprintln!("report written to {}", index.display());
     }
     Ok(ExitCode::SUCCESS)

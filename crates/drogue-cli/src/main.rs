@@ -3,6 +3,7 @@
 mod eval;
 mod experiment;
 mod label;
+mod landmarks;
 mod measure;
 mod show;
 mod synth;

@@ -138,7 +138,12 @@ fn run_one(
     );
     bar.set_prefix(arch.name());
     let started = std::time::Instant::now();
+    // The first step this process runs (later than 1 when resumed).
+    let first_step = std::cell::Cell::new(None::<u64>);
     let state = train(&config, train_set, validation, out, start, |p| {
+        if first_step.get().is_none() {
+            first_step.set(Some(p.step));
+        }
         bar.set_position(p.step);
         bar.set_message(format!(
             "loss {:.4}{}",
@@ -151,6 +156,7 @@ fn run_one(
     bar.finish_and_clear();
     let seconds = started.elapsed().as_secs_f64();
     let validation_error = state.validation.last().map(|v| v.1).unwrap_or(f64::NAN);
+    let steps_this_run = first_step.get().map_or(0, |f| state.step + 1 - f);
     let record = json!({
         "arch": arch.name(),
         "command": std::env::args().collect::<Vec<_>>().join(" "),
@@ -164,8 +170,10 @@ fn run_one(
         "step_every": step_every,
         "gamma": args.gamma,
         "final_validation_landmark_error": validation_error,
+        "steps_this_run": steps_this_run,
+        "resumed_at_step": first_step.get().filter(|&f| f > 1).map(|f| f - 1),
         "seconds_this_run": seconds,
-        "samples_per_second_this_run": (iterations as f64 * args.batch as f64) / seconds.max(1e-9),
+        "samples_per_second_this_run": (steps_this_run as f64 * args.batch as f64) / seconds.max(1e-9),
     });
     drogue_data::write_json_atomic(&out.join("training.json"), &record)?;
     eprintln!(

@@ -197,7 +197,9 @@ impl Pipeline {
                 100.0 * inside
             )));
         }
-        Ok(if inside < 1.0 {
+        // Half a pixel past the edge (a box drawn on pixel edges rather than centres) is
+        // not worth a note.
+        Ok(if inside < 0.99 {
             vec![format!(
                 "the box is {:.0} % inside the image; the rest repeats the image's edge",
                 100.0 * inside

@@ -86,6 +86,16 @@ pub mod colours {
     pub const OUTER: (u8, u8, u8) = (86, 180, 233);
 }
 
+/// An axis label: whole numbers without decimals, others with as few as they need.
+fn tick(v: f64) -> String {
+    if (v - v.round()).abs() < 1e-9 * v.abs().max(1.0) {
+        format!("{:.0}", v.round())
+    } else {
+        let s = format!("{v:.4}");
+        s.trim_end_matches('0').to_string()
+    }
+}
+
 fn draw<DB: DrawingBackend>(
     root: DrawingArea<DB, plotters::coord::Shift>,
     figure: &Figure,
@@ -95,9 +105,10 @@ fn draw<DB: DrawingBackend>(
         .titled(&figure.title, ("sans-serif", 22))
         .map_err(|e| e.to_string())?;
     let areas = root.split_evenly((figure.panels.len().max(1), 1));
-    let (mut x0, mut x1) = (f64::INFINITY, f64::NEG_INFINITY);
-    for p in &figure.panels {
-        for s in &p.series {
+    for (i, (area, panel)) in areas.iter().zip(&figure.panels).enumerate() {
+        // Each panel spans its own x range (panels of one figure may plot different things).
+        let (mut x0, mut x1) = (f64::INFINITY, f64::NEG_INFINITY);
+        for s in &panel.series {
             for (x, _) in s
                 .points
                 .iter()
@@ -107,12 +118,10 @@ fn draw<DB: DrawingBackend>(
                 x1 = x1.max(*x);
             }
         }
-    }
-    if !(x0.is_finite() && x1 > x0) {
-        x0 = 0.0;
-        x1 = 1.0;
-    }
-    for (i, (area, panel)) in areas.iter().zip(&figure.panels).enumerate() {
+        if !(x0.is_finite() && x1 > x0) {
+            x0 = 0.0;
+            x1 = 1.0;
+        }
         let (mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY);
         for s in &panel.series {
             for (_, y) in s
@@ -129,17 +138,21 @@ fn draw<DB: DrawingBackend>(
             y1 = 1.0;
         }
         let pad = ((y1 - y0) * 0.08).max(1e-9);
+        // Head room for the legend in the upper right, a line per series.
+        let legend_room = (y1 - y0) * 0.07 * panel.series.len() as f64;
         let mut chart = ChartBuilder::on(area)
             .caption(&panel.title, ("sans-serif", 16))
             .margin(8)
             .x_label_area_size(if i + 1 == figure.panels.len() { 36 } else { 22 })
             .y_label_area_size(64)
-            .build_cartesian_2d(x0..x1, (y0 - pad)..(y1 + pad))
+            .build_cartesian_2d(x0..x1, (y0 - pad)..(y1 + pad + legend_room))
             .map_err(|e| e.to_string())?;
         let mut mesh = chart.configure_mesh();
         mesh.y_desc(panel.y_label.as_str())
             .label_style(("sans-serif", 12))
-            .light_line_style(RGBColor(235, 235, 235));
+            .light_line_style(RGBColor(235, 235, 235))
+            .x_label_formatter(&|x| tick(*x))
+            .y_label_formatter(&|y| tick(*y));
         if i + 1 == figure.panels.len() {
             mesh.x_desc(figure.x_label.as_str());
         }
