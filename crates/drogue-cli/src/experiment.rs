@@ -196,6 +196,35 @@ fn table_iv(run: &PlatformRun) -> Table {
     }
 }
 
+/// The paper's orderings (section VI-B), each with whether it holds here:
+/// `(statement with the numbers, holds)`.
+fn orderings(run: &PlatformRun) -> Vec<(String, bool)> {
+    let get = |list: &[MethodErrors], m: &str| {
+        list.iter()
+            .find(|e| e.method == m)
+            .map_or(f64::NAN, |e| e.average_relative_error)
+    };
+    let chain = |list: &[MethodErrors], methods: &[&str], set: &str| {
+        let values: Vec<f64> = methods.iter().map(|m| get(list, m)).collect();
+        let holds = values.windows(2).all(|w| w[0] < w[1]);
+        let text = methods
+            .iter()
+            .zip(&values)
+            .map(|(m, v)| format!("{} {}", label(m), pct(*v)))
+            .collect::<Vec<_>>()
+            .join(" < ");
+        (format!("{set}: {text}"), holds)
+    };
+    vec![
+        chain(
+            &run.against_reference,
+            &["fused", "outer_only", "inner_only"],
+            "all measurements",
+        ),
+        chain(&run.tilted, &["fused", "martinez", "yin"], "tilted (≥ 10°)"),
+    ]
+}
+
 fn series(
     run: &PlatformRun,
     method: &str,
@@ -451,8 +480,16 @@ fn write_report(
             ("fused", colours::FUSED),
         ],
     )?;
+    let order = Table {
+        title: "The paper's orderings on this run".into(),
+        header: ["ordering", "here"].map(String::from).to_vec(),
+        rows: orderings(run)
+            .into_iter()
+            .map(|(t, h)| vec![t, if h { "holds" } else { "does not hold" }.to_string()])
+            .collect(),
+    };
     let mut sections = vec![
-        ("Table IV".to_string(), vec![t4], Vec::new()),
+        ("Table IV".to_string(), vec![t4, order], Vec::new()),
         ("Fig. 8".to_string(), Vec::new(), fig8),
         ("Fig. 9".to_string(), Vec::new(), fig9),
     ];
@@ -578,6 +615,7 @@ pub fn platform(args: &PlatformArgs, main_job: bool) -> Result<ExitCode> {
                 .into()
         };
         let value = serde_json::json!({
+            "orderings": orderings(&run).into_iter().map(|(t, h)| serde_json::json!({"ordering": t, "holds": h})).collect::<Vec<_>>(),
             "average_relative_error": map(&run.against_reference),
             "tilted_average_relative_error": map(&run.tilted),
             "against_truth_average_relative_error": map(&run.against_truth),
@@ -610,6 +648,15 @@ pub fn platform(args: &PlatformArgs, main_job: bool) -> Result<ExitCode> {
             out,
             "(The paper's bench: Martinez 2.46 %, Yin 5.25 %, inner 2.40 %, outer 2.29 %, fused 1.50 %.)"
         )?;
+        writeln!(out)?;
+        writeln!(out, "The paper's orderings, here:")?;
+        for (text, holds) in orderings(&run) {
+            writeln!(
+                out,
+                "  {text}: {}",
+                if holds { "holds" } else { "does NOT hold" }
+            )?;
+        }
         for f in &failures {
             writeln!(
                 out,

@@ -77,6 +77,11 @@ pub struct MeasureArgs {
     #[arg(long)]
     force: bool,
 
+    /// Do not check that the image under the predicted ellipses looks like a drogue (a hub
+    /// darker than the canopy, an edge along the rim): measure every box as a drogue.
+    #[arg(long)]
+    no_drogue_check: bool,
+
     /// Camera file: the project's JSON {"fx", "fy", "cx", "cy", "distortion": [k1, k2, p1,
     /// p2, k3]} or a ROS camera_info YAML (.yaml/.yml). Landmarks are undistorted before
     /// any geometry. [default: the paper's platform camera, f = 5 mm, 3.75 µm pixels,
@@ -385,9 +390,12 @@ fn load_pipeline(
         .unwrap_or_else(crate::eval::default_model);
     let network = drogue_nn::load_model(&model)
         .with_context(|| format!("loading the landmark model {}", model.display()))?;
-    Ok(drogue_pipeline::Pipeline::new(
-        network, *camera, *geometry, *config,
-    )?)
+    let pipeline = drogue_pipeline::Pipeline::new(network, *camera, *geometry, *config)?;
+    Ok(if args.no_drogue_check {
+        pipeline.with_drogue_check(None)
+    } else {
+        pipeline
+    })
 }
 
 fn measure_image(

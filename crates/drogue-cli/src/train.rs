@@ -175,7 +175,11 @@ fn run_one(
         "seconds_this_run": seconds,
         "samples_per_second_this_run": (steps_this_run as f64 * args.batch as f64) / seconds.max(1e-9),
     });
-    drogue_data::write_json_atomic(&out.join("training.json"), &record)?;
+    // A resumed run that had nothing left to do keeps the record of the run that did it.
+    let record_file = out.join("training.json");
+    if steps_this_run > 0 || !record_file.is_file() {
+        drogue_data::write_json_atomic(&record_file, &record)?;
+    }
     eprintln!(
         "{}: {} steps, validation landmark error e = {:.2} % → {}",
         arch.name(),

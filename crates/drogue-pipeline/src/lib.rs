@@ -3,7 +3,7 @@
 
 use drogue_geometry::nalgebra::Point2;
 use drogue_geometry::{
-    Baselines, BoundingBox, Camera, DrogueGeometry, DrogueLandmarks, DrogueMeasurement,
+    Baselines, BoundingBox, Camera, DrogueGeometry, DrogueLandmarks, DrogueMeasurement, Ellipse,
     INNER_LANDMARKS, MeasureConfig, baselines, measure,
 };
 use drogue_nn::{Network, Workspace, box_input, denormalise};
@@ -65,6 +65,35 @@ pub struct Pipeline {
     camera: Camera,
     geometry: DrogueGeometry,
     config: MeasureConfig,
+    drogue_check: Option<DrogueCheck>,
+}
+
+/// The image evidence a box must show to count as a drogue. The network draws a drogue in
+/// any box, so the pipeline looks at the image under its ellipses: the hub must be darker
+/// than the canopy ([`hub_contrast`]) and the rim must be an edge ([`rim_edge`]).
+///
+/// The defaults were chosen with `examples/no_drogue_study.rs` on the shipped model: over
+/// 227 drogues of full frames of the `flight`, `hard` and `platform` presets and 780 boxes
+/// of the same sizes elsewhere in those frames, they reject 4 drogues (1.8 %) and pass 7
+/// empty boxes (0.9 %); the box and ellipse checks alone rejected none of the empty boxes.
+/// On held-out crops they reject 1 % of `flight`, 4.5 % of `hard` (heavy occlusion, glare,
+/// low light) and 1.4 % of `platform` drogues (strongly tilted rims against a wall of the
+/// canopy's shade). `drogue measure --no-drogue-check` turns the check off.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DrogueCheck {
+    /// Least [`hub_contrast`]. Default 0.05.
+    pub min_hub_contrast: f64,
+    /// Least [`rim_edge`]. Default 0.03.
+    pub min_rim_edge: f64,
+}
+
+impl Default for DrogueCheck {
+    fn default() -> Self {
+        Self {
+            min_hub_contrast: 0.05,
+            min_rim_edge: 0.03,
+        }
+    }
 }
 
 /// One measured frame: the predicted landmarks, the measurement and both baselines.
@@ -107,7 +136,29 @@ impl Pipeline {
             camera,
             geometry,
             config,
+            drogue_check: Some(DrogueCheck::default()),
         })
+    }
+
+    /// A copy with another image-evidence check, or none (`None`: every box is taken to
+    /// hold a drogue).
+    ///
+    /// ```
+    /// # let net = drogue_nn::Network::new(drogue_nn::NetConfig::preset(drogue_nn::Arch::Mpdcnn)).unwrap();
+    /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
+    /// assert!(p.drogue_check().is_some());
+    /// assert!(p.with_drogue_check(None).drogue_check().is_none());
+    /// ```
+    pub fn with_drogue_check(&self, check: Option<DrogueCheck>) -> Self {
+        Self {
+            drogue_check: check,
+            ..self.clone()
+        }
+    }
+
+    /// The image-evidence check in use.
+    pub fn drogue_check(&self) -> Option<DrogueCheck> {
+        self.drogue_check
     }
 
     /// The camera.
@@ -260,6 +311,25 @@ impl Pipeline {
                     ));
                 }
             }
+            if let Some(check) = &self.drogue_check {
+                let edge = rim_edge(image, &outer.fit.ellipse).unwrap_or(0.0);
+                if edge < check.min_rim_edge {
+                    return Err(PipelineError::NoDrogue(format!(
+                        "no edge along the predicted rim (rim edge {edge:.3} < {})",
+                        check.min_rim_edge
+                    )));
+                }
+                if let Ok(inner) = &measurement.inner {
+                    let contrast =
+                        hub_contrast(image, &inner.fit.ellipse, &outer.fit.ellipse).unwrap_or(0.0);
+                    if contrast < check.min_hub_contrast {
+                        return Err(PipelineError::NoDrogue(format!(
+                            "the predicted hub is not darker than the canopy (hub contrast {contrast:.3} < {})",
+                            check.min_hub_contrast
+                        )));
+                    }
+                }
+            }
         }
         let baselines = baselines(&self.camera, &self.geometry, &measurement);
         Ok(FrameMeasurement {
@@ -269,6 +339,102 @@ impl Pipeline {
             notes,
         })
     }
+}
+
+/// How much darker the hub is than the canopy around it, from the fitted ellipses:
+/// `(canopy − hub) / (canopy + hub + 16)` on median grey values, where `hub` is the region
+/// inside 0.7 × the hub ellipse and `canopy` the ring from 1.3 × the hub ellipse to 0.9 × the
+/// rim ellipse. The drogue's hub is black, so a drogue gives a clearly positive value and
+/// a box of sky, wall or tanker skin, where the network still draws a drogue, about zero.
+/// `None` when either region has fewer than 8 pixels in the image.
+///
+/// ```
+/// use drogue_geometry::{Ellipse, nalgebra::Point2};
+/// let mut img = image::GrayImage::from_pixel(100, 100, image::Luma([200]));
+/// let hub = Ellipse::new(Point2::new(50.0, 50.0), 10.0, 10.0, 0.0).unwrap();
+/// let rim = Ellipse::new(Point2::new(50.0, 50.0), 30.0, 30.0, 0.0).unwrap();
+/// assert!(drogue_pipeline::hub_contrast(&img, &hub, &rim).unwrap().abs() < 1e-9);
+/// for (x, y, p) in img.enumerate_pixels_mut() {
+///     if (x as f64 - 50.0).hypot(y as f64 - 50.0) < 10.0 { p.0 = [20]; }
+/// }
+/// assert!(drogue_pipeline::hub_contrast(&img, &hub, &rim).unwrap() > 0.7);
+/// ```
+pub fn hub_contrast(image: &GrayImage, hub: &Ellipse, rim: &Ellipse) -> Option<f64> {
+    // Squared normalised radius of `p` in `e` (1 on the ellipse).
+    let radius2 = |e: &Ellipse, x: f64, y: f64| {
+        let (s, c) = e.angle().sin_cos();
+        let (dx, dy) = (x - e.centre().x, y - e.centre().y);
+        let u = (c * dx + s * dy) / e.semi_major();
+        let v = (-s * dx + c * dy) / e.semi_minor();
+        u * u + v * v
+    };
+    let area = BoundingBox::around_ellipse(rim);
+    let x0 = area.x.floor().max(0.0) as u32;
+    let y0 = area.y.floor().max(0.0) as u32;
+    let x1 = ((area.x + area.width).ceil().max(0.0) as u32).min(image.width());
+    let y1 = ((area.y + area.height).ceil().max(0.0) as u32).min(image.height());
+    let (mut inside, mut ring) = (Vec::new(), Vec::new());
+    for y in y0..y1 {
+        for x in x0..x1 {
+            let (fx, fy) = (x as f64, y as f64);
+            let h = radius2(hub, fx, fy);
+            let value = image.get_pixel(x, y).0[0];
+            if h <= 0.49 {
+                inside.push(value);
+            } else if h >= 1.69 && radius2(rim, fx, fy) <= 0.81 {
+                ring.push(value);
+            }
+        }
+    }
+    if inside.len() < 8 || ring.len() < 8 {
+        return None;
+    }
+    let median = |v: &mut Vec<u8>| {
+        let mid = v.len() / 2;
+        *v.select_nth_unstable(mid).1 as f64
+    };
+    let (hub_level, canopy) = (median(&mut inside), median(&mut ring));
+    Some((canopy - hub_level) / (canopy + hub_level + 16.0))
+}
+
+/// How sharply the image changes across the rim ellipse: the median over 64 points of the
+/// rim of `|I(1.15·r) − I(0.85·r)| / 255` (radii from the ellipse's centre). A drogue's rim
+/// is an edge against the background; an empty box has none there. `None` when fewer than
+/// 16 of the points fall inside the image.
+///
+/// ```
+/// use drogue_geometry::{Ellipse, nalgebra::Point2};
+/// let mut img = image::GrayImage::from_pixel(100, 100, image::Luma([40]));
+/// let rim = Ellipse::new(Point2::new(50.0, 50.0), 30.0, 30.0, 0.0).unwrap();
+/// assert!(drogue_pipeline::rim_edge(&img, &rim).unwrap() < 1e-9);
+/// for (x, y, p) in img.enumerate_pixels_mut() {
+///     if (x as f64 - 50.0).hypot(y as f64 - 50.0) < 30.0 { p.0 = [200]; }
+/// }
+/// assert!(drogue_pipeline::rim_edge(&img, &rim).unwrap() > 0.6);
+/// ```
+pub fn rim_edge(image: &GrayImage, rim: &Ellipse) -> Option<f64> {
+    let (s, c) = rim.angle().sin_cos();
+    let centre = rim.centre();
+    let at = |x: f64, y: f64| -> Option<f64> {
+        let (xi, yi) = (x.round(), y.round());
+        (xi >= 0.0 && yi >= 0.0 && xi < image.width() as f64 && yi < image.height() as f64)
+            .then(|| image.get_pixel(xi as u32, yi as u32).0[0] as f64)
+    };
+    let mut steps: Vec<f64> = (0..64)
+        .filter_map(|k| {
+            let t = k as f64 * std::f64::consts::TAU / 64.0;
+            let (u, v) = (rim.semi_major() * t.cos(), rim.semi_minor() * t.sin());
+            let (dx, dy) = (c * u - s * v, s * u + c * v);
+            let outside = at(centre.x + 1.15 * dx, centre.y + 1.15 * dy)?;
+            let inside = at(centre.x + 0.85 * dx, centre.y + 0.85 * dy)?;
+            Some((outside - inside).abs() / 255.0)
+        })
+        .collect();
+    if steps.len() < 16 {
+        return None;
+    }
+    let mid = steps.len() / 2;
+    Some(*steps.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1)
 }
 
 /// Intersection over union of two boxes.
