@@ -38,10 +38,10 @@ pub enum Fit {
 /// outside the image or of a few pixels, or a box with no drogue gives an error record for
 /// that image.
 #[derive(Debug, Args)]
-#[command(group(clap::ArgGroup::new("source").required(true)))]
+#[command(group(clap::ArgGroup::new("source").required(true).multiple(true)))]
 pub struct MeasureArgs {
     /// The landmark file (JSON lines); `-` reads standard input.
-    #[arg(long, value_name = "FILE", group = "source")]
+    #[arg(long, value_name = "FILE", group = "source", conflicts_with_all = ["images", "data", "boxes", "bbox"])]
     landmarks: Option<PathBuf>,
 
     /// Images to measure (PNG or JPEG; colour is converted to grey), with --box or --boxes.
@@ -51,7 +51,7 @@ pub struct MeasureArgs {
     /// A dataset folder (annotations.json and images): every annotated drogue, boxes from the
     /// annotations, cameras from the images' `camera` (else --camera), errors against the
     /// ground truth where the annotations carry it.
-    #[arg(long, value_name = "DIR", group = "source")]
+    #[arg(long, value_name = "DIR", group = "source", conflicts_with_all = ["images", "boxes", "bbox"])]
     data: Option<PathBuf>,
 
     /// The drogue box `x,y,w,h` (pixels, top-left corner) for every --image.
@@ -59,8 +59,9 @@ pub struct MeasureArgs {
     bbox: Option<[f64; 4]>,
 
     /// Boxes per image, JSON lines `{"image": PATH, "bbox": [x, y, w, h]}` (paths relative
-    /// to the file), for --image.
-    #[arg(long, value_name = "FILE")]
+    /// to the file): every line is measured, or with --image only those images (an --image
+    /// the file has no box for is an error record).
+    #[arg(long, value_name = "FILE", group = "source")]
     boxes: Option<PathBuf>,
 
     /// The landmark model for --image and --data [default: the shipped MPDCNN,
@@ -508,15 +509,21 @@ fn collect_items(
         (None, Some(file)) => read_boxes(file)?,
         (None, None) => anyhow::bail!("--image needs --box x,y,w,h or --boxes FILE"),
     };
-    let wanted: Vec<&PathBuf> = args.images.iter().collect();
-    for (path, b) in boxes {
-        if args.bbox.is_none()
-            && !wanted
-                .iter()
-                .any(|w| path.ends_with(w) || w.ends_with(&path) || **w == path)
-        {
-            continue;
+    let same = |w: &Path, path: &Path| path.ends_with(w) || w.ends_with(path) || w == path;
+    let mut boxes = boxes;
+    if args.bbox.is_none() && !args.images.is_empty() {
+        boxes.retain(|(path, _)| args.images.iter().any(|w| same(w, path)));
+        for w in &args.images {
+            if !boxes.iter().any(|(path, _)| same(w, path)) {
+                let file = args.boxes.as_deref().unwrap_or(Path::new("-"));
+                boxes.push((
+                    w.clone(),
+                    Err(format!("{} has no box for this image", file.display())),
+                ));
+            }
         }
+    }
+    for (path, b) in boxes {
         let result = b
             .and_then(|b| measure_image(&pipeline, &path, &b, &mut ws))
             .map(|m| (m, *camera));

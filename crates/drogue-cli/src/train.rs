@@ -49,7 +49,7 @@ pub struct TrainArgs {
     lr: f32,
 
     /// Multiply the learning rate by --gamma every this many steps [default: a third of the
-    /// iterations].
+    /// iterations; with --resume, the interrupted run's].
     #[arg(long, value_name = "STEPS")]
     step_every: Option<u64>,
 
@@ -115,7 +115,25 @@ fn run_one(
     validation: &[LabelledDrogue],
 ) -> Result<f64> {
     let scheme = train_set.first().map(|d| d.scheme).unwrap_or_default();
-    let step_every = args.step_every.unwrap_or((iterations / 3).max(1));
+    // A resumed run keeps the schedule it started with (a third of its first --iterations),
+    // so that --iterations alone can extend it.
+    let saved_step_every = || -> Option<u64> {
+        let text = std::fs::read_to_string(out.join("train.json")).ok()?;
+        serde_json::from_str::<serde_json::Value>(&text)
+            .ok()?
+            .get("step_every")?
+            .as_u64()
+    };
+    let step_every = args
+        .step_every
+        .or_else(|| {
+            if start.resume {
+                saved_step_every()
+            } else {
+                None
+            }
+        })
+        .unwrap_or((iterations / 3).max(1));
     let config = TrainConfig {
         batch: args.batch as usize,
         learning_rate: args.lr,

@@ -59,14 +59,10 @@ fn main() {
                         DrogueGeometry::new(d.inner_radius?, d.outer_radius?, d.depth?).ok()
                     })
                     .unwrap_or_default();
-                let pipeline = Pipeline::new(
-                    network.clone(),
-                    camera,
-                    geometry,
-                    MeasureConfig::default(),
-                )
-                .unwrap()
-                .with_drogue_check(None);
+                let pipeline =
+                    Pipeline::new(network.clone(), camera, geometry, MeasureConfig::default())
+                        .unwrap()
+                        .with_drogue_check(None);
                 let b = a.bounding_box().unwrap();
                 let mut boxes = vec![(true, b)];
                 for (dx, dy) in [(1.6, 0.0), (-1.6, 0.0), (0.0, 1.6), (0.0, -1.6)] {

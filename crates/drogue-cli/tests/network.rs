@@ -1,0 +1,319 @@
+//! The network commands end to end: `train`, `eval`, `measure --image/--data`, the
+//! experiments, and the shipped models.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use common::{drogue, text};
+use serde_json::Value;
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn json_lines(bytes: &[u8]) -> Vec<Value> {
+    text(bytes)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+#[test]
+fn shipped_platform_model_meets_the_targets_on_the_platform_sequence() {
+    let root = tempfile::tempdir().unwrap();
+    let sequence = root.path().join("sequence");
+    let report = root.path().join("report");
+    let out = drogue(&[
+        "synth",
+        "--preset",
+        "platform",
+        "--platform-sequence",
+        "--seed",
+        "1",
+        "--grey",
+        "--scheme",
+        "image-axis",
+        "--out",
+        s(&sequence),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let out = drogue(&[
+        "experiment",
+        "platform",
+        "--data",
+        s(&sequence),
+        "--report",
+        s(&report),
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["measurements"], 67);
+    assert_eq!(v["failures"], 0);
+    let error = |m: &str| v["average_relative_error"][m].as_f64().unwrap();
+    // Issue targets: fused ≤ 0.75 %, fused < outer only < inner only.
+    assert!(error("fused") <= 0.0075, "fused {}", error("fused"));
+    assert!(error("fused") < error("outer_only"));
+    assert!(error("outer_only") < error("inner_only"));
+    assert!(error("martinez") > 2.0 * error("fused"));
+    assert_eq!(v["orderings"][0]["holds"], true);
+    for f in [
+        "index.html",
+        "table4.md",
+        "table4.csv",
+        "fig8_relative.png",
+        "fig8_relative.svg",
+        "fig9_absolute.png",
+        "fig10_threshold.png",
+        "measurement_01_head-on.png",
+    ] {
+        assert!(report.join(f).is_file(), "{f} missing from the report");
+    }
+    let html = std::fs::read_to_string(report.join("index.html")).unwrap();
+    assert!(html.contains("Table IV") && html.contains("measurement_01_head-on.png"));
+}
+
+#[test]
+fn train_resume_eval_and_the_landmarks_experiment_on_a_tiny_set() {
+    let root = tempfile::tempdir().unwrap();
+    let data = root.path().join("data");
+    let model = root.path().join("model");
+    let report = root.path().join("report");
+    let out = drogue(&[
+        "synth",
+        "--preset",
+        "flight",
+        "--count",
+        "24",
+        "--seed",
+        "7",
+        "--grey",
+        "--scheme",
+        "image-axis",
+        "--out",
+        s(&data),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let train = |iterations: &str, extra: &[&str]| {
+        let mut args = vec![
+            "train",
+            "--data",
+            s(&data),
+            "--arch",
+            "mpdcnn",
+            "--iterations",
+            iterations,
+            "--batch",
+            "8",
+            "--validate-every",
+            "2",
+            "--seed",
+            "3",
+            "--out",
+            s(&model),
+        ];
+        args.extend_from_slice(extra);
+        drogue(&args)
+    };
+    let out = train("4", &[]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let record: Value =
+        serde_json::from_slice(&std::fs::read(model.join("training.json")).unwrap()).unwrap();
+    assert_eq!(record["steps_this_run"], 4);
+    assert_eq!(record["seed"], 3);
+    assert!(model.join("model.safetensors").is_file() && model.join("config.json").is_file());
+    // The run's folder is not overwritten without --resume or --force.
+    let out = train("6", &[]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        text(&out.stderr).contains("--resume"),
+        "{}",
+        text(&out.stderr)
+    );
+    let out = train("6", &["--resume"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let record: Value =
+        serde_json::from_slice(&std::fs::read(model.join("training.json")).unwrap()).unwrap();
+    assert_eq!(record["steps_this_run"], 2);
+    assert_eq!(record["resumed_at_step"], 4);
+
+    let out = drogue(&[
+        "eval",
+        "--data",
+        s(&data),
+        "--model",
+        s(&model),
+        "--split",
+        "all",
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let e = v["landmark_error"].as_f64().unwrap();
+    assert!(e.is_finite() && e > 0.0);
+    assert!(v["ellipse_error"].as_f64().unwrap().is_finite());
+    assert_eq!(v["images"], 24);
+
+    let out = drogue(&[
+        "experiment",
+        "landmarks",
+        "--data",
+        s(&data),
+        "--model",
+        s(&model),
+        "--split",
+        "all",
+        "--report",
+        s(&report),
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let evaluation = &v["models"][0]["evaluation"];
+    assert_eq!(evaluation["per_landmark"].as_array().unwrap().len(), 48);
+    assert_eq!(evaluation["landmark_error"].as_f64().unwrap(), e);
+    for f in [
+        "index.html",
+        "table2.md",
+        "table3.csv",
+        "conditions.md",
+        "table2_per_landmark.png",
+        "predicted.png",
+    ] {
+        assert!(report.join(f).is_file(), "{f} missing from the report");
+    }
+}
+
+#[test]
+fn measure_images_reports_bad_ones_and_measures_the_rest() {
+    let root = tempfile::tempdir().unwrap();
+    let data = root.path().join("frames");
+    let annotated = root.path().join("annotated");
+    let out = drogue(&[
+        "synth",
+        "--preset",
+        "platform",
+        "--count",
+        "2",
+        "--seed",
+        "11",
+        "--full-frame",
+        "--grey",
+        "--out",
+        s(&data),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let coco: Value =
+        serde_json::from_slice(&std::fs::read(data.join("annotations.json")).unwrap()).unwrap();
+    let bbox = |i: usize| -> Vec<f64> {
+        coco["annotations"][i]["bbox"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect()
+    };
+    let truth: Vec<f64> = coco["annotations"][0]["drogue"]["position"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    let b0 = bbox(0);
+    let b1 = bbox(1);
+    // The second frame's box moved to an empty part of the frame.
+    let empty = if b1[0] > 640.0 {
+        [b1[0] - 2.0 * b1[2], b1[1], b1[2], b1[3]]
+    } else {
+        [b1[0] + 2.0 * b1[2], b1[1], b1[2], b1[3]]
+    };
+    let boxes = data.join("boxes.jsonl");
+    std::fs::write(
+        &boxes,
+        format!(
+            "{}\n{}\n{}\n",
+            serde_json::json!({"image": "images/000000.png", "bbox": b0}),
+            serde_json::json!({"image": "images/missing.png", "bbox": b0}),
+            serde_json::json!({"image": "images/000001.png", "bbox": empty}),
+        ),
+    )
+    .unwrap();
+    let geometry = repo().join("samples/platform_drogue.json");
+    let model = repo().join("models/mpdcnn-platform");
+    let measure = |extra: &[&str]| {
+        let mut args = vec![
+            "measure",
+            "--boxes",
+            s(&boxes),
+            "--geometry",
+            s(&geometry),
+            "--model",
+            s(&model),
+            "--json",
+        ];
+        args.extend_from_slice(extra);
+        drogue(&args)
+    };
+    let out = measure(&["--annotate", s(&annotated)]);
+    assert_eq!(out.status.code(), Some(1), "{}", text(&out.stderr));
+    assert!(!text(&out.stderr).contains("panicked"));
+    let lines = json_lines(&out.stdout);
+    assert_eq!(lines.len(), 3);
+    let p: Vec<f64> = lines[0]["position"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    let relative = (0..3).map(|k| (p[k] - truth[k]).abs()).sum::<f64>() / 3.0 / truth[2];
+    assert!(relative < 0.03, "relative error {relative}");
+    assert!(lines[1]["error"].as_str().unwrap().contains("cannot read"));
+    assert!(
+        lines[2]["error"].as_str().unwrap().contains("no drogue"),
+        "{}",
+        lines[2]
+    );
+    assert!(annotated.join("000000_measured.png").is_file());
+    // The annotation folder is not written into again without --force.
+    let out = measure(&["--annotate", s(&annotated)]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        text(&out.stderr).contains("--force"),
+        "{}",
+        text(&out.stderr)
+    );
+}
+
+#[test]
+fn a_corrupt_model_is_a_clear_error() {
+    let root = tempfile::tempdir().unwrap();
+    let model = root.path().join("broken");
+    std::fs::create_dir_all(&model).unwrap();
+    let shipped = repo().join("models/mpdcnn");
+    std::fs::copy(shipped.join("config.json"), model.join("config.json")).unwrap();
+    let weights = std::fs::read(shipped.join("model.safetensors")).unwrap();
+    std::fs::write(
+        model.join("model.safetensors"),
+        &weights[..weights.len() / 2],
+    )
+    .unwrap();
+    let out = drogue(&[
+        "measure",
+        "--image",
+        s(&repo().join("docs/images/platform_sequence.jpg")),
+        "--box",
+        "10,10,80,80",
+        "--model",
+        s(&model),
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    let stderr = text(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(stderr.contains("model.safetensors"), "{stderr}");
+}
