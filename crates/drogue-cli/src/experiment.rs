@@ -387,12 +387,7 @@ fn annotated_frames(
         let zoom = (360 / crop.width().max(crop.height()).max(1)).clamp(1, 6);
         let drawn = drogue_viz::draw(&crop, &overlay, zoom)?;
         let name = format!("measurement_{:02}_{}.png", frame.measurement, frame.kind);
-        let mut bytes = Vec::new();
-        drawn.write_to(
-            &mut std::io::Cursor::new(&mut bytes),
-            image::ImageFormat::Png,
-        )?;
-        drogue_data::write_bytes_atomic(&dir.join(&name), &bytes)?;
+        drogue_report::write_png(&drawn, &dir.join(&name))?;
         written.push(name);
     }
     Ok(written)

@@ -293,12 +293,7 @@ fn annotated_sheet(
         tiles.push(drogue_viz::draw(&rgb, &overlay, 3)?);
     }
     let sheet = drogue_viz::contact_sheet(&tiles, 6, 200);
-    let mut bytes = Vec::new();
-    sheet.write_to(
-        &mut std::io::Cursor::new(&mut bytes),
-        image::ImageFormat::Png,
-    )?;
-    drogue_data::write_bytes_atomic(path, &bytes)?;
+    drogue_report::write_png(&sheet, path)?;
     Ok(())
 }
 

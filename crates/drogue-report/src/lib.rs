@@ -232,14 +232,7 @@ pub fn write_figure(
     }
     let image = image::RgbImage::from_raw(width, height, buffer)
         .ok_or_else(|| fail(&png, "buffer size".into()))?;
-    let mut bytes = Vec::new();
-    image
-        .write_to(
-            &mut std::io::Cursor::new(&mut bytes),
-            image::ImageFormat::Png,
-        )
-        .map_err(|e| fail(&png, e.to_string()))?;
-    drogue_data::write_bytes_atomic(&png, &bytes).map_err(|e| fail(&png, e.to_string()))?;
+    write_png(&image, &png)?;
     let mut text = String::new();
     {
         let root = SVGBackend::with_string(&mut text, (width, height)).into_drawing_area();
@@ -248,6 +241,29 @@ pub fn write_figure(
     drogue_data::write_bytes_atomic(&svg, text.as_bytes())
         .map_err(|e| fail(&svg, e.to_string()))?;
     Ok((png, svg))
+}
+
+/// Write an image as PNG, atomically (a reader never sees half a file).
+///
+/// ```
+/// let dir = tempfile::tempdir().unwrap();
+/// let path = dir.path().join("a.png");
+/// drogue_report::write_png(&image::RgbImage::new(4, 3), &path).unwrap();
+/// assert_eq!(image::open(&path).unwrap().width(), 4);
+/// ```
+pub fn write_png(image: &image::RgbImage, path: &Path) -> Result<()> {
+    let fail = |message: String| ReportError::Write {
+        path: path.to_path_buf(),
+        message,
+    };
+    let mut bytes = Vec::new();
+    image
+        .write_to(
+            &mut std::io::Cursor::new(&mut bytes),
+            image::ImageFormat::Png,
+        )
+        .map_err(|e| fail(e.to_string()))?;
+    drogue_data::write_bytes_atomic(path, &bytes).map_err(|e| fail(e.to_string()))
 }
 
 /// A table: a header and rows of cells.
