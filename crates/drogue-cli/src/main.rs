@@ -2,6 +2,7 @@
 
 mod eval;
 mod experiment;
+mod export;
 mod label;
 mod landmarks;
 mod measure;
@@ -39,6 +40,7 @@ enum Command {
     Eval(eval::EvalArgs),
     #[command(subcommand)]
     Experiment(experiment::Experiment),
+    Export(export::ExportArgs),
 }
 
 fn main() -> ExitCode {
@@ -63,6 +65,7 @@ fn main() -> ExitCode {
         Some(Command::Train(args)) => train::run(&args),
         Some(Command::Eval(args)) => eval::run(&args),
         Some(Command::Experiment(e)) => experiment::run(&e),
+        Some(Command::Export(args)) => export::run(&args),
     };
     match result {
         Ok(code) => code,

@@ -27,6 +27,8 @@ use crate::error::{NnError, Result};
 use crate::matmul::{View, matmul};
 use crate::ops;
 
+mod onnx;
+
 /// Which network.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
