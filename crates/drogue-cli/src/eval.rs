@@ -1,7 +1,7 @@
 //! `drogue eval`: landmark errors of trained networks (Tables II and III of the paper).
 
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
@@ -60,6 +60,16 @@ pub fn default_model() -> PathBuf {
         })
 }
 
+/// Load a landmark model folder, with an error that names it and says what to do.
+pub fn load_network(dir: &Path) -> Result<drogue_nn::Network> {
+    load_model(dir).with_context(|| {
+        format!(
+            "loading the landmark model {} (train one with `drogue train`, or pass --model)",
+            dir.display()
+        )
+    })
+}
+
 fn pct(v: Option<f64>) -> String {
     v.map_or("-".to_string(), |x| format!("{:.2}", 100.0 * x))
 }
@@ -94,7 +104,7 @@ pub fn evaluate_models(
 ) -> Result<Vec<(PathBuf, Evaluation)>> {
     let mut evaluations: Vec<(PathBuf, Evaluation)> = Vec::new();
     for dir in models {
-        let network = load_model(dir)?;
+        let network = load_network(dir)?;
         let scheme = network.config().scheme;
         if drogues.iter().any(|d| d.scheme != scheme) {
             eprintln!(

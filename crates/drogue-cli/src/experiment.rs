@@ -114,12 +114,7 @@ pub(crate) fn generated(spec: &DatasetSpec, dir: &Path, what: &str) -> Result<()
 
 fn pipeline(args: &PlatformArgs) -> Result<(Pipeline, PathBuf)> {
     let model = args.model.clone().unwrap_or_else(default_platform_model);
-    let network = drogue_nn::load_model(&model).with_context(|| {
-        format!(
-            "loading the landmark model {} (train one with `drogue train`, or pass --model)",
-            model.display()
-        )
-    })?;
+    let network = crate::eval::load_network(&model)?;
     let geometry = DrogueGeometry::default().scaled(1.0 / 3.0)?;
     let config = MeasureConfig {
         threshold_px: args.threshold,

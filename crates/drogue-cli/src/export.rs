@@ -38,8 +38,7 @@ pub fn run(args: &ExportArgs) -> Result<ExitCode> {
         .model
         .clone()
         .unwrap_or_else(crate::eval::default_model);
-    let network = drogue_nn::load_model(&model)
-        .with_context(|| format!("loading the landmark model {}", model.display()))?;
+    let network = crate::eval::load_network(&model)?;
     let bytes = network.to_onnx();
     drogue_data::write_bytes_atomic(&args.onnx, &bytes)
         .with_context(|| format!("{}: cannot write", args.onnx.display()))?;

@@ -8,7 +8,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::Args;
-use drogue_nn::{Evaluation, LabelledDrogue, load_model, predict_all};
+use drogue_nn::{Evaluation, LabelledDrogue, predict_all};
 use drogue_report::{Figure, Page, Panel, Series, Table, write_figure, write_table};
 use drogue_synth::{DatasetSpec, Framing, SampleOptions, Scenario};
 
@@ -267,7 +267,7 @@ fn annotated_sheet(
     count: usize,
     path: &Path,
 ) -> Result<()> {
-    let network = load_model(model)?;
+    let network = crate::eval::load_network(model)?;
     let step = (drogues.len() / count.max(1)).max(1);
     let picked: Vec<LabelledDrogue> = drogues.iter().step_by(step).take(count).cloned().collect();
     let predicted = predict_all(&network, &picked)?;
@@ -412,8 +412,7 @@ pub fn run(args: &LandmarksArgs) -> Result<ExitCode> {
         args.models.clone()
     };
     let (data, split) = if args.data.is_empty() {
-        let first = load_model(&models[0])
-            .with_context(|| format!("loading the model {}", models[0].display()))?;
+        let first = crate::eval::load_network(&models[0])?;
         (
             held_out_sets(args.held_out, first.config().scheme)?,
             args.split.unwrap_or(Which::All),

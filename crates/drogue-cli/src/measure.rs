@@ -389,8 +389,7 @@ fn load_pipeline(
         .model
         .clone()
         .unwrap_or_else(crate::eval::default_model);
-    let network = drogue_nn::load_model(&model)
-        .with_context(|| format!("loading the landmark model {}", model.display()))?;
+    let network = crate::eval::load_network(&model)?;
     let pipeline = drogue_pipeline::Pipeline::new(network, *camera, *geometry, *config)?;
     Ok(if args.no_drogue_check {
         pipeline.with_drogue_check(None)
