@@ -21,7 +21,9 @@ pub enum Which {
     All,
 }
 
-/// Evaluate landmark networks: equations 16–17 per landmark (Table II's layout: 16 hub, 32
+/// Evaluate landmark networks on labelled datasets (Tables II and III of the paper).
+///
+/// Equations 16–17 per landmark (Table II's layout: 16 hub, 32
 /// rim, mean), the scheme-free error (mean distance of the predicted points to the true
 /// ellipses), a breakdown by condition (occlusion, self-occlusion, tilt, scale, glare, low
 /// light), and the comparison of architectures (Table III's layout). Errors are fractions of

@@ -6,7 +6,9 @@ use std::process::ExitCode;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 
-/// Export the landmark network as ONNX (opset 13): input `image` [N, 1, S, S] (grey, 0–1,
+/// Export the landmark network as ONNX, for other inference engines.
+///
+/// ONNX opset 13: input `image` [N, 1, S, S] (grey, 0–1,
 /// the box resampled to the network's input side), output `landmarks` [N, K]: box-normalised
 /// x, y pairs (equation 4), K = 96 (16 hub then 32 rim landmarks) for MPDCNN, FlowNet and
 /// SMNet, 32 for SC1, 64 for SC2. The same weights as the model folder, named by its
