@@ -1,5 +1,6 @@
 //! `drogue`: monocular drogue position measurement for probe-and-drogue aerial refuelling.
 
+mod bench;
 mod eval;
 mod experiment;
 mod export;
@@ -41,6 +42,7 @@ enum Command {
     #[command(subcommand)]
     Experiment(experiment::Experiment),
     Export(export::ExportArgs),
+    Bench(bench::BenchArgs),
 }
 
 fn main() -> ExitCode {
@@ -66,6 +68,7 @@ fn main() -> ExitCode {
         Some(Command::Eval(args)) => eval::run(&args),
         Some(Command::Experiment(e)) => experiment::run(&e),
         Some(Command::Export(args)) => export::run(&args),
+        Some(Command::Bench(args)) => bench::run(&args),
     };
     match result {
         Ok(code) => code,

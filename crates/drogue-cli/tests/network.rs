@@ -317,3 +317,29 @@ fn a_corrupt_model_is_a_clear_error() {
     assert!(!stderr.contains("panicked"), "{stderr}");
     assert!(stderr.contains("model.safetensors"), "{stderr}");
 }
+
+#[test]
+fn bench_reports_every_stage_and_says_which_engines_it_skipped() {
+    let out = drogue(&["bench", "--runs", "5", "--json"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["landmark_net_crops_per_s"].as_f64().unwrap() > 0.0);
+    assert!(v["pipeline_frames_per_s"].as_f64().unwrap() > 0.0);
+    assert_eq!(v["stages"].as_array().unwrap().len(), 4);
+    assert_eq!(v["threads"].as_array().unwrap().len(), 2);
+    // This build has no tract: the figure is null and the reason is given.
+    if v["tract_crops_per_s"].is_null() {
+        assert!(v["tract"].as_str().unwrap().contains("--features tract"));
+    }
+    // A model that does not predict all 48 landmarks is refused clearly.
+    let dir = tempfile::tempdir().unwrap();
+    let sc1 = drogue_nn::Network::new(drogue_nn::NetConfig::preset(drogue_nn::Arch::Sc1)).unwrap();
+    drogue_nn::save_model(&sc1, dir.path()).unwrap();
+    let out = drogue(&["bench", "--runs", "5", "--model", s(dir.path())]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        text(&out.stderr).contains("all 48"),
+        "{}",
+        text(&out.stderr)
+    );
+}

@@ -365,7 +365,74 @@ fn box_pixels(
 /// assert!((input[0] - 0.2).abs() < 1e-6);
 /// ```
 pub fn box_input(image: &GrayImage, bbox: &BoundingBox, size: usize) -> Vec<f32> {
-    box_pixels(image, bbox, size, &Matrix2::identity(), &Vector2::zeros())
+    // The same samples as `box_pixels` with the identity transform, computed separably
+    // (bilinear interpolation with per-axis clamping is a product of two 1-D filters): a
+    // horizontal pass over the rows the taps touch, then a vertical one. About 10× faster
+    // for a large box; equal to `box_pixels` up to float rounding (tested).
+    let (w, h) = (image.width() as usize, image.height() as usize);
+    if w == 0 || h == 0 || size == 0 {
+        return vec![0.0; size * size];
+    }
+    let (sx, sy) = (bbox.width / size as f64, bbox.height / size as f64);
+    let taps = sx.max(sy).ceil().clamp(1.0, 4.0) as usize;
+    let cols = axis_taps(bbox.x, sx, size, taps, w);
+    let rows = axis_taps(bbox.y, sy, size, taps, h);
+    let first = rows.iter().flatten().map(|t| t.0).min().unwrap_or(0);
+    let last = rows.iter().flatten().map(|t| t.0).max().unwrap_or(0);
+    let mut needed = vec![false; last + 1 - first];
+    for &(r, _) in rows.iter().flatten() {
+        needed[r - first] = true;
+    }
+    // horizontal[r − first][i]: row r filtered to the output columns.
+    let raw = image.as_raw();
+    let mut horizontal = vec![0.0f32; needed.len() * size];
+    for (k, _) in needed.iter().enumerate().filter(|(_, n)| **n) {
+        let line = &raw[(first + k) * w..(first + k + 1) * w];
+        for (i, taps) in cols.iter().enumerate() {
+            horizontal[k * size + i] = taps.iter().map(|&(c, wc)| wc * f32::from(line[c])).sum();
+        }
+    }
+    let mut pixels = vec![0.0f32; size * size];
+    for (j, taps) in rows.iter().enumerate() {
+        let out = &mut pixels[j * size..(j + 1) * size];
+        for &(r, wr) in taps {
+            let src = &horizontal[(r - first) * size..(r - first + 1) * size];
+            for (o, v) in out.iter_mut().zip(src) {
+                *o += wr * v;
+            }
+        }
+        for o in out.iter_mut() {
+            *o /= 255.0;
+        }
+    }
+    pixels
+}
+
+/// Along one axis: for each of `size` outputs, the (input index, weight) pairs of its
+/// `taps` linearly interpolated samples (weights sum to 1), as `box_pixels` places them.
+fn axis_taps(
+    start: f64,
+    step: f64,
+    size: usize,
+    taps: usize,
+    len: usize,
+) -> Vec<Vec<(usize, f32)>> {
+    (0..size)
+        .map(|i| {
+            let mut out = Vec::with_capacity(2 * taps);
+            for t in 0..taps {
+                let u = (start + (i as f64 + (t as f64 + 0.5) / taps as f64) * step - 0.5)
+                    .clamp(0.0, (len - 1) as f64);
+                let u0 = u as usize;
+                let u1 = (u0 + 1).min(len - 1);
+                let f = (u - u0 as f64) as f32;
+                let share = 1.0 / taps as f32;
+                out.push((u0, (1.0 - f) * share));
+                out.push((u1, f * share));
+            }
+            out
+        })
+        .collect()
 }
 
 /// Landmarks in pixels of the drogue image from normalised network outputs (equations 5–6).
@@ -392,6 +459,35 @@ pub fn denormalise(values: &[f32], bbox: &BoundingBox) -> Vec<Point2<f64>> {
 mod tests {
     use super::*;
     use rand::SeedableRng;
+
+    #[test]
+    fn the_separable_box_input_equals_the_general_resampler() {
+        let mut image = GrayImage::new(300, 200);
+        for (x, y, p) in image.enumerate_pixels_mut() {
+            p.0[0] = ((x * 37 + y * 91 + x * y) % 251) as u8;
+        }
+        for (x, y, w, h) in [
+            (10.0, 20.0, 64.0, 64.0),     // 1 tap
+            (0.3, 5.7, 150.0, 120.0),     // 3 taps
+            (40.2, 10.9, 250.0, 180.0),   // 4 taps, the most
+            (-30.0, -20.0, 100.0, 90.0),  // partly outside: edges repeat
+            (250.0, 150.0, 120.0, 100.0), // partly outside on the other side
+            (100.5, 60.25, 20.0, 30.0),   // smaller than the input: upsampled
+        ] {
+            let b = BoundingBox::new(x, y, w, h).unwrap();
+            for size in [64, 39] {
+                let fast = box_input(&image, &b, size);
+                let general = box_pixels(&image, &b, size, &Matrix2::identity(), &Vector2::zeros());
+                assert_eq!(fast.len(), general.len());
+                let worst = fast
+                    .iter()
+                    .zip(&general)
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0f32, f32::max);
+                assert!(worst < 1e-5, "box {x},{y},{w},{h} at {size}: {worst}");
+            }
+        }
+    }
 
     fn drogue() -> LabelledDrogue {
         let inner = Ellipse::new(Point2::new(50.0, 46.0), 14.0, 10.0, 0.4).unwrap();

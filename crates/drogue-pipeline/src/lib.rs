@@ -373,9 +373,12 @@ pub fn hub_contrast(image: &GrayImage, hub: &Ellipse, rim: &Ellipse) -> Option<f
     let y0 = area.y.floor().max(0.0) as u32;
     let x1 = ((area.x + area.width).ceil().max(0.0) as u32).min(image.width());
     let y1 = ((area.y + area.height).ceil().max(0.0) as u32).min(image.height());
+    // At most about 96 × 96 samples: medians need no more, and a near drogue's box can
+    // hold a million pixels.
+    let stride = ((area.width.max(area.height) / 96.0).floor() as usize).max(1);
     let (mut inside, mut ring) = (Vec::new(), Vec::new());
-    for y in y0..y1 {
-        for x in x0..x1 {
+    for y in (y0..y1).step_by(stride) {
+        for x in (x0..x1).step_by(stride) {
             let (fx, fy) = (x as f64, y as f64);
             let h = radius2(hub, fx, fy);
             let value = image.get_pixel(x, y).0[0];

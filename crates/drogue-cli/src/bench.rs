@@ -1,0 +1,289 @@
+//! `drogue bench`: how fast each stage and the whole pipeline run on this machine, with the
+//! reference engines side by side in the same run.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use drogue_geometry::{Camera, DrogueGeometry, MeasureConfig};
+use drogue_nn::{Network, Workspace, box_input};
+use drogue_pipeline::Pipeline;
+use drogue_synth::{Framing, SampleOptions, Scenario, make_sample};
+use rayon::prelude::*;
+use serde_json::{Value, json};
+
+/// Time each stage (crop and resize, landmark network, ellipse fits + circle poses + fusion)
+/// and the whole pipeline on one thread, the pipeline's throughput on 1 and 2 threads, and
+/// the reference engines on the ONNX export of the same weights: tract (when this binary
+/// was built with `--features tract`) and onnxruntime (through `benches/onnxruntime_bench.py`
+/// when Python has `onnxruntime`). Each is said and skipped when absent. Medians of many
+/// runs after a warm-up; the frame is a rendered `platform` frame with its exact box.
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// The landmark model [default: the shipped MPDCNN, models/mpdcnn, or $DROGUE_MODEL].
+    #[arg(long, value_name = "DIR")]
+    model: Option<PathBuf>,
+
+    /// Timed runs of each stage (after a tenth as many warm-up runs).
+    #[arg(long, default_value_t = 400, value_parser = clap::value_parser!(u32).range(5..))]
+    runs: u32,
+
+    /// Print JSON: `landmark_net_crops_per_s`, `tract_crops_per_s` (null when not measured),
+    /// `pipeline_frames_per_s` (one thread each), and every stage's timings.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Median and the 10th and 90th percentiles of `runs` timings of `f`, in seconds.
+fn time(runs: u32, mut f: impl FnMut()) -> [f64; 3] {
+    for _ in 0..(runs / 10).max(1) {
+        f();
+    }
+    let mut t: Vec<f64> = (0..runs)
+        .map(|_| {
+            let start = Instant::now();
+            f();
+            start.elapsed().as_secs_f64()
+        })
+        .collect();
+    t.sort_by(|a, b| a.total_cmp(b));
+    let q = |p: f64| t[((t.len() - 1) as f64 * p).round() as usize];
+    [q(0.5), q(0.1), q(0.9)]
+}
+
+fn stage(name: &str, t: [f64; 3]) -> Value {
+    json!({"stage": name, "median_s": t[0], "p10_s": t[1], "p90_s": t[2], "per_s": 1.0 / t[0]})
+}
+
+#[cfg(feature = "tract")]
+fn tract_timing(network: &Network, runs: u32) -> Result<std::result::Result<[f64; 3], String>> {
+    use tract_onnx::prelude::*;
+    let side = network.config().input;
+    let model = tract_onnx::onnx()
+        .model_for_read(&mut std::io::Cursor::new(network.to_onnx()))
+        .and_then(|m| m.with_input_fact(0, f32::fact([1, 1, side, side]).into()))
+        .and_then(|m| m.into_optimized())
+        .and_then(|m| m.into_runnable())
+        .map_err(|e| anyhow::anyhow!("tract could not load the ONNX export: {e}"))?;
+    let input: TValue = Tensor::from(
+        tract_ndarray::Array4::from_shape_vec((1, 1, side, side), vec![0.5f32; side * side])
+            .map_err(|e| anyhow::anyhow!("{e}"))?,
+    )
+    .into();
+    let mut failed = None;
+    let t = time(runs, || {
+        if let Err(e) = model.run(tvec!(input.clone())) {
+            failed = Some(e.to_string());
+        }
+    });
+    Ok(match failed {
+        Some(e) => Err(format!("tract failed: {e}")),
+        None => Ok(t),
+    })
+}
+
+#[cfg(not(feature = "tract"))]
+fn tract_timing(_: &Network, _: u32) -> Result<std::result::Result<[f64; 3], String>> {
+    Ok(Err(
+        "not built in (build with `cargo run --release --features tract -- bench`)".into(),
+    ))
+}
+
+/// onnxruntime through the bundled script, when Python and the package are there.
+fn onnxruntime_timing(network: &Network, runs: u32) -> std::result::Result<f64, String> {
+    let script = crate::experiment::repo().join("benches/onnxruntime_bench.py");
+    let dir = tempfile::tempdir().map_err(|e| e.to_string())?;
+    let onnx = dir.path().join("model.onnx");
+    std::fs::write(&onnx, network.to_onnx()).map_err(|e| e.to_string())?;
+    let out = std::process::Command::new("python3")
+        .arg(&script)
+        .arg(&onnx)
+        .arg(runs.to_string())
+        .output()
+        .map_err(|e| format!("python3 not found ({e})"))?;
+    if !out.status.success() {
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        return Err(stderr
+            .lines()
+            .last()
+            .unwrap_or("the script failed")
+            .to_string());
+    }
+    let v: Value = serde_json::from_slice(&out.stdout).map_err(|e| e.to_string())?;
+    v.get("median_s")
+        .and_then(Value::as_f64)
+        .ok_or_else(|| "the script printed no median_s".to_string())
+}
+
+/// Run `drogue bench`.
+pub fn run(args: &BenchArgs) -> Result<ExitCode> {
+    let model = args
+        .model
+        .clone()
+        .unwrap_or_else(crate::eval::default_model);
+    let network = crate::eval::load_network(&model)?;
+    if !(network.config().arch.predicts_inner() && network.config().arch.predicts_outer()) {
+        bail!(
+            "{}: a {} model predicts only part of the landmarks; the pipeline needs all 48",
+            model.display(),
+            network.config().arch.name()
+        );
+    }
+    eprintln!("rendering a platform frame …");
+    let scenario = Scenario::preset("platform")?;
+    let options = SampleOptions {
+        framing: Framing::FullFrame,
+        grey: true,
+        scheme: network.config().scheme,
+        ..Default::default()
+    };
+    let sample = make_sample(&scenario, 1, 0, &options).context("rendering the frame")?;
+    let frame = sample.image.to_luma8();
+    let bbox = sample.truth.projected.bbox;
+    let geometry = {
+        let d = &sample.scene.geometry;
+        DrogueGeometry::new(d.inner_radius, d.outer_radius, d.depth)?
+    };
+    let camera: Camera = sample.camera;
+    let pipeline = Pipeline::new(network.clone(), camera, geometry, MeasureConfig::default())?;
+    let side = network.config().input;
+    let runs = args.runs;
+    let mut ws = Workspace::default();
+
+    eprintln!("timing the stages ({runs} runs each) …");
+    let crop_t = time(runs, || {
+        std::hint::black_box(box_input(&frame, &bbox, side));
+    });
+    let input = box_input(&frame, &bbox, side);
+    let net_t = time(runs, || {
+        std::hint::black_box(network.forward(&input, 1, &mut ws).ok());
+    });
+    let landmarks = pipeline
+        .landmarks(&frame, &bbox, &mut ws)
+        .context("the network on the benchmark frame")?;
+    let geometry_t = time(runs, || {
+        std::hint::black_box(
+            drogue_geometry::measure(&camera, &geometry, pipeline.config(), &landmarks, &bbox).ok(),
+        );
+    });
+    pipeline
+        .measure(&frame, &bbox, &mut ws)
+        .context("measuring the benchmark frame")?;
+    let pipeline_t = time(runs, || {
+        std::hint::black_box(pipeline.measure(&frame, &bbox, &mut ws).ok());
+    });
+    // Throughput on 1 and 2 threads: a batch of frames, one workspace per thread.
+    let mut scaling = Vec::new();
+    for threads in [1usize, 2] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .context("making a thread pool")?;
+        let frames = 64 * threads;
+        let t = pool.install(|| {
+            time((runs / 20).max(3), || {
+                (0..frames)
+                    .into_par_iter()
+                    .for_each_init(Workspace::default, |ws, _| {
+                        std::hint::black_box(pipeline.measure(&frame, &bbox, ws).ok());
+                    });
+            })
+        });
+        scaling.push(json!({"threads": threads, "frames_per_s": frames as f64 / t[0]}));
+    }
+    eprintln!("timing the reference engines …");
+    let tract = tract_timing(&network, runs)?;
+    let ort = onnxruntime_timing(&network, runs);
+
+    let net_per_s = 1.0 / net_t[0];
+    let tract_per_s = tract.as_ref().ok().map(|t| 1.0 / t[0]);
+    let ort_per_s = ort.as_ref().ok().map(|t| 1.0 / t);
+    let macs = network.config().forward_macs()?;
+    let stdout = std::io::stdout();
+    let mut out = stdout.lock();
+    if args.json {
+        let value = json!({
+            "landmark_net_crops_per_s": net_per_s,
+            "tract_crops_per_s": tract_per_s,
+            "onnxruntime_crops_per_s": ort_per_s,
+            "pipeline_frames_per_s": 1.0 / pipeline_t[0],
+            "stages": [
+                stage("crop and resize", crop_t),
+                stage("landmark network", net_t),
+                stage("fits, poses and fusion", geometry_t),
+                stage("whole pipeline", pipeline_t),
+            ],
+            "threads": scaling,
+            "tract": tract.as_ref().err(),
+            "onnxruntime": ort.as_ref().err(),
+            "model": model,
+            "forward_macs": macs,
+        });
+        writeln!(out, "{}", serde_json::to_string(&value)?)?;
+        return Ok(ExitCode::SUCCESS);
+    }
+    writeln!(
+        out,
+        "One thread, batch 1, {} ({} M multiply–adds a crop); medians of {runs} runs",
+        model.display(),
+        macs as f64 / 1e6
+    )?;
+    writeln!(out)?;
+    writeln!(
+        out,
+        "{:<28} {:>11} {:>11} {:>11} {:>12}",
+        "stage", "median", "p10", "p90", "per second"
+    )?;
+    let row = |out: &mut std::io::StdoutLock, name: &str, t: [f64; 3]| -> std::io::Result<()> {
+        writeln!(
+            out,
+            "{name:<28} {:>8.1} µs {:>8.1} µs {:>8.1} µs {:>12.0}",
+            1e6 * t[0],
+            1e6 * t[1],
+            1e6 * t[2],
+            1.0 / t[0]
+        )
+    };
+    row(&mut out, "crop and resize", crop_t)?;
+    row(&mut out, "landmark network", net_t)?;
+    row(&mut out, "fits, poses and fusion", geometry_t)?;
+    row(&mut out, "whole pipeline", pipeline_t)?;
+    match &tract {
+        Ok(t) => row(&mut out, "tract (same ONNX weights)", *t)?,
+        Err(why) => writeln!(out, "{:<28} skipped: {why}", "tract")?,
+    }
+    match &ort {
+        Ok(t) => writeln!(
+            out,
+            "{:<28} {:>8.1} µs {:>36.0}",
+            "onnxruntime (same weights)",
+            1e6 * t,
+            1.0 / t
+        )?,
+        Err(why) => writeln!(out, "{:<28} skipped: {why}", "onnxruntime")?,
+    }
+    writeln!(out)?;
+    for s in &scaling {
+        writeln!(
+            out,
+            "pipeline on {} thread(s): {:.0} frames/s",
+            s["threads"],
+            s["frames_per_s"].as_f64().unwrap_or(f64::NAN)
+        )?;
+    }
+    writeln!(
+        out,
+        "landmark network: {:.0} crops/s = {:.1} GFLOP/s{}{}",
+        net_per_s,
+        2.0 * macs as f64 * net_per_s / 1e9,
+        tract_per_s.map_or(String::new(), |t| format!(", {:.2}× tract", net_per_s / t)),
+        ort_per_s.map_or(String::new(), |t| format!(
+            ", {:.2}× onnxruntime",
+            net_per_s / t
+        )),
+    )?;
+    Ok(ExitCode::SUCCESS)
+}
