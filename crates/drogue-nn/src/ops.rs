@@ -34,6 +34,25 @@ pub(crate) fn tanh_in_place(values: &mut [f32]) {
     }
 }
 
+/// `dst.copy_from_slice(src)` for the short rows of the small layers: in fixed blocks of
+/// four, which compile to plain moves, instead of a call to `memcpy` per row (a tenth of a
+/// batch-1 forward pass was spent in those calls).
+#[inline]
+fn copy_short(dst: &mut [f32], src: &[f32]) {
+    let mut d = dst.chunks_exact_mut(4);
+    let mut s = src.chunks_exact(4);
+    for (a, b) in (&mut d).zip(&mut s) {
+        // Element by element: a length known only at run time would become a memcpy call.
+        a[0] = b[0];
+        a[1] = b[1];
+        a[2] = b[2];
+        a[3] = b[3];
+    }
+    for (a, b) in d.into_remainder().iter_mut().zip(s.remainder()) {
+        *a = *b;
+    }
+}
+
 /// Lower a `[C][N][H][W]` activation to the `[C·k·k][N·Ho·Wo]` matrix of a valid, stride-1
 /// `k × k` convolution (`Ho = H − k + 1`).
 pub(crate) fn im2col(
@@ -58,7 +77,7 @@ pub(crate) fn im2col(
                     for y in 0..ho {
                         let s = src + (y + ky) * w + kx;
                         let d = dst + y * wo;
-                        cols[d..d + wo].copy_from_slice(&x[s..s + wo]);
+                        copy_short(&mut cols[d..d + wo], &x[s..s + wo]);
                     }
                 }
             }
