@@ -89,7 +89,8 @@ pub mod colours {
 /// An axis label: whole numbers without decimals, others with as few as they need.
 fn tick(v: f64) -> String {
     if (v - v.round()).abs() < 1e-9 * v.abs().max(1.0) {
-        format!("{:.0}", v.round())
+        // `+ 0.0` turns a −0 (a tick a rounding error below zero) into 0.
+        format!("{:.0}", v.round() + 0.0)
     } else {
         let s = format!("{v:.4}");
         s.trim_end_matches('0').to_string()
@@ -402,5 +403,21 @@ impl Page {
             path: path.to_path_buf(),
             message: e.to_string(),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::tick;
+
+    #[test]
+    fn ticks_are_short_and_never_negative_zero() {
+        assert_eq!(tick(-1e-17), "0");
+        assert_eq!(tick(-0.0), "0");
+        assert_eq!(tick(5.0), "5");
+        assert_eq!(tick(-3.0), "-3");
+        assert_eq!(tick(0.25), "0.25");
+        assert_eq!(tick(-0.1), "-0.1");
+        assert_eq!(tick(2.5), "2.5");
     }
 }
