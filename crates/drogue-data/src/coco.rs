@@ -106,7 +106,17 @@ pub struct ContourPoints {
     pub outer: Vec<[f64; 2]>,
 }
 
-/// One image of a dataset.
+/// One image of a dataset. Frames of a sequence (`drogue synth --sequence`) carry their
+/// `timestamp` (seconds) and `frame` index; other images have neither.
+///
+/// ```
+/// let i: drogue_data::CocoImage = serde_json::from_str(
+///     r#"{"id": 8, "file_name": "images/000007.png", "width": 4, "height": 4, "timestamp": 0.23, "frame": 7}"#,
+/// ).unwrap();
+/// assert_eq!((i.timestamp, i.frame), (Some(0.23), Some(7)));
+/// let old: drogue_data::CocoImage = serde_json::from_str(r#"{"id": 1, "file_name": "a.png", "width": 4, "height": 4}"#).unwrap();
+/// assert_eq!((old.timestamp, old.frame), (None, None));
+/// ```
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CocoImage {
     /// Unique id.
@@ -120,6 +130,13 @@ pub struct CocoImage {
     /// The image's camera (a crop has its own cx, cy, and fx, fy when resized).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub camera: Option<CameraSpec>,
+    /// Time of the frame in a sequence, seconds from its first frame (absent outside
+    /// sequences and in older datasets).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub timestamp: Option<f64>,
+    /// Index of the frame in a sequence, 0-based (absent outside sequences).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frame: Option<u64>,
     /// Fields of other tools, kept as they are.
     #[serde(flatten)]
     pub extra: Map<String, Value>,
@@ -560,6 +577,27 @@ mod tests {
     }
 
     #[test]
+    fn sequence_fields_are_optional_and_round_trip() {
+        let text = r#"{"images": [
+            {"id": 1, "file_name": "a.png", "width": 4, "height": 4},
+            {"id": 2, "file_name": "b.png", "width": 4, "height": 4, "timestamp": 0.5, "frame": 15, "date_captured": "x"}
+        ]}"#;
+        let d: CocoDataset = serde_json::from_str(text).unwrap();
+        assert_eq!((d.images[0].timestamp, d.images[0].frame), (None, None));
+        assert_eq!(
+            (d.images[1].timestamp, d.images[1].frame),
+            (Some(0.5), Some(15))
+        );
+        assert!(!d.images[1].extra.contains_key("timestamp"));
+        let written = serde_json::to_value(&d).unwrap();
+        assert!(written["images"][0].get("timestamp").is_none());
+        assert!(written["images"][0].get("frame").is_none());
+        assert_eq!(written["images"][1]["frame"], 15);
+        let again: CocoDataset = serde_json::from_value(written).unwrap();
+        assert_eq!(again, d);
+    }
+
+    #[test]
     fn structural_problems_are_all_listed() {
         let text = r#"{
             "images": [{"id": 1, "file_name": "a.png", "width": 4, "height": 4}, {"id": 1, "file_name": "b.png", "width": 4, "height": 4}],
@@ -591,6 +629,8 @@ mod tests {
                 width: 2,
                 height: 2,
                 camera: None,
+                timestamp: None,
+                frame: None,
                 extra: Map::new(),
             });
         }

@@ -59,10 +59,24 @@ pub struct DatasetSummary {
     pub resumed: u64,
     /// Samples that could not be made, with why (the others were made).
     pub failures: Vec<(u64, String)>,
+    /// Images written without an annotation because the drogue is wholly outside them
+    /// (a sequence's drogue may leave the view).
+    pub unannotated: u64,
 }
 
-/// A sample's COCO entries and whether its image was kept from before, or why it failed.
-type SampleOutcome = std::result::Result<((CocoImage, CocoAnnotation), bool), String>;
+/// A sample's COCO entries (no annotation when the drogue is wholly outside the image) and
+/// whether its image was kept from before, or why it failed.
+type SampleOutcome = std::result::Result<((CocoImage, Option<CocoAnnotation>), bool), String>;
+
+/// What a sequence adds to a sample's COCO entries.
+pub(crate) struct FrameInfo {
+    /// `images[].timestamp`, seconds.
+    pub timestamp: f64,
+    /// `images[].frame`.
+    pub frame: u64,
+    /// `annotations[].sequence`: the frame's exact state.
+    pub record: Value,
+}
 
 /// The file name of sample `index`.
 ///
@@ -90,7 +104,10 @@ impl DatasetSpec {
     }
 }
 
-fn prepare_output(out: &Path, spec: &DatasetSpec, existing: Existing) -> Result<()> {
+fn prepare_output<S>(out: &Path, spec: &S, existing: Existing) -> Result<()>
+where
+    S: Serialize + serde::de::DeserializeOwned + PartialEq,
+{
     let fail = |message: String| SynthError::Output {
         path: out.to_path_buf(),
         message,
@@ -118,12 +135,12 @@ fn prepare_output(out: &Path, spec: &DatasetSpec, existing: Existing) -> Result<
                     "--resume needs {SPEC_FILE} from the interrupted run: {e}"
                 ))
             })?;
-            let previous: DatasetSpec = serde_json::from_str(&text)
+            let previous: S = serde_json::from_str(&text)
                 .map_err(|e| fail(format!("{SPEC_FILE} is not a valid run description: {e}")))?;
             if previous != *spec {
                 return Err(fail(format!(
                     "--resume: the settings differ from the interrupted run's ({SPEC_FILE}); run with the same \
-                     preset, count, seed and options, or write to a new folder"
+                     preset, count (or sequence), seed and options, or write to a new folder"
                 )));
             }
         }
@@ -134,8 +151,14 @@ fn prepare_output(out: &Path, spec: &DatasetSpec, existing: Existing) -> Result<
     Ok(())
 }
 
-/// The COCO image and annotation of a sample.
-fn coco_entries(index: u64, sample: &Sample, spec: &DatasetSpec) -> (CocoImage, CocoAnnotation) {
+/// The COCO image and annotation of a sample (no annotation when the drogue is wholly
+/// outside the image).
+fn coco_entries(
+    index: u64,
+    sample: &Sample,
+    scheme: drogue_geometry::LandmarkScheme,
+    frame: Option<FrameInfo>,
+) -> (CocoImage, Option<CocoAnnotation>) {
     let id = index + 1;
     let t = &sample.truth;
     let b = t.projected.bbox;
@@ -145,8 +168,13 @@ fn coco_entries(index: u64, sample: &Sample, spec: &DatasetSpec) -> (CocoImage, 
         width: sample.image.width(),
         height: sample.image.height(),
         camera: Some(CameraSpec::from_camera(&sample.camera)),
+        timestamp: frame.as_ref().map(|f| f.timestamp),
+        frame: frame.as_ref().map(|f| f.frame),
         extra: Map::new(),
     };
+    if t.outside >= drogue_geometry::TOTAL_LANDMARKS {
+        return (image, None);
+    }
     let g = sample.scene.geometry;
     let mut conditions = serde_json::to_value(&sample.conditions).unwrap_or(Value::Null);
     if let Value::Object(map) = &mut conditions {
@@ -173,7 +201,7 @@ fn coco_entries(index: u64, sample: &Sample, spec: &DatasetSpec) -> (CocoImage, 
             inner_radius: Some(g.inner_radius),
             outer_radius: Some(g.outer_radius),
             depth: Some(g.depth),
-            scheme: Some(spec.options.scheme.name().to_string()),
+            scheme: Some(scheme.name().to_string()),
         }),
         ellipses: Some(EllipsePair {
             inner: EllipseSpec::from_ellipse(&t.projected.inner_ellipse),
@@ -188,8 +216,11 @@ fn coco_entries(index: u64, sample: &Sample, spec: &DatasetSpec) -> (CocoImage, 
             annotation.extra.insert("platform".into(), value);
         }
     }
+    if let Some(f) = frame {
+        annotation.extra.insert("sequence".into(), f.record);
+    }
     annotation.set_landmarks(&t.projected.landmarks, &t.visibility);
-    (image, annotation)
+    (image, Some(annotation))
 }
 
 fn encode_png(image: &image::DynamicImage, path: &Path) -> Result<Vec<u8>> {
@@ -222,45 +253,7 @@ pub fn write_dataset(
     progress: impl Fn(u64) + Sync,
 ) -> Result<DatasetSummary> {
     spec.validate()?;
-    prepare_output(out, spec, existing)?;
-    let done = AtomicU64::new(0);
-    let results: Vec<(u64, SampleOutcome)> = (0..spec.count)
-        .into_par_iter()
-        .map(|index| {
-            let path: PathBuf = out.join(image_file_name(index));
-            let result = (|| -> Result<((CocoImage, CocoAnnotation), bool)> {
-                let keep = existing == Existing::Resume && path.is_file();
-                let sample = match &spec.platform {
-                    None => make_sample(&spec.scenario, spec.seed, index, &spec.options)?,
-                    Some(error) => {
-                        let (scene, conditions, record) = platform_measurement(
-                            &spec.scenario,
-                            spec.seed,
-                            index,
-                            spec.count,
-                            error,
-                        )?;
-                        let mut sample = render_sample(
-                            scene,
-                            conditions,
-                            &spec.scenario.camera()?,
-                            &spec.options,
-                        )?;
-                        sample.platform = Some(record);
-                        sample
-                    }
-                };
-                if !keep {
-                    write_bytes_atomic(&path, &encode_png(&sample.image, &path)?)?;
-                }
-                Ok((coco_entries(index, &sample, spec), keep))
-            })()
-            .map_err(|e| e.to_string());
-            progress(done.fetch_add(1, Ordering::Relaxed) + 1);
-            (index, result)
-        })
-        .collect();
-    let mut coco = CocoDataset::new(json!({
+    let info = json!({
         "generator": "drogue synth",
         "version": env!("CARGO_PKG_VERSION"),
         "scenario": spec.scenario.name,
@@ -272,17 +265,84 @@ pub fn write_dataset(
         "coordinates": "DESIGN §2: pixel centres at integer coordinates, the top-left pixel's centre at (0, 0)",
         "settings": SPEC_FILE,
         "platform_sequence": spec.platform.is_some(),
-    }));
+    });
+    let make = |index: u64| -> Result<(Sample, Option<FrameInfo>)> {
+        let sample = match &spec.platform {
+            None => make_sample(&spec.scenario, spec.seed, index, &spec.options)?,
+            Some(error) => {
+                let (scene, conditions, record) =
+                    platform_measurement(&spec.scenario, spec.seed, index, spec.count, error)?;
+                let mut sample =
+                    render_sample(scene, conditions, &spec.scenario.camera()?, &spec.options)?;
+                sample.platform = Some(record);
+                sample
+            }
+        };
+        Ok((sample, None))
+    };
+    write_samples(
+        spec,
+        out,
+        existing,
+        spec.count,
+        spec.options.scheme,
+        info,
+        make,
+        progress,
+    )
+}
+
+/// The machinery of every dataset: prepare (or check, on resume) the folder and its
+/// settings file `stored`, make samples `0..count` in parallel, write each image
+/// atomically (kept on resume), then `annotations.json` in index order.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn write_samples<S>(
+    stored: &S,
+    out: &Path,
+    existing: Existing,
+    count: u64,
+    scheme: drogue_geometry::LandmarkScheme,
+    info: Value,
+    make: impl Fn(u64) -> Result<(Sample, Option<FrameInfo>)> + Sync,
+    progress: impl Fn(u64) + Sync,
+) -> Result<DatasetSummary>
+where
+    S: Serialize + serde::de::DeserializeOwned + PartialEq,
+{
+    prepare_output(out, stored, existing)?;
+    let done = AtomicU64::new(0);
+    let results: Vec<(u64, SampleOutcome)> = (0..count)
+        .into_par_iter()
+        .map(|index| {
+            let path: PathBuf = out.join(image_file_name(index));
+            let result = (|| -> Result<((CocoImage, Option<CocoAnnotation>), bool)> {
+                let keep = existing == Existing::Resume && path.is_file();
+                let (sample, frame) = make(index)?;
+                if !keep {
+                    write_bytes_atomic(&path, &encode_png(&sample.image, &path)?)?;
+                }
+                Ok((coco_entries(index, &sample, scheme, frame), keep))
+            })()
+            .map_err(|e| e.to_string());
+            progress(done.fetch_add(1, Ordering::Relaxed) + 1);
+            (index, result)
+        })
+        .collect();
+    let mut coco = CocoDataset::new(info);
     let mut summary = DatasetSummary {
         written: 0,
         resumed: 0,
         failures: Vec::new(),
+        unannotated: 0,
     };
     for (index, result) in results {
         match result {
             Ok(((image, annotation), kept)) => {
                 coco.images.push(image);
-                coco.annotations.push(annotation);
+                match annotation {
+                    Some(a) => coco.annotations.push(a),
+                    None => summary.unannotated += 1,
+                }
                 summary.written += 1;
                 summary.resumed += u64::from(kept);
             }

@@ -18,6 +18,7 @@ mod render;
 mod sample;
 mod scene;
 mod sensor;
+mod sequence;
 mod truth;
 
 pub use color::Rgb;
@@ -33,6 +34,10 @@ pub use scene::{
     Background, Cylinder, DrogueAppearance, GeometryDims, Lighting, Room, Scene, Sensor, Tanker,
 };
 pub use sensor::{develop, sensor_margin};
+pub use sequence::{
+    BowWave, DrawnBowWave, DrawnProbe, FramePose, ProbeSpec, SequenceRun, SequenceSpec, Sinusoid,
+    Trajectory, sequence_frame, write_sequence,
+};
 pub use truth::{GroundTruth, HIDDEN, VISIBLE, ground_truth};
 
 /// Render and develop a view of a scene into an 8-bit RGB image.
