@@ -1,4 +1,6 @@
-//! Inference speed: the landmark network's forward pass on one thread, batch 1 and batch 8.
+//! Inference speed on one thread: the batch-1 inference path ([`Inference`], on the kernels
+//! this CPU runs and on the portable training path), `Network::forward` at batch 1 (routed
+//! to the inference path) and at batch 8 (the training path).
 //!
 //! ```text
 //! cargo bench -p drogue-nn --bench infer
@@ -6,7 +8,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use divan::Bencher;
-use drogue_nn::{Arch, NetConfig, Network, Workspace};
+use drogue_nn::{Arch, Inference, Kernels, NetConfig, Network, Workspace};
 
 fn main() {
     // One thread: the figure the issue asks for is per core.
@@ -17,13 +19,19 @@ fn main() {
     divan::main();
 }
 
-fn bench_forward(bencher: Bencher, arch: &str, batch: usize) {
-    let config = NetConfig::preset(arch.parse::<Arch>().unwrap());
-    let net = Network::new(config.clone()).unwrap();
-    let side = config.input;
-    let images: Vec<f32> = (0..batch * side * side)
+fn network(arch: &str) -> Network {
+    Network::new(NetConfig::preset(arch.parse::<Arch>().unwrap())).unwrap()
+}
+
+fn images(side: usize, batch: usize) -> Vec<f32> {
+    (0..batch * side * side)
         .map(|i| ((i * 7919) % 997) as f32 / 997.0)
-        .collect();
+        .collect()
+}
+
+fn bench_forward(bencher: Bencher, arch: &str, batch: usize) {
+    let net = network(arch);
+    let images = images(net.config().input, batch);
     let mut ws = Workspace::default();
     net.forward(&images, batch, &mut ws).unwrap();
     bencher
@@ -32,6 +40,26 @@ fn bench_forward(bencher: Bencher, arch: &str, batch: usize) {
             net.forward(divan::black_box(&images), batch, &mut ws)
                 .unwrap()
         });
+}
+
+fn bench_inference(bencher: Bencher, arch: &str, kernels: Kernels) {
+    let net = network(arch);
+    let image = images(net.config().input, 1);
+    let mut fast = Inference::with_kernels(&net, kernels).unwrap();
+    fast.run(&image).unwrap();
+    bencher
+        .counter(divan::counter::ItemsCount::new(1usize))
+        .bench_local(|| fast.run(divan::black_box(&image)).map(|o| o[0]).unwrap());
+}
+
+#[divan::bench(args = ["mpdcnn", "sc2"], sample_count = 300)]
+fn inference(bencher: Bencher, arch: &str) {
+    bench_inference(bencher, arch, Kernels::detect());
+}
+
+#[divan::bench(args = ["mpdcnn"], sample_count = 100)]
+fn inference_portable(bencher: Bencher, arch: &str) {
+    bench_inference(bencher, arch, Kernels::Portable);
 }
 
 #[divan::bench(args = ["mpdcnn", "sc2"], sample_count = 200)]

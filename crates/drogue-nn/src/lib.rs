@@ -6,6 +6,7 @@ mod checkpoint;
 mod data;
 mod error;
 mod eval;
+mod infer;
 mod matmul;
 mod net;
 mod ops;
@@ -18,6 +19,7 @@ pub use data::{
 };
 pub use error::{NnError, Result};
 pub use eval::{Evaluation, GroupErrors, evaluate};
+pub use infer::{Inference, Kernels};
 pub use net::{
     Arch, Conv, ConvSpec, Dense, Landmarks, NetConfig, Network, Workspace, loss_and_gradients,
 };

@@ -132,13 +132,13 @@ pub struct NetConfig {
 
 /// Spatial sizes of one branch.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-struct BranchShape {
+pub(crate) struct BranchShape {
     /// Input side of each conv, and conv4's output side at index 4.
-    sides: [usize; 5],
+    pub(crate) sides: [usize; 5],
     /// Channels in: 1, C1, C2, C3.
-    channels_in: [usize; 4],
-    flat3: usize,
-    flat4: usize,
+    pub(crate) channels_in: [usize; 4],
+    pub(crate) flat3: usize,
+    pub(crate) flat4: usize,
 }
 
 impl NetConfig {
@@ -296,9 +296,9 @@ pub struct Conv {
     pub weight: Vec<f32>,
     /// Biases.
     pub bias: Vec<f32>,
-    inputs: usize,
-    outputs: usize,
-    kernel: usize,
+    pub(crate) inputs: usize,
+    pub(crate) outputs: usize,
+    pub(crate) kernel: usize,
 }
 
 /// A fully connected layer: `weight[O][I]`, `bias[O]`.
@@ -308,13 +308,13 @@ pub struct Dense {
     pub weight: Vec<f32>,
     /// Biases.
     pub bias: Vec<f32>,
-    inputs: usize,
-    outputs: usize,
+    pub(crate) inputs: usize,
+    pub(crate) outputs: usize,
 }
 
 /// Which landmarks a head regresses (normalised coordinates, 2 per landmark).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Part {
+pub(crate) enum Part {
     Inner,
     Outer,
     All,
@@ -331,19 +331,29 @@ impl Part {
 }
 
 #[derive(Debug, Clone, PartialEq)]
-struct HeadLayout {
+pub(crate) struct HeadLayout {
     name: &'static str,
     /// Indices of the branches whose Flat3 and Flat4 are concatenated into the input.
-    sources: Vec<usize>,
+    pub(crate) sources: Vec<usize>,
     features: usize,
-    part: Part,
-    outputs: usize,
+    pub(crate) part: Part,
+    pub(crate) outputs: usize,
+}
+
+impl HeadLayout {
+    /// Where this head's values start in a sample's 96 landmark values.
+    pub(crate) fn offset(&self) -> usize {
+        match self.part {
+            Part::Outer => 2 * INNER_LANDMARKS,
+            _ => 0,
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq)]
-struct Layout {
+pub(crate) struct Layout {
     branches: Vec<&'static str>,
-    heads: Vec<HeadLayout>,
+    pub(crate) heads: Vec<HeadLayout>,
 }
 
 impl Layout {
@@ -392,10 +402,13 @@ impl Layout {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Network {
     config: NetConfig,
-    shape: BranchShape,
-    layout: Layout,
-    branches: Vec<[Conv; 4]>,
-    heads: Vec<[Dense; 2]>,
+    pub(crate) shape: BranchShape,
+    pub(crate) layout: Layout,
+    pub(crate) branches: Vec<[Conv; 4]>,
+    pub(crate) heads: Vec<[Dense; 2]>,
+    /// The inference path's packed weights, built on first use and dropped by every
+    /// method that can change a weight.
+    fast: crate::infer::FastCache,
 }
 
 /// Landmark targets or predictions of a batch, normalised to the box (equation 4): per
@@ -418,6 +431,8 @@ pub struct Workspace {
     d_input: Vec<f32>,
     scratch: Vec<f32>,
     scratch2: Vec<f32>,
+    /// Buffers of the batch-1 inference path.
+    fast: crate::infer::Buffers,
 }
 
 #[derive(Debug, Default)]
@@ -497,6 +512,7 @@ impl Network {
             layout,
             branches,
             heads,
+            fast: Default::default(),
         })
     }
 
@@ -508,6 +524,12 @@ impl Network {
     /// ```
     pub fn config(&self) -> &NetConfig {
         &self.config
+    }
+
+    /// The inference path's packed weights: built on first use, `None` where its kernels do
+    /// not run.
+    pub(crate) fn packed(&self) -> Option<&std::sync::Arc<crate::infer::Packed>> {
+        self.fast.get(self)
     }
 
     /// The same shapes, all zero (for gradients and optimiser moments).
@@ -571,6 +593,7 @@ impl Network {
 
     /// Every parameter tensor, mutably, in the order of [`Network::parameters`].
     pub fn tensors_mut(&mut self) -> Vec<&mut [f32]> {
+        self.fast.reset();
         let mut out: Vec<&mut [f32]> = Vec::new();
         for b in self.branches.iter_mut() {
             for c in b.iter_mut() {
@@ -589,6 +612,7 @@ impl Network {
 
     /// Visit every parameter tensor mutably, with its name.
     pub fn visit_mut(&mut self, mut f: impl FnMut(&str, &mut [f32])) {
+        self.fast.reset();
         for (name, b) in self.layout.branches.iter().zip(self.branches.iter_mut()) {
             for (i, c) in b.iter_mut().enumerate() {
                 f(&format!("{name}.conv{}.weight", i + 1), &mut c.weight);
@@ -635,6 +659,7 @@ impl Network {
                 "the two networks' branches differ in size".into(),
             ));
         }
+        self.fast.reset();
         self.branches[to] = other.branches[from].clone();
         Ok(())
     }
@@ -677,6 +702,7 @@ impl Network {
                 "head `{head}` does not read branch `{branch}`"
             )));
         };
+        self.fast.reset();
         let (target, single) = (&mut self.heads[to], &other.heads[from]);
         if single[0].inputs != per_branch
             || single[0].outputs != target[0].outputs
@@ -715,13 +741,37 @@ impl Network {
                 images.len()
             )));
         }
+        // Batch 1 (the pipeline's case) runs on the inference path when this CPU has its
+        // kernels: equal to the path below to 1e-5 (tested).
+        if count == 1
+            && let Some(packed) = self.fast.get(self)
+        {
+            let mut values = vec![f32::NAN; 96];
+            crate::infer::run_packed(self, packed, &mut ws.fast, images, &mut values);
+            return Ok(Landmarks { count, values });
+        }
+        self.forward_gemm(images, count, ws)
+    }
+
+    /// [`Network::forward`] on the training path (im2col and the gemm crate) whatever the
+    /// batch: the reference the inference path is tested against.
+    pub(crate) fn forward_gemm(
+        &self,
+        images: &[f32],
+        count: usize,
+        ws: &mut Workspace,
+    ) -> Result<Landmarks> {
+        let side = self.config.input;
+        if images.len() != count * side * side {
+            return Err(NnError::Shape(format!(
+                "{} input values for {count} images of {side}×{side}",
+                images.len()
+            )));
+        }
         self.forward_into(images, count, ws);
         let mut values = vec![f32::NAN; count * 96];
         for (h, cache) in self.layout.heads.iter().zip(&ws.heads) {
-            let offset = match h.part {
-                Part::Outer => 2 * INNER_LANDMARKS,
-                _ => 0,
-            };
+            let offset = h.offset();
             for n in 0..count {
                 let src = &cache.output[n * h.outputs..(n + 1) * h.outputs];
                 values[n * 96 + offset..n * 96 + offset + h.outputs].copy_from_slice(src);
@@ -836,6 +886,7 @@ impl Network {
         ws: &mut Workspace,
         grads: &mut Network,
     ) -> f64 {
+        grads.fast.reset();
         self.forward_into(images, count, ws);
         let s = self.shape;
         let per_branch = s.flat3 + s.flat4;

@@ -1,0 +1,1196 @@
+//! The batch-1 inference path: the same network and weights as [`Network::forward`], without
+//! the training caches, on AVX-512 kernels chosen at run time (the training path elsewhere).
+//!
+//! Every activation is stored channel-major (`[C][H][W]`), as on the training path, so that
+//! the features the heads read are the training path's own feature row and `fc1` reads the
+//! network's weights as they are. The convolutions are direct, in register blocks sized for
+//! the layers:
+//!
+//! * *spatial* blocks (conv1, conv2: wide maps) put 16 neighbouring output pixels of a row in
+//!   a vector, two rows (one pooling window high) and up to four vectors wide, for up to six
+//!   output channels, each weight broadcast;
+//! * *channel* blocks (conv3, conv4: small maps) put 16 output channels in a vector, for up
+//!   to 2 × 6 pixels, each input pixel broadcast.
+//!
+//! Each block ends in the fused stage: bias (the accumulators start from it), |·|, 2 × 2
+//! max-pooling, then tanh of the pooled values only — tanh is odd and increasing, so
+//! `max |tanh z| = tanh max |z|` and a quarter of the tanh evaluations are needed. The heads
+//! are matrix–vector products over rows of eight (`fc1` streams its weights once per crop).
+#![allow(unsafe_code)] // std::arch kernels; each unsafe block says why it is sound
+
+use std::fmt;
+use std::sync::{Arc, OnceLock};
+
+use crate::error::{NnError, Result};
+use crate::net::{Conv, Network, Workspace};
+use crate::ops;
+
+/// Which kernels an [`Inference`] runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Kernels {
+    /// Direct convolutions fused with |·|, pooling and tanh, on AVX-512F (x86_64).
+    Avx512,
+    /// The training path's forward pass (im2col and the gemm crate): any CPU.
+    Portable,
+}
+
+impl Kernels {
+    /// The fastest kernels this CPU runs (checked at run time).
+    ///
+    /// ```
+    /// let k = drogue_nn::Kernels::detect();
+    /// assert!(k.is_available());
+    /// ```
+    pub fn detect() -> Self {
+        if Kernels::Avx512.is_available() {
+            Kernels::Avx512
+        } else {
+            Kernels::Portable
+        }
+    }
+
+    /// Whether this CPU runs these kernels.
+    ///
+    /// ```
+    /// assert!(drogue_nn::Kernels::Portable.is_available());
+    /// ```
+    pub fn is_available(self) -> bool {
+        match self {
+            Kernels::Portable => true,
+            Kernels::Avx512 => avx512_detected(),
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+fn avx512_detected() -> bool {
+    std::arch::is_x86_feature_detected!("avx512f")
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+fn avx512_detected() -> bool {
+    false
+}
+
+/// One crop at a time through a network: pre-packed weights and buffers allocated once, so
+/// that a call allocates nothing (on [`Kernels::Avx512`]).
+///
+/// ```
+/// use drogue_nn::{Arch, Inference, NetConfig, Network, Workspace};
+/// let net = Network::new(NetConfig::preset(Arch::Mpdcnn)).unwrap();
+/// let image = vec![0.5f32; 64 * 64];
+/// let mut fast = Inference::new(&net);
+/// let out = fast.run(&image).unwrap();
+/// let reference = net.forward(&image, 1, &mut Workspace::default()).unwrap();
+/// assert!(out.iter().zip(&reference.values).all(|(a, b)| (a - b).abs() < 1e-5));
+/// ```
+pub struct Inference<'a> {
+    network: &'a Network,
+    packed: Option<Arc<Packed>>,
+    buffers: Buffers,
+    workspace: Workspace,
+    output: Vec<f32>,
+}
+
+impl fmt::Debug for Inference<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Inference")
+            .field("arch", &self.network.config().arch)
+            .field("kernels", &self.kernels())
+            .finish()
+    }
+}
+
+impl<'a> Inference<'a> {
+    /// An inference path for `network` on the fastest kernels this CPU runs.
+    ///
+    /// ```
+    /// # let net = drogue_nn::Network::new(drogue_nn::NetConfig::preset(drogue_nn::Arch::Sc2)).unwrap();
+    /// let fast = drogue_nn::Inference::new(&net);
+    /// assert_eq!(fast.kernels(), drogue_nn::Kernels::detect());
+    /// ```
+    pub fn new(network: &'a Network) -> Self {
+        let packed = network.packed().cloned();
+        Self::build(network, packed)
+    }
+
+    /// An inference path on the given kernels; an error when this CPU does not run them.
+    ///
+    /// ```
+    /// use drogue_nn::{Inference, Kernels};
+    /// # let net = drogue_nn::Network::new(drogue_nn::NetConfig::preset(drogue_nn::Arch::Sc1)).unwrap();
+    /// let portable = Inference::with_kernels(&net, Kernels::Portable).unwrap();
+    /// assert_eq!(portable.kernels(), Kernels::Portable);
+    /// ```
+    pub fn with_kernels(network: &'a Network, kernels: Kernels) -> Result<Self> {
+        let packed = match kernels {
+            Kernels::Portable => None,
+            Kernels::Avx512 => Some(network.packed().cloned().ok_or_else(|| {
+                NnError::Config("this CPU has no AVX-512F: use Kernels::Portable".into())
+            })?),
+        };
+        Ok(Self::build(network, packed))
+    }
+
+    fn build(network: &'a Network, packed: Option<Arc<Packed>>) -> Self {
+        let mut buffers = Buffers::default();
+        if let Some(p) = &packed {
+            buffers.fit(p);
+        }
+        Self {
+            network,
+            packed,
+            buffers,
+            workspace: Workspace::default(),
+            output: vec![f32::NAN; 96],
+        }
+    }
+
+    /// The kernels this path runs.
+    ///
+    /// ```
+    /// # let net = drogue_nn::Network::new(drogue_nn::NetConfig::preset(drogue_nn::Arch::Sc1)).unwrap();
+    /// let fast = drogue_nn::Inference::new(&net);
+    /// assert!(fast.kernels().is_available());
+    /// ```
+    pub fn kernels(&self) -> Kernels {
+        if self.packed.is_some() {
+            Kernels::Avx512
+        } else {
+            Kernels::Portable
+        }
+    }
+
+    /// The network's output for one grey `input × input` image (row-major, values in
+    /// [0, 1]): 96 normalised values laid out as [`Network::forward`]'s, NaN for the parts
+    /// the architecture does not predict.
+    ///
+    /// ```
+    /// # let net = drogue_nn::Network::new(drogue_nn::NetConfig::preset(drogue_nn::Arch::Sc2)).unwrap();
+    /// let mut fast = drogue_nn::Inference::new(&net);
+    /// let out = fast.run(&vec![0.2; 64 * 64]).unwrap();
+    /// assert!(out[0].is_nan() && out[32].is_finite()); // SC2 predicts only the rim
+    /// assert!(fast.run(&[0.0; 10]).is_err());
+    /// ```
+    pub fn run(&mut self, image: &[f32]) -> Result<&[f32]> {
+        let side = self.network.config().input;
+        if image.len() != side * side {
+            return Err(NnError::Shape(format!(
+                "{} input values for one {side}×{side} image",
+                image.len()
+            )));
+        }
+        match &self.packed {
+            Some(p) => {
+                self.output.fill(f32::NAN);
+                run_packed(self.network, p, &mut self.buffers, image, &mut self.output);
+            }
+            None => {
+                let out = self.network.forward_gemm(image, 1, &mut self.workspace)?;
+                self.output.copy_from_slice(&out.values);
+            }
+        }
+        Ok(&self.output)
+    }
+}
+
+/// A network's packed weights, built on first use (only where the kernels run) and shared
+/// by its clones; every method that can change a weight drops it.
+#[derive(Clone, Default)]
+pub(crate) struct FastCache(OnceLock<Option<Arc<Packed>>>);
+
+impl FastCache {
+    pub(crate) fn reset(&mut self) {
+        self.0 = OnceLock::new();
+    }
+
+    pub(crate) fn get(&self, network: &Network) -> Option<&Arc<Packed>> {
+        self.0
+            .get_or_init(|| Packed::new(network).map(Arc::new))
+            .as_ref()
+    }
+}
+
+/// A cache, not part of the network's value.
+impl PartialEq for FastCache {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
+
+impl fmt::Debug for FastCache {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let state = match self.0.get() {
+            None => "not built",
+            Some(None) => "unavailable",
+            Some(Some(_)) => "packed",
+        };
+        write!(f, "FastCache({state})")
+    }
+}
+
+/// Floats after every buffer a spatial block reads, for its vectors that reach past the
+/// last row (their lanes are discarded).
+const PAD: usize = 128;
+
+/// Spatial blocks are at most this many vectors of 16 pixels wide.
+const MAX_NX: usize = 4;
+
+/// Output channels of a spatial block, by its width in vectors (two rows × `nx` vectors ×
+/// channels accumulators, at most 24 of the 32 vector registers).
+fn spatial_channels(nx: usize) -> usize {
+    match nx {
+        4 => 3,
+        3 => 4,
+        _ => 6,
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    Spatial,
+    Channel,
+}
+
+/// A run of output channels packed together: `count` channels (spatial) or vectors of 16
+/// (channel) from `first`, weights from `weights`, biases from `bias`.
+#[derive(Debug, Clone, Copy)]
+struct Block {
+    first: usize,
+    count: usize,
+    weights: usize,
+    bias: usize,
+}
+
+#[derive(Debug)]
+struct Layer {
+    kind: Kind,
+    /// Input channels, output channels, kernel side, input side, convolution output side.
+    inputs: usize,
+    outputs: usize,
+    kernel: usize,
+    side: usize,
+    out: usize,
+    pool: bool,
+    weights: Vec<f32>,
+    bias: Vec<f32>,
+    blocks: Vec<Block>,
+}
+
+impl Layer {
+    fn new(conv: &Conv, side: usize, pool: bool) -> Self {
+        let (c, o, k) = (conv.inputs, conv.outputs, conv.kernel);
+        let out = side + 1 - k;
+        let taps = c * k * k;
+        let kind = if pool && out >= 24 {
+            Kind::Spatial
+        } else {
+            Kind::Channel
+        };
+        let mut weights = Vec::new();
+        let mut bias = Vec::new();
+        let mut blocks = Vec::new();
+        match kind {
+            Kind::Spatial => {
+                // [block][c][ky][kx][channel of the block]
+                let nvec = (2 * (out / 2)).div_ceil(16);
+                let per = spatial_channels(nvec.min(MAX_NX));
+                let mut first = 0;
+                while first < o {
+                    let count = per.min(o - first);
+                    blocks.push(Block {
+                        first,
+                        count,
+                        weights: weights.len(),
+                        bias: first,
+                    });
+                    for t in 0..taps {
+                        for j in 0..count {
+                            weights.push(conv.weight[(first + j) * taps + t]);
+                        }
+                    }
+                    first += count;
+                }
+                bias.extend_from_slice(&conv.bias);
+            }
+            Kind::Channel => {
+                // [block][c][ky][kx][16 × vectors of the block], zero past the last channel.
+                let per = if pool { 2 } else { 3 };
+                let nvec = o.div_ceil(16);
+                let mut v = 0;
+                while v < nvec {
+                    let count = per.min(nvec - v);
+                    let first = 16 * v;
+                    blocks.push(Block {
+                        first,
+                        count,
+                        weights: weights.len(),
+                        bias: bias.len(),
+                    });
+                    for t in 0..taps {
+                        for lane in 0..16 * count {
+                            let ch = first + lane;
+                            weights.push(if ch < o {
+                                conv.weight[ch * taps + t]
+                            } else {
+                                0.0
+                            });
+                        }
+                    }
+                    for lane in 0..16 * count {
+                        let ch = first + lane;
+                        bias.push(if ch < o { conv.bias[ch] } else { 0.0 });
+                    }
+                    v += count;
+                }
+            }
+        }
+        Self {
+            kind,
+            inputs: c,
+            outputs: o,
+            kernel: k,
+            side,
+            out,
+            pool,
+            weights,
+            bias,
+            blocks,
+        }
+    }
+
+    /// Values of the output map.
+    fn output_len(&self) -> usize {
+        let s = if self.pool { self.out / 2 } else { self.out };
+        self.outputs * s * s
+    }
+
+    /// Values the kernels may read from the input buffer.
+    fn input_len(&self) -> usize {
+        self.inputs * self.side * self.side
+            + match self.kind {
+                Kind::Spatial => 16 + self.kernel,
+                Kind::Channel => 0,
+            }
+    }
+}
+
+#[derive(Debug)]
+struct HeadPlan {
+    /// The head's input is `features[start..start + width]`.
+    start: usize,
+    width: usize,
+    /// Where its values go in the 96.
+    offset: usize,
+}
+
+/// A network's weights packed for the kernels, and the sizes of the buffers they need.
+#[derive(Debug)]
+pub(crate) struct Packed {
+    branches: Vec<[Layer; 4]>,
+    heads: Vec<HeadPlan>,
+    per_branch: usize,
+    flat3: usize,
+    input_len: usize,
+    map_len: [usize; 2],
+    features_len: usize,
+    hidden_len: usize,
+}
+
+impl Packed {
+    /// `None` where the kernels do not run (no AVX-512F) or the layout is not one they
+    /// handle (a head reading branches that are not side by side).
+    fn new(network: &Network) -> Option<Self> {
+        if !Kernels::Avx512.is_available() {
+            return None;
+        }
+        let s = network.shape;
+        let per_branch = s.flat3 + s.flat4;
+        let branches: Vec<[Layer; 4]> = network
+            .branches
+            .iter()
+            .map(|b| std::array::from_fn(|i| Layer::new(&b[i], s.sides[i], i < 3)))
+            .collect();
+        let mut heads = Vec::new();
+        for (h, [fc1, _]) in network.layout.heads.iter().zip(&network.heads) {
+            let first = *h.sources.first()?;
+            if h.sources.iter().enumerate().any(|(i, b)| *b != first + i)
+                || fc1.inputs != per_branch * h.sources.len()
+            {
+                return None;
+            }
+            heads.push(HeadPlan {
+                start: first * per_branch,
+                width: fc1.inputs,
+                offset: h.offset(),
+            });
+        }
+        let b0 = branches.first()?;
+        let input_len = b0[0].input_len().max(1) + PAD;
+        let map_len = [
+            b0[0].output_len().max(b0[1].input_len()) + PAD,
+            b0[1].output_len().max(b0[2].input_len()) + PAD,
+        ];
+        let hidden = network.config().hidden;
+        Some(Self {
+            heads,
+            per_branch,
+            flat3: s.flat3,
+            input_len,
+            map_len,
+            features_len: per_branch * branches.len() + PAD,
+            hidden_len: hidden * network.heads.len() + PAD,
+            branches,
+        })
+    }
+}
+
+/// The inference path's buffers (one per thread, in its [`Workspace`]).
+#[derive(Debug, Default)]
+pub(crate) struct Buffers {
+    input: Vec<f32>,
+    maps: [Vec<f32>; 2],
+    features: Vec<f32>,
+    hidden: Vec<f32>,
+}
+
+impl Buffers {
+    /// Allocate for `p` (a no-op once allocated). The padding stays zero: no kernel writes
+    /// it, and the lanes that read it are discarded.
+    fn fit(&mut self, p: &Packed) {
+        let fit = |v: &mut Vec<f32>, n: usize| {
+            if v.len() != n {
+                v.clear();
+                v.resize(n, 0.0);
+            }
+        };
+        fit(&mut self.input, p.input_len);
+        fit(&mut self.maps[0], p.map_len[0]);
+        fit(&mut self.maps[1], p.map_len[1]);
+        fit(&mut self.features, p.features_len);
+        fit(&mut self.hidden, p.hidden_len);
+    }
+}
+
+/// The network on one image, into `out` (96 values; the parts no head predicts are left as
+/// they are). `packed` must be `network`'s.
+pub(crate) fn run_packed(
+    network: &Network,
+    packed: &Packed,
+    buffers: &mut Buffers,
+    image: &[f32],
+    out: &mut [f32],
+) {
+    buffers.fit(packed);
+    buffers.input[..image.len()].copy_from_slice(image);
+    let Buffers {
+        input,
+        maps,
+        features,
+        hidden,
+    } = buffers;
+    let [m0, m1] = maps;
+    for (bi, layers) in packed.branches.iter().enumerate() {
+        let slot = &mut features[bi * packed.per_branch..(bi + 1) * packed.per_branch];
+        let (f3, f4) = slot.split_at_mut(packed.flat3);
+        conv(&layers[0], input, m0);
+        conv(&layers[1], m0, m1);
+        conv(&layers[2], m1, f3);
+        conv(&layers[3], f3, f4);
+    }
+    let units = network.config().hidden;
+    for (i, (plan, [fc1, fc2])) in packed.heads.iter().zip(&network.heads).enumerate() {
+        let h = &mut hidden[i * units..(i + 1) * units];
+        let x = &features[plan.start..plan.start + plan.width];
+        dense(&fc1.weight, &fc1.bias, x, h);
+        for v in h.iter_mut() {
+            *v = ops::tanh(*v);
+        }
+        dense(
+            &fc2.weight,
+            &fc2.bias,
+            h,
+            &mut out[plan.offset..plan.offset + fc2.outputs],
+        );
+    }
+}
+
+/// One convolution layer with its fused stage.
+fn conv(layer: &Layer, input: &[f32], output: &mut [f32]) {
+    assert!(
+        input.len() >= layer.input_len() && output.len() >= layer.output_len(),
+        "inference buffers too small for the layer"
+    );
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: a `Packed` exists only where AVX-512F was detected (`Packed::new`), and the
+    // kernels read at most `input_len()` values of `input` and write within
+    // `output_len()` values of `output`, both checked above.
+    unsafe {
+        match layer.kind {
+            Kind::Spatial => avx512::spatial_layer(layer, input.as_ptr(), output.as_mut_ptr()),
+            Kind::Channel => avx512::channel_layer(layer, input.as_ptr(), output.as_mut_ptr()),
+        }
+    }
+}
+
+/// `y = W·x + b` for a row-major `W` of `y.len()` rows of `x.len()` values.
+fn dense(weight: &[f32], bias: &[f32], x: &[f32], y: &mut [f32]) {
+    let (rows, n) = (y.len(), x.len());
+    assert!(
+        weight.len() >= rows * n && bias.len() >= rows,
+        "dense layer smaller than its input"
+    );
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: only reached with a `Packed` (AVX-512F detected); the kernel reads `rows`
+    // rows of `n` values of `weight` and `n` values of `x`, checked above.
+    unsafe {
+        avx512::matvec(weight.as_ptr(), n, x.as_ptr(), n, y);
+    }
+    for (v, b) in y.iter_mut().zip(bias) {
+        *v += b;
+    }
+}
+
+/// `tanh` on 16 lanes, as [`ops::tanh`] (exposed for its accuracy test).
+#[cfg(all(test, target_arch = "x86_64"))]
+fn tanh_lanes(x: &[f32; 16]) -> [f32; 16] {
+    let mut out = [0.0f32; 16];
+    // SAFETY: only called where AVX-512F was detected (the test checks); reads and
+    // writes 16 values of arrays of 16.
+    unsafe { avx512::tanh_store(x.as_ptr(), out.as_mut_ptr()) };
+    out
+}
+
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::needless_range_loop)] // register blocks read best indexed
+mod avx512 {
+    //! The kernels. Every function here requires AVX-512F (callers check) and raw
+    //! pointers valid for the ranges their callers checked.
+    use std::arch::x86_64::*;
+
+    use super::{Kind, Layer, MAX_NX};
+
+    /// `tanh` as the rational function of [`crate::ops::tanh`], with the division done as a
+    /// reciprocal estimate and one Newton step (about 1 ulp).
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    #[allow(clippy::excessive_precision)] // the published coefficients, as printed
+    fn tanh16(x: __m512) -> __m512 {
+        let c = _mm512_set1_ps(7.905_311);
+        let x = _mm512_min_ps(_mm512_max_ps(x, _mm512_set1_ps(-7.905_311)), c);
+        let x2 = _mm512_mul_ps(x, x);
+        let s = _mm512_set1_ps;
+        let mut p = _mm512_fmadd_ps(x2, s(-2.760_768_5e-16), s(2.000_187_9e-13));
+        p = _mm512_fmadd_ps(x2, p, s(-8.604_671_5e-11));
+        p = _mm512_fmadd_ps(x2, p, s(5.122_297e-8));
+        p = _mm512_fmadd_ps(x2, p, s(1.485_722_4e-5));
+        p = _mm512_fmadd_ps(x2, p, s(6.372_619e-4));
+        p = _mm512_fmadd_ps(x2, p, s(4.893_524_6e-3));
+        p = _mm512_mul_ps(x, p);
+        let mut q = _mm512_fmadd_ps(x2, s(1.198_258_4e-6), s(1.185_347_1e-4));
+        q = _mm512_fmadd_ps(x2, q, s(2.268_434_6e-3));
+        q = _mm512_fmadd_ps(x2, q, s(4.893_525e-3));
+        let r = _mm512_rcp14_ps(q);
+        let r = _mm512_mul_ps(r, _mm512_fnmadd_ps(q, r, s(2.0)));
+        _mm512_mul_ps(p, r)
+    }
+
+    /// [`tanh16`] from and to memory (for the accuracy test).
+    #[cfg(test)]
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn tanh_store(x: *const f32, y: *mut f32) {
+        // SAFETY: the caller passes 16 readable and 16 writable values.
+        unsafe { _mm512_storeu_ps(y, tanh16(_mm512_loadu_ps(x))) }
+    }
+
+    /// The lowest `n` of 16 lanes.
+    #[inline]
+    fn lanes(n: usize) -> __mmask16 {
+        if n >= 16 { 0xffff } else { (1u16 << n) - 1 }
+    }
+
+    /// A spatial layer: `[C][H][W]` in (padded), pooled `[O][H/2][W/2]` out.
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn spatial_layer(l: &Layer, x: *const f32, y: *mut f32) {
+        debug_assert!(l.kind == Kind::Spatial && l.pool);
+        let h = l.side;
+        let pw = l.out / 2;
+        let nvec = (2 * pw).div_ceil(16);
+        let shape = Shape {
+            plane: h * h,
+            w: h,
+            k: l.kernel,
+            c: l.inputs,
+            pw,
+        };
+        for py in 0..pw {
+            let mut seg = 0;
+            while seg < nvec {
+                let nx = (nvec - seg).min(MAX_NX);
+                let x0 = 16 * seg;
+                for b in &l.blocks {
+                    // SAFETY: the block reads rows 2·py … 2·py + k of every channel, from
+                    // column x0 to x0 + 16·nx + k − 2, within the caller's `input_len()`
+                    // (the padding covers the last row's overhang); its stores are masked
+                    // to the pooled map.
+                    unsafe {
+                        let at = Spot {
+                            x: x.add(2 * py * h + x0),
+                            w: l.weights.as_ptr().add(b.weights),
+                            b: l.bias.as_ptr().add(b.bias),
+                            y: y.add(b.first * pw * pw + py * pw + x0 / 2),
+                            valid: pw - x0 / 2,
+                        };
+                        spatial_dispatch(nx, b.count, &shape, &at);
+                    }
+                }
+                seg += MAX_NX;
+            }
+        }
+    }
+
+    struct Shape {
+        plane: usize,
+        w: usize,
+        k: usize,
+        c: usize,
+        pw: usize,
+    }
+
+    struct Spot {
+        x: *const f32,
+        w: *const f32,
+        b: *const f32,
+        y: *mut f32,
+        /// Pooled columns left in the row from this block's first.
+        valid: usize,
+    }
+
+    macro_rules! dispatch {
+        ($f:ident, $key:expr, [$(($($k:literal),+)),+ $(,)?], $args:tt) => {
+            match $key {
+                $( ($($k),+) => $f::<$($k),+> $args, )+
+                // The plan (Layer::new) makes only the blocks listed above.
+                _ => unreachable!("no kernel for block {:?}", $key),
+            }
+        };
+    }
+
+    #[target_feature(enable = "avx512f")]
+    unsafe fn spatial_dispatch(nx: usize, ob: usize, s: &Shape, at: &Spot) {
+        // SAFETY: as the caller's.
+        unsafe {
+            dispatch!(
+                spatial_block,
+                (nx, ob),
+                [
+                    (4, 1),
+                    (4, 2),
+                    (4, 3),
+                    (3, 1),
+                    (3, 2),
+                    (3, 3),
+                    (3, 4),
+                    (2, 1),
+                    (2, 2),
+                    (2, 3),
+                    (2, 4),
+                    (2, 5),
+                    (2, 6),
+                    (1, 1),
+                    (1, 2),
+                    (1, 3),
+                    (1, 4),
+                    (1, 5),
+                    (1, 6),
+                ],
+                (s, at)
+            )
+        }
+    }
+
+    /// Two conv rows × `NX` vectors of 16 pixels × `OB` output channels, then |·|, the 2 × 2
+    /// max-pool and tanh, stored into `OB` pooled rows.
+    #[target_feature(enable = "avx512f")]
+    unsafe fn spatial_block<const NX: usize, const OB: usize>(s: &Shape, at: &Spot) {
+        let mut acc = [[[_mm512_setzero_ps(); NX]; 2]; OB];
+        // SAFETY (whole body): reads and writes within the ranges the caller checked.
+        unsafe {
+            for (o, a) in acc.iter_mut().enumerate() {
+                let b = _mm512_set1_ps(*at.b.add(o));
+                *a = [[b; NX]; 2];
+            }
+            let mut wp = at.w;
+            for ci in 0..s.c {
+                let xc = at.x.add(ci * s.plane);
+                for ky in 0..s.k {
+                    let r0 = xc.add(ky * s.w);
+                    for kx in 0..s.k {
+                        let p0 = r0.add(kx);
+                        let p1 = p0.add(s.w);
+                        let mut v0 = [_mm512_setzero_ps(); NX];
+                        let mut v1 = [_mm512_setzero_ps(); NX];
+                        for v in 0..NX {
+                            v0[v] = _mm512_loadu_ps(p0.add(16 * v));
+                            v1[v] = _mm512_loadu_ps(p1.add(16 * v));
+                        }
+                        for (o, a) in acc.iter_mut().enumerate() {
+                            let wv = _mm512_set1_ps(*wp.add(o));
+                            for v in 0..NX {
+                                a[0][v] = _mm512_fmadd_ps(v0[v], wv, a[0][v]);
+                                a[1][v] = _mm512_fmadd_ps(v1[v], wv, a[1][v]);
+                            }
+                        }
+                        wp = wp.add(OB);
+                    }
+                }
+            }
+            let even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+            let odd = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
+            let plane_out = s.pw * s.pw;
+            for (o, a) in acc.iter().enumerate() {
+                let mut m = [_mm512_setzero_ps(); NX];
+                for v in 0..NX {
+                    m[v] = _mm512_max_ps(_mm512_abs_ps(a[0][v]), _mm512_abs_ps(a[1][v]));
+                }
+                let mut v = 0;
+                while v < NX {
+                    let lo = m[v];
+                    let hi = if v + 1 < NX {
+                        m[v + 1]
+                    } else {
+                        _mm512_setzero_ps()
+                    };
+                    let pooled = _mm512_max_ps(
+                        _mm512_permutex2var_ps(lo, even, hi),
+                        _mm512_permutex2var_ps(lo, odd, hi),
+                    );
+                    let col = 8 * v;
+                    if col < at.valid {
+                        let t = tanh16(pooled);
+                        _mm512_mask_storeu_ps(
+                            at.y.add(o * plane_out + col),
+                            lanes(at.valid - col),
+                            t,
+                        );
+                    }
+                    v += 2;
+                }
+            }
+        }
+    }
+
+    /// A channel layer: `[C][H][W]` in, `[O][H'][W']` out (pooled or not).
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn channel_layer(l: &Layer, x: *const f32, y: *mut f32) {
+        debug_assert!(l.kind == Kind::Channel);
+        let h = l.side;
+        let ow = if l.pool { l.out / 2 } else { l.out };
+        let plane_out = ow * ow;
+        let shape = CShape {
+            plane: h * h,
+            w: h,
+            k: l.kernel,
+            c: l.inputs,
+            ow,
+            outputs: l.outputs,
+            scatter: _mm512_mullo_epi32(
+                _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
+                _mm512_set1_epi32(plane_out as i32),
+            ),
+            plane_out,
+        };
+        for b in &l.blocks {
+            // SAFETY (the loops): a block reads the k × k windows of its own output pixels,
+            // all inside the input map, and scatters into its channels' planes of the
+            // output map, lanes past the last channel masked off.
+            let at = |y0: usize, x0: usize| CSpot {
+                x: x.wrapping_add(y0 * h + x0),
+                w: l.weights.as_ptr().wrapping_add(b.weights),
+                b: l.bias.as_ptr().wrapping_add(b.bias),
+                y,
+                first: b.first,
+                y0,
+                x0,
+            };
+            if l.pool {
+                for py in 0..ow {
+                    let mut x0 = 0;
+                    while x0 < 2 * ow {
+                        let rw = (2 * ow - x0).min(6);
+                        // SAFETY: see above.
+                        unsafe {
+                            dispatch!(
+                                channel_block,
+                                (b.count, 2usize, rw, true),
+                                [
+                                    (1, 2, 2, true),
+                                    (1, 2, 4, true),
+                                    (1, 2, 6, true),
+                                    (2, 2, 2, true),
+                                    (2, 2, 4, true),
+                                    (2, 2, 6, true),
+                                ],
+                                (&shape, &at(2 * py, x0))
+                            )
+                        }
+                        x0 += rw;
+                    }
+                }
+            } else {
+                let mut y0 = 0;
+                while y0 < ow {
+                    let rh = (ow - y0).min(2);
+                    let mut x0 = 0;
+                    while x0 < ow {
+                        let rw = (ow - x0).min(4);
+                        // SAFETY: see above.
+                        unsafe {
+                            dispatch!(
+                                channel_block,
+                                (b.count, rh, rw, false),
+                                [
+                                    (1, 1, 1, false),
+                                    (1, 1, 2, false),
+                                    (1, 1, 3, false),
+                                    (1, 1, 4, false),
+                                    (1, 2, 1, false),
+                                    (1, 2, 2, false),
+                                    (1, 2, 3, false),
+                                    (1, 2, 4, false),
+                                    (2, 1, 1, false),
+                                    (2, 1, 2, false),
+                                    (2, 1, 3, false),
+                                    (2, 1, 4, false),
+                                    (2, 2, 1, false),
+                                    (2, 2, 2, false),
+                                    (2, 2, 3, false),
+                                    (2, 2, 4, false),
+                                    (3, 1, 1, false),
+                                    (3, 1, 2, false),
+                                    (3, 1, 3, false),
+                                    (3, 1, 4, false),
+                                    (3, 2, 1, false),
+                                    (3, 2, 2, false),
+                                    (3, 2, 3, false),
+                                    (3, 2, 4, false),
+                                ],
+                                (&shape, &at(y0, x0))
+                            )
+                        }
+                        x0 += rw;
+                    }
+                    y0 += rh;
+                }
+            }
+        }
+    }
+
+    struct CShape {
+        plane: usize,
+        w: usize,
+        k: usize,
+        c: usize,
+        /// Output row width and plane.
+        ow: usize,
+        plane_out: usize,
+        outputs: usize,
+        /// Lane i's offset in the output: i planes.
+        scatter: __m512i,
+    }
+
+    struct CSpot {
+        /// The input at the block's first pixel (row y0, column x0) of channel 0.
+        x: *const f32,
+        w: *const f32,
+        b: *const f32,
+        y: *mut f32,
+        first: usize,
+        y0: usize,
+        x0: usize,
+    }
+
+    /// `RH` rows × `RW` pixels × `OV` vectors of 16 output channels; with `POOL`, |·|,
+    /// the 2 × 2 max-pool (RH = 2) and tanh, else tanh; scattered into the output planes.
+    #[target_feature(enable = "avx512f")]
+    unsafe fn channel_block<const OV: usize, const RH: usize, const RW: usize, const POOL: bool>(
+        s: &CShape,
+        at: &CSpot,
+    ) {
+        // SAFETY (whole body): reads and writes within the ranges the caller checked.
+        unsafe {
+            let mut bias = [_mm512_setzero_ps(); OV];
+            for (v, b) in bias.iter_mut().enumerate() {
+                *b = _mm512_loadu_ps(at.b.add(16 * v));
+            }
+            let mut acc = [[bias; RW]; RH];
+            let mut wp = at.w;
+            for ci in 0..s.c {
+                let xc = at.x.add(ci * s.plane);
+                for ky in 0..s.k {
+                    let mut rows = [xc; RH];
+                    for (r, p) in rows.iter_mut().enumerate() {
+                        *p = xc.add((r + ky) * s.w);
+                    }
+                    for kx in 0..s.k {
+                        let mut wv = [_mm512_setzero_ps(); OV];
+                        for (v, w) in wv.iter_mut().enumerate() {
+                            *w = _mm512_loadu_ps(wp.add(16 * v));
+                        }
+                        wp = wp.add(16 * OV);
+                        for r in 0..RH {
+                            for j in 0..RW {
+                                let b = _mm512_set1_ps(*rows[r].add(j + kx));
+                                for v in 0..OV {
+                                    acc[r][j][v] = _mm512_fmadd_ps(wv[v], b, acc[r][j][v]);
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            if POOL {
+                let py = at.y0 / 2;
+                for j in 0..RW / 2 {
+                    let pos = py * s.ow + at.x0 / 2 + j;
+                    for v in 0..OV {
+                        let a = &acc;
+                        let m = _mm512_max_ps(
+                            _mm512_max_ps(
+                                _mm512_abs_ps(a[0][2 * j][v]),
+                                _mm512_abs_ps(a[0][2 * j + 1][v]),
+                            ),
+                            _mm512_max_ps(
+                                _mm512_abs_ps(a[1][2 * j][v]),
+                                _mm512_abs_ps(a[1][2 * j + 1][v]),
+                            ),
+                        );
+                        scatter(s, at, v, pos, tanh16(m));
+                    }
+                }
+            } else {
+                for (r, row) in acc.iter().enumerate() {
+                    for (j, a) in row.iter().enumerate() {
+                        let pos = (at.y0 + r) * s.ow + at.x0 + j;
+                        for (v, z) in a.iter().enumerate() {
+                            scatter(s, at, v, pos, tanh16(*z));
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Vector `v` of a channel block's output pixel `pos`, into its 16 channels' planes.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn scatter(s: &CShape, at: &CSpot, v: usize, pos: usize, t: __m512) {
+        let ch = at.first + 16 * v;
+        if ch < s.outputs {
+            // SAFETY: channels ch … outputs − 1 of pixel pos are inside the output map.
+            unsafe {
+                _mm512_mask_i32scatter_ps::<4>(
+                    at.y.add(ch * s.plane_out + pos),
+                    lanes(s.outputs - ch),
+                    s.scatter,
+                    t,
+                );
+            }
+        }
+    }
+
+    /// `y[r] = Σ_i w[r·stride + i]·x[i]` for `y.len()` rows of `n` values, rows of eight
+    /// at a time (the weights are read once, in order, eight streams).
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn matvec(
+        w: *const f32,
+        stride: usize,
+        x: *const f32,
+        n: usize,
+        y: &mut [f32],
+    ) {
+        let mut r = 0;
+        // SAFETY: the caller checked `y.len()` rows of `n` values and `n` values of `x`.
+        unsafe {
+            while r + 8 <= y.len() {
+                let s = rows::<8>(w.add(r * stride), stride, x, n);
+                y[r..r + 8].copy_from_slice(&s);
+                r += 8;
+            }
+            while r < y.len() {
+                let s = rows::<1>(w.add(r * stride), stride, x, n);
+                y[r] = s[0];
+                r += 1;
+            }
+        }
+    }
+
+    #[target_feature(enable = "avx512f")]
+    unsafe fn rows<const R: usize>(
+        w: *const f32,
+        stride: usize,
+        x: *const f32,
+        n: usize,
+    ) -> [f32; R] {
+        let mut acc = [_mm512_setzero_ps(); R];
+        let full = n / 16;
+        // SAFETY: R rows of n values from w, n values of x (the tail masked).
+        unsafe {
+            for i in 0..full {
+                let xv = _mm512_loadu_ps(x.add(16 * i));
+                for (r, a) in acc.iter_mut().enumerate() {
+                    *a = _mm512_fmadd_ps(_mm512_loadu_ps(w.add(r * stride + 16 * i)), xv, *a);
+                }
+            }
+            if !n.is_multiple_of(16) {
+                let m = lanes(n % 16);
+                let xv = _mm512_maskz_loadu_ps(m, x.add(16 * full));
+                for (r, a) in acc.iter_mut().enumerate() {
+                    *a = _mm512_fmadd_ps(
+                        _mm512_maskz_loadu_ps(m, w.add(r * stride + 16 * full)),
+                        xv,
+                        *a,
+                    );
+                }
+            }
+        }
+        let mut out = [0.0f32; R];
+        for (o, a) in out.iter_mut().zip(&acc) {
+            *o = _mm512_reduce_add_ps(*a);
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::net::{Arch, NetConfig};
+
+    fn image(side: usize, seed: usize) -> Vec<f32> {
+        (0..side * side)
+            .map(|i| (((i + 31 * seed) * 7919) % 997) as f32 / 997.0)
+            .collect()
+    }
+
+    fn worst(a: &[f32], b: &[f32]) -> f32 {
+        assert_eq!(a.len(), b.len());
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| {
+                assert_eq!(x.is_nan(), y.is_nan());
+                if x.is_nan() { 0.0 } else { (x - y).abs() }
+            })
+            .fold(0.0, f32::max)
+    }
+
+    fn check(net: &Network, kernels: Kernels) {
+        let side = net.config().input;
+        let mut fast = Inference::with_kernels(net, kernels).unwrap();
+        for seed in 0..3 {
+            let x = image(side, seed);
+            let reference = net.forward_gemm(&x, 1, &mut Workspace::default()).unwrap();
+            let out = fast.run(&x).unwrap().to_vec();
+            let d = worst(&out, &reference.values);
+            assert!(d < 1e-5, "{:?} {kernels:?}: {d}", net.config().arch);
+            // Network::forward at batch 1 takes the fast path where it runs.
+            let routed = net.forward(&x, 1, &mut Workspace::default()).unwrap();
+            assert!(worst(&routed.values, &reference.values) < 1e-5);
+        }
+    }
+
+    #[test]
+    fn every_architecture_matches_the_training_path() {
+        for arch in Arch::ALL {
+            for seed in [3, 11] {
+                let net = Network::new(NetConfig {
+                    seed,
+                    ..NetConfig::preset(arch)
+                })
+                .unwrap();
+                check(&net, Kernels::Portable);
+                if Kernels::Avx512.is_available() {
+                    check(&net, Kernels::Avx512);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn other_sizes_match_the_training_path() {
+        // Sun et al.'s F1 (39×39, 4×4 and 2×2 kernels) and a larger input with odd maps.
+        let mut wide = NetConfig::preset(Arch::Mpdcnn);
+        wide.input = 101;
+        for config in [
+            NetConfig::sun_f1(Arch::Mpdcnn),
+            NetConfig::sun_f1(Arch::Smnet),
+            wide,
+        ] {
+            let net = Network::new(config).unwrap();
+            check(&net, Kernels::Portable);
+            if Kernels::Avx512.is_available() {
+                check(&net, Kernels::Avx512);
+            }
+        }
+    }
+
+    #[test]
+    fn the_shipped_model_matches_the_training_path() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/mpdcnn");
+        let net = crate::load_model(&dir).unwrap();
+        check(&net, Kernels::Portable);
+        if Kernels::Avx512.is_available() {
+            check(&net, Kernels::Avx512);
+        }
+    }
+
+    #[test]
+    fn a_changed_weight_drops_the_packed_copy() {
+        let mut net = Network::new(NetConfig::preset(Arch::Sc1)).unwrap();
+        let x = image(64, 1);
+        let before = net.forward(&x, 1, &mut Workspace::default()).unwrap();
+        net.visit_mut(|_, p| p.iter_mut().for_each(|v| *v *= 0.5));
+        let after = net.forward(&x, 1, &mut Workspace::default()).unwrap();
+        let reference = net.forward_gemm(&x, 1, &mut Workspace::default()).unwrap();
+        assert!(worst(&after.values, &reference.values) < 1e-5);
+        assert!(worst(&after.values, &before.values) > 1e-3);
+    }
+
+    #[test]
+    fn avx512_is_refused_where_absent_and_portable_always_runs() {
+        let net = Network::new(NetConfig::preset(Arch::Sc2)).unwrap();
+        assert_eq!(
+            Inference::with_kernels(&net, Kernels::Avx512).is_ok(),
+            Kernels::Avx512.is_available()
+        );
+        assert!(Inference::with_kernels(&net, Kernels::Portable).is_ok());
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn vector_tanh_is_accurate() {
+        if !Kernels::Avx512.is_available() {
+            return;
+        }
+        let (mut abs, mut rel) = (0.0f64, 0.0f64);
+        let mut x = [0.0f32; 16];
+        for i in -1_000_000..1_000_000 / 16 * 16 {
+            let k = (i + 1_000_000) as usize % 16;
+            x[k] = i as f32 * 1e-5;
+            if k == 15 {
+                let t = tanh_lanes(&x);
+                for (a, b) in x.iter().zip(&t) {
+                    let exact = f64::from(*a).tanh();
+                    let e = (f64::from(*b) - exact).abs();
+                    abs = abs.max(e);
+                    if exact != 0.0 {
+                        rel = rel.max(e / exact.abs());
+                    }
+                }
+            }
+        }
+        assert!(abs < 6e-7 && rel < 2e-6, "abs {abs:e} rel {rel:e}");
+        let t = tanh_lanes(&[100.0; 16]);
+        assert!(t.iter().all(|v| (v - 1.0).abs() < 1e-6));
+    }
+}
