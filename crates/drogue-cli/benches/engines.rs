@@ -1,5 +1,6 @@
 //! The shipped landmark network on two engines, side by side in one run, one thread, batch 1:
-//! the project's own forward pass and tract on the ONNX export of the same weights.
+//! the project's inference path (`Inference`, what `Network::forward` runs at batch 1) and
+//! forward pass, and tract on the ONNX export of the same weights.
 //!
 //! ```text
 //! cargo bench -p drogue-cli --bench engines
@@ -9,7 +10,7 @@
 use std::path::Path;
 
 use divan::Bencher;
-use drogue_nn::{Network, Workspace, load_model};
+use drogue_nn::{Inference, Network, Workspace, load_model};
 use tract_onnx::prelude::*;
 
 fn main() {
@@ -28,6 +29,16 @@ fn crop(side: usize) -> Vec<f32> {
     (0..side * side)
         .map(|i| ((i * 7919) % 997) as f32 / 997.0)
         .collect()
+}
+
+#[divan::bench(sample_count = 300)]
+fn drogue_nn_inference(bencher: Bencher) {
+    let net = shipped();
+    let x = crop(net.config().input);
+    let mut fast = Inference::new(&net);
+    bencher
+        .counter(divan::counter::ItemsCount::new(1usize))
+        .bench_local(|| fast.run(divan::black_box(&x)).map(|o| o[0]).unwrap());
 }
 
 #[divan::bench(sample_count = 300)]

@@ -9,7 +9,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use drogue_geometry::{Camera, DrogueGeometry, MeasureConfig};
-use drogue_nn::{Network, Workspace, box_input};
+use drogue_nn::{Inference, Kernels, Network, Workspace, box_input};
 use drogue_pipeline::Pipeline;
 use drogue_synth::{Framing, SampleOptions, Scenario, make_sample};
 use rayon::prelude::*;
@@ -158,9 +158,23 @@ pub fn run(args: &BenchArgs) -> Result<ExitCode> {
         std::hint::black_box(box_input(&frame, &bbox, side));
     });
     let input = box_input(&frame, &bbox, side);
+    // The inference path (what `Network::forward` runs at batch 1 and so the pipeline), and
+    // the training path it is checked against.
+    let mut fast = Inference::new(&network);
+    let kernels = fast.kernels();
     let net_t = time(runs, || {
-        std::hint::black_box(network.forward(&input, 1, &mut ws).ok());
+        std::hint::black_box(fast.run(&input).map(|o| o[0]).ok());
     });
+    let mut portable = Inference::with_kernels(&network, Kernels::Portable)?;
+    let portable_t = time((runs / 4).max(5), || {
+        std::hint::black_box(portable.run(&input).map(|o| o[0]).ok());
+    });
+    let difference = fast
+        .run(&input)?
+        .iter()
+        .zip(portable.run(&input)?)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
     let landmarks = pipeline
         .landmarks(&frame, &bbox, &mut ws)
         .context("the network on the benchmark frame")?;
@@ -210,6 +224,9 @@ pub fn run(args: &BenchArgs) -> Result<ExitCode> {
             "tract_crops_per_s": tract_per_s,
             "onnxruntime_crops_per_s": ort_per_s,
             "pipeline_frames_per_s": 1.0 / pipeline_t[0],
+            "kernels": format!("{kernels:?}"),
+            "training_path": stage("landmark network, training path", portable_t),
+            "max_difference_to_training_path": difference,
             "stages": [
                 stage("crop and resize", crop_t),
                 stage("landmark network", net_t),
@@ -249,6 +266,7 @@ pub fn run(args: &BenchArgs) -> Result<ExitCode> {
     };
     row(&mut out, "crop and resize", crop_t)?;
     row(&mut out, "landmark network", net_t)?;
+    row(&mut out, "  (training path, for scale)", portable_t)?;
     row(&mut out, "fits, poses and fusion", geometry_t)?;
     row(&mut out, "whole pipeline", pipeline_t)?;
     match &tract {
@@ -276,7 +294,8 @@ pub fn run(args: &BenchArgs) -> Result<ExitCode> {
     }
     writeln!(
         out,
-        "landmark network: {:.0} crops/s = {:.1} GFLOP/s{}{}",
+        "landmark network ({kernels:?} kernels; max |difference| to the training path {difference:.1e}): \
+         {:.0} crops/s = {:.1} GFLOP/s{}{}",
         net_per_s,
         2.0 * macs as f64 * net_per_s / 1e9,
         tract_per_s.map_or(String::new(), |t| format!(", {:.2}× tract", net_per_s / t)),
