@@ -1,6 +1,7 @@
 //! `drogue`: monocular drogue position measurement for probe-and-drogue aerial refuelling.
 
 mod bench;
+mod detect;
 mod eval;
 mod experiment;
 mod export;
@@ -9,6 +10,7 @@ mod landmarks;
 mod measure;
 mod show;
 mod synth;
+mod track;
 mod train;
 
 use std::process::ExitCode;
@@ -43,6 +45,9 @@ enum Command {
     Experiment(experiment::Experiment),
     Export(export::ExportArgs),
     Bench(bench::BenchArgs),
+    Detect(detect::DetectArgs),
+    TrainDetector(detect::TrainDetectorArgs),
+    Track(track::TrackArgs),
 }
 
 fn main() -> ExitCode {
@@ -69,6 +74,9 @@ fn main() -> ExitCode {
         Some(Command::Experiment(e)) => experiment::run(&e),
         Some(Command::Export(args)) => export::run(&args),
         Some(Command::Bench(args)) => bench::run(&args),
+        Some(Command::Detect(args)) => detect::run(&args),
+        Some(Command::TrainDetector(args)) => detect::train(&args),
+        Some(Command::Track(args)) => track::run(&args),
     };
     match result {
         Ok(code) => code,

@@ -75,6 +75,12 @@ pub struct TrainArgs {
     #[arg(long, value_name = "DIR", conflicts_with = "three_step")]
     fine_tune: Option<PathBuf>,
 
+    /// Box jitter of the augmentation: the box's centre moves by up to this share of its
+    /// size and each side scales by up to this share. The default suits a given or
+    /// refined box; a network that refines the detector's coarse box trains with ~0.3.
+    #[arg(long, default_value_t = 0.05, value_parser = jitter_share)]
+    jitter: f64,
+
     /// Validate (and write a checkpoint) every this many steps.
     #[arg(long, value_name = "STEPS", default_value_t = 250)]
     validate_every: u64,
@@ -86,6 +92,15 @@ pub struct TrainArgs {
     /// Train into a non-empty OUT (its model files are replaced).
     #[arg(long)]
     force: bool,
+}
+
+fn jitter_share(s: &str) -> std::result::Result<f64, String> {
+    let v: f64 = s.parse().map_err(|_| format!("`{s}` is not a number"))?;
+    if (0.0..0.5).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("must be within [0, 0.5), got {v}"))
+    }
 }
 
 fn network_config(
@@ -144,6 +159,13 @@ fn run_one(
         checkpoint_every: args.validate_every,
         seed: args.seed,
         ..TrainConfig::paper(network_config(arch, args.input, args.seed, scheme))
+    };
+    let config = TrainConfig {
+        augmentation: drogue_nn::Augmentation {
+            jitter: args.jitter,
+            ..config.augmentation
+        },
+        ..config
     };
     config.validate()?;
     let bar = ProgressBar::new(iterations);

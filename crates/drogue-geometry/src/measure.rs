@@ -160,6 +160,21 @@ impl BoundingBox {
         Point2::new(self.x + 0.5 * self.width, self.y + 0.5 * self.height)
     }
 
+    /// Intersection over union with another box (0 when they do not overlap).
+    ///
+    /// ```
+    /// use drogue_geometry::BoundingBox;
+    /// let a = BoundingBox::new(0.0, 0.0, 10.0, 10.0).unwrap();
+    /// let b = BoundingBox::new(5.0, 0.0, 10.0, 10.0).unwrap();
+    /// assert!((a.iou(&b) - 1.0 / 3.0).abs() < 1e-12);
+    /// ```
+    pub fn iou(&self, other: &BoundingBox) -> f64 {
+        let ix = (self.x + self.width).min(other.x + other.width) - self.x.max(other.x);
+        let iy = (self.y + self.height).min(other.y + other.height) - self.y.max(other.y);
+        let inter = ix.max(0.0) * iy.max(0.0);
+        inter / (self.width * self.height + other.width * other.height - inter)
+    }
+
     /// The tight box around an ellipse (the ground-truth drogue box is the rim's).
     ///
     /// ```

@@ -4,6 +4,7 @@
 mod adam;
 mod checkpoint;
 mod data;
+mod detector;
 mod error;
 mod eval;
 mod infer;
@@ -16,6 +17,15 @@ pub use adam::{Adam, AdamConfig};
 pub use checkpoint::{CONFIG_FILE, WEIGHTS_FILE, load_model, save_model};
 pub use data::{
     Augmentation, LabelledDrogue, Prepared, Split, box_input, denormalise, load_labelled, prepare,
+};
+pub use detector::training::{
+    DetectionScores, DetectorFrame, DetectorProgress, DetectorTrainConfig, DetectorTrainState,
+    best_detections, choose_threshold, detector_training_files, load_detector_frames,
+    score_detections, train_detector,
+};
+pub use detector::{
+    CELL, CELL_ORIGIN, DETECTOR_FILE, Detection, Detector, DetectorConfig, DetectorInput,
+    DetectorWorkspace, box_to_downscaled, downscale_frame,
 };
 pub use error::{NnError, Result};
 pub use eval::{Evaluation, GroupErrors, evaluate};

@@ -10,7 +10,14 @@ use drogue_nn::{Network, Workspace, box_input, denormalise};
 use image::GrayImage;
 use thiserror::Error;
 
+mod detect;
 mod experiments;
+mod track;
+
+pub use detect::{FinderWorkspace, Found, Refinement};
+pub use track::{
+    FilterConfig, FilterOutcome, PositionFilter, TrackFrame, TrackStatus, Tracker, TrackerConfig,
+};
 
 pub use experiments::{
     METHODS, MethodErrors, MethodPositions, PlatformFrame, PlatformRun, SWEEP_CASES,
@@ -66,6 +73,9 @@ pub struct Pipeline {
     geometry: DrogueGeometry,
     config: MeasureConfig,
     drogue_check: Option<DrogueCheck>,
+    /// The network that refines a detector's coarse box (its rim landmarks); `None`: the
+    /// landmark network itself.
+    refiner: Option<std::sync::Arc<Network>>,
 }
 
 /// The image evidence a box must show to count as a drogue. The network draws a drogue in
@@ -137,6 +147,7 @@ impl Pipeline {
             geometry,
             config,
             drogue_check: Some(DrogueCheck::default()),
+            refiner: None,
         })
     }
 
@@ -449,8 +460,5 @@ pub fn rim_edge(image: &GrayImage, rim: &Ellipse) -> Option<f64> {
 /// assert!((drogue_pipeline::box_iou(&a, &b) - 1.0 / 3.0).abs() < 1e-12);
 /// ```
 pub fn box_iou(a: &BoundingBox, b: &BoundingBox) -> f64 {
-    let ix = (a.x + a.width).min(b.x + b.width) - a.x.max(b.x);
-    let iy = (a.y + a.height).min(b.y + b.height) - a.y.max(b.y);
-    let inter = ix.max(0.0) * iy.max(0.0);
-    inter / (a.width * a.height + b.width * b.height - inter)
+    a.iou(b)
 }

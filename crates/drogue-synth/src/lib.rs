@@ -9,6 +9,7 @@
 
 mod color;
 mod dataset;
+mod empty;
 mod error;
 mod hash;
 pub mod model;
@@ -25,6 +26,7 @@ pub use color::Rgb;
 pub use dataset::{
     DatasetSpec, DatasetSummary, Existing, SPEC_FILE, image_file_name, write_dataset,
 };
+pub use empty::{drogue_free_scene, drogue_in_view};
 pub use error::{Result, SynthError};
 pub use platform::{Bench, HandEyeError, PlatformRecord, Rigid, platform_measurement};
 pub use presets::{Conditions, Scenario, Setting};

@@ -1,0 +1,489 @@
+//! `drogue detect` (find the drogue in whole frames) and `drogue train-detector`.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use drogue_geometry::BoundingBox;
+use drogue_nn::{
+    DetectionScores, Detector, DetectorConfig, DetectorFrame, DetectorTrainConfig, Split,
+    load_detector_frames, train_detector,
+};
+use drogue_pipeline::{FinderWorkspace, Pipeline, Refinement};
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+use serde_json::json;
+
+/// The shipped detector, or `$DROGUE_DETECTOR`.
+pub fn default_detector() -> PathBuf {
+    std::env::var_os("DROGUE_DETECTOR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| crate::experiment::repo().join("models/detector"))
+}
+
+/// Load a detector folder, saying how to get one when it fails.
+pub fn load_detector(dir: &Path) -> Result<Detector> {
+    Detector::load(dir).with_context(|| {
+        format!(
+            "loading the detector {} (train one with `drogue train-detector`, or pass --detector)",
+            dir.display()
+        )
+    })
+}
+
+/// The shipped box refiner, or `$DROGUE_REFINER`.
+pub fn default_refiner() -> PathBuf {
+    std::env::var_os("DROGUE_REFINER")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| crate::experiment::repo().join("models/refiner"))
+}
+
+/// The pipeline that finds and measures drogues: the landmark model, and the refiner of
+/// detector boxes (`--refiner`; the shipped one by default, the landmark model itself if
+/// that is missing, with a note).
+pub fn finding_pipeline(model: Option<&Path>, refiner: Option<&Path>) -> Result<Pipeline> {
+    let model = model
+        .map(Path::to_path_buf)
+        .unwrap_or_else(crate::eval::default_model);
+    let network = crate::eval::load_network(&model)?;
+    let pipeline = Pipeline::new(
+        network,
+        drogue_geometry::Camera::platform_default(),
+        Default::default(),
+        Default::default(),
+    )?;
+    let refiner_dir = refiner
+        .map(Path::to_path_buf)
+        .unwrap_or_else(default_refiner);
+    if refiner.is_none() && !refiner_dir.join(drogue_nn::CONFIG_FILE).is_file() {
+        eprintln!(
+            "note: no box refiner at {}: the landmark model refines the detector's boxes",
+            refiner_dir.display()
+        );
+        return Ok(pipeline);
+    }
+    let r = drogue_nn::load_model(&refiner_dir).with_context(|| {
+        format!(
+            "loading the box refiner {} (train one with `drogue train --arch sc2 --jitter 0.3`)",
+            refiner_dir.display()
+        )
+    })?;
+    Ok(pipeline.with_refiner(Some(r))?)
+}
+
+/// Find the drogue's box in whole frames with the learned detector (a heat map on the
+/// downscaled frame, refined by the landmark network's rim fit).
+///
+/// Prints per image `image_id`, `box` [x, y, w, h] and `score` (no box: no drogue). When
+/// the dataset has ground truth, the summary gives median IoU with the rim box, recall at
+/// IoU 0.5 and 0.75, and false alarms on the drogue-free frames (images without an
+/// annotation), for the detector's coarse box and the refined one.
+#[derive(Debug, Args)]
+pub struct DetectArgs {
+    /// A full-frame dataset folder (DIR/annotations.json, DIR/images/).
+    #[arg(long, value_name = "DIR", required_unless_present = "images")]
+    data: Option<PathBuf>,
+
+    /// Image files instead of a dataset (repeat).
+    #[arg(long = "image", value_name = "IMG", conflicts_with = "data")]
+    images: Vec<PathBuf>,
+
+    /// The detector [default: the shipped one, models/detector, or $DROGUE_DETECTOR].
+    #[arg(long, value_name = "DIR")]
+    detector: Option<PathBuf>,
+
+    /// The landmark model that refines the box [default: models/mpdcnn or $DROGUE_MODEL].
+    #[arg(long, value_name = "DIR")]
+    model: Option<PathBuf>,
+
+    /// The network that refines the detector's box [default: models/refiner or
+    /// $DROGUE_REFINER].
+    #[arg(long, value_name = "DIR")]
+    refiner: Option<PathBuf>,
+
+    /// Refinement passes (0: the detector's coarse box).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(0..=4))]
+    refine: u64,
+
+    /// Score threshold [default: the detector's, chosen on its validation frames].
+    #[arg(long, value_parser = unit_interval)]
+    threshold: Option<f32>,
+
+    /// Print one JSON object per image and a summary object instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+fn unit_interval(s: &str) -> std::result::Result<f32, String> {
+    let v: f32 = s.parse().map_err(|_| format!("`{s}` is not a number"))?;
+    if (0.0..1.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("must be within [0, 1), got {v}"))
+    }
+}
+
+/// One image to detect in: its id, file and the truth if known.
+struct Item {
+    image_id: u64,
+    file: PathBuf,
+    truth: Option<Option<BoundingBox>>,
+}
+
+fn items(args: &DetectArgs) -> Result<Vec<Item>> {
+    if let Some(dir) = &args.data {
+        let dataset = drogue_data::Dataset::open(dir)
+            .with_context(|| format!("reading the dataset {}", dir.display()))?;
+        let by_image = dataset.coco.annotations_by_image();
+        let mut out = Vec::new();
+        for image in &dataset.coco.images {
+            let truth = match by_image.get(&image.id).map(|a| a.as_slice()) {
+                None | Some([]) => None,
+                Some([a, ..]) => Some(a.bounding_box().map_err(|e| {
+                    anyhow::anyhow!(
+                        "{}: annotation {} (image {}): {e}",
+                        dir.display(),
+                        a.id,
+                        image.id
+                    )
+                })?),
+            };
+            out.push(Item {
+                image_id: image.id,
+                file: dataset.image_path(image),
+                truth: Some(truth),
+            });
+        }
+        if out.is_empty() {
+            bail!("{}: the dataset has no images", dir.display());
+        }
+        Ok(out)
+    } else {
+        Ok(args
+            .images
+            .iter()
+            .enumerate()
+            .map(|(i, f)| Item {
+                image_id: i as u64,
+                file: f.clone(),
+                truth: None,
+            })
+            .collect())
+    }
+}
+
+/// Per image: coarse and refined box with the score, or an error.
+type Outcome = std::result::Result<Option<(BoundingBox, BoundingBox, f32)>, String>;
+
+fn box_json(b: &BoundingBox) -> serde_json::Value {
+    json!([b.x, b.y, b.width, b.height])
+}
+
+/// Run `drogue detect`.
+pub fn run(args: &DetectArgs) -> Result<ExitCode> {
+    let mut detector = load_detector(&args.detector.clone().unwrap_or_else(default_detector))?;
+    if let Some(t) = args.threshold {
+        detector.set_score_threshold(t)?;
+    }
+    let pipeline = finding_pipeline(args.model.as_deref(), args.refiner.as_deref())?;
+    let items = items(args)?;
+    let refinement = Refinement {
+        passes: args.refine as usize,
+    };
+    let outcomes: Vec<Outcome> = items
+        .par_iter()
+        .map_init(FinderWorkspace::default, |ws, item| {
+            let frame = image::open(&item.file)
+                .map_err(|e| format!("{}: cannot read the image: {e}", item.file.display()))?
+                .to_luma8();
+            let found = pipeline
+                .find(&detector, &frame, refinement, ws)
+                .map_err(|e| format!("{}: {e}", item.file.display()))?;
+            Ok(found.map(|f| (f.coarse.bbox, f.bbox, f.score)))
+        })
+        .collect();
+    let mut failures = 0;
+    let mut coarse_results = Vec::new();
+    let mut refined_results = Vec::new();
+    if !args.json {
+        println!(
+            "{:>8}  {:<40} {:>6}  box [x, y, w, h]",
+            "image", "file", "score"
+        );
+    }
+    for (item, outcome) in items.iter().zip(&outcomes) {
+        let name = item.file.display().to_string();
+        match outcome {
+            Err(e) => {
+                failures += 1;
+                if args.json {
+                    println!("{}", json!({"image_id": item.image_id, "error": e}));
+                } else {
+                    eprintln!("error: {e}");
+                }
+            }
+            Ok(found) => {
+                if let Some(truth) = &item.truth {
+                    let iou = |b: &BoundingBox| truth.map(|t| b.iou(&t)).unwrap_or(0.0);
+                    coarse_results.push((found.map(|f| iou(&f.0)), truth.is_some()));
+                    refined_results.push((found.map(|f| iou(&f.1)), truth.is_some()));
+                }
+                if args.json {
+                    let mut record = json!({
+                        "image_id": item.image_id,
+                        "file": name,
+                        "box": found.map(|f| box_json(&f.1)),
+                        "score": found.map(|f| f.2),
+                        "coarse_box": found.map(|f| box_json(&f.0)),
+                    });
+                    if let Some(truth) = &item.truth {
+                        record["truth_box"] = truth.map(|t| box_json(&t)).into();
+                        record["iou"] = match (found, truth) {
+                            (Some(f), Some(t)) => json!(f.1.iou(t)),
+                            _ => serde_json::Value::Null,
+                        };
+                    }
+                    println!("{record}");
+                } else {
+                    match found {
+                        Some((_, b, s)) => println!(
+                            "{:>8}  {:<40} {:>6.3}  [{:.1}, {:.1}, {:.1}, {:.1}]",
+                            item.image_id, name, s, b.x, b.y, b.width, b.height
+                        ),
+                        None => {
+                            println!("{:>8}  {:<40} {:>6}  no drogue", item.image_id, name, "-")
+                        }
+                    }
+                }
+            }
+        }
+    }
+    if !coarse_results.is_empty() {
+        let coarse = DetectionScores::from_results(&coarse_results);
+        let refined = DetectionScores::from_results(&refined_results);
+        if args.json {
+            println!(
+                "{}",
+                json!({"summary": {"refined": refined, "coarse": coarse, "failed": failures,
+                    "threshold": detector.config().score_threshold, "refine_passes": args.refine}})
+            );
+        } else {
+            println!();
+            println!(
+                "{} frames with a drogue, {} without (threshold {:.3}, {} refinement pass(es))",
+                refined.drogue_frames,
+                refined.empty_frames,
+                detector.config().score_threshold,
+                args.refine
+            );
+            println!(
+                "{:<8} {:>10} {:>11} {:>12} {:>13}",
+                "box", "median IoU", "recall@0.5", "recall@0.75", "false alarms"
+            );
+            for (name, s) in [("coarse", coarse), ("refined", refined)] {
+                println!(
+                    "{:<8} {:>10.3} {:>10.1} % {:>10.1} % {:>11.1} %",
+                    name,
+                    s.median_iou,
+                    100.0 * s.recall_50,
+                    100.0 * s.recall_75,
+                    100.0 * s.false_alarms
+                );
+            }
+        }
+    }
+    if failures > 0 {
+        eprintln!("{failures} image(s) failed; the others were detected");
+        return Ok(ExitCode::FAILURE);
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Train the drogue detector on full-frame datasets (their train split; the validation
+/// split reports progress and sets the score threshold; images without an annotation are
+/// drogue-free frames). Checkpoints are written atomically; --resume continues an
+/// interrupted run. The same seed gives the same detector.
+#[derive(Debug, Args)]
+pub struct TrainDetectorArgs {
+    /// Full-frame dataset folders (repeat; frames of all are pooled).
+    #[arg(long = "data", value_name = "DIR", required = true)]
+    data: Vec<PathBuf>,
+
+    /// Output folder.
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+
+    /// Steps.
+    #[arg(long, default_value_t = 3000, value_parser = clap::value_parser!(u64).range(1..))]
+    iterations: u64,
+
+    /// Windows per step.
+    #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u64).range(1..))]
+    batch: u64,
+
+    /// Learning rate of Adam (a tenth for the last fifth of the run).
+    #[arg(long, value_name = "RATE", default_value_t = 1e-3)]
+    lr: f32,
+
+    /// Seed of the weights, the windows and the augmentation.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+
+    /// Most false alarms allowed on the validation split's drogue-free frames when the
+    /// score threshold is set (a share).
+    #[arg(long, default_value_t = 0.005)]
+    max_false_alarms: f64,
+
+    /// Validate and checkpoint every this many steps.
+    #[arg(long, value_name = "STEPS", default_value_t = 250)]
+    validate_every: u64,
+
+    /// Continue an interrupted run in OUT.
+    #[arg(long, conflicts_with = "force")]
+    resume: bool,
+
+    /// Train into a non-empty OUT (its detector files are replaced).
+    #[arg(long)]
+    force: bool,
+}
+
+/// Run `drogue train-detector`.
+pub fn train(args: &TrainDetectorArgs) -> Result<ExitCode> {
+    if args.out.is_dir()
+        && std::fs::read_dir(&args.out)?.next().is_some()
+        && !args.resume
+        && !args.force
+    {
+        bail!(
+            "{}: exists and is not empty (use --resume to continue a run or --force to replace it)",
+            args.out.display()
+        );
+    }
+    if !(0.0..1.0).contains(&args.max_false_alarms) {
+        bail!(
+            "--max-false-alarms {} must be within [0, 1)",
+            args.max_false_alarms
+        );
+    }
+    let detector = DetectorConfig {
+        seed: args.seed,
+        ..Default::default()
+    };
+    let config = DetectorTrainConfig {
+        detector: detector.clone(),
+        batch: args.batch as usize,
+        learning_rate: args.lr,
+        decay_step: args.iterations - args.iterations / 5,
+        iterations: args.iterations,
+        validate_every: args.validate_every,
+        checkpoint_every: args.validate_every,
+        seed: args.seed,
+        ..Default::default()
+    };
+    config.validate()?;
+    let mut train_frames: Vec<DetectorFrame> = Vec::new();
+    let mut validation: Vec<DetectorFrame> = Vec::new();
+    for dir in &args.data {
+        let (frames, skipped) = load_detector_frames(dir, detector.downscale)
+            .with_context(|| format!("reading {}", dir.display()))?;
+        for s in &skipped {
+            eprintln!("warning: {}: skipped {s}", dir.display());
+        }
+        for f in frames {
+            match Split::of(f.image_id) {
+                Split::Train => train_frames.push(f),
+                Split::Validation => validation.push(f),
+                Split::Test => {}
+            }
+        }
+    }
+    let empty = |v: &[DetectorFrame]| v.iter().filter(|f| f.bbox.is_none()).count();
+    eprintln!(
+        "{} training frames ({} drogue-free), {} validation frames ({} drogue-free)",
+        train_frames.len(),
+        empty(&train_frames),
+        validation.len(),
+        empty(&validation)
+    );
+    let bar = ProgressBar::new(args.iterations);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "detector [{bar:30}] {pos}/{len} steps, {per_sec}, eta {eta}  {msg}",
+        )
+        .map_err(|e| anyhow::anyhow!("{e}"))?
+        .progress_chars("=> "),
+    );
+    let started = std::time::Instant::now();
+    let first_step = std::cell::Cell::new(None::<u64>);
+    let state = train_detector(
+        &config,
+        &train_frames,
+        &validation,
+        &args.out,
+        args.resume,
+        |p| {
+            if first_step.get().is_none() {
+                first_step.set(Some(p.step));
+            }
+            bar.set_position(p.step);
+            bar.set_message(format!(
+                "loss {:.4}{}",
+                p.loss,
+                p.validation
+                    .map(|v| format!(
+                        ", validation median IoU {:.3}, recall@0.5 {:.1} %",
+                        v.median_iou,
+                        100.0 * v.recall_50
+                    ))
+                    .unwrap_or_default()
+            ));
+        },
+    )?;
+    bar.finish_and_clear();
+    // The threshold for the requested false-alarm budget (train_detector's default is 0.5 %).
+    let mut trained = Detector::load(&args.out)?;
+    if !validation.is_empty() {
+        let best = drogue_nn::best_detections(&trained, &validation)?;
+        let truth: Vec<_> = validation.iter().map(|f| f.frame_bbox).collect();
+        if let Some(t) = drogue_nn::choose_threshold(&best, &truth, args.max_false_alarms) {
+            trained.set_score_threshold(t)?;
+            trained.save(&args.out)?;
+        }
+    }
+    let seconds = started.elapsed().as_secs_f64();
+    let steps_this_run = first_step.get().map_or(0, |f| state.step + 1 - f);
+    let last = state.validation.last().map(|v| v.1);
+    let record = json!({
+        "command": std::env::args().collect::<Vec<_>>().join(" "),
+        "seed": args.seed,
+        "data": args.data,
+        "training_frames": train_frames.len(),
+        "validation_frames": validation.len(),
+        "iterations": args.iterations,
+        "batch": args.batch,
+        "learning_rate": args.lr,
+        "score_threshold": trained.config().score_threshold,
+        "final_validation": last,
+        "steps_this_run": steps_this_run,
+        "seconds_this_run": seconds,
+    });
+    let record_file = args.out.join("training.json");
+    if steps_this_run > 0 || !record_file.is_file() {
+        drogue_data::write_json_atomic(&record_file, &record)?;
+    }
+    eprintln!(
+        "detector: {} steps, threshold {:.3}; validation (coarse boxes): {} → {}",
+        state.step,
+        trained.config().score_threshold,
+        last.map(|s| format!(
+            "median IoU {:.3}, recall@0.5 {:.1} %, false alarms {:.1} %",
+            s.median_iou,
+            100.0 * s.recall_50,
+            100.0 * s.false_alarms
+        ))
+        .unwrap_or_else(|| "no validation frames".into()),
+        args.out.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,270 @@
+//! `drogue track`: follow the drogue through a sequence with the detector, the landmark
+//! network and a constant-velocity Kalman filter.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use drogue_geometry::nalgebra::Vector3;
+use drogue_geometry::{Camera, PositionError};
+use drogue_pipeline::{FinderWorkspace, Pipeline, TrackStatus, Tracker, TrackerConfig};
+use serde_json::json;
+
+/// Track the drogue through an image sequence (a dataset whose images carry `timestamp`
+/// and `frame`, as `drogue synth --sequence` writes): detect in the first frame, then look
+/// where the drogue is predicted, re-detect when that fails, and smooth the 3-D position
+/// with a constant-velocity Kalman filter that rejects outlying measurements.
+///
+/// Per frame: the box, the raw and filtered position, the axis, and the status (detected,
+/// tracking, re-detected, lost) with notes. With ground truth, the summary compares the
+/// raw and filtered positions' mean relative error and gives the longest run of lost
+/// frames. Frames that cannot be read, of another size, or after a gap in time are stated
+/// and the track goes on or restarts.
+#[derive(Debug, Args)]
+pub struct TrackArgs {
+    /// The sequence's dataset folder.
+    #[arg(long, value_name = "DIR")]
+    data: PathBuf,
+
+    /// The detector [default: models/detector or $DROGUE_DETECTOR].
+    #[arg(long, value_name = "DIR")]
+    detector: Option<PathBuf>,
+
+    /// The network that refines the detector's box [default: models/refiner or
+    /// $DROGUE_REFINER].
+    #[arg(long, value_name = "DIR")]
+    refiner: Option<PathBuf>,
+
+    /// The landmark model [default: models/mpdcnn or $DROGUE_MODEL].
+    #[arg(long, value_name = "DIR")]
+    model: Option<PathBuf>,
+
+    /// Frames per second for images without a timestamp.
+    #[arg(long, default_value_t = 30.0, value_parser = positive)]
+    fps: f64,
+
+    /// A gap longer than this between frames (seconds) restarts the track.
+    #[arg(long, value_name = "S", default_value_t = 0.5, value_parser = positive)]
+    max_gap: f64,
+
+    /// White-noise acceleration of the filter's constant-velocity model, m/s².
+    #[arg(long, value_name = "M_S2", default_value_t = 3.0, value_parser = positive)]
+    acceleration: f64,
+
+    /// Print one JSON object per frame and a summary object instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+fn positive(s: &str) -> std::result::Result<f64, String> {
+    let v: f64 = s.parse().map_err(|_| format!("`{s}` is not a number"))?;
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err(format!("must be a positive number, got {s}"))
+    }
+}
+
+fn xyz(v: &Vector3<f64>) -> serde_json::Value {
+    json!([v.x, v.y, v.z])
+}
+
+/// Run `drogue track`.
+pub fn run(args: &TrackArgs) -> Result<ExitCode> {
+    let detector = crate::detect::load_detector(
+        &args
+            .detector
+            .clone()
+            .unwrap_or_else(crate::detect::default_detector),
+    )?;
+    let base = crate::detect::finding_pipeline(args.model.as_deref(), args.refiner.as_deref())?;
+    let dataset = drogue_data::Dataset::open(&args.data)
+        .with_context(|| format!("reading the sequence {}", args.data.display()))?;
+    if dataset.coco.images.is_empty() {
+        bail!("{}: the sequence has no images", args.data.display());
+    }
+    let by_image = dataset.coco.annotations_by_image();
+    let mut images: Vec<_> = dataset.coco.images.iter().collect();
+    let untimed = images.iter().filter(|i| i.timestamp.is_none()).count();
+    if untimed > 0 {
+        eprintln!(
+            "note: {untimed} image(s) without a timestamp: their time is frame / {} fps",
+            args.fps
+        );
+    }
+    // Time order: by frame index, else by file name.
+    images.sort_by(|a, b| {
+        a.frame
+            .cmp(&b.frame)
+            .then_with(|| a.file_name.cmp(&b.file_name))
+    });
+    let mut tracker = Tracker::new(TrackerConfig {
+        max_gap: args.max_gap,
+        filter: drogue_pipeline::FilterConfig {
+            acceleration: args.acceleration,
+            ..Default::default()
+        },
+        ..Default::default()
+    });
+    let mut ws = FinderWorkspace::default();
+    let (mut raw_errors, mut filtered_errors, mut filtered_all) =
+        (Vec::new(), Vec::new(), Vec::new());
+    let mut counts = std::collections::BTreeMap::<&str, usize>::new();
+    let (mut lost_run, mut longest_lost) = (0usize, 0usize);
+    let mut previous_time: Option<f64> = None;
+    let mut pipeline: Option<Pipeline> = None;
+    if !args.json {
+        println!(
+            "{:>6} {:>8}  {:<11} {:>28}  {:>26}  {:>26}",
+            "frame",
+            "t (s)",
+            "status",
+            "box [x, y, w, h]",
+            "raw X, Y, Z (m)",
+            "filtered X, Y, Z (m)"
+        );
+    }
+    for (k, image) in images.iter().enumerate() {
+        let index = image.frame.unwrap_or(k as u64);
+        let t = image.timestamp.unwrap_or(index as f64 / args.fps);
+        let mut notes = Vec::new();
+        if let Some(t0) = previous_time {
+            if t <= t0 {
+                notes.push(format!(
+                    "timestamp {t:.3} s is not after the previous {t0:.3} s"
+                ));
+            }
+        }
+        previous_time = Some(t);
+        let path = dataset.image_path(image);
+        let camera = match &image.camera {
+            Some(spec) => spec.to_camera().map_err(|e| {
+                anyhow::anyhow!("{}: image {}: camera: {e}", args.data.display(), image.id)
+            })?,
+            None => Camera::platform_default(),
+        };
+        // One pipeline per camera (a copy holds the networks).
+        if pipeline.as_ref().map(|p: &Pipeline| *p.camera()) != Some(camera) {
+            pipeline = Some(base.with_camera(camera));
+        }
+        let Some(pipeline) = pipeline.as_ref() else {
+            continue;
+        };
+        let frame = match image::open(&path) {
+            Ok(img) => tracker.track(pipeline, &detector, &img.to_luma8(), t, &mut ws),
+            Err(e) => {
+                tracker.missing_frame(t, format!("{}: cannot read the image: {e}", path.display()))
+            }
+        };
+        notes.extend(frame.notes.iter().cloned());
+        *counts.entry(frame.status.name()).or_default() += 1;
+        if frame.status == TrackStatus::Lost {
+            lost_run += 1;
+            longest_lost = longest_lost.max(lost_run);
+        } else {
+            lost_run = 0;
+        }
+        let raw = frame.measurement.as_ref().map(|m| m.measurement.position);
+        let axis = frame.measurement.as_ref().map(|m| m.measurement.axis);
+        let truth = by_image
+            .get(&image.id)
+            .and_then(|a| a.first())
+            .and_then(|a| a.drogue.as_ref())
+            .map(|d| d.position_vector());
+        let error = |estimate: &Vector3<f64>| {
+            truth.and_then(|t| {
+                PositionError::new(estimate, &t)
+                    .ok()
+                    .map(|e| e.average_relative)
+            })
+        };
+        let raw_error = raw.as_ref().and_then(error);
+        let filtered_error = frame.filtered.as_ref().and_then(error);
+        if let (Some(r), Some(f)) = (raw_error, filtered_error) {
+            raw_errors.push(r);
+            filtered_errors.push(f);
+        }
+        if let Some(f) = filtered_error {
+            filtered_all.push(f);
+        }
+        if args.json {
+            println!(
+                "{}",
+                json!({
+                    "frame": index,
+                    "image_id": image.id,
+                    "timestamp": t,
+                    "status": frame.status.name(),
+                    "box": frame.bbox.map(|b| json!([b.x, b.y, b.width, b.height])),
+                    "score": frame.score,
+                    "raw_position": raw.as_ref().map(xyz),
+                    "filtered_position": frame.filtered.as_ref().map(xyz),
+                    "axis": axis.as_ref().map(xyz),
+                    "truth_position": truth.as_ref().map(xyz),
+                    "raw_relative_error": raw_error,
+                    "filtered_relative_error": filtered_error,
+                    "notes": notes,
+                })
+            );
+        } else {
+            let b = frame
+                .bbox
+                .map(|b| format!("[{:.0}, {:.0}, {:.0}, {:.0}]", b.x, b.y, b.width, b.height))
+                .unwrap_or_else(|| "-".into());
+            let p = |v: Option<Vector3<f64>>| {
+                v.map(|v| format!("{:8.3} {:8.3} {:8.3}", v.x, v.y, v.z))
+                    .unwrap_or_else(|| "-".into())
+            };
+            println!(
+                "{:>6} {:>8.3}  {:<11} {:>28}  {:>26}  {:>26}",
+                index,
+                t,
+                frame.status.name(),
+                b,
+                p(raw),
+                p(frame.filtered)
+            );
+            for n in &notes {
+                println!("{:>17}note: {n}", "");
+            }
+        }
+    }
+    let mean = |v: &[f64]| {
+        if v.is_empty() {
+            None
+        } else {
+            Some(v.iter().sum::<f64>() / v.len() as f64)
+        }
+    };
+    let summary = json!({
+        "frames": images.len(),
+        "status": counts,
+        "longest_lost_run": longest_lost,
+        "measured_frames_with_truth": raw_errors.len(),
+        "raw_mean_relative_error": mean(&raw_errors),
+        "filtered_mean_relative_error": mean(&filtered_errors),
+        "filtered_mean_relative_error_all_frames": mean(&filtered_all),
+    });
+    if args.json {
+        println!("{}", json!({ "summary": summary }));
+    } else {
+        println!();
+        let status: Vec<String> = counts.iter().map(|(k, v)| format!("{k} {v}")).collect();
+        println!(
+            "{} frames: {}; longest run of lost frames {}",
+            images.len(),
+            status.join(", "),
+            longest_lost
+        );
+        if let (Some(r), Some(f)) = (mean(&raw_errors), mean(&filtered_errors)) {
+            println!(
+                "mean relative error over the {} measured frames with truth: raw {:.3} %, filtered {:.3} %",
+                raw_errors.len(),
+                100.0 * r,
+                100.0 * f
+            );
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,1140 @@
+//! The drogue detector (issue 7): a small fully convolutional network that finds the
+//! drogue's rim box in a whole camera frame, CenterNet-style.
+//!
+//! The frame is area-averaged by an integer factor (4 for 1280 × 960 → 320 × 240), folded
+//! 2 × 2 into four channels (space to depth: a stride-2 first layer without its cost), and
+//! run through four valid 3 × 3 convolutions with the landmark networks' tanh → |·| → 2 × 2
+//! max-pool stage after the first three. A 1 × 1 head gives, per output cell (16 downscaled
+//! pixels), a drogue logit, the centre's offset within the cell, and the box's log size.
+//! The best cell above a threshold is the drogue; none above it is "no drogue". The box is
+//! coarse (a cell is 64 full-resolution pixels); the pipeline refines it with the landmark
+//! network (`drogue-pipeline`).
+//!
+//! Layer names are the checkpoint keys (`conv1.weight`, …, `head.bias`); a detector folder
+//! holds `detector.json` (the [`DetectorConfig`]) and `model.safetensors`.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use image::GrayImage;
+use rand::{RngExt, SeedableRng};
+use safetensors::{Dtype, SafeTensors, tensor::TensorView};
+use serde::{Deserialize, Serialize};
+
+use drogue_geometry::BoundingBox;
+
+use crate::error::{NnError, Result};
+use crate::matmul::{View, matmul};
+use crate::ops;
+
+/// The configuration file of a detector folder.
+pub const DETECTOR_FILE: &str = "detector.json";
+
+/// Outputs per cell: logit, offset x, offset y, log width, log height.
+const HEAD_OUTPUTS: usize = 5;
+
+/// The detector's sizes (saved as `detector.json` beside the weights).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DetectorConfig {
+    /// Area-averaging factor from the frame to the network's input (an integer: each input
+    /// pixel is the mean of `downscale × downscale` frame pixels; leftover rows and columns
+    /// at the right and bottom are dropped).
+    pub downscale: u32,
+    /// Channels of the four 3 × 3 convolutions.
+    pub channels: [usize; 4],
+    /// Cells whose drogue probability is below this are "no drogue" (set after training,
+    /// from the validation frames).
+    pub score_threshold: f32,
+    /// Seed of the initial weights.
+    pub seed: u64,
+}
+
+impl Default for DetectorConfig {
+    /// Factor 4, channels 12 / 24 / 32 / 32 (about 27 M multiply–adds for a 1280 × 960
+    /// frame), threshold 0.5.
+    fn default() -> Self {
+        Self {
+            downscale: 4,
+            channels: [12, 24, 32, 32],
+            score_threshold: 0.5,
+            seed: 1,
+        }
+    }
+}
+
+impl DetectorConfig {
+    /// Check the values.
+    ///
+    /// ```
+    /// let mut c = drogue_nn::DetectorConfig::default();
+    /// assert!(c.validate().is_ok());
+    /// c.downscale = 0;
+    /// assert!(c.validate().is_err());
+    /// ```
+    pub fn validate(&self) -> Result<()> {
+        if !(1..=16).contains(&self.downscale) {
+            return Err(NnError::Config(format!(
+                "detector downscale {} must be within 1–16",
+                self.downscale
+            )));
+        }
+        if let Some(c) = self.channels.iter().find(|c| !(1..=512).contains(*c)) {
+            return Err(NnError::Config(format!(
+                "detector channels: {c} must be within 1–512"
+            )));
+        }
+        if !(self.score_threshold.is_finite() && (0.0..1.0).contains(&self.score_threshold)) {
+            return Err(NnError::Config(format!(
+                "detector score_threshold {} must be within [0, 1)",
+                self.score_threshold
+            )));
+        }
+        Ok(())
+    }
+
+    /// Multiply–adds of one forward pass over a `width × height` frame.
+    ///
+    /// ```
+    /// let macs = drogue_nn::DetectorConfig::default().forward_macs(1280, 960).unwrap();
+    /// assert!(macs > 20_000_000 && macs < 35_000_000);
+    /// ```
+    pub fn forward_macs(&self, width: u32, height: u32) -> Result<u64> {
+        let shape = Shape::of(self, width, height)?;
+        let mut macs = 0u64;
+        let mut inputs = 4;
+        for (i, &c) in self.channels.iter().enumerate() {
+            let (h, w) = shape.conv_out[i];
+            macs += (h * w * c * inputs * 9) as u64;
+            inputs = c;
+        }
+        macs += (shape.grid.0 * shape.grid.1 * inputs * HEAD_OUTPUTS) as u64;
+        Ok(macs)
+    }
+}
+
+/// Sizes of every layer for one input.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Shape {
+    /// Space-to-depth input (rows, columns).
+    input: (usize, usize),
+    /// Input of each 3 × 3 convolution.
+    conv_in: [(usize, usize); 4],
+    /// Output of each 3 × 3 convolution (before pooling).
+    conv_out: [(usize, usize); 4],
+    /// Output cells (rows, columns).
+    grid: (usize, usize),
+}
+
+impl Shape {
+    /// For a frame of `width × height` pixels.
+    fn of(config: &DetectorConfig, width: u32, height: u32) -> Result<Self> {
+        let f = config.downscale.max(1);
+        let (dw, dh) = ((width / f) as usize, (height / f) as usize);
+        Self::of_input(dh / 2, dw / 2).ok_or_else(|| {
+            NnError::Shape(format!(
+                "a {width}×{height} frame is too small for the detector (at least {}×{} pixels)",
+                MIN_INPUT * 2 * f as usize,
+                MIN_INPUT * 2 * f as usize
+            ))
+        })
+    }
+
+    /// For a space-to-depth input of `h × w`.
+    fn of_input(h: usize, w: usize) -> Option<Self> {
+        if h < MIN_INPUT || w < MIN_INPUT {
+            return None;
+        }
+        let mut conv_in = [(0, 0); 4];
+        let mut conv_out = [(0, 0); 4];
+        let (mut ch, mut cw) = (h, w);
+        for i in 0..4 {
+            conv_in[i] = (ch, cw);
+            conv_out[i] = (ch - 2, cw - 2);
+            (ch, cw) = if i < 3 {
+                ((ch - 2) / 2, (cw - 2) / 2)
+            } else {
+                (ch - 2, cw - 2)
+            };
+            if ch == 0 || cw == 0 {
+                return None;
+            }
+        }
+        Some(Self {
+            input: (h, w),
+            conv_in,
+            conv_out,
+            grid: (ch, cw),
+        })
+    }
+}
+
+/// The smallest space-to-depth input side with at least one output cell.
+const MIN_INPUT: usize = 38;
+
+/// Output cell `c` (row or column) covers downscaled pixels centred at
+/// `CELL * c + CELL_ORIGIN` (from the layer geometry: each valid 3 × 3 convolution shifts by
+/// one, each 2 × 2 pool doubles and shifts by a half, space to depth doubles).
+pub const CELL: f64 = 16.0;
+/// See [`CELL`].
+pub const CELL_ORIGIN: f64 = 37.5;
+
+/// A detection, in the frame's pixels.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Detection {
+    /// The drogue's rim box (coarse: see the module notes).
+    pub bbox: BoundingBox,
+    /// The drogue probability of the best cell, 0–1.
+    pub score: f32,
+}
+
+/// The network input made from a frame: the area-averaged frame folded 2 × 2 into four
+/// channels, `[4][rows][columns]`, values in [0, 1].
+#[derive(Debug, Clone, PartialEq)]
+pub struct DetectorInput {
+    /// `[4][rows][columns]`: channel `2·dy + dx` holds downscaled pixel `(2x + dx, 2y + dy)`.
+    pub planes: Vec<f32>,
+    /// Rows of each plane.
+    pub rows: usize,
+    /// Columns of each plane.
+    pub columns: usize,
+    /// The factor from frame to downscaled pixels.
+    pub downscale: u32,
+}
+
+/// Area-average a grey frame by `factor` (dropping leftover rows and columns) into values in
+/// [0, 1], row-major, with its size.
+///
+/// ```
+/// let frame = image::GrayImage::from_fn(8, 4, |x, _| image::Luma([if x < 4 { 0 } else { 255 }]));
+/// let (pixels, w, h) = drogue_nn::downscale_frame(&frame, 4);
+/// assert_eq!((w, h), (2, 1));
+/// assert_eq!(pixels, vec![0.0, 1.0]);
+/// ```
+pub fn downscale_frame(frame: &GrayImage, factor: u32) -> (Vec<f32>, usize, usize) {
+    let f = factor.max(1) as usize;
+    let (fw, fh) = (frame.width() as usize, frame.height() as usize);
+    let (w, h) = (fw / f, fh / f);
+    let raw = frame.as_raw();
+    let mut out = vec![0.0f32; w * h];
+    let mut sums = vec![0u32; fw];
+    let scale = 1.0 / (255.0 * (f * f) as f32);
+    for y in 0..h {
+        sums.iter_mut().for_each(|s| *s = 0);
+        for r in 0..f {
+            let line = &raw[(y * f + r) * fw..(y * f + r + 1) * fw];
+            for (s, &v) in sums.iter_mut().zip(line) {
+                *s += u32::from(v);
+            }
+        }
+        for (x, o) in out[y * w..(y + 1) * w].iter_mut().enumerate() {
+            let block: u32 = sums[x * f..(x + 1) * f].iter().sum();
+            *o = block as f32 * scale;
+        }
+    }
+    (out, w, h)
+}
+
+/// Fold a row-major `width × height` image into the detector's four channels (an odd last
+/// row or column is dropped).
+fn space_to_depth(pixels: &[f32], width: usize, height: usize) -> (Vec<f32>, usize, usize) {
+    let (w, h) = (width / 2, height / 2);
+    let mut planes = vec![0.0f32; 4 * w * h];
+    for dy in 0..2 {
+        for dx in 0..2 {
+            let plane = &mut planes[(2 * dy + dx) * w * h..(2 * dy + dx + 1) * w * h];
+            for y in 0..h {
+                let src = &pixels[(2 * y + dy) * width..(2 * y + dy + 1) * width];
+                for (x, o) in plane[y * w..(y + 1) * w].iter_mut().enumerate() {
+                    *o = src[2 * x + dx];
+                }
+            }
+        }
+    }
+    (planes, w, h)
+}
+
+impl DetectorInput {
+    /// The input of a frame.
+    ///
+    /// ```
+    /// let frame = image::GrayImage::new(1280, 960);
+    /// let input = drogue_nn::DetectorInput::of_frame(&frame, 4);
+    /// assert_eq!((input.rows, input.columns), (120, 160));
+    /// ```
+    pub fn of_frame(frame: &GrayImage, downscale: u32) -> Self {
+        let (pixels, w, h) = downscale_frame(frame, downscale);
+        Self::of_downscaled(&pixels, w, h, downscale)
+    }
+
+    /// The input of an already downscaled frame (row-major `width × height`, values in
+    /// [0, 1]).
+    ///
+    /// ```
+    /// let input = drogue_nn::DetectorInput::of_downscaled(&vec![0.5; 100 * 80], 100, 80, 4);
+    /// assert_eq!(input.planes.len(), 4 * 50 * 40);
+    /// ```
+    pub fn of_downscaled(pixels: &[f32], width: usize, height: usize, downscale: u32) -> Self {
+        let (planes, columns, rows) = space_to_depth(pixels, width, height);
+        Self {
+            planes,
+            rows,
+            columns,
+            downscale,
+        }
+    }
+}
+
+/// Frame pixel coordinate of a downscaled-pixel coordinate (pixel centres at integers in
+/// both).
+fn to_frame(v: f64, factor: u32) -> f64 {
+    f64::from(factor) * (v + 0.5) - 0.5
+}
+
+/// Downscaled-pixel coordinate of a frame coordinate.
+fn to_downscaled(v: f64, factor: u32) -> f64 {
+    (v + 0.5) / f64::from(factor) - 0.5
+}
+
+/// A box in downscaled pixels from one in frame pixels.
+///
+/// ```
+/// use drogue_geometry::BoundingBox;
+/// let b = BoundingBox::new(99.5, 199.5, 40.0, 20.0).unwrap();
+/// let d = drogue_nn::box_to_downscaled(&b, 4);
+/// assert_eq!((d.x, d.y, d.width, d.height), (24.5, 49.5, 10.0, 5.0));
+/// ```
+pub fn box_to_downscaled(b: &BoundingBox, factor: u32) -> BoundingBox {
+    BoundingBox {
+        x: to_downscaled(b.x, factor),
+        y: to_downscaled(b.y, factor),
+        width: b.width / f64::from(factor),
+        height: b.height / f64::from(factor),
+    }
+}
+
+/// A convolution layer: `weight[O][C·k·k]`, `bias[O]`.
+#[derive(Debug, Clone, PartialEq)]
+struct Layer {
+    weight: Vec<f32>,
+    bias: Vec<f32>,
+    inputs: usize,
+    outputs: usize,
+    kernel: usize,
+}
+
+impl Layer {
+    fn new(
+        rng: &mut rand_chacha::ChaCha8Rng,
+        inputs: usize,
+        outputs: usize,
+        kernel: usize,
+    ) -> Self {
+        let fan_in = inputs * kernel * kernel;
+        let bound = (3.0 / fan_in as f32).sqrt();
+        Self {
+            weight: (0..outputs * fan_in)
+                .map(|_| rng.random_range(-bound..bound))
+                .collect(),
+            bias: vec![0.0; outputs],
+            inputs,
+            outputs,
+            kernel,
+        }
+    }
+}
+
+/// The detector network. See the module documentation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Detector {
+    config: DetectorConfig,
+    /// `conv1` … `conv4`, then `head`.
+    layers: Vec<Layer>,
+}
+
+/// Buffers reused across calls (and the activations the backward pass needs).
+#[derive(Debug, Default)]
+pub struct DetectorWorkspace {
+    cols: [Vec<f32>; 4],
+    t: [Vec<f32>; 4],
+    pooled: [Vec<f32>; 3],
+    argmax: [Vec<u8>; 3],
+    head: Vec<f32>,
+    d_t: Vec<f32>,
+    d_pooled: [Vec<f32>; 3],
+    d_cols: Vec<f32>,
+    dz: Vec<f32>,
+}
+
+/// What a frame's training target says: the rim box in downscaled pixels, or none.
+pub type DetectorTarget = Option<BoundingBox>;
+
+/// Names of the layers, the checkpoint keys' prefixes.
+const LAYER_NAMES: [&str; 5] = ["conv1", "conv2", "conv3", "conv4", "head"];
+
+impl Detector {
+    /// A detector with fresh weights (seeded by `config.seed`).
+    ///
+    /// ```
+    /// let d = drogue_nn::Detector::new(drogue_nn::DetectorConfig::default()).unwrap();
+    /// assert!(d.parameter_count() > 10_000);
+    /// ```
+    pub fn new(config: DetectorConfig) -> Result<Self> {
+        config.validate()?;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(config.seed);
+        let mut layers = Vec::new();
+        let mut inputs = 4;
+        for &c in &config.channels {
+            layers.push(Layer::new(&mut rng, inputs, c, 3));
+            inputs = c;
+        }
+        let mut head = Layer::new(&mut rng, inputs, HEAD_OUTPUTS, 1);
+        // Start with a low drogue probability everywhere (CenterNet's prior, p ≈ 0.01), so
+        // the many empty cells do not swamp the first steps.
+        head.bias[0] = -4.6;
+        layers.push(head);
+        Ok(Self { config, layers })
+    }
+
+    /// The configuration.
+    ///
+    /// ```
+    /// let d = drogue_nn::Detector::new(Default::default()).unwrap();
+    /// assert_eq!(d.config().downscale, 4);
+    /// ```
+    pub fn config(&self) -> &DetectorConfig {
+        &self.config
+    }
+
+    /// Set the score threshold (e.g. the one chosen on validation frames).
+    ///
+    /// ```
+    /// let mut d = drogue_nn::Detector::new(Default::default()).unwrap();
+    /// d.set_score_threshold(0.3).unwrap();
+    /// assert!(d.set_score_threshold(1.5).is_err());
+    /// ```
+    pub fn set_score_threshold(&mut self, threshold: f32) -> Result<()> {
+        let mut c = self.config.clone();
+        c.score_threshold = threshold;
+        c.validate()?;
+        self.config = c;
+        Ok(())
+    }
+
+    /// Number of weights and biases.
+    ///
+    /// ```
+    /// let d = drogue_nn::Detector::new(Default::default()).unwrap();
+    /// assert_eq!(d.parameter_count(), d.parameters().iter().map(|(_, p)| p.len()).sum());
+    /// ```
+    pub fn parameter_count(&self) -> usize {
+        self.layers
+            .iter()
+            .map(|l| l.weight.len() + l.bias.len())
+            .sum()
+    }
+
+    /// Every tensor with its checkpoint key, in a fixed order.
+    ///
+    /// ```
+    /// let d = drogue_nn::Detector::new(Default::default()).unwrap();
+    /// assert_eq!(d.parameters()[0].0, "conv1.weight");
+    /// ```
+    pub fn parameters(&self) -> Vec<(String, &[f32])> {
+        self.layers
+            .iter()
+            .zip(LAYER_NAMES)
+            .flat_map(|(l, name)| {
+                [
+                    (format!("{name}.weight"), l.weight.as_slice()),
+                    (format!("{name}.bias"), l.bias.as_slice()),
+                ]
+            })
+            .collect()
+    }
+
+    fn shapes(&self) -> Vec<Vec<usize>> {
+        self.layers
+            .iter()
+            .flat_map(|l| {
+                [
+                    vec![l.outputs, l.inputs, l.kernel, l.kernel],
+                    vec![l.outputs],
+                ]
+            })
+            .collect()
+    }
+
+    fn tensors_mut(&mut self) -> Vec<&mut Vec<f32>> {
+        self.layers
+            .iter_mut()
+            .flat_map(|l| [&mut l.weight, &mut l.bias])
+            .collect()
+    }
+
+    /// A detector of the same shape with every value zero (gradients, Adam's moments).
+    fn zeros_like(&self) -> Self {
+        let mut z = self.clone();
+        for t in z.tensors_mut() {
+            t.fill(0.0);
+        }
+        z
+    }
+
+    /// Forward pass over `count` inputs of the same size, `[4][count][rows][columns]`
+    /// channel-major; returns the head's `[5][count][cells]` values.
+    fn forward_into(&self, input: &[f32], count: usize, shape: &Shape, ws: &mut DetectorWorkspace) {
+        for i in 0..4 {
+            let conv = &self.layers[i];
+            let (h, w) = shape.conv_in[i];
+            let (oh, ow) = shape.conv_out[i];
+            let x: &[f32] = if i == 0 { input } else { &ws.pooled[i - 1] };
+            ops::im2col(x, conv.inputs, count, h, w, 3, &mut ws.cols[i]);
+            let p = count * oh * ow;
+            let k = conv.inputs * 9;
+            let z = &mut ws.t[i];
+            z.resize(conv.outputs * p, 0.0);
+            matmul(
+                z,
+                conv.outputs,
+                p,
+                k,
+                View::rows(&conv.weight, k),
+                View::rows(&ws.cols[i], p),
+                false,
+            );
+            ops::add_row_bias(z, p, &conv.bias);
+            if i < 3 {
+                ops::tanh_abs_pool(
+                    z,
+                    conv.outputs * count,
+                    oh,
+                    ow,
+                    &mut ws.pooled[i],
+                    &mut ws.argmax[i],
+                );
+            } else {
+                ops::tanh_in_place(z);
+            }
+        }
+        let head = &self.layers[4];
+        let p = count * shape.grid.0 * shape.grid.1;
+        ws.head.resize(HEAD_OUTPUTS * p, 0.0);
+        matmul(
+            &mut ws.head,
+            HEAD_OUTPUTS,
+            p,
+            head.inputs,
+            View::rows(&head.weight, head.inputs),
+            View::rows(&ws.t[3], p),
+            false,
+        );
+        ops::add_row_bias(&mut ws.head, p, &head.bias);
+    }
+
+    /// The best cell of a frame, whatever its score: `(score, box in frame pixels)`.
+    fn best(
+        &self,
+        input: &DetectorInput,
+        ws: &mut DetectorWorkspace,
+    ) -> Result<(f32, BoundingBox)> {
+        let shape = Shape::of_input(input.rows, input.columns).ok_or_else(|| {
+            NnError::Shape(format!(
+                "a {}×{} detector input is too small (at least {MIN_INPUT}×{MIN_INPUT})",
+                input.columns, input.rows
+            ))
+        })?;
+        if input.planes.len() != 4 * input.rows * input.columns {
+            return Err(NnError::Shape(format!(
+                "{} detector input values for 4×{}×{}",
+                input.planes.len(),
+                input.rows,
+                input.columns
+            )));
+        }
+        self.forward_into(&input.planes, 1, &shape, ws);
+        let (gh, gw) = shape.grid;
+        let cells = gh * gw;
+        let logits = &ws.head[..cells];
+        let mut best = 0;
+        for (i, &v) in logits.iter().enumerate() {
+            if v > logits[best] {
+                best = i;
+            }
+        }
+        let value = |channel: usize| f64::from(ws.head[channel * cells + best]);
+        let (row, col) = ((best / gw) as f64, (best % gw) as f64);
+        let cx = CELL * (col + value(1)) + CELL_ORIGIN;
+        let cy = CELL * (row + value(2)) + CELL_ORIGIN;
+        let w = CELL * value(3).clamp(-6.0, 6.0).exp();
+        let h = CELL * value(4).clamp(-6.0, 6.0).exp();
+        let f = input.downscale;
+        let (fw, fh) = (w * f64::from(f), h * f64::from(f));
+        let bbox = BoundingBox::new(
+            to_frame(cx, f) - fw / 2.0,
+            to_frame(cy, f) - fh / 2.0,
+            fw,
+            fh,
+        )?;
+        Ok((sigmoid(logits[best]), bbox))
+    }
+
+    /// Find the drogue in a grey frame: the best cell's box if its score reaches the
+    /// threshold, `None` ("no drogue") otherwise.
+    ///
+    /// ```
+    /// let d = drogue_nn::Detector::new(Default::default()).unwrap();
+    /// let frame = image::GrayImage::from_pixel(640, 480, image::Luma([200]));
+    /// let found = d.detect(&frame, &mut Default::default()).unwrap();
+    /// assert!(found.is_none()); // an untrained detector scores about 0.01 everywhere
+    /// ```
+    pub fn detect(
+        &self,
+        frame: &GrayImage,
+        ws: &mut DetectorWorkspace,
+    ) -> Result<Option<Detection>> {
+        let input = DetectorInput::of_frame(frame, self.config.downscale);
+        Ok(self
+            .detect_input(&input, ws)?
+            .filter(|d| d.score >= self.config.score_threshold))
+    }
+
+    /// The best cell of a prepared input as a [`Detection`], whatever its score (`None`
+    /// only when the box is degenerate).
+    ///
+    /// ```
+    /// let d = drogue_nn::Detector::new(Default::default()).unwrap();
+    /// let input = drogue_nn::DetectorInput::of_downscaled(&vec![0.5; 320 * 240], 320, 240, 4);
+    /// let best = d.detect_input(&input, &mut Default::default()).unwrap().unwrap();
+    /// assert!(best.score > 0.0 && best.score < 0.1);
+    /// ```
+    pub fn detect_input(
+        &self,
+        input: &DetectorInput,
+        ws: &mut DetectorWorkspace,
+    ) -> Result<Option<Detection>> {
+        match self.best(input, ws) {
+            Ok((score, bbox)) => Ok(Some(Detection { bbox, score })),
+            Err(NnError::Geometry(_)) => Ok(None),
+            Err(e) => Err(e),
+        }
+    }
+
+    /// Loss of a batch of same-size inputs and its gradients (added into `grads`).
+    /// `targets[n]` is sample n's rim box in downscaled pixels of its input.
+    fn loss_and_gradients(
+        &self,
+        input: &[f32],
+        count: usize,
+        shape: &Shape,
+        targets: &[DetectorTarget],
+        normaliser: f32,
+        ws: &mut DetectorWorkspace,
+        grads: &mut Detector,
+    ) -> f64 {
+        self.forward_into(input, count, shape, ws);
+        let (gh, gw) = shape.grid;
+        let cells = gh * gw;
+        let p = count * cells;
+        // d head, and the loss (focal loss on the heat map, smooth L1 on offset and size).
+        let mut d_head = vec![0.0f32; HEAD_OUTPUTS * p];
+        let mut loss = 0.0f64;
+        for (n, target) in targets.iter().enumerate().take(count) {
+            let heat = heat_target(target.as_ref(), gh, gw);
+            for c in 0..cells {
+                let i = n * cells + c;
+                let z = ws.head[i];
+                let (l, d) = focal(z, heat.values[c]);
+                loss += f64::from(l);
+                d_head[i] = d / normaliser;
+            }
+            if let Some(peak) = heat.peak {
+                let i = n * cells + peak.cell;
+                for (k, want) in peak.regression.iter().enumerate() {
+                    let got = ws.head[(k + 1) * p + i];
+                    let (l, d) = smooth_l1(got - want);
+                    loss += f64::from(l);
+                    d_head[(k + 1) * p + i] = d / normaliser;
+                }
+            }
+        }
+        let head = &self.layers[4];
+        let g = &mut grads.layers[4];
+        matmul(
+            &mut g.weight,
+            HEAD_OUTPUTS,
+            head.inputs,
+            p,
+            View::rows(&d_head, p),
+            View::transposed(&ws.t[3], p),
+            true,
+        );
+        for (o, row) in d_head.chunks_exact(p).enumerate() {
+            g.bias[o] += row.iter().sum::<f32>();
+        }
+        ws.d_t.resize(head.inputs * p, 0.0);
+        matmul(
+            &mut ws.d_t,
+            head.inputs,
+            p,
+            HEAD_OUTPUTS,
+            View::transposed(&head.weight, head.inputs),
+            View::rows(&d_head, p),
+            false,
+        );
+        ops::through_tanh(&mut ws.d_t, &ws.t[3]);
+        let mut dz = std::mem::take(&mut ws.d_t);
+        for i in (0..4).rev() {
+            let conv = &self.layers[i];
+            let (h, w) = shape.conv_in[i];
+            let (oh, ow) = shape.conv_out[i];
+            if i < 3 {
+                ops::tanh_abs_pool_backward(
+                    &ws.d_pooled[i],
+                    &ws.t[i],
+                    &ws.argmax[i],
+                    conv.outputs * count,
+                    oh,
+                    ow,
+                    &mut dz,
+                );
+            }
+            let op = count * oh * ow;
+            let k = conv.inputs * 9;
+            let g = &mut grads.layers[i];
+            matmul(
+                &mut g.weight,
+                conv.outputs,
+                k,
+                op,
+                View::rows(&dz, op),
+                View::transposed(&ws.cols[i], op),
+                true,
+            );
+            for (o, row) in dz.chunks_exact(op).enumerate() {
+                g.bias[o] += row.iter().sum::<f32>();
+            }
+            if i == 0 {
+                break;
+            }
+            ws.d_cols.resize(k * op, 0.0);
+            matmul(
+                &mut ws.d_cols,
+                k,
+                op,
+                conv.outputs,
+                View::transposed(&conv.weight, k),
+                View::rows(&dz, op),
+                false,
+            );
+            let prev = &mut ws.d_pooled[i - 1];
+            prev.resize(conv.inputs * count * h * w, 0.0);
+            ops::col2im(&ws.d_cols, conv.inputs, count, h, w, 3, prev);
+        }
+        ws.dz = dz;
+        loss / f64::from(normaliser)
+    }
+
+    /// Serialise the weights (safetensors).
+    fn to_safetensors(&self) -> Result<Vec<u8>> {
+        let bytes: Vec<(String, Vec<u8>, Vec<usize>)> = self
+            .parameters()
+            .into_iter()
+            .zip(self.shapes())
+            .map(|((name, values), shape)| {
+                (
+                    name,
+                    values.iter().flat_map(|v| v.to_le_bytes()).collect(),
+                    shape,
+                )
+            })
+            .collect();
+        let views: Vec<(String, TensorView<'_>)> = bytes
+            .iter()
+            .map(|(name, data, shape)| {
+                TensorView::new(Dtype::F32, shape.clone(), data)
+                    .map(|v| (name.clone(), v))
+                    .map_err(|e| NnError::Shape(format!("{name}: {e}")))
+            })
+            .collect::<Result<_>>()?;
+        safetensors::serialize(views, None::<HashMap<String, String>>)
+            .map_err(|e| NnError::Shape(format!("serialising: {e}")))
+    }
+
+    /// Fill the weights from safetensors bytes (every tensor present, shapes equal).
+    fn fill_from(&mut self, bytes: &[u8], path: &Path) -> Result<()> {
+        let model_error = |message: String| NnError::Model {
+            path: path.to_path_buf(),
+            message,
+        };
+        let file = SafeTensors::deserialize(bytes)
+            .map_err(|e| model_error(format!("not a valid safetensors file ({e})")))?;
+        let names: Vec<String> = self.parameters().into_iter().map(|(n, _)| n).collect();
+        let shapes = self.shapes();
+        for ((name, shape), values) in names.iter().zip(shapes).zip(self.tensors_mut()) {
+            let tensor = file.tensor(name).map_err(|_| {
+                model_error(format!(
+                    "tensor `{name}` is missing (does the file match {DETECTOR_FILE}?)"
+                ))
+            })?;
+            if tensor.dtype() != Dtype::F32 || tensor.shape() != shape.as_slice() {
+                return Err(model_error(format!(
+                    "tensor `{name}` is {:?} {:?}, expected F32 {shape:?}",
+                    tensor.dtype(),
+                    tensor.shape()
+                )));
+            }
+            for (v, b) in values.iter_mut().zip(tensor.data().chunks_exact(4)) {
+                *v = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+            }
+            if values.iter().any(|v| !v.is_finite()) {
+                return Err(model_error(format!(
+                    "tensor `{name}` has non-finite values"
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// Write the detector into `dir` (`detector.json`, `model.safetensors`), atomically
+    /// file by file.
+    ///
+    /// ```
+    /// let dir = tempfile::tempdir().unwrap();
+    /// let d = drogue_nn::Detector::new(Default::default()).unwrap();
+    /// d.save(dir.path()).unwrap();
+    /// assert_eq!(drogue_nn::Detector::load(dir.path()).unwrap(), d);
+    /// ```
+    pub fn save(&self, dir: &Path) -> Result<()> {
+        std::fs::create_dir_all(dir).map_err(|source| NnError::Io {
+            path: dir.to_path_buf(),
+            source,
+        })?;
+        drogue_data::write_bytes_atomic(
+            &dir.join(crate::checkpoint::WEIGHTS_FILE),
+            &self.to_safetensors()?,
+        )?;
+        drogue_data::write_json_atomic(&dir.join(DETECTOR_FILE), &self.config)?;
+        Ok(())
+    }
+
+    /// Load a detector folder written by [`Detector::save`] (or by training).
+    ///
+    /// ```
+    /// let err = drogue_nn::Detector::load(std::path::Path::new("no/such/folder")).unwrap_err();
+    /// assert!(err.to_string().contains("detector.json"));
+    /// ```
+    pub fn load(dir: &Path) -> Result<Self> {
+        let path = dir.join(DETECTOR_FILE);
+        let text = std::fs::read_to_string(&path).map_err(|source| NnError::Io {
+            path: path.clone(),
+            source,
+        })?;
+        let config: DetectorConfig = serde_json::from_str(&text).map_err(|e| NnError::Model {
+            path: path.clone(),
+            message: format!("not a detector configuration: {e}"),
+        })?;
+        config.validate().map_err(|e| NnError::Model {
+            path: path.clone(),
+            message: e.to_string(),
+        })?;
+        let mut detector = Self::new(config)?;
+        let weights = dir.join(crate::checkpoint::WEIGHTS_FILE);
+        let bytes = std::fs::read(&weights).map_err(|source| NnError::Io {
+            path: weights.clone(),
+            source,
+        })?;
+        detector.fill_from(&bytes, &weights)?;
+        Ok(detector)
+    }
+}
+
+fn sigmoid(z: f32) -> f32 {
+    1.0 / (1.0 + (-z).exp())
+}
+
+/// `ln(1 + e^x)` without overflow.
+fn softplus(x: f32) -> f32 {
+    if x > 15.0 { x } else { x.exp().ln_1p() }
+}
+
+/// CenterNet's penalty-reduced focal loss (α = 2, β = 4) of one cell with logit `z` and
+/// target `y` (1 at the drogue's cell, a Gaussian bump around it), and its derivative by `z`.
+fn focal(z: f32, y: f32) -> (f32, f32) {
+    let p = sigmoid(z);
+    if y >= 1.0 {
+        let log_p = -softplus(-z);
+        let q = 1.0 - p;
+        (-q * q * log_p, q * q * (2.0 * p * log_p - q))
+    } else {
+        let log_q = -softplus(z);
+        let w = (1.0 - y).powi(4);
+        (
+            -w * p * p * log_q,
+            w * p * p * (p - 2.0 * (1.0 - p) * log_q),
+        )
+    }
+}
+
+/// Smooth L1 (quadratic below 0.1) and its derivative.
+fn smooth_l1(e: f32) -> (f32, f32) {
+    const BETA: f32 = 0.1;
+    if e.abs() < BETA {
+        (0.5 * e * e / BETA, e / BETA)
+    } else {
+        (e.abs() - 0.5 * BETA, e.signum())
+    }
+}
+
+/// The regression target at the drogue's cell.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Peak {
+    cell: usize,
+    /// Offset x, offset y (cells), log width, log height (log of cells).
+    regression: [f32; 4],
+}
+
+#[derive(Debug, Clone, PartialEq)]
+struct HeatTarget {
+    values: Vec<f32>,
+    peak: Option<Peak>,
+}
+
+/// The heat map and regression targets of one input with `gh × gw` cells.
+fn heat_target(target: Option<&BoundingBox>, gh: usize, gw: usize) -> HeatTarget {
+    let mut values = vec![0.0f32; gh * gw];
+    let Some(b) = target else {
+        return HeatTarget { values, peak: None };
+    };
+    let c = b.centre();
+    let (u, v) = ((c.x - CELL_ORIGIN) / CELL, (c.y - CELL_ORIGIN) / CELL);
+    let col = u.round().clamp(0.0, (gw - 1) as f64) as usize;
+    let row = v.round().clamp(0.0, (gh - 1) as f64) as usize;
+    let sigma = (b.width.max(b.height) / CELL / 6.0).clamp(0.5, 2.0);
+    for r in 0..gh {
+        for q in 0..gw {
+            let d2 = (q as f64 - u).powi(2) + (r as f64 - v).powi(2);
+            values[r * gw + q] = (-d2 / (2.0 * sigma * sigma)).exp() as f32;
+        }
+    }
+    let cell = row * gw + col;
+    values[cell] = 1.0;
+    // Other cells never reach 1 (they are negatives, down-weighted near the peak).
+    for (i, v) in values.iter_mut().enumerate() {
+        if i != cell {
+            *v = v.min(0.999);
+        }
+    }
+    HeatTarget {
+        values,
+        peak: Some(Peak {
+            cell,
+            regression: [
+                (u - col as f64) as f32,
+                (v - row as f64) as f32,
+                (b.width / CELL).ln() as f32,
+                (b.height / CELL).ln() as f32,
+            ],
+        }),
+    }
+}
+
+pub mod training;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn random_detector(channels: [usize; 4], seed: u64) -> Detector {
+        let mut d = Detector::new(DetectorConfig {
+            channels,
+            seed,
+            ..Default::default()
+        })
+        .unwrap_or_else(|e| panic!("{e}"));
+        // Larger random biases so no unit sits at a tie of the max-pool.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed + 100);
+        for l in &mut d.layers {
+            for b in &mut l.bias {
+                *b = rng.random_range(-0.5..0.5);
+            }
+        }
+        d
+    }
+
+    #[test]
+    fn cell_centres_follow_the_layer_geometry() {
+        // A single bright downscaled pixel moves the head's output only at cells whose
+        // receptive field holds it; the field's centre is CELL·c + CELL_ORIGIN.
+        let shape = Shape::of_input(60, 60).unwrap_or_else(|| panic!("shape"));
+        assert_eq!(shape.grid, (3, 3));
+        // Receptive field bounds in space-to-depth pixels, computed layer by layer.
+        let mut lo = 0.0f64;
+        let mut hi = 0.0f64;
+        // conv4, pool3, conv3, pool2, conv2, pool1, conv1: a cell at 0 spans [lo, hi].
+        for step in ["conv", "pool", "conv", "pool", "conv", "pool", "conv"] {
+            match step {
+                "conv" => hi += 2.0,
+                _ => {
+                    lo *= 2.0;
+                    hi = 2.0 * hi + 1.0;
+                }
+            }
+        }
+        // Space to depth: pixel x covers downscaled pixels 2x and 2x + 1.
+        let centre = (2.0 * lo + 2.0 * hi + 1.0) / 2.0;
+        assert_eq!(centre, CELL_ORIGIN);
+        assert_eq!(hi - lo + 1.0, 38.0);
+    }
+
+    #[test]
+    fn downscale_averages_blocks_and_space_to_depth_interleaves() {
+        let frame =
+            GrayImage::from_fn(8, 8, |x, y| image::Luma([(x / 2 + 4 * (y / 2)) as u8 * 10]));
+        let (pixels, w, h) = downscale_frame(&frame, 2);
+        assert_eq!((w, h), (4, 4));
+        assert!((pixels[5] - 50.0 / 255.0).abs() < 1e-6);
+        let input = DetectorInput::of_downscaled(&pixels, w, h, 2);
+        assert_eq!((input.rows, input.columns), (2, 2));
+        // Channel 3 (dx = dy = 1) at (0, 0) is downscaled pixel (1, 1).
+        assert!((input.planes[3 * 4] - pixels[5]).abs() < 1e-9);
+    }
+
+    #[test]
+    fn box_coordinates_round_trip_through_the_downscale() {
+        let b = BoundingBox::new(123.25, 456.5, 77.0, 31.0).unwrap_or_else(|e| panic!("{e}"));
+        let d = box_to_downscaled(&b, 4);
+        assert!((to_frame(d.x, 4) - b.x).abs() < 1e-12);
+        assert!((d.width * 4.0 - b.width).abs() < 1e-12);
+    }
+
+    #[test]
+    fn focal_and_smooth_l1_derivatives_match_finite_differences() {
+        for &(z, y) in &[
+            (0.3f32, 1.0f32),
+            (-2.0, 1.0),
+            (1.5, 0.2),
+            (-0.7, 0.0),
+            (4.0, 0.9),
+        ] {
+            let (_, d) = focal(z, y);
+            let h = 1e-3;
+            let numeric = (focal(z + h, y).0 - focal(z - h, y).0) / (2.0 * h);
+            assert!(
+                (d - numeric).abs() < 2e-3,
+                "focal({z}, {y}): {d} vs {numeric}"
+            );
+        }
+        for &e in &[0.05f32, -0.03, 0.5, -2.0] {
+            let (_, d) = smooth_l1(e);
+            let h = 1e-3;
+            let numeric = (smooth_l1(e + h).0 - smooth_l1(e - h).0) / (2.0 * h);
+            assert!((d - numeric).abs() < 1e-2);
+        }
+    }
+
+    #[test]
+    fn heat_target_peaks_at_the_centre_cell() {
+        // Centre at downscaled (CELL·2 + origin + 4, CELL·1 + origin − 3): cell (1, 2).
+        let (cx, cy) = (CELL * 2.0 + CELL_ORIGIN + 4.0, CELL + CELL_ORIGIN - 3.0);
+        let b = BoundingBox::new(cx - 10.0, cy - 8.0, 20.0, 16.0).unwrap_or_else(|e| panic!("{e}"));
+        let t = heat_target(Some(&b), 3, 5);
+        let peak = t.peak.unwrap_or_else(|| panic!("no peak"));
+        assert_eq!(peak.cell, 5 + 2);
+        assert_eq!(t.values[peak.cell], 1.0);
+        assert!(
+            t.values
+                .iter()
+                .enumerate()
+                .all(|(i, v)| i == peak.cell || *v < 1.0)
+        );
+        assert!((peak.regression[0] - 0.25).abs() < 1e-6);
+        assert!((peak.regression[1] + 3.0 / 16.0).abs() < 1e-6);
+        assert!((peak.regression[2] - (20.0f32 / 16.0).ln()).abs() < 1e-6);
+        assert!(heat_target(None, 3, 5).values.iter().all(|v| *v == 0.0));
+    }
+
+    #[test]
+    fn gradients_match_finite_differences() {
+        let det = random_detector([3, 4, 4, 3], 3);
+        let (h, w) = (40, 44);
+        let shape = Shape::of_input(h, w).unwrap_or_else(|| panic!("shape"));
+        let count = 2;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let input: Vec<f32> = (0..4 * count * h * w)
+            .map(|_| rng.random_range(0.0..1.0))
+            .collect();
+        // A drogue in sample 0 near the first cell's centre, none in sample 1.
+        let b = BoundingBox::new(30.0, 28.0, 20.0, 18.0).unwrap_or_else(|e| panic!("{e}"));
+        let targets = vec![Some(b), None];
+        let mut ws = DetectorWorkspace::default();
+        let mut grads = det.zeros_like();
+        let loss = |d: &Detector, ws: &mut DetectorWorkspace| {
+            let mut g = d.zeros_like();
+            d.loss_and_gradients(&input, count, &shape, &targets, 1.0, ws, &mut g)
+        };
+        det.loss_and_gradients(&input, count, &shape, &targets, 1.0, &mut ws, &mut grads);
+        let analytic: Vec<Vec<f32>> = grads.parameters().iter().map(|(_, p)| p.to_vec()).collect();
+        let mut checked = 0;
+        for (t, values) in analytic.iter().enumerate() {
+            for idx in [0, values.len() / 2, values.len() - 1] {
+                let eps = 1e-2f32;
+                let mut plus = det.clone();
+                plus.tensors_mut()[t][idx] += eps;
+                let mut minus = det.clone();
+                minus.tensors_mut()[t][idx] -= eps;
+                let numeric =
+                    (loss(&plus, &mut ws) - loss(&minus, &mut ws)) / (2.0 * f64::from(eps));
+                let a = f64::from(values[idx]);
+                assert!(
+                    (a - numeric).abs() <= 2e-3 + 2e-2 * numeric.abs(),
+                    "tensor {t} index {idx}: analytic {a} numeric {numeric}"
+                );
+                checked += 1;
+            }
+        }
+        assert_eq!(checked, 30);
+    }
+
+    #[test]
+    fn save_and_load_round_trip_and_bad_files_are_named() {
+        let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+        let det = random_detector([4, 4, 4, 4], 5);
+        det.save(dir.path()).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(
+            Detector::load(dir.path()).unwrap_or_else(|e| panic!("{e}")),
+            det
+        );
+        let weights = dir.path().join(crate::checkpoint::WEIGHTS_FILE);
+        std::fs::write(&weights, b"garbage").unwrap_or_else(|e| panic!("{e}"));
+        let err = Detector::load(dir.path()).unwrap_err().to_string();
+        assert!(
+            err.contains("model.safetensors") && err.contains("safetensors"),
+            "{err}"
+        );
+        std::fs::write(dir.path().join(DETECTOR_FILE), "{\"downscale\": 4}")
+            .unwrap_or_else(|e| panic!("{e}"));
+        let err = Detector::load(dir.path()).unwrap_err().to_string();
+        assert!(err.contains("detector.json"), "{err}");
+    }
+
+    #[test]
+    fn detect_decodes_the_best_cell_into_frame_pixels() {
+        // Force the head: a constant logit map except one cell, zero offsets, log size 0.
+        let mut det = random_detector([4, 4, 4, 4], 7);
+        let head = &mut det.layers[4];
+        head.weight.fill(0.0);
+        head.bias = vec![2.0, 0.0, 0.0, 0.0, 0.0];
+        let input = DetectorInput::of_downscaled(&vec![0.5; 160 * 120], 160, 120, 4);
+        let mut ws = DetectorWorkspace::default();
+        let found = det
+            .detect_input(&input, &mut ws)
+            .unwrap_or_else(|e| panic!("{e}"))
+            .unwrap_or_else(|| panic!("nothing"));
+        // All cells tie: the first wins; a 16 × 16 downscaled box centred at (37.5, 37.5).
+        assert!((found.score - sigmoid(2.0)).abs() < 1e-6);
+        let c = found.bbox.centre();
+        assert!((c.x - to_frame(CELL_ORIGIN, 4)).abs() < 1e-9);
+        assert!((found.bbox.width - 64.0).abs() < 1e-9);
+    }
+}

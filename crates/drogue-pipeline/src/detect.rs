@@ -1,0 +1,190 @@
+//! Finding the drogue in a whole frame (issue 7): the detector's coarse box, refined by a
+//! closer look with the landmark network (the tight box of the rim ellipse fitted to its
+//! 32 rim landmarks), then measured with that box.
+
+use drogue_geometry::{BoundingBox, INNER_LANDMARKS, fit_ellipse};
+use drogue_nn::{
+    Detection, Detector, DetectorInput, DetectorWorkspace, Network, Workspace, box_input,
+    denormalise,
+};
+use image::GrayImage;
+
+use crate::{FrameMeasurement, Pipeline, PipelineError, Result};
+
+/// A drogue found in a frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Found {
+    /// The detector's coarse box and score.
+    pub coarse: Detection,
+    /// The refined rim box (equal to the coarse one when refinement was off or failed).
+    pub bbox: BoundingBox,
+    /// The detector's score, 0–1.
+    pub score: f32,
+}
+
+/// How the detector's box is refined.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Refinement {
+    /// Landmark-network passes on the box (0: the detector's box as it is). Each pass
+    /// replaces the box by the tight box of the fitted rim ellipse.
+    pub passes: usize,
+}
+
+impl Default for Refinement {
+    /// One pass (measured: see docs/DETECTION.md).
+    fn default() -> Self {
+        Self { passes: 1 }
+    }
+}
+
+/// Buffers of detection and measurement, reused across frames.
+#[derive(Debug, Default)]
+pub struct FinderWorkspace {
+    /// The landmark network's.
+    pub network: Workspace,
+    /// The detector's.
+    pub detector: DetectorWorkspace,
+}
+
+impl Pipeline {
+    /// A copy that refines detector boxes with `refiner` (a network predicting the rim's
+    /// landmarks, e.g. SC2 trained with a large box jitter: `drogue train --arch sc2
+    /// --jitter 0.3`), or with the landmark network itself (`None`).
+    ///
+    /// ```
+    /// use drogue_nn::{Arch, NetConfig, Network};
+    /// # let net = Network::new(NetConfig::preset(Arch::Mpdcnn)).unwrap();
+    /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
+    /// let sc2 = Network::new(NetConfig::preset(Arch::Sc2)).unwrap();
+    /// assert!(p.with_refiner(Some(sc2)).is_ok());
+    /// let sc1 = Network::new(NetConfig::preset(Arch::Sc1)).unwrap();
+    /// assert!(p.with_refiner(Some(sc1)).is_err()); // no rim landmarks
+    /// ```
+    pub fn with_refiner(&self, refiner: Option<Network>) -> Result<Self> {
+        if let Some(r) = &refiner {
+            if !r.config().arch.predicts_outer() {
+                return Err(PipelineError::IncompleteModel(format!(
+                    "{} (a box refiner must predict the rim's landmarks)",
+                    r.config().arch.name()
+                )));
+            }
+        }
+        Ok(Self {
+            refiner: refiner.map(std::sync::Arc::new),
+            ..self.clone()
+        })
+    }
+
+    /// The rim landmarks the refiner (or the landmark network) finds in `bbox`.
+    fn rim_points(
+        &self,
+        image: &GrayImage,
+        bbox: &BoundingBox,
+        workspace: &mut Workspace,
+    ) -> Result<Vec<drogue_geometry::nalgebra::Point2<f64>>> {
+        let network = self.refiner.as_deref().unwrap_or(&self.network);
+        let input = box_input(image, bbox, network.config().input);
+        let out = network.forward(&input, 1, workspace)?;
+        Ok(denormalise(&out.values[2 * INNER_LANDMARKS..], bbox))
+    }
+
+    /// Replace `bbox` by the tight box of the rim ellipse fitted to the refiner's (see
+    /// [`Pipeline::with_refiner`]) rim landmarks in it, `passes` times. A pass whose fit fails, or whose box would be
+    /// unusable, stops the refinement and keeps the box so far.
+    ///
+    /// ```no_run
+    /// # let (p, frame, coarse): (drogue_pipeline::Pipeline, image::GrayImage, drogue_geometry::BoundingBox) = todo!();
+    /// let b = p.refine_box(&frame, &coarse, 1, &mut Default::default());
+    /// ```
+    pub fn refine_box(
+        &self,
+        image: &GrayImage,
+        bbox: &BoundingBox,
+        passes: usize,
+        workspace: &mut Workspace,
+    ) -> BoundingBox {
+        let mut current = *bbox;
+        for _ in 0..passes {
+            if Self::check_box(image, &current).is_err() {
+                break;
+            }
+            let Ok(rim) = self.rim_points(image, &current, workspace) else {
+                break;
+            };
+            let Ok(fit) = fit_ellipse(&rim) else {
+                break;
+            };
+            let next = BoundingBox::around_ellipse(&fit.ellipse);
+            // A refined box far from the detector's is the network drawing a drogue where
+            // there is none: keep the detector's.
+            if !(next.width.is_finite() && next.height.is_finite()) || next.iou(&current) < 0.2 {
+                break;
+            }
+            current = next;
+        }
+        current
+    }
+
+    /// Find the drogue in a grey frame: the detector's best cell if it reaches the
+    /// detector's threshold, refined. `Ok(None)`: no drogue.
+    ///
+    /// ```no_run
+    /// # let (p, det, frame): (drogue_pipeline::Pipeline, drogue_nn::Detector, image::GrayImage) = todo!();
+    /// if let Some(found) = p.find(&det, &frame, Default::default(), &mut Default::default()).unwrap() {
+    ///     println!("drogue at {:?}, score {:.2}", found.bbox, found.score);
+    /// }
+    /// ```
+    pub fn find(
+        &self,
+        detector: &Detector,
+        image: &GrayImage,
+        refinement: Refinement,
+        workspace: &mut FinderWorkspace,
+    ) -> Result<Option<Found>> {
+        let input = DetectorInput::of_frame(image, detector.config().downscale);
+        let Some(coarse) = detector.detect_input(&input, &mut workspace.detector)? else {
+            return Ok(None);
+        };
+        if coarse.score < detector.config().score_threshold {
+            return Ok(None);
+        }
+        let bbox = self.refine_box(
+            image,
+            &coarse.bbox,
+            refinement.passes,
+            &mut workspace.network,
+        );
+        Ok(Some(Found {
+            coarse,
+            bbox,
+            score: coarse.score,
+        }))
+    }
+
+    /// Find and measure the drogue of a frame without a given box; the found box's centre
+    /// feeds equation 10. `Err(NoDrogue)` when the detector finds none.
+    ///
+    /// ```no_run
+    /// # let (p, det, frame): (drogue_pipeline::Pipeline, drogue_nn::Detector, image::GrayImage) = todo!();
+    /// let (found, m) = p.find_and_measure(&det, &frame, Default::default(), &mut Default::default()).unwrap();
+    /// println!("{:?} m", m.measurement.position);
+    /// ```
+    pub fn find_and_measure(
+        &self,
+        detector: &Detector,
+        image: &GrayImage,
+        refinement: Refinement,
+        workspace: &mut FinderWorkspace,
+    ) -> Result<(Found, FrameMeasurement)> {
+        let found = self
+            .find(detector, image, refinement, workspace)?
+            .ok_or_else(|| {
+                PipelineError::NoDrogue(format!(
+                    "the detector finds none (best score below its threshold {:.2})",
+                    detector.config().score_threshold
+                ))
+            })?;
+        let m = self.measure(image, &found.bbox, &mut workspace.network)?;
+        Ok((found, m))
+    }
+}

@@ -1,0 +1,635 @@
+//! Tracking the drogue through a sequence (issue 7): detect in the first frame, then look
+//! where the drogue is predicted to be, re-detect when that look fails, and smooth the 3-D
+//! position with a constant-velocity Kalman filter that rejects outlying measurements.
+
+use drogue_geometry::nalgebra::{Matrix3, Matrix3x6, Matrix6, Vector3, Vector6};
+use drogue_geometry::{BoundingBox, Camera};
+use drogue_nn::Detector;
+use image::GrayImage;
+
+use crate::detect::{FinderWorkspace, Refinement};
+use crate::{FrameMeasurement, Pipeline};
+
+/// Settings of the position filter.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FilterConfig {
+    /// White-noise acceleration of the drogue, m/s² (its power spectral density is the
+    /// square of this per second). Default 3: turbulence swings and the bow-wave jump.
+    pub acceleration: f64,
+    /// Standard deviation of a measurement across the line of sight (X, Y) as a share of
+    /// the distance Z. Default 0.004 (the network's landmarks give about 0.3–0.6 %).
+    pub lateral_noise: f64,
+    /// Standard deviation of a measurement along the line of sight as a share of Z.
+    /// Default 0.02 (depth is what a monocular measurement knows least).
+    pub depth_noise: f64,
+    /// A measurement whose squared Mahalanobis distance from the prediction exceeds this
+    /// is an outlier and is not used. Default 16.27 (χ², 3 degrees of freedom, 0.1 %).
+    pub gate: f64,
+    /// After this many outliers in a row the filter restarts from the measurement (the
+    /// drogue really moved, e.g. under the bow wave). Default 3.
+    pub restart_after_outliers: usize,
+}
+
+impl Default for FilterConfig {
+    fn default() -> Self {
+        Self {
+            acceleration: 3.0,
+            lateral_noise: 0.004,
+            depth_noise: 0.02,
+            gate: 16.27,
+            restart_after_outliers: 3,
+        }
+    }
+}
+
+/// What the filter did with a measurement.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FilterOutcome {
+    /// The first measurement (or one after a restart) set the state.
+    Started,
+    /// Used; the squared Mahalanobis distance of the innovation.
+    Accepted(f64),
+    /// Rejected as an outlier; its squared Mahalanobis distance.
+    Rejected(f64),
+    /// Restarted from this measurement after repeated outliers.
+    Restarted,
+}
+
+/// A constant-velocity Kalman filter on the drogue's position (state: position and
+/// velocity in the camera frame).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PositionFilter {
+    config: FilterConfig,
+    state: Option<(Vector6<f64>, Matrix6<f64>, f64)>,
+    outliers: usize,
+}
+
+impl PositionFilter {
+    /// An empty filter.
+    ///
+    /// ```
+    /// let f = drogue_pipeline::PositionFilter::new(Default::default());
+    /// assert!(f.position().is_none());
+    /// ```
+    pub fn new(config: FilterConfig) -> Self {
+        Self {
+            config,
+            state: None,
+            outliers: 0,
+        }
+    }
+
+    /// Forget the state.
+    ///
+    /// ```
+    /// use drogue_geometry::nalgebra::Vector3;
+    /// let mut f = drogue_pipeline::PositionFilter::new(Default::default());
+    /// f.update(0.0, &Vector3::new(0.0, 0.0, 10.0));
+    /// f.reset();
+    /// assert!(f.position().is_none());
+    /// ```
+    pub fn reset(&mut self) {
+        self.state = None;
+        self.outliers = 0;
+    }
+
+    /// The current position estimate.
+    ///
+    /// ```
+    /// use drogue_geometry::nalgebra::Vector3;
+    /// let mut f = drogue_pipeline::PositionFilter::new(Default::default());
+    /// f.update(0.0, &Vector3::new(1.0, 0.0, 10.0));
+    /// assert_eq!(f.position(), Some(Vector3::new(1.0, 0.0, 10.0)));
+    /// ```
+    pub fn position(&self) -> Option<Vector3<f64>> {
+        self.state
+            .as_ref()
+            .map(|(x, _, _)| Vector3::new(x[0], x[1], x[2]))
+    }
+
+    /// The current velocity estimate, m/s.
+    ///
+    /// ```
+    /// let f = drogue_pipeline::PositionFilter::new(Default::default());
+    /// assert!(f.velocity().is_none());
+    /// ```
+    pub fn velocity(&self) -> Option<Vector3<f64>> {
+        self.state
+            .as_ref()
+            .map(|(x, _, _)| Vector3::new(x[3], x[4], x[5]))
+    }
+
+    /// The time of the last prediction or update, seconds.
+    ///
+    /// ```
+    /// let f = drogue_pipeline::PositionFilter::new(Default::default());
+    /// assert!(f.time().is_none());
+    /// ```
+    pub fn time(&self) -> Option<f64> {
+        self.state.as_ref().map(|s| s.2)
+    }
+
+    /// The position predicted for time `t` without changing the filter.
+    ///
+    /// ```
+    /// use drogue_geometry::nalgebra::Vector3;
+    /// let mut f = drogue_pipeline::PositionFilter::new(Default::default());
+    /// f.update(0.0, &Vector3::new(0.0, 0.0, 10.0));
+    /// f.update(0.1, &Vector3::new(0.0, 0.0, 9.9));
+    /// assert!(f.predicted_position(0.2).unwrap().z < 9.9);
+    /// ```
+    pub fn predicted_position(&self, t: f64) -> Option<Vector3<f64>> {
+        let (x, _, t0) = self.state.as_ref()?;
+        let dt = (t - t0).max(0.0);
+        Some(Vector3::new(
+            x[0] + dt * x[3],
+            x[1] + dt * x[4],
+            x[2] + dt * x[5],
+        ))
+    }
+
+    /// Advance the state to time `t` (no measurement).
+    ///
+    /// ```
+    /// use drogue_geometry::nalgebra::Vector3;
+    /// let mut f = drogue_pipeline::PositionFilter::new(Default::default());
+    /// f.update(0.0, &Vector3::new(0.0, 0.0, 10.0));
+    /// f.predict(0.5);
+    /// assert_eq!(f.time(), Some(0.5));
+    /// ```
+    pub fn predict(&mut self, t: f64) {
+        let q = self.config.acceleration.powi(2);
+        if let Some((x, p, t0)) = self.state.as_mut() {
+            let dt = (t - *t0).max(0.0);
+            let mut f = Matrix6::identity();
+            for i in 0..3 {
+                f[(i, i + 3)] = dt;
+            }
+            // Discrete white-noise acceleration.
+            let (dt2, dt3) = (dt * dt, dt * dt * dt);
+            let mut noise = Matrix6::zeros();
+            for i in 0..3 {
+                noise[(i, i)] = q * dt3 / 3.0;
+                noise[(i, i + 3)] = q * dt2 / 2.0;
+                noise[(i + 3, i)] = q * dt2 / 2.0;
+                noise[(i + 3, i + 3)] = q * dt;
+            }
+            *x = f * *x;
+            *p = f * *p * f.transpose() + noise;
+            *t0 = t;
+        }
+    }
+
+    fn measurement_noise(&self, z: &Vector3<f64>) -> Matrix3<f64> {
+        let depth = z.z.abs().max(0.1);
+        let lateral = (self.config.lateral_noise * depth).max(1e-3).powi(2);
+        let along = (self.config.depth_noise * depth).max(1e-3).powi(2);
+        // Along the line of sight, not the optical axis: rotate the diagonal.
+        let los = z.normalize();
+        Matrix3::identity() * lateral + los * los.transpose() * (along - lateral)
+    }
+
+    fn start(&mut self, t: f64, z: &Vector3<f64>) {
+        let r = self.measurement_noise(z);
+        let mut p = Matrix6::zeros();
+        p.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
+        // Unknown velocity: a few metres per second.
+        for i in 3..6 {
+            p[(i, i)] = 4.0;
+        }
+        let x = Vector6::new(z.x, z.y, z.z, 0.0, 0.0, 0.0);
+        self.state = Some((x, p, t));
+        self.outliers = 0;
+    }
+
+    /// Predict to `t` and use the measured position `z` unless it is an outlier.
+    ///
+    /// ```
+    /// use drogue_geometry::nalgebra::Vector3;
+    /// use drogue_pipeline::{FilterOutcome, PositionFilter};
+    /// let mut f = PositionFilter::new(Default::default());
+    /// assert_eq!(f.update(0.0, &Vector3::new(0.0, 0.0, 10.0)), FilterOutcome::Started);
+    /// assert!(matches!(f.update(0.033, &Vector3::new(0.0, 0.0, 10.01)), FilterOutcome::Accepted(_)));
+    /// assert!(matches!(f.update(0.066, &Vector3::new(3.0, 0.0, 10.0)), FilterOutcome::Rejected(_)));
+    /// ```
+    pub fn update(&mut self, t: f64, z: &Vector3<f64>) -> FilterOutcome {
+        if self.state.is_none() {
+            self.start(t, z);
+            return FilterOutcome::Started;
+        }
+        self.predict(t);
+        let r = self.measurement_noise(z);
+        let Some((x, p, _)) = self.state.as_mut() else {
+            return FilterOutcome::Started;
+        };
+        let mut h = Matrix3x6::zeros();
+        for i in 0..3 {
+            h[(i, i)] = 1.0;
+        }
+        let innovation = z - h * *x;
+        let s = h * *p * h.transpose() + r;
+        let Some(s_inv) = s.try_inverse() else {
+            self.start(t, z);
+            return FilterOutcome::Restarted;
+        };
+        let d2 = (innovation.transpose() * s_inv * innovation)[(0, 0)];
+        if d2 > self.config.gate {
+            self.outliers += 1;
+            if self.outliers >= self.config.restart_after_outliers {
+                self.start(t, z);
+                return FilterOutcome::Restarted;
+            }
+            return FilterOutcome::Rejected(d2);
+        }
+        self.outliers = 0;
+        let k = *p * h.transpose() * s_inv;
+        *x += k * innovation;
+        *p = (Matrix6::identity() - k * h) * *p;
+        FilterOutcome::Accepted(d2)
+    }
+}
+
+/// How a frame was tracked.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TrackStatus {
+    /// Found by the detector with no track before (the first frame, or after a restart).
+    Detected,
+    /// Measured where the track predicted it.
+    Tracking,
+    /// The look at the predicted place failed; the detector found it again.
+    Redetected,
+    /// Not measured in this frame.
+    Lost,
+}
+
+impl TrackStatus {
+    /// The status as printed (`tracking`, `re-detected`, …).
+    ///
+    /// ```
+    /// assert_eq!(drogue_pipeline::TrackStatus::Redetected.name(), "re-detected");
+    /// ```
+    pub fn name(&self) -> &'static str {
+        match self {
+            TrackStatus::Detected => "detected",
+            TrackStatus::Tracking => "tracking",
+            TrackStatus::Redetected => "re-detected",
+            TrackStatus::Lost => "lost",
+        }
+    }
+}
+
+/// Tracker settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackerConfig {
+    /// The position filter.
+    pub filter: FilterConfig,
+    /// Refinement of a detector box.
+    pub refinement: Refinement,
+    /// A gap between frames longer than this (seconds) restarts the track. Default 0.5.
+    pub max_gap: f64,
+    /// Frames without a measurement after which the filter is reset. Default 15.
+    pub max_lost: usize,
+}
+
+impl Default for TrackerConfig {
+    fn default() -> Self {
+        Self {
+            filter: FilterConfig::default(),
+            refinement: Refinement::default(),
+            max_gap: 0.5,
+            max_lost: 15,
+        }
+    }
+}
+
+/// One tracked frame.
+#[derive(Debug, Clone)]
+pub struct TrackFrame {
+    /// How the frame was tracked.
+    pub status: TrackStatus,
+    /// The box measured in (none when lost).
+    pub bbox: Option<BoundingBox>,
+    /// The detector's score when the detector ran and found the drogue.
+    pub score: Option<f32>,
+    /// The frame's own measurement.
+    pub measurement: Option<FrameMeasurement>,
+    /// The filtered position (the prediction when the frame was lost or an outlier).
+    pub filtered: Option<Vector3<f64>>,
+    /// What the filter did with the measurement.
+    pub filter: Option<FilterOutcome>,
+    /// Notes: restarts, gaps, why a look failed.
+    pub notes: Vec<String>,
+}
+
+/// Follows the drogue through the frames of a sequence, in time order.
+#[derive(Debug, Clone)]
+pub struct Tracker {
+    config: TrackerConfig,
+    filter: PositionFilter,
+    last_box: Option<BoundingBox>,
+    last_time: Option<f64>,
+    last_size: Option<(u32, u32)>,
+    lost: usize,
+}
+
+impl Tracker {
+    /// A tracker with no track yet.
+    ///
+    /// ```
+    /// let t = drogue_pipeline::Tracker::new(Default::default());
+    /// assert!(t.filter().position().is_none());
+    /// ```
+    pub fn new(config: TrackerConfig) -> Self {
+        Self {
+            config,
+            filter: PositionFilter::new(config.filter),
+            last_box: None,
+            last_time: None,
+            last_size: None,
+            lost: 0,
+        }
+    }
+
+    /// The position filter.
+    ///
+    /// ```
+    /// let t = drogue_pipeline::Tracker::new(Default::default());
+    /// assert!(t.filter().velocity().is_none());
+    /// ```
+    pub fn filter(&self) -> &PositionFilter {
+        &self.filter
+    }
+
+    fn restart(&mut self) {
+        self.filter.reset();
+        self.last_box = None;
+        self.lost = 0;
+    }
+
+    /// The box where the drogue should be at `t`: the filter's predicted hub centre
+    /// projected into the image, with the last box's size scaled by the change of depth.
+    fn predicted_box(&self, camera: &Camera, t: f64) -> Option<BoundingBox> {
+        let last = self.last_box?;
+        let (Some(now), Some(at)) = (self.filter.position(), self.filter.predicted_position(t))
+        else {
+            return Some(last);
+        };
+        if at.z <= 0.0 {
+            return Some(last);
+        }
+        let (Some(a), Some(b)) = (camera.project(&now), camera.project(&at)) else {
+            return Some(last);
+        };
+        let scale = (now.z / at.z).clamp(0.5, 2.0);
+        let c = last.centre();
+        let (w, h) = (last.width * scale, last.height * scale);
+        BoundingBox::new(
+            c.x + (b.x - a.x) - w / 2.0,
+            c.y + (b.y - a.y) - h / 2.0,
+            w,
+            h,
+        )
+        .ok()
+    }
+
+    /// Record a frame at time `t` that could not be read: the track predicts through it
+    /// and counts it as lost.
+    ///
+    /// ```
+    /// let mut t = drogue_pipeline::Tracker::new(Default::default());
+    /// let f = t.missing_frame(0.0, "cannot read frame 0".into());
+    /// assert_eq!(f.status, drogue_pipeline::TrackStatus::Lost);
+    /// ```
+    pub fn missing_frame(&mut self, t: f64, why: String) -> TrackFrame {
+        let mut notes = vec![why];
+        if self.last_time.is_some_and(|t0| t > t0) {
+            self.last_time = Some(t);
+            self.filter.predict(t);
+        }
+        self.lost += 1;
+        if self.lost >= self.config.max_lost {
+            notes.push(format!(
+                "lost for {} frames: the filter restarts at the next detection",
+                self.lost
+            ));
+            self.restart();
+        }
+        TrackFrame {
+            status: TrackStatus::Lost,
+            bbox: None,
+            score: None,
+            measurement: None,
+            filtered: self.filter.position(),
+            filter: None,
+            notes,
+        }
+    }
+
+    /// Track one frame taken at time `t` (seconds; frames must come in time order).
+    ///
+    /// ```no_run
+    /// # let (p, det, frames): (drogue_pipeline::Pipeline, drogue_nn::Detector, Vec<(f64, image::GrayImage)>) = todo!();
+    /// let mut tracker = drogue_pipeline::Tracker::new(Default::default());
+    /// let mut ws = drogue_pipeline::FinderWorkspace::default();
+    /// for (t, frame) in &frames {
+    ///     let f = tracker.track(&p, &det, frame, *t, &mut ws);
+    ///     println!("{t:.3} s: {} {:?}", f.status.name(), f.filtered);
+    /// }
+    /// ```
+    pub fn track(
+        &mut self,
+        pipeline: &Pipeline,
+        detector: &Detector,
+        frame: &GrayImage,
+        t: f64,
+        ws: &mut FinderWorkspace,
+    ) -> TrackFrame {
+        let mut notes = Vec::new();
+        let size = (frame.width(), frame.height());
+        if let Some(previous) = self.last_size {
+            if previous != size {
+                notes.push(format!(
+                    "frame size changed from {}×{} to {}×{}: the track restarts",
+                    previous.0, previous.1, size.0, size.1
+                ));
+                self.restart();
+            }
+        }
+        if let Some(t0) = self.last_time {
+            if !(t > t0) {
+                notes.push(format!(
+                    "time {t:.3} s does not follow the previous frame's {t0:.3} s: the track restarts"
+                ));
+                self.restart();
+            } else if t - t0 > self.config.max_gap {
+                notes.push(format!(
+                    "a gap of {:.3} s since the previous frame: the track restarts",
+                    t - t0
+                ));
+                self.restart();
+            }
+        }
+        self.last_size = Some(size);
+        self.last_time = Some(t);
+        let camera = *pipeline.camera();
+        let mut status = TrackStatus::Lost;
+        let mut result: Option<(BoundingBox, FrameMeasurement)> = None;
+        let mut score = None;
+        // 1. Look where the track says the drogue is.
+        if let Some(predicted) = self.predicted_box(&camera, t) {
+            let refined = pipeline.refine_box(
+                frame,
+                &predicted,
+                self.config.refinement.passes,
+                &mut ws.network,
+            );
+            match pipeline.measure(frame, &refined, &mut ws.network) {
+                Ok(m) => {
+                    status = TrackStatus::Tracking;
+                    result = Some((refined, m));
+                }
+                Err(e) => notes.push(format!("not at the predicted place ({e}); re-detecting")),
+            }
+        }
+        // 2. Otherwise ask the detector.
+        if result.is_none() {
+            match pipeline.find(detector, frame, self.config.refinement, ws) {
+                Ok(Some(found)) => {
+                    score = Some(found.score);
+                    match pipeline.measure(frame, &found.bbox, &mut ws.network) {
+                        Ok(m) => {
+                            status = if self.last_box.is_some() || self.filter.position().is_some()
+                            {
+                                TrackStatus::Redetected
+                            } else {
+                                TrackStatus::Detected
+                            };
+                            result = Some((found.bbox, m));
+                        }
+                        Err(e) => notes.push(format!("the detector's box: {e}")),
+                    }
+                }
+                Ok(None) => notes.push("the detector finds no drogue".into()),
+                Err(e) => notes.push(format!("detector: {e}")),
+            }
+        }
+        let (bbox, measurement, outcome) = match result {
+            Some((b, m)) => {
+                let outcome = self.filter.update(t, &m.measurement.position);
+                self.last_box = Some(b);
+                self.lost = 0;
+                (Some(b), Some(m), Some(outcome))
+            }
+            None => {
+                self.filter.predict(t);
+                self.lost += 1;
+                if self.lost >= self.config.max_lost {
+                    notes.push(format!(
+                        "lost for {} frames: the filter restarts at the next detection",
+                        self.lost
+                    ));
+                    self.restart();
+                }
+                (None, None, None)
+            }
+        };
+        if let Some(FilterOutcome::Rejected(d2)) = outcome {
+            notes.push(format!(
+                "measurement rejected as an outlier (squared Mahalanobis distance {d2:.1})"
+            ));
+        }
+        TrackFrame {
+            status,
+            bbox,
+            score,
+            measurement,
+            filtered: self.filter.position(),
+            filter: outcome,
+            notes,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng};
+
+    /// A drogue approaching at 2 m/s with a lateral swing, measured with noise of the
+    /// configured size: the filtered track is closer to the truth than the measurements.
+    #[test]
+    fn the_filter_beats_its_measurements_and_rejects_outliers() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let config = FilterConfig::default();
+        let mut filter = PositionFilter::new(config);
+        let (mut raw_error, mut filtered_error, mut rejected) = (0.0, 0.0, 0);
+        let n = 300;
+        for i in 0..n {
+            let t = i as f64 / 30.0;
+            let truth = Vector3::new(0.3 * (1.3 * t).sin(), 0.2 * (0.7 * t).cos(), 25.0 - 2.0 * t);
+            let mut noise = || {
+                let u: f64 = rng.random_range(-1.0..1.0);
+                u * 3f64.sqrt()
+            };
+            let z = truth.z;
+            let mut measured = truth
+                + Vector3::new(
+                    noise() * config.lateral_noise * z,
+                    noise() * config.lateral_noise * z,
+                    noise() * config.depth_noise * z,
+                );
+            if i % 50 == 25 {
+                measured.x += 2.0; // a gross outlier
+            }
+            match filter.update(t, &measured) {
+                FilterOutcome::Rejected(_) => rejected += 1,
+                FilterOutcome::Restarted => panic!("restarted at frame {i}"),
+                _ => {}
+            }
+            if i >= 30 && i % 50 != 25 {
+                raw_error += (measured - truth).norm() / z;
+                let f = filter.position().unwrap_or_else(|| panic!("no state"));
+                filtered_error += (f - truth).norm() / z;
+            }
+        }
+        assert_eq!(rejected, 6);
+        assert!(
+            filtered_error < 0.6 * raw_error,
+            "filtered {filtered_error} vs raw {raw_error}"
+        );
+    }
+
+    #[test]
+    fn repeated_outliers_restart_the_filter_at_the_new_place() {
+        let mut filter = PositionFilter::new(FilterConfig::default());
+        for i in 0..10 {
+            filter.update(i as f64 * 0.1, &Vector3::new(0.0, 0.0, 10.0));
+        }
+        let jumped = Vector3::new(3.0, 0.0, 10.0);
+        assert!(matches!(
+            filter.update(1.0, &jumped),
+            FilterOutcome::Rejected(_)
+        ));
+        assert!(matches!(
+            filter.update(1.1, &jumped),
+            FilterOutcome::Rejected(_)
+        ));
+        assert_eq!(filter.update(1.2, &jumped), FilterOutcome::Restarted);
+        assert_eq!(filter.position(), Some(jumped));
+    }
+
+    #[test]
+    fn prediction_follows_the_velocity() {
+        let mut filter = PositionFilter::new(FilterConfig::default());
+        for i in 0..30 {
+            let t = i as f64 * 0.1;
+            filter.update(t, &Vector3::new(0.0, 0.0, 20.0 - 2.0 * t));
+        }
+        let v = filter.velocity().unwrap_or_else(|| panic!("no state"));
+        assert!((v.z + 2.0).abs() < 0.05, "{v:?}");
+        let ahead = filter
+            .predicted_position(3.9)
+            .unwrap_or_else(|| panic!("no state"));
+        assert!((ahead.z - (20.0 - 2.0 * 3.9)).abs() < 0.05, "{ahead:?}");
+    }
+}
