@@ -6,7 +6,10 @@ use std::process::ExitCode;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use drogue_geometry::LandmarkScheme;
-use drogue_synth::{DatasetSpec, Existing, Framing, SampleOptions, Scenario, write_dataset};
+use drogue_synth::{
+    DatasetSpec, DatasetSummary, Existing, Framing, SampleOptions, Scenario, SequenceRun,
+    SequenceSpec, write_dataset, write_sequence,
+};
 use indicatif::{ProgressBar, ProgressStyle};
 
 /// Render a synthetic dataset: images and COCO keypoint annotations with exact labels.
@@ -17,10 +20,15 @@ use indicatif::{ProgressBar, ProgressStyle};
 /// sky and tanker clutter), platform (the paper's two-robot bench, 1/3-scale drogue at
 /// 0.8–3 m, indoors), hard (heavy occlusion, glare, strong tilt, small scale); see
 /// --print-preset for every range.
+///
+/// --sequence renders an approach as a time series instead (full frames, image NNNNNN =
+/// frame NNNNNN, each image with its `timestamp` and `frame`): the receiver closing in to
+/// contact, the drogue swinging in turbulence and jumping under the bow wave, the probe
+/// entering the view; see --print-sequence for the trajectory's parameters.
 #[derive(Debug, Args)]
 pub struct SynthArgs {
     /// A built-in scenario: flight, platform or hard.
-    #[arg(long, conflicts_with = "config", required_unless_present_any = ["config", "print_preset"])]
+    #[arg(long, conflicts_with = "config", required_unless_present_any = ["config", "print_preset", "print_sequence"])]
     preset: Option<String>,
 
     /// A scenario file (JSON, the format --print-preset prints) instead of a preset.
@@ -32,8 +40,31 @@ pub struct SynthArgs {
     print_preset: Option<String>,
 
     /// Number of samples [default with --platform-sequence: 67, the paper's].
-    #[arg(long, required_unless_present_any = ["print_preset", "platform_sequence"], value_parser = clap::value_parser!(u64).range(1..))]
+    #[arg(long, required_unless_present_any = ["print_preset", "platform_sequence", "sequence", "print_sequence"], value_parser = clap::value_parser!(u64).range(1..))]
     count: Option<u64>,
+
+    /// Render an approach sequence (full frames in time order, with timestamps): the
+    /// sequence preset of the scenario's name (flight, hard, platform) unless
+    /// --sequence-config is given.
+    #[arg(long, conflicts_with_all = ["platform_sequence", "count", "crop", "margin"])]
+    sequence: bool,
+
+    /// Number of frames of the sequence (the approach is fitted into them) [default: the
+    /// sequence's, 300 for flight].
+    #[arg(long, value_name = "N", requires = "sequence", value_parser = clap::value_parser!(u64).range(1..))]
+    frames: Option<u64>,
+
+    /// Frames per second of the sequence [default: the sequence's, 30].
+    #[arg(long, value_name = "F", requires = "sequence")]
+    fps: Option<f64>,
+
+    /// A sequence file (JSON, the format --print-sequence prints) instead of the preset.
+    #[arg(long, value_name = "FILE", requires = "sequence")]
+    sequence_config: Option<PathBuf>,
+
+    /// Print a sequence preset as JSON (a starting point for --sequence-config) and exit.
+    #[arg(long, value_name = "NAME", exclusive = true)]
+    print_sequence: Option<String>,
 
     /// Make the platform experiment's measurement sequence (section VI-B: head-on, tilted,
     /// self-occluded and illumination-changed views of one drogue held by robot 1, seen from
@@ -65,7 +96,7 @@ pub struct SynthArgs {
     seed: u64,
 
     /// Output folder; refused if it exists and is not empty (see --force, --resume).
-    #[arg(long, value_name = "DIR", required_unless_present = "print_preset")]
+    #[arg(long, value_name = "DIR", required_unless_present_any = ["print_preset", "print_sequence"])]
     out: Option<PathBuf>,
 
     /// Side of the square training crops, pixels [default: 96].
@@ -118,6 +149,13 @@ pub fn run(args: &SynthArgs) -> Result<ExitCode> {
         );
         return Ok(ExitCode::SUCCESS);
     }
+    if let Some(name) = &args.print_sequence {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&SequenceSpec::preset(name)?)?
+        );
+        return Ok(ExitCode::SUCCESS);
+    }
     let scenario = match (&args.preset, &args.config) {
         (Some(name), _) => Scenario::preset(name)?,
         (None, Some(path)) => {
@@ -132,6 +170,9 @@ pub fn run(args: &SynthArgs) -> Result<ExitCode> {
         }
         (None, None) => bail!("give --preset or --config"),
     };
+    if args.sequence {
+        return run_sequence(args, scenario);
+    }
     let count = match (args.count, args.platform_sequence) {
         (Some(c), _) => c,
         (None, true) => 67,
@@ -173,32 +214,54 @@ pub fn run(args: &SynthArgs) -> Result<ExitCode> {
                 translation_mm: args.hand_eye_translation,
             }),
     };
-    let existing = if args.resume {
+    let bar = progress_bar(count, "samples", &spec.scenario.name)?;
+    let pool = thread_pool(args)?;
+    let start = std::time::Instant::now();
+    let summary =
+        pool.install(|| write_dataset(&spec, out, existing(args), |n| bar.set_position(n)))?;
+    bar.finish_and_clear();
+    Ok(report(&summary, "samples", out, start))
+}
+
+fn existing(args: &SynthArgs) -> Existing {
+    if args.resume {
         Existing::Resume
     } else if args.force {
         Existing::Force
     } else {
         Existing::Refuse
-    };
+    }
+}
+
+fn progress_bar(count: u64, unit: &str, name: &str) -> Result<ProgressBar> {
     let bar = ProgressBar::new(count);
     bar.set_style(
-        ProgressStyle::with_template(
-            "{prefix} [{bar:40}] {pos}/{len} samples, {per_sec}, eta {eta}",
-        )
+        ProgressStyle::with_template(&format!(
+            "{{prefix}} [{{bar:40}}] {{pos}}/{{len}} {unit}, {{per_sec}}, eta {{eta}}"
+        ))
         .map_err(|e| anyhow::anyhow!("{e}"))?
         .progress_chars("=> "),
     );
-    bar.set_prefix(format!("synth {}", spec.scenario.name));
-    let pool = rayon::ThreadPoolBuilder::new()
+    bar.set_prefix(format!("synth {name}"));
+    Ok(bar)
+}
+
+fn thread_pool(args: &SynthArgs) -> Result<rayon::ThreadPool> {
+    rayon::ThreadPoolBuilder::new()
         .num_threads(args.threads.unwrap_or(0))
         .build()
-        .context("starting worker threads")?;
-    let start = std::time::Instant::now();
-    let summary = pool.install(|| write_dataset(&spec, out, existing, |n| bar.set_position(n)))?;
-    bar.finish_and_clear();
+        .context("starting worker threads")
+}
+
+fn report(
+    summary: &DatasetSummary,
+    unit: &str,
+    out: &std::path::Path,
+    start: std::time::Instant,
+) -> ExitCode {
     let seconds = start.elapsed().as_secs_f64();
     eprintln!(
-        "wrote {} samples to {} in {seconds:.1} s ({:.0} samples/s){}",
+        "wrote {} {unit} to {} in {seconds:.1} s ({:.0} {unit}/s){}",
         summary.written,
         out.display(),
         (summary.written - summary.resumed) as f64 / seconds.max(1e-9),
@@ -208,12 +271,68 @@ pub fn run(args: &SynthArgs) -> Result<ExitCode> {
             String::new()
         }
     );
-    for (index, why) in &summary.failures {
-        eprintln!("error: sample {index}: {why}");
+    if summary.unannotated > 0 {
+        eprintln!(
+            "note: {} {unit} show no drogue (wholly outside the image) and have no annotation",
+            summary.unannotated
+        );
     }
-    Ok(if summary.failures.is_empty() {
+    for (index, why) in &summary.failures {
+        eprintln!("error: {} {index}: {why}", unit.trim_end_matches('s'));
+    }
+    if summary.failures.is_empty() {
         ExitCode::SUCCESS
     } else {
         ExitCode::FAILURE
-    })
+    }
+}
+
+/// `drogue synth --sequence`.
+fn run_sequence(args: &SynthArgs, scenario: Scenario) -> Result<ExitCode> {
+    let Some(out) = &args.out else {
+        bail!("--out is required");
+    };
+    let mut sequence = match &args.sequence_config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("{}: cannot read", path.display()))?;
+            serde_json::from_str::<SequenceSpec>(&text)
+                .with_context(|| format!("{}: not a valid sequence", path.display()))?
+        }
+        None => SequenceSpec::preset(&scenario.name).with_context(|| {
+            format!(
+                "no sequence preset for scenario `{}`: give --sequence-config FILE (see --print-sequence flight)",
+                scenario.name
+            )
+        })?,
+    };
+    if let Some(frames) = args.frames {
+        sequence.frames = frames;
+    }
+    if let Some(fps) = args.fps {
+        sequence.fps = fps;
+    }
+    let source = args
+        .sequence_config
+        .as_ref()
+        .map_or_else(|| "--sequence".to_string(), |p| p.display().to_string());
+    sequence.validate().with_context(|| source.clone())?;
+    let run = SequenceRun {
+        scenario,
+        sequence,
+        seed: args.seed,
+        options: SampleOptions {
+            framing: Framing::FullFrame,
+            scheme: args.scheme,
+            grey: args.grey,
+            supersampling: args.supersampling,
+        },
+    };
+    let bar = progress_bar(run.sequence.frames, "frames", &run.scenario.name)?;
+    let pool = thread_pool(args)?;
+    let start = std::time::Instant::now();
+    let summary =
+        pool.install(|| write_sequence(&run, out, existing(args), |n| bar.set_position(n)))?;
+    bar.finish_and_clear();
+    Ok(report(&summary, "frames", out, start))
 }

@@ -232,3 +232,148 @@ fn the_platform_sequence_records_the_robot_chain() {
         "--hand-eye-rotation needs --platform-sequence"
     );
 }
+
+#[test]
+fn a_sequence_is_rendered_in_time_order_with_timestamps() {
+    let root = tempfile::tempdir().unwrap();
+    // The flight scenario through a 320×240 camera of the same field of view (fast).
+    let preset = drogue(&["synth", "--print-preset", "flight"]);
+    let mut scenario: serde_json::Value = serde_json::from_slice(&preset.stdout).unwrap();
+    scenario["camera"] = serde_json::json!({
+        "fx": 333.33, "fy": 333.33, "cx": 159.5, "cy": 119.5, "width": 320, "height": 240
+    });
+    let config = root.path().join("scenario.json");
+    std::fs::write(&config, scenario.to_string()).unwrap();
+    let printed = drogue(&["synth", "--print-sequence", "flight"]);
+    assert!(printed.status.success());
+    let mut sequence: serde_json::Value = serde_json::from_slice(&printed.stdout).unwrap();
+    assert_eq!(sequence["fps"], 30.0);
+    assert_eq!(sequence["frames"], 300);
+    sequence["swing_lateral"] = serde_json::json!(0.2);
+    let sequence_file = root.path().join("sequence.json");
+    std::fs::write(&sequence_file, sequence.to_string()).unwrap();
+    let data = root.path().join("approach");
+    let args = |dir: &std::path::Path| {
+        vec![
+            "synth".to_string(),
+            "--sequence".into(),
+            "--config".into(),
+            config.display().to_string(),
+            "--sequence-config".into(),
+            sequence_file.display().to_string(),
+            "--frames".into(),
+            "4".into(),
+            "--fps".into(),
+            "2".into(),
+            "--seed".into(),
+            "5".into(),
+            "--supersampling".into(),
+            "2".into(),
+            "--out".into(),
+            dir.display().to_string(),
+        ]
+    };
+    let run = |a: Vec<String>| drogue(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    let out = run(args(&data));
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("wrote 4 frames"),
+        "{}",
+        text(&out.stderr)
+    );
+    let dataset = drogue_data::Dataset::open(&data).unwrap();
+    let coco = &dataset.coco;
+    assert_eq!(coco.images.len(), 4);
+    assert_eq!(coco.annotations.len(), 4);
+    assert_eq!(coco.info["sequence"]["swing_lateral"], 0.2);
+    let mut last = f64::INFINITY;
+    for (k, image) in coco.images.iter().enumerate() {
+        assert_eq!(image.frame, Some(k as u64));
+        assert!((image.timestamp.unwrap() - k as f64 / 2.0).abs() < 1e-12);
+        assert_eq!(image.file_name, format!("images/{k:06}.png"));
+        assert_eq!((image.width, image.height), (320, 240));
+        let a = &coco.annotations[k];
+        assert_eq!(a.image_id, image.id);
+        assert_eq!(a.keypoints.len(), 144);
+        let z = a.drogue.as_ref().unwrap().position[2];
+        assert!(z < last, "frame {k}: {z}");
+        last = z;
+        assert!(a.extra["sequence"]["velocity"].is_array());
+    }
+    assert!(last < 3.5, "the last frame is at contact: {last}");
+    // Deterministic: the same command into another folder gives the same bytes.
+    let again = root.path().join("again");
+    assert!(run(args(&again)).status.success());
+    for name in [
+        "annotations.json",
+        "synth.json",
+        "images/000000.png",
+        "images/000003.png",
+    ] {
+        assert_eq!(
+            std::fs::read(data.join(name)).unwrap(),
+            std::fs::read(again.join(name)).unwrap(),
+            "{name}"
+        );
+    }
+    // Conflicting and bad requests.
+    let o = root.path().join("x");
+    let o = o.to_str().unwrap();
+    let cases: [(&[&str], i32, &str); 4] = [
+        (
+            &[
+                "synth",
+                "--preset",
+                "flight",
+                "--sequence",
+                "--platform-sequence",
+                "--out",
+                o,
+            ],
+            2,
+            "--platform-sequence",
+        ),
+        (
+            &[
+                "synth",
+                "--preset",
+                "flight",
+                "--sequence",
+                "--count",
+                "3",
+                "--out",
+                o,
+            ],
+            2,
+            "--count",
+        ),
+        (
+            &["synth", "--preset", "flight", "--frames", "3", "--out", o],
+            2,
+            "--sequence",
+        ),
+        (
+            &[
+                "synth",
+                "--preset",
+                "flight",
+                "--sequence",
+                "--fps",
+                "0",
+                "--out",
+                o,
+            ],
+            1,
+            "field `fps`",
+        ),
+    ];
+    for (args, code, expected) in cases {
+        let out = drogue(args);
+        let stderr = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(code), "{args:?}: {stderr}");
+        assert!(stderr.contains(expected), "{args:?}: {stderr}");
+    }
+    let out = drogue(&["synth", "--print-sequence", "night"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(text(&out.stderr).contains("unknown sequence preset `night`"));
+}
