@@ -15,7 +15,8 @@
 //!   drogue sideways by a drawn distance in a drawn direction, and away by `push`, over
 //!   `duration` seconds (a smootherstep: a quick jump with no kink), and holds it there.
 //!
-//! The axis faces the receiver (−Z) tilted by `rest_tilt` in a drawn direction, and wobbles
+//! The axis faces the receiver (−Z) tilted down by `rest_tilt` (the hose rises ahead to
+//! the tanker; the direction drawn within 30° of straight down), and wobbles
 //! with the swing as if the drogue hung from a pivot `wobble_length` ahead of it on the
 //! hose: a displacement δ from the nominal path turns the axis by `atan(δ / wobble_length)`
 //! towards δ. A retractable **probe** fixed to the receiver (`probe`) extends from below
@@ -31,7 +32,7 @@
 use std::f64::consts::{PI, TAU};
 
 use drogue_geometry::nalgebra::Vector3;
-use drogue_geometry::{Camera, DroguePose, tilted};
+use drogue_geometry::{Camera, DroguePose};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -119,7 +120,8 @@ pub struct SequenceSpec {
     pub swing_components: u32,
     /// Range of the sinusoids' periods, seconds.
     pub swing_period: [f64; 2],
-    /// Angle of the drogue's axis from −Z at rest (drawn direction), degrees.
+    /// Angle of the drogue's axis from −Z at rest, tilted down (the hose rising ahead; the
+    /// direction drawn within 30° of +Y), degrees.
     pub rest_tilt: f64,
     /// The axis turns by `atan(δ / wobble_length)` towards a displacement δ from the
     /// nominal path (a pivot this far ahead on the hose), metres.
@@ -445,11 +447,11 @@ impl SequenceSpec {
         };
         let lateral = swing(&mut rng, self.swing_lateral);
         let vertical = swing(&mut rng, self.swing_vertical);
-        let rest_axis = tilted(
-            &-Vector3::z(),
-            self.rest_tilt.to_radians(),
-            rng.random_range(0.0..TAU),
-        );
+        // At rest the axis tilts down (within 30° of +Y), so the hose (−Z_D) rises ahead
+        // towards the tanker's pod.
+        let azimuth = rng.random_range(-30f64..30.0).to_radians();
+        let r = self.rest_tilt.to_radians();
+        let rest_axis = Vector3::new(r.sin() * azimuth.sin(), r.sin() * azimuth.cos(), -r.cos());
         let duration = self.duration();
         let bow_wave = self.bow_wave.as_ref().map(|b| {
             let onset = (duration - draw(&mut rng, b.onset_before_end)).max(0.0);
