@@ -20,7 +20,9 @@ use serde_json::{Value, json};
 /// the reference engines on the ONNX export of the same weights: tract (when this binary
 /// was built with `--features tract`) and onnxruntime (through `benches/onnxruntime_bench.py`
 /// when Python has `onnxruntime`). Each is said and skipped when absent. Medians of many
-/// runs after a warm-up; the frame is a rendered `platform` frame with its exact box.
+/// runs after a warm-up; the frame is a rendered `platform` frame with its exact box. With
+/// the shipped detector and refiner (models/detector, models/refiner), also the detector on
+/// the whole frame, detection with box refinement, and the tracker per frame.
 #[derive(Debug, Args)]
 pub struct BenchArgs {
     /// The landmark model [default: the shipped MPDCNN, models/mpdcnn, or $DROGUE_MODEL].
@@ -56,6 +58,61 @@ fn time(runs: u32, mut f: impl FnMut()) -> [f64; 3] {
 
 fn stage(name: &str, t: [f64; 3]) -> Value {
     json!({"stage": name, "median_s": t[0], "p10_s": t[1], "p90_s": t[2], "per_s": 1.0 / t[0]})
+}
+
+/// Timings of the detector, of finding (detector + refinement) and of tracking one frame.
+struct FindingTimings {
+    detector: [f64; 3],
+    find: [f64; 3],
+    track: [f64; 3],
+    filter: [f64; 3],
+}
+
+fn detector_timings(
+    frame: &image::GrayImage,
+    pipeline: &Pipeline,
+    runs: u32,
+) -> std::result::Result<FindingTimings, String> {
+    let detector = crate::detect::load_detector(&crate::detect::default_detector())
+        .map_err(|e| format!("{e:#}"))?;
+    let finder = crate::detect::finding_pipeline(None, None)
+        .map_err(|e| format!("{e:#}"))?
+        .with_camera(*pipeline.camera())
+        .with_geometry(*pipeline.geometry());
+    let mut dws = drogue_nn::DetectorWorkspace::default();
+    let detector_t = time(runs, || {
+        std::hint::black_box(detector.detect(frame, &mut dws).ok());
+    });
+    let mut fws = drogue_pipeline::FinderWorkspace::default();
+    let find_t = time(runs, || {
+        std::hint::black_box(
+            finder
+                .find(&detector, frame, Default::default(), &mut fws)
+                .ok(),
+        );
+    });
+    // The same frame over and over at 30 fps: after the first detection every frame is
+    // tracked (a look at the predicted box, the measurement, the filter).
+    let mut tracker = drogue_pipeline::Tracker::new(Default::default());
+    let mut t = 0.0;
+    tracker.track(&finder, &detector, frame, t, &mut fws);
+    let track_t = time(runs, || {
+        t += 1.0 / 30.0;
+        std::hint::black_box(tracker.track(&finder, &detector, frame, t, &mut fws));
+    });
+    let mut filter = drogue_pipeline::PositionFilter::new(Default::default());
+    let mut ft = 0.0f64;
+    let filter_t = time(runs, || {
+        ft += 1.0 / 30.0;
+        let z = drogue_geometry::nalgebra::Vector3::new(0.1, -0.2, 2.0 + 0.001 * ft.sin());
+        std::hint::black_box(filter.update(ft, &z));
+    });
+    Ok(FindingTimings {
+        detector: detector_t,
+        find: find_t,
+        track: track_t,
+        filter: filter_t,
+    })
 }
 
 #[cfg(feature = "tract")]
@@ -208,6 +265,8 @@ pub fn run(args: &BenchArgs) -> Result<ExitCode> {
         });
         scaling.push(json!({"threads": threads, "frames_per_s": frames as f64 / t[0]}));
     }
+    // The detector and the tracker (issue 7), when their models are there.
+    let finding = detector_timings(&frame, &pipeline, runs);
     eprintln!("timing the reference engines …");
     let tract = tract_timing(&network, runs)?;
     let ort = onnxruntime_timing(&network, runs);
@@ -238,6 +297,16 @@ pub fn run(args: &BenchArgs) -> Result<ExitCode> {
             "onnxruntime": ort.as_ref().err(),
             "model": model,
             "forward_macs": macs,
+            "detector_frames_per_s": finding.as_ref().ok().map(|f| 1.0 / f.detector[0]),
+            "detection": match &finding {
+                Ok(f) => json!({
+                    "detector": stage("detector (1280×960 frame, downscale included)", f.detector),
+                    "find": stage("detector + box refinement", f.find),
+                    "track_frame": stage("tracker, one frame (refine + measure + filter)", f.track),
+                    "filter_update": stage("position filter update", f.filter),
+                }),
+                Err(why) => json!({"skipped": why}),
+            },
         });
         writeln!(out, "{}", serde_json::to_string(&value)?)?;
         return Ok(ExitCode::SUCCESS);
@@ -282,6 +351,15 @@ pub fn run(args: &BenchArgs) -> Result<ExitCode> {
             1.0 / t
         )?,
         Err(why) => writeln!(out, "{:<28} skipped: {why}", "onnxruntime")?,
+    }
+    match &finding {
+        Ok(f) => {
+            row(&mut out, "detector (whole frame)", f.detector)?;
+            row(&mut out, "detector + box refinement", f.find)?;
+            row(&mut out, "tracker, one frame", f.track)?;
+            row(&mut out, "  (position filter update)", f.filter)?;
+        }
+        Err(why) => writeln!(out, "{:<28} skipped: {why}", "detector and tracker")?,
     }
     writeln!(out)?;
     for s in &scaling {

@@ -102,9 +102,13 @@ pub struct DetectArgs {
     #[arg(long, value_name = "DIR")]
     refiner: Option<PathBuf>,
 
-    /// Refinement passes (0: the detector's coarse box).
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(0..=4))]
+    /// Refiner passes (0 and --no-polish: the detector's coarse box).
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(0..=4))]
     refine: u64,
+
+    /// No last refinement pass with the landmark model.
+    #[arg(long)]
+    no_polish: bool,
 
     /// Score threshold [default: the detector's, chosen on its validation frames].
     #[arg(long, value_parser = unit_interval)]
@@ -190,6 +194,7 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
     let items = items(args)?;
     let refinement = Refinement {
         passes: args.refine as usize,
+        polish: !args.no_polish,
     };
     let outcomes: Vec<Outcome> = items
         .par_iter()
@@ -322,13 +327,18 @@ pub struct TrainDetectorArgs {
     #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u64).range(1..))]
     batch: u64,
 
-    /// Learning rate of Adam (a tenth for the last fifth of the run).
+    /// Learning rate of Adam (a tenth for the last fifth of the run; a resumed run keeps
+    /// the step where that happens).
     #[arg(long, value_name = "RATE", default_value_t = 1e-3)]
     lr: f32,
 
     /// Seed of the weights, the windows and the augmentation.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+
+    /// Channels of the four convolutions, `c1,c2,c3,c4`.
+    #[arg(long, value_name = "C1,C2,C3,C4", default_value = "12,24,32,32", value_parser = parse_channels)]
+    channels: [usize; 4],
 
     /// Most false alarms allowed on the validation split's drogue-free frames when the
     /// score threshold is set (a share).
@@ -346,6 +356,18 @@ pub struct TrainDetectorArgs {
     /// Train into a non-empty OUT (its detector files are replaced).
     #[arg(long)]
     force: bool,
+}
+
+fn parse_channels(s: &str) -> std::result::Result<[usize; 4], String> {
+    let v: Vec<usize> = s
+        .split(',')
+        .map(|p| p.trim().parse::<usize>().map_err(|_| format!("`{p}` is not a whole number")))
+        .collect::<std::result::Result<_, _>>()?;
+    match v.as_slice() {
+        [a, b, c, d] if v.iter().all(|c| (1..=512).contains(c)) => Ok([*a, *b, *c, *d]),
+        [_, _, _, _] => Err("each channel count must be within 1–512".into()),
+        _ => Err(format!("expected four channel counts, got {}", v.len())),
+    }
 }
 
 /// Run `drogue train-detector`.
@@ -368,13 +390,28 @@ pub fn train(args: &TrainDetectorArgs) -> Result<ExitCode> {
     }
     let detector = DetectorConfig {
         seed: args.seed,
+        channels: args.channels,
         ..Default::default()
     };
+    // A resumed run keeps the schedule it started with (the decay at four fifths of its
+    // first --iterations), so that --iterations alone can extend it.
+    let saved_decay = || -> Option<u64> {
+        let text = std::fs::read_to_string(args.out.join("train.json")).ok()?;
+        serde_json::from_str::<serde_json::Value>(&text)
+            .ok()?
+            .get("decay_step")?
+            .as_u64()
+    };
+    let decay_step = args
+        .resume
+        .then(saved_decay)
+        .flatten()
+        .unwrap_or(args.iterations - args.iterations / 5);
     let config = DetectorTrainConfig {
         detector: detector.clone(),
         batch: args.batch as usize,
         learning_rate: args.lr,
-        decay_step: args.iterations - args.iterations / 5,
+        decay_step,
         iterations: args.iterations,
         validate_every: args.validate_every,
         checkpoint_every: args.validate_every,

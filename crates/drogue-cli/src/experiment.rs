@@ -87,6 +87,7 @@ fn sequence_dataset(seed: u64) -> Result<PathBuf> {
             ..Default::default()
         },
         platform: Some(HandEyeError::default()),
+        drogue_free: false,
     };
     generated(
         &spec,

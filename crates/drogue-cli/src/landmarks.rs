@@ -69,6 +69,7 @@ fn held_out_sets(count: u64, scheme: drogue_geometry::LandmarkScheme) -> Result<
                 ..Default::default()
             },
             platform: None,
+            drogue_free: false,
         };
         let dir = crate::experiment::repo().join(format!("target/drogue/held-out-{preset}-{seed}"));
         crate::experiment::generated(

@@ -34,7 +34,8 @@ pub enum Fit {
 /// {"position": [x, y, z], "axis": [x, y, z]}, in which case errors are reported too. A
 /// line that cannot be read or measured is reported (FILE:LINE: why) and the others are
 /// still measured; the exit status is then 1. With --image (and --box or --boxes) or --data,
-/// the network finds the landmarks in each box first; an unreadable image, a box mostly
+/// the network finds the landmarks in each box first (--image without a box, or --data with
+/// --detect: the learned detector finds the box, whose centre then feeds equation 10); an unreadable image, a box mostly
 /// outside the image or of a few pixels, or a box with no drogue gives an error record for
 /// that image.
 #[derive(Debug, Args)]
@@ -44,7 +45,8 @@ pub struct MeasureArgs {
     #[arg(long, value_name = "FILE", group = "source", conflicts_with_all = ["images", "data", "boxes", "bbox"])]
     landmarks: Option<PathBuf>,
 
-    /// Images to measure (PNG or JPEG; colour is converted to grey), with --box or --boxes.
+    /// Images to measure (PNG or JPEG; colour is converted to grey), with --box or --boxes,
+    /// or without either: the detector finds the drogue.
     #[arg(long = "image", value_name = "IMG", num_args = 1.., group = "source")]
     images: Vec<PathBuf>,
 
@@ -53,6 +55,22 @@ pub struct MeasureArgs {
     /// ground truth where the annotations carry it.
     #[arg(long, value_name = "DIR", group = "source", conflicts_with_all = ["images", "boxes", "bbox"])]
     data: Option<PathBuf>,
+
+    /// With --data: find each image's drogue with the detector instead of taking the
+    /// annotation's box (every image is measured once; errors against its annotation's
+    /// truth).
+    #[arg(long, requires = "data")]
+    detect: bool,
+
+    /// The detector for --image without a box and --detect [default: models/detector or
+    /// $DROGUE_DETECTOR].
+    #[arg(long, value_name = "DIR")]
+    detector: Option<PathBuf>,
+
+    /// The network that refines the detector's box [default: models/refiner or
+    /// $DROGUE_REFINER].
+    #[arg(long, value_name = "DIR")]
+    refiner: Option<PathBuf>,
 
     /// The drogue box `x,y,w,h` (pixels, top-left corner) for every --image.
     #[arg(long = "box", value_name = "X,Y,W,H", value_parser = parse_box, conflicts_with = "boxes")]
@@ -398,6 +416,33 @@ fn load_pipeline(
     })
 }
 
+/// Find the drogue with the detector, then measure it.
+fn detect_and_measure(
+    pipeline: &drogue_pipeline::Pipeline,
+    detector: &drogue_nn::Detector,
+    path: &Path,
+    ws: &mut drogue_pipeline::FinderWorkspace,
+) -> std::result::Result<Measured, String> {
+    let image = image::open(path)
+        .map_err(|e| format!("cannot read the image: {e}"))?
+        .to_luma8();
+    let (found, fm) = pipeline
+        .find_and_measure(detector, &image, Default::default(), ws)
+        .map_err(|e| e.to_string())?;
+    let mut measurement = fm.measurement;
+    measurement.notes.extend(fm.notes);
+    measurement.notes.push(format!(
+        "box found by the detector (score {:.2})",
+        found.score
+    ));
+    Ok(Measured {
+        measurement,
+        landmarks: fm.landmarks,
+        bbox: found.bbox,
+        image: Some(path.to_path_buf()),
+    })
+}
+
 fn measure_image(
     pipeline: &drogue_pipeline::Pipeline,
     path: &Path,
@@ -466,6 +511,68 @@ fn collect_items(
     }
     let pipeline = load_pipeline(args, camera, geometry, config)?;
     let mut ws = drogue_nn::Workspace::default();
+    let detecting =
+        args.detect || (args.data.is_none() && args.bbox.is_none() && args.boxes.is_none());
+    if detecting {
+        let detector = crate::detect::load_detector(
+            &args
+                .detector
+                .clone()
+                .unwrap_or_else(crate::detect::default_detector),
+        )?;
+        let finder =
+            crate::detect::finding_pipeline(args.model.as_deref(), args.refiner.as_deref())?;
+        let finder = finder.with_config(*config)?.with_camera(*camera);
+        let finder = finder.with_geometry(*geometry);
+        let finder = if args.no_drogue_check {
+            finder.with_drogue_check(None)
+        } else {
+            finder
+        };
+        let mut fws = drogue_pipeline::FinderWorkspace::default();
+        if let Some(dir) = &args.data {
+            let dataset = drogue_data::Dataset::open(dir)?;
+            let by_image = dataset.coco.annotations_by_image();
+            for image in &dataset.coco.images {
+                let path = dataset.image_path(image);
+                let image_camera = match &image.camera {
+                    Some(spec) => spec.to_camera().map_err(|e| {
+                        anyhow::anyhow!("{}: image {}: camera: {e}", dir.display(), image.id)
+                    })?,
+                    None => *camera,
+                };
+                let per_image = finder.with_camera(image_camera);
+                let truth = by_image
+                    .get(&image.id)
+                    .and_then(|a| a.first())
+                    .and_then(|a| a.drogue.clone());
+                items.push(Item {
+                    id: Value::from(image.id),
+                    line: None,
+                    context: format!("{} (detected)", path.display()),
+                    image_id: Some(image.id),
+                    file_name: Some(image.file_name.clone()),
+                    truth,
+                    result: detect_and_measure(&per_image, &detector, &path, &mut fws)
+                        .map(|m| (m, image_camera)),
+                });
+            }
+        } else {
+            for (i, path) in args.images.iter().enumerate() {
+                items.push(Item {
+                    id: Value::from(path.display().to_string()),
+                    line: None,
+                    context: format!("{} (detected)", path.display()),
+                    image_id: Some(i as u64),
+                    file_name: None,
+                    truth: None,
+                    result: detect_and_measure(&finder, &detector, path, &mut fws)
+                        .map(|m| (m, *camera)),
+                });
+            }
+        }
+        return Ok(items);
+    }
     if let Some(dir) = &args.data {
         let dataset = drogue_data::Dataset::open(dir)?;
         let by_image = dataset.coco.annotations_by_image();

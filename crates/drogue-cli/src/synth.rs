@@ -111,6 +111,12 @@ pub struct SynthArgs {
     #[arg(long)]
     full_frame: bool,
 
+    /// Drogue-free whole frames (the detector's negatives): each sample's scene with the
+    /// drogue and hose turned out of view, the sky, tanker, probe or room as drawn; the
+    /// images get no annotation.
+    #[arg(long, requires = "full_frame", conflicts_with_all = ["platform_sequence", "sequence"])]
+    no_drogue: bool,
+
     /// Landmark scheme of the labels: major-axis (the paper's) or image-axis.
     #[arg(long, default_value = "major-axis", value_parser = parse_scheme)]
     scheme: LandmarkScheme,
@@ -213,6 +219,7 @@ pub fn run(args: &SynthArgs) -> Result<ExitCode> {
                 rotation_deg: args.hand_eye_rotation,
                 translation_mm: args.hand_eye_translation,
             }),
+        drogue_free: args.no_drogue,
     };
     let bar = progress_bar(count, "samples", &spec.scenario.name)?;
     let pool = thread_pool(args)?;

@@ -366,6 +366,13 @@ pub struct DetectorWorkspace {
     dz: Vec<f32>,
 }
 
+/// A batch of same-size inputs, `[4][count][rows][columns]`, and their layer sizes.
+struct Batch<'a> {
+    input: &'a [f32],
+    count: usize,
+    shape: &'a Shape,
+}
+
 /// What a frame's training target says: the rim box in downscaled pixels, or none.
 pub type DetectorTarget = Option<BoundingBox>;
 
@@ -624,14 +631,13 @@ impl Detector {
     /// `targets[n]` is sample n's rim box in downscaled pixels of its input.
     fn loss_and_gradients(
         &self,
-        input: &[f32],
-        count: usize,
-        shape: &Shape,
+        batch: &Batch<'_>,
         targets: &[DetectorTarget],
         normaliser: f32,
         ws: &mut DetectorWorkspace,
         grads: &mut Detector,
     ) -> f64 {
+        let (input, count, shape) = (batch.input, batch.count, batch.shape);
         self.forward_into(input, count, shape, ws);
         let (gh, gw) = shape.grid;
         let cells = gh * gw;
@@ -1071,14 +1077,34 @@ mod tests {
         let mut grads = det.zeros_like();
         let loss = |d: &Detector, ws: &mut DetectorWorkspace| {
             let mut g = d.zeros_like();
-            d.loss_and_gradients(&input, count, &shape, &targets, 1.0, ws, &mut g)
+            d.loss_and_gradients(
+                &Batch {
+                    input: &input,
+                    count,
+                    shape: &shape,
+                },
+                &targets,
+                1.0,
+                ws,
+                &mut g,
+            )
         };
-        det.loss_and_gradients(&input, count, &shape, &targets, 1.0, &mut ws, &mut grads);
+        det.loss_and_gradients(
+            &Batch {
+                input: &input,
+                count,
+                shape: &shape,
+            },
+            &targets,
+            1.0,
+            &mut ws,
+            &mut grads,
+        );
         let analytic: Vec<Vec<f32>> = grads.parameters().iter().map(|(_, p)| p.to_vec()).collect();
         let mut checked = 0;
         for (t, values) in analytic.iter().enumerate() {
             for idx in [0, values.len() / 2, values.len() - 1] {
-                let eps = 1e-2f32;
+                let eps = 1e-3f32; // small: max-pool and |·| have kinks
                 let mut plus = det.clone();
                 plus.tensors_mut()[t][idx] += eps;
                 let mut minus = det.clone();

@@ -24,6 +24,7 @@ fn dataset(dir: &Path) {
             ..Default::default()
         },
         platform: None,
+        drogue_free: false,
     };
     write_dataset(&spec, dir, Existing::Refuse, |_| {}).unwrap();
 }

@@ -28,12 +28,18 @@ pub struct Refinement {
     /// Landmark-network passes on the box (0: the detector's box as it is). Each pass
     /// replaces the box by the tight box of the fitted rim ellipse.
     pub passes: usize,
+    /// After the refiner's passes, one more with the landmark network (trained on boxes
+    /// within 5 %, it is the more precise once the box is close).
+    pub polish: bool,
 }
 
 impl Default for Refinement {
-    /// One pass (measured: see docs/DETECTION.md).
+    /// Two refiner passes and a polish (measured: see docs/DETECTION.md).
     fn default() -> Self {
-        Self { passes: 1 }
+        Self {
+            passes: 2,
+            polish: true,
+        }
     }
 }
 
@@ -42,6 +48,9 @@ impl Default for Refinement {
 pub struct FinderWorkspace {
     /// The landmark network's.
     pub network: Workspace,
+    /// The box refiner's (its own, so that neither network's buffers are resized for the
+    /// other's on every call).
+    pub refiner: Workspace,
     /// The detector's.
     pub detector: DetectorWorkspace,
 }
@@ -78,37 +87,44 @@ impl Pipeline {
     /// The rim landmarks the refiner (or the landmark network) finds in `bbox`.
     fn rim_points(
         &self,
+        network: &Network,
         image: &GrayImage,
         bbox: &BoundingBox,
         workspace: &mut Workspace,
     ) -> Result<Vec<drogue_geometry::nalgebra::Point2<f64>>> {
-        let network = self.refiner.as_deref().unwrap_or(&self.network);
         let input = box_input(image, bbox, network.config().input);
         let out = network.forward(&input, 1, workspace)?;
         Ok(denormalise(&out.values[2 * INNER_LANDMARKS..], bbox))
     }
 
     /// Replace `bbox` by the tight box of the rim ellipse fitted to the refiner's (see
-    /// [`Pipeline::with_refiner`]) rim landmarks in it, `passes` times. A pass whose fit fails, or whose box would be
+    /// [`Pipeline::with_refiner`]) rim landmarks in it, `refinement.passes` times, then
+    /// (with `polish` and a refiner) once with the landmark network's. A pass whose fit fails, or whose box would be
     /// unusable, stops the refinement and keeps the box so far.
     ///
     /// ```no_run
     /// # let (p, frame, coarse): (drogue_pipeline::Pipeline, image::GrayImage, drogue_geometry::BoundingBox) = todo!();
-    /// let b = p.refine_box(&frame, &coarse, 1, &mut Default::default());
+    /// let b = p.refine_box(&frame, &coarse, Default::default(), &mut Default::default());
     /// ```
     pub fn refine_box(
         &self,
         image: &GrayImage,
         bbox: &BoundingBox,
-        passes: usize,
-        workspace: &mut Workspace,
+        refinement: Refinement,
+        workspace: &mut FinderWorkspace,
     ) -> BoundingBox {
         let mut current = *bbox;
-        for _ in 0..passes {
+        let refiner = self.refiner.as_deref();
+        let polish = refinement.polish && refiner.is_some();
+        for pass in 0..refinement.passes + usize::from(polish) {
+            let (network, workspace) = match refiner {
+                Some(r) if pass < refinement.passes => (r, &mut workspace.refiner),
+                _ => (&self.network, &mut workspace.network),
+            };
             if Self::check_box(image, &current).is_err() {
                 break;
             }
-            let Ok(rim) = self.rim_points(image, &current, workspace) else {
+            let Ok(rim) = self.rim_points(network, image, &current, workspace) else {
                 break;
             };
             let Ok(fit) = fit_ellipse(&rim) else {
@@ -148,12 +164,7 @@ impl Pipeline {
         if coarse.score < detector.config().score_threshold {
             return Ok(None);
         }
-        let bbox = self.refine_box(
-            image,
-            &coarse.bbox,
-            refinement.passes,
-            &mut workspace.network,
-        );
+        let bbox = self.refine_box(image, &coarse.bbox, refinement, workspace);
         Ok(Some(Found {
             coarse,
             bbox,

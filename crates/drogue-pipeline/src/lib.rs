@@ -225,6 +225,21 @@ impl Pipeline {
         }
     }
 
+    /// A copy for another drogue geometry.
+    ///
+    /// ```
+    /// # let net = drogue_nn::Network::new(drogue_nn::NetConfig::preset(drogue_nn::Arch::Mpdcnn)).unwrap();
+    /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
+    /// let g = drogue_geometry::DrogueGeometry::new(0.04, 0.1, 0.08).unwrap();
+    /// assert_eq!(p.with_geometry(g).geometry(), &g);
+    /// ```
+    pub fn with_geometry(&self, geometry: DrogueGeometry) -> Self {
+        Self {
+            geometry,
+            ..self.clone()
+        }
+    }
+
     /// The measurement settings.
     pub fn config(&self) -> &MeasureConfig {
         &self.config

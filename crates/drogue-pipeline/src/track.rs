@@ -285,6 +285,9 @@ pub struct TrackerConfig {
     pub filter: FilterConfig,
     /// Refinement of a detector box.
     pub refinement: Refinement,
+    /// Refinement of the predicted box while tracking (it starts closer than a detector
+    /// box). Default: one refiner pass and the polish.
+    pub track_refinement: Refinement,
     /// A gap between frames longer than this (seconds) restarts the track. Default 0.5.
     pub max_gap: f64,
     /// Frames without a measurement after which the filter is reset. Default 15.
@@ -296,6 +299,10 @@ impl Default for TrackerConfig {
         Self {
             filter: FilterConfig::default(),
             refinement: Refinement::default(),
+            track_refinement: Refinement {
+                passes: 1,
+                polish: true,
+            },
             max_gap: 0.5,
             max_lost: 15,
         }
@@ -477,12 +484,7 @@ impl Tracker {
         let mut score = None;
         // 1. Look where the track says the drogue is.
         if let Some(predicted) = self.predicted_box(&camera, t) {
-            let refined = pipeline.refine_box(
-                frame,
-                &predicted,
-                self.config.refinement.passes,
-                &mut ws.network,
-            );
+            let refined = pipeline.refine_box(frame, &predicted, self.config.track_refinement, ws);
             match pipeline.measure(frame, &refined, &mut ws.network) {
                 Ok(m) => {
                     status = TrackStatus::Tracking;

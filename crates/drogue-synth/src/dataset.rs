@@ -17,7 +17,7 @@ use serde_json::{Map, Value, json};
 use crate::error::{Result, SynthError};
 use crate::platform::{HandEyeError, platform_measurement};
 use crate::presets::Scenario;
-use crate::sample::{Sample, SampleOptions, make_sample, render_sample};
+use crate::sample::{Framing, Sample, SampleOptions, make_sample, render_sample};
 
 /// The run's settings, stored as `synth.json` beside the data (and checked on `--resume`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -34,6 +34,10 @@ pub struct DatasetSpec {
     /// independent samples, with this hand-eye calibration error.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub platform: Option<HandEyeError>,
+    /// Drogue-free frames (the detector's negatives, [`crate::drogue_free_scene`]): the
+    /// scenario's scenes with the drogue turned out of view; images without annotations.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub drogue_free: bool,
 }
 
 /// What to do when the output folder already has files.
@@ -92,7 +96,7 @@ impl DatasetSpec {
     ///
     /// ```
     /// use drogue_synth::{DatasetSpec, SampleOptions, Scenario};
-    /// let spec = DatasetSpec { scenario: Scenario::preset("flight").unwrap(), count: 0, seed: 1, options: SampleOptions::default(), platform: None };
+    /// let spec = DatasetSpec { scenario: Scenario::preset("flight").unwrap(), count: 0, seed: 1, options: SampleOptions::default(), platform: None, drogue_free: false };
     /// assert!(spec.validate().unwrap_err().to_string().contains("count"));
     /// ```
     pub fn validate(&self) -> Result<()> {
@@ -100,6 +104,13 @@ impl DatasetSpec {
             return Err(SynthError::Invalid("count must be at least 1".into()));
         }
         self.scenario.validate()?;
+        if self.drogue_free
+            && (self.platform.is_some() || self.options.framing != Framing::FullFrame)
+        {
+            return Err(SynthError::Invalid(
+                "drogue-free frames are whole frames of independent samples (not crops, not the platform sequence)".into(),
+            ));
+        }
         self.options.validate()
     }
 }
@@ -242,7 +253,7 @@ fn encode_png(image: &image::DynamicImage, path: &Path) -> Result<Vec<u8>> {
 ///
 /// ```no_run
 /// use drogue_synth::{write_dataset, DatasetSpec, Existing, SampleOptions, Scenario};
-/// let spec = DatasetSpec { scenario: Scenario::preset("flight").unwrap(), count: 100, seed: 1, options: SampleOptions::default(), platform: None };
+/// let spec = DatasetSpec { scenario: Scenario::preset("flight").unwrap(), count: 100, seed: 1, options: SampleOptions::default(), platform: None, drogue_free: false };
 /// let summary = write_dataset(&spec, "data/flight".as_ref(), Existing::Refuse, |_| {}).unwrap();
 /// assert_eq!(summary.written, 100);
 /// ```
@@ -265,9 +276,15 @@ pub fn write_dataset(
         "coordinates": "DESIGN §2: pixel centres at integer coordinates, the top-left pixel's centre at (0, 0)",
         "settings": SPEC_FILE,
         "platform_sequence": spec.platform.is_some(),
+        "drogue_free": spec.drogue_free,
     });
     let make = |index: u64| -> Result<(Sample, Option<FrameInfo>)> {
         let sample = match &spec.platform {
+            None if spec.drogue_free => {
+                let (scene, conditions) =
+                    crate::drogue_free_scene(&spec.scenario, spec.seed, index)?;
+                render_sample(scene, conditions, &spec.scenario.camera()?, &spec.options)?
+            }
             None => make_sample(&spec.scenario, spec.seed, index, &spec.options)?,
             Some(error) => {
                 let (scene, conditions, record) =

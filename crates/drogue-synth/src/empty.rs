@@ -29,7 +29,7 @@ pub fn drogue_free_scene(
     let (mut scene, conditions) = scenario.sample(seed, index)?;
     let camera = scenario.camera()?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(
-        seed ^ 0x5EED_D0_6E ^ index.wrapping_mul(0x9E37_79B9),
+        seed ^ 0x5EED_D06E ^ index.wrapping_mul(0x9E37_79B9),
     );
     let (p, axis0) = (scene.position, scene.axis);
     // Rotate the drogue's position about the camera centre until it is well outside the

@@ -17,6 +17,7 @@ fn spec(preset: &str, count: u64, seed: u64) -> DatasetSpec {
         seed,
         options: SampleOptions::default(),
         platform: None,
+        drogue_free: false,
     }
 }
 
@@ -215,4 +216,22 @@ fn full_frames_carry_the_frame_camera() {
     assert_eq!(image.camera.as_ref().unwrap().cx, 639.5);
     let decoded = image::open(d.image_path(image)).unwrap();
     assert_eq!(decoded.color(), image::ColorType::L8);
+}
+
+#[test]
+fn drogue_free_frames_have_images_and_no_annotations() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let mut s = spec("flight", 2, 4);
+    s.options.framing = drogue_synth::Framing::FullFrame;
+    s.drogue_free = true;
+    let summary = drogue_synth::write_dataset(&s, dir.path(), drogue_synth::Existing::Refuse, |_| {})
+        .expect("written");
+    assert_eq!(summary.written, 2);
+    let dataset = drogue_data::Dataset::open(dir.path()).expect("dataset");
+    assert_eq!(dataset.coco.images.len(), 2);
+    assert!(dataset.coco.annotations.is_empty());
+    // Crops of a drogue-free scene make no sense and are refused.
+    let mut crops = spec("flight", 2, 4);
+    crops.drogue_free = true;
+    assert!(crops.validate().is_err());
 }

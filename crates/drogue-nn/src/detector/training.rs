@@ -707,8 +707,17 @@ pub fn train_detector(
                     }
                 }
                 let targets: Vec<DetectorTarget> = part.iter().map(|m| m.1).collect();
-                let loss = det
-                    .loss_and_gradients(&input, count, &shape, &targets, objects, ws, &mut grads);
+                let loss = det.loss_and_gradients(
+                    &super::Batch {
+                        input: &input,
+                        count,
+                        shape: &shape,
+                    },
+                    &targets,
+                    objects,
+                    ws,
+                    &mut grads,
+                );
                 (loss, grads)
             })
             .collect();
@@ -744,10 +753,8 @@ pub fn train_detector(
                 let best = best_detections(&det, validation)?;
                 let truth: Vec<Option<BoundingBox>> =
                     validation.iter().map(|f| f.frame_bbox).collect();
-                if last {
-                    if let Some(t) = choose_threshold(&best, &truth, 0.005) {
-                        det.set_score_threshold(t)?;
-                    }
+                if let Some(t) = choose_threshold(&best, &truth, 0.005).filter(|_| last) {
+                    det.set_score_threshold(t)?;
                 }
                 let s = score_detections(&best, &truth, det.config().score_threshold);
                 state.validation.push((state.step, s));
@@ -816,7 +823,13 @@ mod tests {
             width,
             height,
             bbox: Some(b),
-            frame_bbox: Some(b),
+            // The detector's downscale is 4: the frame box is four times larger.
+            frame_bbox: Some(BoundingBox {
+                x: super::super::to_frame(b.x, 4),
+                y: super::super::to_frame(b.y, 4),
+                width: 4.0 * b.width,
+                height: 4.0 * b.height,
+            }),
         }
     }
 
@@ -876,12 +889,12 @@ mod tests {
                 ..Default::default()
             },
             batch: 8,
-            iterations: 150,
+            iterations: 600,
             window: [112, 96],
             learning_rate: 3e-3,
-            decay_step: 120,
-            validate_every: 150,
-            checkpoint_every: 150,
+            decay_step: 480,
+            validate_every: 600,
+            checkpoint_every: 600,
             ..Default::default()
         };
         let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
@@ -904,11 +917,11 @@ mod tests {
             after.median_iou > 0.5 && after.median_iou > before.median_iou + 0.3,
             "{before:?} → {after:?}"
         );
-        assert_eq!(state.step, 150);
+        assert_eq!(state.step, 600);
         // Resuming a finished run does nothing more; the same seed gives the same model.
         let dir2 = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
         let half = DetectorTrainConfig {
-            iterations: 75,
+            iterations: 300,
             ..config.clone()
         };
         train_detector(&half, &frames, &frames, dir2.path(), false, |_| {})

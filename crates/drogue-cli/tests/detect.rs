@@ -1,0 +1,282 @@
+//! `drogue detect`, `drogue train-detector`, `drogue track` and `drogue measure` without a
+//! box, with the shipped detector and refiner, on frames rendered here.
+
+mod common;
+
+use std::path::Path;
+
+use common::{drogue, text};
+use serde_json::Value;
+
+fn synth(args: &[&str]) {
+    let out = drogue(&[&["synth", "--grey"], args].concat());
+    assert!(out.status.success(), "synth: {}", text(&out.stderr));
+}
+
+fn json_lines(stdout: &[u8]) -> Vec<Value> {
+    text(stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}")))
+        .collect()
+}
+
+fn iou(a: &Value, b: &Value) -> f64 {
+    let v = |x: &Value, i: usize| x[i].as_f64().unwrap_or(f64::NAN);
+    let ix = (v(a, 0) + v(a, 2)).min(v(b, 0) + v(b, 2)) - v(a, 0).max(v(b, 0));
+    let iy = (v(a, 1) + v(a, 3)).min(v(b, 1) + v(b, 3)) - v(a, 1).max(v(b, 1));
+    let inter = ix.max(0.0) * iy.max(0.0);
+    inter / (v(a, 2) * v(a, 3) + v(b, 2) * v(b, 3) - inter)
+}
+
+#[test]
+fn detect_finds_rendered_drogues_and_reports_what_it_cannot_read() {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let data = dir.path().join("frames");
+    let d = data.to_str().unwrap_or_default();
+    synth(&[
+        "--preset",
+        "flight",
+        "--full-frame",
+        "--count",
+        "3",
+        "--seed",
+        "77",
+        "--out",
+        d,
+    ]);
+    let out = drogue(&["detect", "--data", d, "--json"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let records = json_lines(&out.stdout);
+    assert_eq!(records.len(), 4, "three images and the summary");
+    for r in &records[..3] {
+        assert!(r["image_id"].is_u64());
+        let found = &r["box"];
+        assert!(found.is_array(), "no drogue found in {r}");
+        assert!(iou(found, &r["truth_box"]) > 0.5, "{r}");
+        assert!(r["score"].as_f64().unwrap_or(0.0) > 0.0);
+    }
+    let summary = &records[3]["summary"]["refined"];
+    assert_eq!(summary["drogue_frames"], 3);
+    assert!(
+        summary["recall_50"].as_f64().unwrap_or(0.0) > 0.99,
+        "{summary}"
+    );
+
+    // An unreadable image is an error record; the readable one is still detected.
+    let bad = dir.path().join("bad.png");
+    std::fs::write(&bad, b"not a png").unwrap_or_else(|e| panic!("{e}"));
+    let good = data.join("images/000000.png");
+    let out = drogue(&[
+        "detect",
+        "--image",
+        good.to_str().unwrap_or_default(),
+        "--image",
+        bad.to_str().unwrap_or_default(),
+        "--json",
+    ]);
+    assert!(!out.status.success());
+    let records = json_lines(&out.stdout);
+    assert!(records[0]["box"].is_array(), "{}", records[0]);
+    assert!(
+        records[1]["error"]
+            .as_str()
+            .unwrap_or_default()
+            .contains("bad.png"),
+        "{}",
+        records[1]
+    );
+}
+
+#[test]
+fn a_missing_detector_is_named_with_how_to_get_one() {
+    let out = drogue(&[
+        "detect",
+        "--image",
+        "whatever.png",
+        "--detector",
+        "/no/such/detector",
+    ]);
+    assert!(!out.status.success());
+    let err = text(&out.stderr);
+    assert!(
+        err.contains("/no/such/detector") && err.contains("train-detector"),
+        "{err}"
+    );
+}
+
+#[test]
+fn train_detector_trains_refuses_to_overwrite_and_resumes() {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let data = dir.path().join("frames");
+    let d = data.to_str().unwrap_or_default();
+    synth(&[
+        "--preset",
+        "platform",
+        "--full-frame",
+        "--count",
+        "6",
+        "--seed",
+        "5",
+        "--out",
+        d,
+    ]);
+    let out_dir = dir.path().join("det");
+    let o = out_dir.to_str().unwrap_or_default();
+    let run = |extra: &[&str]| {
+        drogue(
+            &[
+                &[
+                    "train-detector",
+                    "--data",
+                    d,
+                    "--out",
+                    o,
+                    "--batch",
+                    "2",
+                    "--validate-every",
+                    "2",
+                ][..],
+                extra,
+            ]
+            .concat(),
+        )
+    };
+    let out = run(&["--iterations", "2"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    for f in [
+        "detector.json",
+        "model.safetensors",
+        "train.json",
+        "state.json",
+        "training.json",
+    ] {
+        assert!(out_dir.join(f).is_file(), "{f} missing");
+    }
+    let out = run(&["--iterations", "2"]);
+    assert!(!out.status.success());
+    assert!(
+        text(&out.stderr).contains("--resume"),
+        "{}",
+        text(&out.stderr)
+    );
+    let out = run(&["--iterations", "4", "--resume"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let state: Value = serde_json::from_str(
+        &std::fs::read_to_string(out_dir.join("state.json")).unwrap_or_default(),
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(state[0], 4);
+    // Other settings than --iterations on resume are refused, naming the file.
+    let out = run(&["--iterations", "6", "--resume", "--lr", "0.5"]);
+    assert!(!out.status.success());
+    assert!(
+        text(&out.stderr).contains("train.json"),
+        "{}",
+        text(&out.stderr)
+    );
+}
+
+#[test]
+fn track_follows_a_sequence_and_states_a_broken_frame() {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let seq = dir.path().join("seq");
+    let s = seq.to_str().unwrap_or_default();
+    synth(&[
+        "--sequence",
+        "--preset",
+        "platform",
+        "--frames",
+        "6",
+        "--seed",
+        "3",
+        "--out",
+        s,
+    ]);
+    // Frame 3 cannot be read.
+    std::fs::write(seq.join("images/000003.png"), b"broken").unwrap_or_else(|e| panic!("{e}"));
+    let out = drogue(&["track", "--data", s, "--json"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let records = json_lines(&out.stdout);
+    assert_eq!(records.len(), 7);
+    let status: Vec<&str> = records[..6]
+        .iter()
+        .map(|r| r["status"].as_str().unwrap_or_default())
+        .collect();
+    assert_eq!(status[0], "detected", "{status:?}");
+    assert_eq!(status[3], "lost");
+    assert!(
+        records[3]["notes"].to_string().contains("cannot read"),
+        "{}",
+        records[3]
+    );
+    // The filter predicts through the broken frame.
+    assert!(records[3]["filtered_position"].is_array());
+    for (i, r) in records[..6].iter().enumerate() {
+        assert!(r["timestamp"].as_f64().is_some());
+        if i != 3 {
+            assert!(r["raw_position"].is_array(), "frame {i}: {r}");
+            assert!(
+                r["raw_relative_error"].as_f64().unwrap_or(1.0) < 0.1,
+                "frame {i}: {r}"
+            );
+        }
+    }
+    assert_eq!(records[6]["summary"]["longest_lost_run"], 1);
+
+    // An empty folder is an error naming it.
+    let empty = dir.path().join("empty");
+    std::fs::create_dir_all(&empty).unwrap_or_else(|e| panic!("{e}"));
+    let out = drogue(&["track", "--data", empty.to_str().unwrap_or_default()]);
+    assert!(!out.status.success());
+    assert!(text(&out.stderr).contains("empty"), "{}", text(&out.stderr));
+}
+
+#[test]
+fn measure_without_a_box_uses_the_detector() {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let data = dir.path().join("frames");
+    let d = data.to_str().unwrap_or_default();
+    synth(&[
+        "--preset",
+        "flight",
+        "--full-frame",
+        "--count",
+        "2",
+        "--seed",
+        "78",
+        "--out",
+        d,
+    ]);
+    let out = drogue(&[
+        "measure",
+        "--data",
+        d,
+        "--detect",
+        "--camera",
+        &camera(&data),
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let image = data.join("images/000000.png");
+    let out = drogue(&[
+        "measure",
+        "--image",
+        image.to_str().unwrap_or_default(),
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let r = &json_lines(&out.stdout)[0];
+    assert!(r["position"].is_array(), "{r}");
+    assert!(r.to_string().contains("detector"), "{r}");
+}
+
+/// The flight camera as a camera file (the dataset's images carry it too).
+fn camera(data: &Path) -> String {
+    let file = data.join("camera.json");
+    std::fs::write(
+        &file,
+        r#"{"fx": 1333.3333333333333, "fy": 1333.3333333333333, "cx": 639.5, "cy": 479.5}"#,
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    file.display().to_string()
+}
