@@ -81,9 +81,10 @@ pub fn finding_pipeline(model: Option<&Path>, refiner: Option<&Path>) -> Result<
 /// annotation), for the detector's coarse box and the refined one.
 #[derive(Debug, Args)]
 pub struct DetectArgs {
-    /// A full-frame dataset folder (DIR/annotations.json, DIR/images/).
+    /// Full-frame dataset folders (DIR/annotations.json, DIR/images/; repeat to pool them,
+    /// e.g. frames with drogues and drogue-free frames).
     #[arg(long, value_name = "DIR", required_unless_present = "images")]
-    data: Option<PathBuf>,
+    data: Vec<PathBuf>,
 
     /// Image files instead of a dataset (repeat).
     #[arg(long = "image", value_name = "IMG", conflicts_with = "data")]
@@ -136,45 +137,52 @@ struct Item {
 }
 
 fn items(args: &DetectArgs) -> Result<Vec<Item>> {
-    if let Some(dir) = &args.data {
-        let dataset = drogue_data::Dataset::open(dir)
-            .with_context(|| format!("reading the dataset {}", dir.display()))?;
-        let by_image = dataset.coco.annotations_by_image();
+    if !args.data.is_empty() {
         let mut out = Vec::new();
-        for image in &dataset.coco.images {
-            let truth = match by_image.get(&image.id).map(|a| a.as_slice()) {
-                None | Some([]) => None,
-                Some([a, ..]) => Some(a.bounding_box().map_err(|e| {
-                    anyhow::anyhow!(
-                        "{}: annotation {} (image {}): {e}",
-                        dir.display(),
-                        a.id,
-                        image.id
-                    )
-                })?),
-            };
-            out.push(Item {
-                image_id: image.id,
-                file: dataset.image_path(image),
-                truth: Some(truth),
-            });
+        for dir in &args.data {
+            out.extend(dataset_items(dir)?);
         }
-        if out.is_empty() {
-            bail!("{}: the dataset has no images", dir.display());
-        }
-        Ok(out)
-    } else {
-        Ok(args
-            .images
-            .iter()
-            .enumerate()
-            .map(|(i, f)| Item {
-                image_id: i as u64,
-                file: f.clone(),
-                truth: None,
-            })
-            .collect())
+        return Ok(out);
     }
+    Ok(args
+        .images
+        .iter()
+        .enumerate()
+        .map(|(i, f)| Item {
+            image_id: i as u64,
+            file: f.clone(),
+            truth: None,
+        })
+        .collect())
+}
+
+fn dataset_items(dir: &Path) -> Result<Vec<Item>> {
+    let dataset = drogue_data::Dataset::open(dir)
+        .with_context(|| format!("reading the dataset {}", dir.display()))?;
+    let by_image = dataset.coco.annotations_by_image();
+    let mut out = Vec::new();
+    for image in &dataset.coco.images {
+        let truth = match by_image.get(&image.id).map(|a| a.as_slice()) {
+            None | Some([]) => None,
+            Some([a, ..]) => Some(a.bounding_box().map_err(|e| {
+                anyhow::anyhow!(
+                    "{}: annotation {} (image {}): {e}",
+                    dir.display(),
+                    a.id,
+                    image.id
+                )
+            })?),
+        };
+        out.push(Item {
+            image_id: image.id,
+            file: dataset.image_path(image),
+            truth: Some(truth),
+        });
+    }
+    if out.is_empty() {
+        bail!("{}: the dataset has no images", dir.display());
+    }
+    Ok(out)
 }
 
 /// Per image: coarse and refined box with the score, or an error.
@@ -202,10 +210,10 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
             let frame = image::open(&item.file)
                 .map_err(|e| format!("{}: cannot read the image: {e}", item.file.display()))?
                 .to_luma8();
-            let found = pipeline
+            let finding = pipeline
                 .find(&detector, &frame, refinement, ws)
                 .map_err(|e| format!("{}: {e}", item.file.display()))?;
-            Ok(found.map(|f| (f.coarse.bbox, f.bbox, f.score)))
+            Ok(finding.found().map(|f| (f.coarse.bbox, f.bbox, f.score)))
         })
         .collect();
     let mut failures = 0;
@@ -342,7 +350,7 @@ pub struct TrainDetectorArgs {
 
     /// Most false alarms allowed on the validation split's drogue-free frames when the
     /// score threshold is set (a share).
-    #[arg(long, default_value_t = 0.005)]
+    #[arg(long, default_value_t = drogue_nn::DEFAULT_FALSE_ALARMS)]
     max_false_alarms: f64,
 
     /// Validate and checkpoint every this many steps.
@@ -361,7 +369,11 @@ pub struct TrainDetectorArgs {
 fn parse_channels(s: &str) -> std::result::Result<[usize; 4], String> {
     let v: Vec<usize> = s
         .split(',')
-        .map(|p| p.trim().parse::<usize>().map_err(|_| format!("`{p}` is not a whole number")))
+        .map(|p| {
+            p.trim()
+                .parse::<usize>()
+                .map_err(|_| format!("`{p}` is not a whole number"))
+        })
         .collect::<std::result::Result<_, _>>()?;
     match v.as_slice() {
         [a, b, c, d] if v.iter().all(|c| (1..=512).contains(c)) => Ok([*a, *b, *c, *d]),
@@ -478,7 +490,7 @@ pub fn train(args: &TrainDetectorArgs) -> Result<ExitCode> {
         },
     )?;
     bar.finish_and_clear();
-    // The threshold for the requested false-alarm budget (train_detector's default is 0.5 %).
+    // The threshold for the requested false-alarm budget (train_detector uses the default).
     let mut trained = Detector::load(&args.out)?;
     if !validation.is_empty() {
         let best = drogue_nn::best_detections(&trained, &validation)?;

@@ -40,6 +40,11 @@ pub struct TrackArgs {
     #[arg(long, value_name = "DIR")]
     model: Option<PathBuf>,
 
+    /// Drogue geometry file {"inner_radius", "outer_radius", "depth"} in metres [default:
+    /// the dataset's annotations' drogue when they carry it, else the full-size drogue].
+    #[arg(long, value_name = "FILE")]
+    geometry: Option<PathBuf>,
+
     /// Frames per second for images without a timestamp.
     #[arg(long, default_value_t = 30.0, value_parser = positive)]
     fps: f64,
@@ -48,9 +53,14 @@ pub struct TrackArgs {
     #[arg(long, value_name = "S", default_value_t = 0.5, value_parser = positive)]
     max_gap: f64,
 
-    /// White-noise acceleration of the filter's constant-velocity model, m/s².
-    #[arg(long, value_name = "M_S2", default_value_t = 3.0, value_parser = positive)]
-    acceleration: f64,
+    /// White-noise acceleration of the filter's constant-velocity model across the line of
+    /// sight, m/s².
+    #[arg(long, value_name = "M_S2", default_value_t = 5.0, value_parser = positive)]
+    lateral_acceleration: f64,
+
+    /// The same along the line of sight, m/s².
+    #[arg(long, value_name = "M_S2", default_value_t = 1.0, value_parser = positive)]
+    depth_acceleration: f64,
 
     /// Print one JSON object per frame and a summary object instead of a table.
     #[arg(long)]
@@ -85,6 +95,22 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
         bail!("{}: the sequence has no images", args.data.display());
     }
     let by_image = dataset.coco.annotations_by_image();
+    let geometry = match &args.geometry {
+        Some(file) => drogue_data::load_geometry(file)?,
+        None => dataset
+            .coco
+            .annotations
+            .iter()
+            .filter_map(|a| a.drogue.as_ref())
+            .find_map(|d| match (d.inner_radius, d.outer_radius, d.depth) {
+                (Some(r1), Some(r2), Some(depth)) => {
+                    drogue_geometry::DrogueGeometry::new(r1, r2, depth).ok()
+                }
+                _ => None,
+            })
+            .unwrap_or_default(),
+    };
+    let base = base.with_geometry(geometry);
     let mut images: Vec<_> = dataset.coco.images.iter().collect();
     let untimed = images.iter().filter(|i| i.timestamp.is_none()).count();
     if untimed > 0 {
@@ -102,7 +128,8 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
     let mut tracker = Tracker::new(TrackerConfig {
         max_gap: args.max_gap,
         filter: drogue_pipeline::FilterConfig {
-            acceleration: args.acceleration,
+            lateral_acceleration: args.lateral_acceleration,
+            depth_acceleration: args.depth_acceleration,
             ..Default::default()
         },
         ..Default::default()

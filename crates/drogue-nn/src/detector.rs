@@ -432,7 +432,7 @@ impl Detector {
     ///
     /// ```
     /// let d = drogue_nn::Detector::new(Default::default()).unwrap();
-    /// assert_eq!(d.parameter_count(), d.parameters().iter().map(|(_, p)| p.len()).sum());
+    /// assert_eq!(d.parameter_count(), d.parameters().iter().map(|(_, p)| p.len()).sum::<usize>());
     /// ```
     pub fn parameter_count(&self) -> usize {
         self.layers

@@ -19,7 +19,7 @@ pub use data::{
     Augmentation, LabelledDrogue, Prepared, Split, box_input, denormalise, load_labelled, prepare,
 };
 pub use detector::training::{
-    DetectionScores, DetectorFrame, DetectorProgress, DetectorTrainConfig, DetectorTrainState,
+    DEFAULT_FALSE_ALARMS, DetectionScores, DetectorFrame, DetectorProgress, DetectorTrainConfig, DetectorTrainState,
     best_detections, choose_threshold, detector_training_files, load_detector_frames,
     score_detections, train_detector,
 };

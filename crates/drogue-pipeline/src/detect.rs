@@ -12,7 +12,7 @@ use image::GrayImage;
 use crate::{FrameMeasurement, Pipeline, PipelineError, Result};
 
 /// A drogue found in a frame.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct Found {
     /// The detector's coarse box and score.
     pub coarse: Detection,
@@ -20,6 +20,33 @@ pub struct Found {
     pub bbox: BoundingBox,
     /// The detector's score, 0–1.
     pub score: f32,
+    /// The measurement in the refined box, or why there is none (the geometry failed).
+    pub measurement: std::result::Result<FrameMeasurement, String>,
+}
+
+/// What looking for the drogue in a frame gave.
+#[derive(Debug, Clone)]
+pub enum Finding {
+    /// A drogue.
+    Found(Box<Found>),
+    /// No drogue, and why: the detector's best score below its threshold, or the image
+    /// under the refined box's ellipses not a drogue ([`crate::DrogueCheck`]).
+    NoDrogue(String),
+}
+
+impl Finding {
+    /// The drogue, if one was found.
+    ///
+    /// ```
+    /// let f = drogue_pipeline::Finding::NoDrogue("none".into());
+    /// assert!(f.found().is_none());
+    /// ```
+    pub fn found(&self) -> Option<&Found> {
+        match self {
+            Finding::Found(f) => Some(f),
+            Finding::NoDrogue(_) => None,
+        }
+    }
 }
 
 /// How the detector's box is refined.
@@ -142,11 +169,12 @@ impl Pipeline {
     }
 
     /// Find the drogue in a grey frame: the detector's best cell if it reaches the
-    /// detector's threshold, refined. `Ok(None)`: no drogue.
+    /// detector's threshold, refined, then measured in the refined box; a box whose image
+    /// is not a drogue (the pipeline's no-drogue check, unless turned off) is no drogue.
     ///
     /// ```no_run
     /// # let (p, det, frame): (drogue_pipeline::Pipeline, drogue_nn::Detector, image::GrayImage) = todo!();
-    /// if let Some(found) = p.find(&det, &frame, Default::default(), &mut Default::default()).unwrap() {
+    /// if let Some(found) = p.find(&det, &frame, Default::default(), &mut Default::default()).unwrap().found() {
     ///     println!("drogue at {:?}, score {:.2}", found.bbox, found.score);
     /// }
     /// ```
@@ -156,20 +184,35 @@ impl Pipeline {
         image: &GrayImage,
         refinement: Refinement,
         workspace: &mut FinderWorkspace,
-    ) -> Result<Option<Found>> {
+    ) -> Result<Finding> {
         let input = DetectorInput::of_frame(image, detector.config().downscale);
-        let Some(coarse) = detector.detect_input(&input, &mut workspace.detector)? else {
-            return Ok(None);
+        let threshold = detector.config().score_threshold;
+        let coarse = match detector.detect_input(&input, &mut workspace.detector)? {
+            Some(c) if c.score >= threshold => c,
+            best => {
+                return Ok(Finding::NoDrogue(format!(
+                    "the detector's best score {:.2} is below its threshold {threshold:.2}",
+                    best.map_or(0.0, |b| b.score)
+                )));
+            }
         };
-        if coarse.score < detector.config().score_threshold {
-            return Ok(None);
-        }
         let bbox = self.refine_box(image, &coarse.bbox, refinement, workspace);
-        Ok(Some(Found {
+        let measurement = match self.measure(image, &bbox, &mut workspace.network) {
+            Ok(m) => Ok(m),
+            Err(PipelineError::NoDrogue(why)) => {
+                return Ok(Finding::NoDrogue(format!(
+                    "the detector's box (score {:.2}) shows no drogue: {why}",
+                    coarse.score
+                )));
+            }
+            Err(e) => Err(e.to_string()),
+        };
+        Ok(Finding::Found(Box::new(Found {
             coarse,
             bbox,
             score: coarse.score,
-        }))
+            measurement,
+        })))
     }
 
     /// Find and measure the drogue of a frame without a given box; the found box's centre
@@ -187,15 +230,21 @@ impl Pipeline {
         refinement: Refinement,
         workspace: &mut FinderWorkspace,
     ) -> Result<(Found, FrameMeasurement)> {
-        let found = self
-            .find(detector, image, refinement, workspace)?
-            .ok_or_else(|| {
-                PipelineError::NoDrogue(format!(
-                    "the detector finds none (best score below its threshold {:.2})",
-                    detector.config().score_threshold
-                ))
-            })?;
-        let m = self.measure(image, &found.bbox, &mut workspace.network)?;
-        Ok((found, m))
+        match self.find(detector, image, refinement, workspace)? {
+            Finding::NoDrogue(why) => Err(PipelineError::NoDrogue(why)),
+            Finding::Found(found) => {
+                let m = found
+                    .measurement
+                    .clone()
+                    .map_err(|why| PipelineError::Box {
+                        x: found.bbox.x,
+                        y: found.bbox.y,
+                        w: found.bbox.width,
+                        h: found.bbox.height,
+                        why,
+                    })?;
+                Ok((*found, m))
+            }
+        }
     }
 }

@@ -7,21 +7,29 @@ use drogue_geometry::{BoundingBox, Camera};
 use drogue_nn::Detector;
 use image::GrayImage;
 
-use crate::detect::{FinderWorkspace, Refinement};
+use crate::detect::{FinderWorkspace, Finding, Refinement};
 use crate::{FrameMeasurement, Pipeline};
 
 /// Settings of the position filter.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FilterConfig {
-    /// White-noise acceleration of the drogue, m/s² (its power spectral density is the
-    /// square of this per second). Default 3: turbulence swings and the bow-wave jump.
-    pub acceleration: f64,
+    /// White-noise acceleration of the drogue across the line of sight, m/s² (its power
+    /// spectral density is the square of this per second). Default 5: turbulence swings
+    /// of about half a metre with periods down to a second, and the bow-wave jump.
+    pub lateral_acceleration: f64,
+    /// White-noise acceleration along the line of sight, m/s². Default 1: the receiver's
+    /// closing speed changes smoothly.
+    pub depth_acceleration: f64,
     /// Standard deviation of a measurement across the line of sight (X, Y) as a share of
-    /// the distance Z. Default 0.004 (the network's landmarks give about 0.3–0.6 %).
+    /// the distance Z. Default 0.008 (frame-to-frame scatter on the flight sequence is
+    /// 0.2–0.4 %, and the error is correlated from frame to frame).
     pub lateral_noise: f64,
     /// Standard deviation of a measurement along the line of sight as a share of Z.
-    /// Default 0.02 (depth is what a monocular measurement knows least).
+    /// Default 0.02 (scatter 0.7 %; depth is what a monocular measurement knows least).
     pub depth_noise: f64,
+    /// Standard deviation of the unknown velocity when a track starts, m/s. Default 5 (the
+    /// receiver closes at up to about 6 m/s).
+    pub initial_speed: f64,
     /// A measurement whose squared Mahalanobis distance from the prediction exceeds this
     /// is an outlier and is not used. Default 16.27 (χ², 3 degrees of freedom, 0.1 %).
     pub gate: f64,
@@ -33,9 +41,11 @@ pub struct FilterConfig {
 impl Default for FilterConfig {
     fn default() -> Self {
         Self {
-            acceleration: 3.0,
-            lateral_noise: 0.004,
+            lateral_acceleration: 5.0,
+            depth_acceleration: 1.0,
+            lateral_noise: 0.008,
             depth_noise: 0.02,
+            initial_speed: 5.0,
             gate: 16.27,
             restart_after_outliers: 3,
         }
@@ -158,8 +168,16 @@ impl PositionFilter {
     /// assert_eq!(f.time(), Some(0.5));
     /// ```
     pub fn predict(&mut self, t: f64) {
-        let q = self.config.acceleration.powi(2);
+        let (lateral, along) = (
+            self.config.lateral_acceleration.powi(2),
+            self.config.depth_acceleration.powi(2),
+        );
         if let Some((x, p, t0)) = self.state.as_mut() {
+            // Process noise across and along the line of sight to the drogue.
+            let los = Vector3::new(x[0], x[1], x[2])
+                .try_normalize(1e-9)
+                .unwrap_or_else(Vector3::z);
+            let q = Matrix3::identity() * lateral + los * los.transpose() * (along - lateral);
             let dt = (t - *t0).max(0.0);
             let mut f = Matrix6::identity();
             for i in 0..3 {
@@ -168,12 +186,16 @@ impl PositionFilter {
             // Discrete white-noise acceleration.
             let (dt2, dt3) = (dt * dt, dt * dt * dt);
             let mut noise = Matrix6::zeros();
-            for i in 0..3 {
-                noise[(i, i)] = q * dt3 / 3.0;
-                noise[(i, i + 3)] = q * dt2 / 2.0;
-                noise[(i + 3, i)] = q * dt2 / 2.0;
-                noise[(i + 3, i + 3)] = q * dt;
-            }
+            noise
+                .fixed_view_mut::<3, 3>(0, 0)
+                .copy_from(&(q * (dt3 / 3.0)));
+            noise
+                .fixed_view_mut::<3, 3>(0, 3)
+                .copy_from(&(q * (dt2 / 2.0)));
+            noise
+                .fixed_view_mut::<3, 3>(3, 0)
+                .copy_from(&(q * (dt2 / 2.0)));
+            noise.fixed_view_mut::<3, 3>(3, 3).copy_from(&(q * dt));
             *x = f * *x;
             *p = f * *p * f.transpose() + noise;
             *t0 = t;
@@ -193,9 +215,9 @@ impl PositionFilter {
         let r = self.measurement_noise(z);
         let mut p = Matrix6::zeros();
         p.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
-        // Unknown velocity: a few metres per second.
+        // Unknown velocity.
         for i in 3..6 {
-            p[(i, i)] = 4.0;
+            p[(i, i)] = self.config.initial_speed.powi(2);
         }
         let x = Vector6::new(z.x, z.y, z.z, 0.0, 0.0, 0.0);
         self.state = Some((x, p, t));
@@ -496,9 +518,9 @@ impl Tracker {
         // 2. Otherwise ask the detector.
         if result.is_none() {
             match pipeline.find(detector, frame, self.config.refinement, ws) {
-                Ok(Some(found)) => {
+                Ok(Finding::Found(found)) => {
                     score = Some(found.score);
-                    match pipeline.measure(frame, &found.bbox, &mut ws.network) {
+                    match found.measurement {
                         Ok(m) => {
                             status = if self.last_box.is_some() || self.filter.position().is_some()
                             {
@@ -511,7 +533,7 @@ impl Tracker {
                         Err(e) => notes.push(format!("the detector's box: {e}")),
                     }
                 }
-                Ok(None) => notes.push("the detector finds no drogue".into()),
+                Ok(Finding::NoDrogue(why)) => notes.push(why),
                 Err(e) => notes.push(format!("detector: {e}")),
             }
         }
@@ -557,12 +579,23 @@ mod tests {
     use super::*;
     use rand::{RngExt, SeedableRng};
 
+    /// A filter for slow motion, so that the tests check the logic, not the defaults.
+    const SMOOTH: FilterConfig = FilterConfig {
+        lateral_acceleration: 1.0,
+        depth_acceleration: 1.0,
+        lateral_noise: 0.004,
+        depth_noise: 0.02,
+        initial_speed: 2.0,
+        gate: 16.27,
+        restart_after_outliers: 3,
+    };
+
     /// A drogue approaching at 2 m/s with a lateral swing, measured with noise of the
     /// configured size: the filtered track is closer to the truth than the measurements.
     #[test]
     fn the_filter_beats_its_measurements_and_rejects_outliers() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-        let config = FilterConfig::default();
+        let config = SMOOTH;
         let mut filter = PositionFilter::new(config);
         let (mut raw_error, mut filtered_error, mut rejected) = (0.0, 0.0, 0);
         let n = 300;
@@ -603,7 +636,7 @@ mod tests {
 
     #[test]
     fn repeated_outliers_restart_the_filter_at_the_new_place() {
-        let mut filter = PositionFilter::new(FilterConfig::default());
+        let mut filter = PositionFilter::new(SMOOTH);
         for i in 0..10 {
             filter.update(i as f64 * 0.1, &Vector3::new(0.0, 0.0, 10.0));
         }
@@ -622,7 +655,7 @@ mod tests {
 
     #[test]
     fn prediction_follows_the_velocity() {
-        let mut filter = PositionFilter::new(FilterConfig::default());
+        let mut filter = PositionFilter::new(SMOOTH);
         for i in 0..30 {
             let t = i as f64 * 0.1;
             filter.update(t, &Vector3::new(0.0, 0.0, 20.0 - 2.0 * t));

@@ -378,6 +378,11 @@ pub fn choose_threshold(
     Some(t.clamp(0.05, 0.95))
 }
 
+/// The share of the validation split's drogue-free frames on which the detector alone may
+/// report a drogue when its threshold is set: 5 %. The pipeline's no-drogue check on the
+/// refined box (drogue-pipeline's `DrogueCheck`) rejects most of those.
+pub const DEFAULT_FALSE_ALARMS: f64 = 0.05;
+
 /// Where a detector training run stands (saved as `state.json`).
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct DetectorTrainState {
@@ -615,7 +620,7 @@ fn load_checkpoint(
 /// Train a detector on `train` frames, validating on `validation`, writing into `out`
 /// (`detector.json`, `model.safetensors`, `train.json`, `state.json`, Adam's moments). With
 /// `resume`, an interrupted run continues from its last checkpoint. At the end the score
-/// threshold is set from the validation frames (≤ 0.5 % false alarms on the drogue-free
+/// threshold is set from the validation frames (≤ [`DEFAULT_FALSE_ALARMS`] on the drogue-free
 /// ones, if there are any) and saved with the weights.
 ///
 /// ```no_run
@@ -753,7 +758,9 @@ pub fn train_detector(
                 let best = best_detections(&det, validation)?;
                 let truth: Vec<Option<BoundingBox>> =
                     validation.iter().map(|f| f.frame_bbox).collect();
-                if let Some(t) = choose_threshold(&best, &truth, 0.005).filter(|_| last) {
+                if let Some(t) =
+                    choose_threshold(&best, &truth, DEFAULT_FALSE_ALARMS).filter(|_| last)
+                {
                     det.set_score_threshold(t)?;
                 }
                 let s = score_detections(&best, &truth, det.config().score_threshold);
