@@ -62,6 +62,15 @@ pub struct TrackArgs {
     #[arg(long, value_name = "M_S2", default_value_t = 1.0, value_parser = positive)]
     depth_acceleration: f64,
 
+    /// Refiner passes on the predicted box while tracking (then one with the landmark
+    /// model, unless --no-polish).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(0..=4))]
+    track_refine: u64,
+
+    /// No last pass with the landmark model when refining a box.
+    #[arg(long)]
+    no_polish: bool,
+
     /// Print one JSON object per frame and a summary object instead of a table.
     #[arg(long)]
     json: bool,
@@ -131,6 +140,14 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
             lateral_acceleration: args.lateral_acceleration,
             depth_acceleration: args.depth_acceleration,
             ..Default::default()
+        },
+        refinement: drogue_pipeline::Refinement {
+            polish: !args.no_polish,
+            ..Default::default()
+        },
+        track_refinement: drogue_pipeline::Refinement {
+            passes: args.track_refine as usize,
+            polish: !args.no_polish,
         },
         ..Default::default()
     });

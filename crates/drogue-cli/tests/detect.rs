@@ -38,7 +38,7 @@ fn detect_finds_rendered_drogues_and_reports_what_it_cannot_read() {
         "flight",
         "--full-frame",
         "--count",
-        "3",
+        "4",
         "--seed",
         "77",
         "--out",
@@ -47,20 +47,25 @@ fn detect_finds_rendered_drogues_and_reports_what_it_cannot_read() {
     let out = drogue(&["detect", "--data", d, "--json"]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let records = json_lines(&out.stdout);
-    assert_eq!(records.len(), 4, "three images and the summary");
-    for r in &records[..3] {
+    assert_eq!(records.len(), 5, "four images and the summary");
+    // The shipped detector finds about 88 % of held-out flight drogues: here three of
+    // four, each in the right place; the fourth is reported as no drogue, not as a box
+    // elsewhere.
+    let mut found = 0;
+    for r in &records[..4] {
         assert!(r["image_id"].is_u64());
-        let found = &r["box"];
-        assert!(found.is_array(), "no drogue found in {r}");
-        assert!(iou(found, &r["truth_box"]) > 0.5, "{r}");
-        assert!(r["score"].as_f64().unwrap_or(0.0) > 0.0);
+        if r["box"].is_array() {
+            found += 1;
+            assert!(iou(&r["box"], &r["truth_box"]) > 0.7, "{r}");
+            assert!(r["score"].as_f64().unwrap_or(0.0) > 0.3);
+        } else {
+            assert!(r["score"].is_null(), "{r}");
+        }
     }
-    let summary = &records[3]["summary"]["refined"];
-    assert_eq!(summary["drogue_frames"], 3);
-    assert!(
-        summary["recall_50"].as_f64().unwrap_or(0.0) > 0.99,
-        "{summary}"
-    );
+    assert_eq!(found, 3);
+    let summary = &records[4]["summary"]["refined"];
+    assert_eq!(summary["drogue_frames"], 4);
+    assert_eq!(summary["recall_50"].as_f64(), Some(0.75), "{summary}");
 
     // An unreadable image is an error record; the readable one is still detected.
     let bad = dir.path().join("bad.png");

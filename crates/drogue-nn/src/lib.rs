@@ -19,9 +19,9 @@ pub use data::{
     Augmentation, LabelledDrogue, Prepared, Split, box_input, denormalise, load_labelled, prepare,
 };
 pub use detector::training::{
-    DEFAULT_FALSE_ALARMS, DetectionScores, DetectorFrame, DetectorProgress, DetectorTrainConfig, DetectorTrainState,
-    best_detections, choose_threshold, detector_training_files, load_detector_frames,
-    score_detections, train_detector,
+    DEFAULT_FALSE_ALARMS, DetectionScores, DetectorFrame, DetectorProgress, DetectorTrainConfig,
+    DetectorTrainState, best_detections, choose_threshold, detector_training_files,
+    load_detector_frames, score_detections, train_detector,
 };
 pub use detector::{
     CELL, CELL_ORIGIN, DETECTOR_FILE, Detection, Detector, DetectorConfig, DetectorInput,

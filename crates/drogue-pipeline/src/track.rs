@@ -4,7 +4,7 @@
 
 use drogue_geometry::nalgebra::{Matrix3, Matrix3x6, Matrix6, Vector3, Vector6};
 use drogue_geometry::{BoundingBox, Camera};
-use drogue_nn::Detector;
+use drogue_nn::{Detector, DetectorInput};
 use image::GrayImage;
 
 use crate::detect::{FinderWorkspace, Finding, Refinement};
@@ -506,7 +506,11 @@ impl Tracker {
         let mut score = None;
         // 1. Look where the track says the drogue is.
         if let Some(predicted) = self.predicted_box(&camera, t) {
-            let refined = pipeline.refine_box(frame, &predicted, self.config.track_refinement, ws);
+            // The detector on the region around the predicted box gives a fresh coarse box
+            // (a chain of refinements from the last box alone drifts in size); the
+            // predicted box is the fallback.
+            let start = look_around(detector, frame, &predicted, ws).unwrap_or(predicted);
+            let refined = pipeline.refine_box(frame, &start, self.config.track_refinement, ws);
             match pipeline.measure(frame, &refined, &mut ws.network) {
                 Ok(m) => {
                     status = TrackStatus::Tracking;
@@ -572,6 +576,34 @@ impl Tracker {
             notes,
         }
     }
+}
+
+/// The detector's best box in a square region around `predicted` (six times its size,
+/// at least 384 pixels, inside the frame), in frame pixels; `None` when the region is
+/// too small or the best cell's box is not near the predicted one.
+fn look_around(
+    detector: &Detector,
+    frame: &GrayImage,
+    predicted: &BoundingBox,
+    ws: &mut FinderWorkspace,
+) -> Option<BoundingBox> {
+    let (fw, fh) = (f64::from(frame.width()), f64::from(frame.height()));
+    let side = (6.0 * predicted.width.max(predicted.height))
+        .max(384.0)
+        .min(fw.min(fh));
+    let c = predicted.centre();
+    let x0 = (c.x - side / 2.0).clamp(0.0, (fw - side).max(0.0)).floor();
+    let y0 = (c.y - side / 2.0).clamp(0.0, (fh - side).max(0.0)).floor();
+    let region =
+        image::imageops::crop_imm(frame, x0 as u32, y0 as u32, side as u32, side as u32).to_image();
+    let input = DetectorInput::of_frame(&region, detector.config().downscale);
+    let found = detector.detect_input(&input, &mut ws.detector).ok()??;
+    let b = BoundingBox {
+        x: found.bbox.x + x0,
+        y: found.bbox.y + y0,
+        ..found.bbox
+    };
+    (b.iou(predicted) >= 0.3).then_some(b)
 }
 
 #[cfg(test)]

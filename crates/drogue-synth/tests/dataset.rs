@@ -224,8 +224,9 @@ fn drogue_free_frames_have_images_and_no_annotations() {
     let mut s = spec("flight", 2, 4);
     s.options.framing = drogue_synth::Framing::FullFrame;
     s.drogue_free = true;
-    let summary = drogue_synth::write_dataset(&s, dir.path(), drogue_synth::Existing::Refuse, |_| {})
-        .expect("written");
+    let summary =
+        drogue_synth::write_dataset(&s, dir.path(), drogue_synth::Existing::Refuse, |_| {})
+            .expect("written");
     assert_eq!(summary.written, 2);
     let dataset = drogue_data::Dataset::open(dir.path()).expect("dataset");
     assert_eq!(dataset.coco.images.len(), 2);
