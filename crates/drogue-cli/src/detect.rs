@@ -384,16 +384,7 @@ fn parse_channels(s: &str) -> std::result::Result<[usize; 4], String> {
 
 /// Run `drogue train-detector`.
 pub fn train(args: &TrainDetectorArgs) -> Result<ExitCode> {
-    if args.out.is_dir()
-        && std::fs::read_dir(&args.out)?.next().is_some()
-        && !args.resume
-        && !args.force
-    {
-        bail!(
-            "{}: exists and is not empty (use --resume to continue a run or --force to replace it)",
-            args.out.display()
-        );
-    }
+    crate::train::refuse_non_empty(&args.out, args.resume, args.force)?;
     if !(0.0..1.0).contains(&args.max_false_alarms) {
         bail!(
             "--max-false-alarms {} must be within [0, 1)",

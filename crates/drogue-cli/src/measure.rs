@@ -416,6 +416,20 @@ fn load_pipeline(
     })
 }
 
+/// A dataset image's own camera (its `camera` record), else `default`.
+pub(crate) fn image_camera(
+    dir: &Path,
+    image: &drogue_data::CocoImage,
+    default: &Camera,
+) -> Result<Camera> {
+    match &image.camera {
+        Some(spec) => spec
+            .to_camera()
+            .map_err(|e| anyhow::anyhow!("{}: image {}: camera: {e}", dir.display(), image.id)),
+        None => Ok(*default),
+    }
+}
+
 /// Find the drogue with the detector, then measure it.
 fn detect_and_measure(
     pipeline: &drogue_pipeline::Pipeline,
@@ -535,12 +549,7 @@ fn collect_items(
             let by_image = dataset.coco.annotations_by_image();
             for image in &dataset.coco.images {
                 let path = dataset.image_path(image);
-                let image_camera = match &image.camera {
-                    Some(spec) => spec.to_camera().map_err(|e| {
-                        anyhow::anyhow!("{}: image {}: camera: {e}", dir.display(), image.id)
-                    })?,
-                    None => *camera,
-                };
+                let image_camera = image_camera(dir, image, camera)?;
                 let per_image = finder.with_camera(image_camera);
                 let truth = by_image
                     .get(&image.id)
@@ -578,12 +587,7 @@ fn collect_items(
         let by_image = dataset.coco.annotations_by_image();
         for image in &dataset.coco.images {
             let path = dataset.image_path(image);
-            let image_camera = match &image.camera {
-                Some(spec) => spec.to_camera().map_err(|e| {
-                    anyhow::anyhow!("{}: image {}: camera: {e}", dir.display(), image.id)
-                })?,
-                None => *camera,
-            };
+            let image_camera = image_camera(dir, image, camera)?;
             let per_image = pipeline.with_camera(image_camera);
             for a in by_image.get(&image.id).into_iter().flatten() {
                 let result = a

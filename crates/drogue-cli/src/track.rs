@@ -182,12 +182,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
         }
         previous_time = Some(t);
         let path = dataset.image_path(image);
-        let camera = match &image.camera {
-            Some(spec) => spec.to_camera().map_err(|e| {
-                anyhow::anyhow!("{}: image {}: camera: {e}", args.data.display(), image.id)
-            })?,
-            None => Camera::platform_default(),
-        };
+        let camera = crate::measure::image_camera(&args.data, image, &Camera::platform_default())?;
         // One pipeline per camera (a copy holds the networks).
         if pipeline.as_ref().map(|p: &Pipeline| *p.camera()) != Some(camera) {
             pipeline = Some(base.with_camera(camera));

@@ -230,18 +230,20 @@ fn run_one(
     Ok(validation_error)
 }
 
-/// Run `drogue train`.
-pub fn run(args: &TrainArgs) -> Result<ExitCode> {
-    if args.out.is_dir()
-        && std::fs::read_dir(&args.out)?.next().is_some()
-        && !args.resume
-        && !args.force
-    {
+/// Refuse to train into a non-empty output folder unless resuming or forced.
+pub fn refuse_non_empty(out: &Path, resume: bool, force: bool) -> Result<()> {
+    if out.is_dir() && std::fs::read_dir(out)?.next().is_some() && !resume && !force {
         bail!(
             "{}: exists and is not empty (use --resume to continue a run or --force to replace it)",
-            args.out.display()
+            out.display()
         );
     }
+    Ok(())
+}
+
+/// Run `drogue train`.
+pub fn run(args: &TrainArgs) -> Result<ExitCode> {
+    refuse_non_empty(&args.out, args.resume, args.force)?;
     if args.three_step && args.arch != Arch::Mpdcnn {
         bail!("--three-step trains MPDCNN (use --arch mpdcnn)");
     }

@@ -27,9 +27,16 @@ pub(crate) fn to_safetensors(
     network: &Network,
     metadata: Option<HashMap<String, String>>,
 ) -> Result<Vec<u8>> {
-    let shapes = network.parameter_shapes();
-    let bytes: Vec<(String, Vec<u8>, Vec<usize>)> = network
-        .parameters()
+    serialize_tensors(network.parameters(), network.parameter_shapes(), metadata)
+}
+
+/// Serialise named f32 tensors of the given shapes (safetensors, little-endian).
+pub(crate) fn serialize_tensors(
+    tensors: Vec<(String, &[f32])>,
+    shapes: Vec<Vec<usize>>,
+    metadata: Option<HashMap<String, String>>,
+) -> Result<Vec<u8>> {
+    let bytes: Vec<(String, Vec<u8>, Vec<usize>)> = tensors
         .into_iter()
         .zip(shapes)
         .map(|((name, values), shape)| {

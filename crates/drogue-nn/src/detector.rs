@@ -13,12 +13,11 @@
 //! Layer names are the checkpoint keys (`conv1.weight`, …, `head.bias`); a detector folder
 //! holds `detector.json` (the [`DetectorConfig`]) and `model.safetensors`.
 
-use std::collections::HashMap;
 use std::path::Path;
 
 use image::GrayImage;
 use rand::{RngExt, SeedableRng};
-use safetensors::{Dtype, SafeTensors, tensor::TensorView};
+use safetensors::{Dtype, SafeTensors};
 use serde::{Deserialize, Serialize};
 
 use drogue_geometry::BoundingBox;
@@ -743,28 +742,7 @@ impl Detector {
 
     /// Serialise the weights (safetensors).
     fn to_safetensors(&self) -> Result<Vec<u8>> {
-        let bytes: Vec<(String, Vec<u8>, Vec<usize>)> = self
-            .parameters()
-            .into_iter()
-            .zip(self.shapes())
-            .map(|((name, values), shape)| {
-                (
-                    name,
-                    values.iter().flat_map(|v| v.to_le_bytes()).collect(),
-                    shape,
-                )
-            })
-            .collect();
-        let views: Vec<(String, TensorView<'_>)> = bytes
-            .iter()
-            .map(|(name, data, shape)| {
-                TensorView::new(Dtype::F32, shape.clone(), data)
-                    .map(|v| (name.clone(), v))
-                    .map_err(|e| NnError::Shape(format!("{name}: {e}")))
-            })
-            .collect::<Result<_>>()?;
-        safetensors::serialize(views, None::<HashMap<String, String>>)
-            .map_err(|e| NnError::Shape(format!("serialising: {e}")))
+        crate::checkpoint::serialize_tensors(self.parameters(), self.shapes(), None)
     }
 
     /// Fill the weights from safetensors bytes (every tensor present, shapes equal).

@@ -389,6 +389,18 @@ impl Tracker {
         &self.filter
     }
 
+    /// One more frame without a measurement; after `max_lost` the track restarts.
+    fn count_lost(&mut self, notes: &mut Vec<String>) {
+        self.lost += 1;
+        if self.lost >= self.config.max_lost {
+            notes.push(format!(
+                "lost for {} frames: the filter restarts at the next detection",
+                self.lost
+            ));
+            self.restart();
+        }
+    }
+
     fn restart(&mut self) {
         self.filter.reset();
         self.last_box = None;
@@ -435,14 +447,7 @@ impl Tracker {
             self.last_time = Some(t);
             self.filter.predict(t);
         }
-        self.lost += 1;
-        if self.lost >= self.config.max_lost {
-            notes.push(format!(
-                "lost for {} frames: the filter restarts at the next detection",
-                self.lost
-            ));
-            self.restart();
-        }
+        self.count_lost(&mut notes);
         TrackFrame {
             status: TrackStatus::Lost,
             bbox: None,
@@ -550,14 +555,7 @@ impl Tracker {
             }
             None => {
                 self.filter.predict(t);
-                self.lost += 1;
-                if self.lost >= self.config.max_lost {
-                    notes.push(format!(
-                        "lost for {} frames: the filter restarts at the next detection",
-                        self.lost
-                    ));
-                    self.restart();
-                }
+                self.count_lost(&mut notes);
                 (None, None, None)
             }
         };
