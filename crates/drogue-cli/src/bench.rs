@@ -75,10 +75,8 @@ fn detector_timings(
 ) -> std::result::Result<FindingTimings, String> {
     let detector = crate::detect::load_detector(&crate::detect::default_detector())
         .map_err(|e| format!("{e:#}"))?;
-    let finder = crate::detect::finding_pipeline(None, None)
-        .map_err(|e| format!("{e:#}"))?
-        .with_camera(*pipeline.camera())
-        .with_geometry(*pipeline.geometry());
+    let finder =
+        crate::detect::add_refiner(pipeline.clone(), None).map_err(|e| format!("{e:#}"))?;
     let mut dws = drogue_nn::DetectorWorkspace::default();
     let detector_t = time(runs, || {
         std::hint::black_box(detector.detect(frame, &mut dws).ok());

@@ -53,6 +53,12 @@ pub fn finding_pipeline(model: Option<&Path>, refiner: Option<&Path>) -> Result<
         Default::default(),
         Default::default(),
     )?;
+    add_refiner(pipeline, refiner)
+}
+
+/// `pipeline` with the box refiner of `--refiner` (the shipped one by default; none, with
+/// a note, if that is missing).
+pub fn add_refiner(pipeline: Pipeline, refiner: Option<&Path>) -> Result<Pipeline> {
     let refiner_dir = refiner
         .map(Path::to_path_buf)
         .unwrap_or_else(default_refiner);

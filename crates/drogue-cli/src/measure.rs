@@ -534,23 +534,25 @@ fn collect_items(
                 .clone()
                 .unwrap_or_else(crate::detect::default_detector),
         )?;
-        let finder =
-            crate::detect::finding_pipeline(args.model.as_deref(), args.refiner.as_deref())?;
-        let finder = finder.with_config(*config)?.with_camera(*camera);
-        let finder = finder.with_geometry(*geometry);
-        let finder = if args.no_drogue_check {
-            finder.with_drogue_check(None)
-        } else {
-            finder
-        };
+        // The pipeline above (model, camera, geometry, settings, check) plus the refiner.
+        let finder = crate::detect::add_refiner(pipeline, args.refiner.as_deref())?;
         let mut fws = drogue_pipeline::FinderWorkspace::default();
         if let Some(dir) = &args.data {
             let dataset = drogue_data::Dataset::open(dir)?;
             let by_image = dataset.coco.annotations_by_image();
+            let mut per_camera: Option<drogue_pipeline::Pipeline> = None;
             for image in &dataset.coco.images {
                 let path = dataset.image_path(image);
                 let image_camera = image_camera(dir, image, camera)?;
-                let per_image = finder.with_camera(image_camera);
+                // One copy per camera (a copy holds the networks).
+                if per_camera
+                    .as_ref()
+                    .map(|p: &drogue_pipeline::Pipeline| *p.camera())
+                    != Some(image_camera)
+                {
+                    per_camera = Some(finder.with_camera(image_camera));
+                }
+                let per_image = per_camera.as_ref().unwrap_or(&finder);
                 let truth = by_image
                     .get(&image.id)
                     .and_then(|a| a.first())
@@ -562,7 +564,7 @@ fn collect_items(
                     image_id: Some(image.id),
                     file_name: Some(image.file_name.clone()),
                     truth,
-                    result: detect_and_measure(&per_image, &detector, &path, &mut fws)
+                    result: detect_and_measure(per_image, &detector, &path, &mut fws)
                         .map(|m| (m, image_camera)),
                 });
             }
