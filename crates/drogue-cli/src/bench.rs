@@ -76,7 +76,7 @@ fn detector_timings(
     let detector = crate::detect::load_detector(&crate::detect::default_detector())
         .map_err(|e| format!("{e:#}"))?;
     let finder =
-        crate::detect::add_refiner(pipeline.clone(), None).map_err(|e| format!("{e:#}"))?;
+        crate::detect::add_refiner(pipeline.clone(), None, None).map_err(|e| format!("{e:#}"))?;
     let mut dws = drogue_nn::DetectorWorkspace::default();
     let detector_t = time(runs, || {
         std::hint::black_box(detector.detect(frame, &mut dws).ok());

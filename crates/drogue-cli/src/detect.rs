@@ -10,7 +10,7 @@ use drogue_nn::{
     DetectionScores, Detector, DetectorConfig, DetectorFrame, DetectorTrainConfig, Split,
     load_detector_frames, train_detector,
 };
-use drogue_pipeline::{FinderWorkspace, Pipeline, Refinement};
+use drogue_pipeline::{FinderWorkspace, Finding, Pipeline, Refinement};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde_json::json;
@@ -42,7 +42,11 @@ pub fn default_refiner() -> PathBuf {
 /// The pipeline that finds and measures drogues: the landmark model, and the refiner of
 /// detector boxes (`--refiner`; the shipped one by default, the landmark model itself if
 /// that is missing, with a note).
-pub fn finding_pipeline(model: Option<&Path>, refiner: Option<&Path>) -> Result<Pipeline> {
+pub fn finding_pipeline(
+    model: Option<&Path>,
+    refiner: Option<&Path>,
+    fine_refiner: Option<&Path>,
+) -> Result<Pipeline> {
     let model = model
         .map(Path::to_path_buf)
         .unwrap_or_else(crate::eval::default_model);
@@ -53,29 +57,66 @@ pub fn finding_pipeline(model: Option<&Path>, refiner: Option<&Path>) -> Result<
         Default::default(),
         Default::default(),
     )?;
-    add_refiner(pipeline, refiner)
+    add_refiner(pipeline, refiner, fine_refiner)
 }
 
-/// `pipeline` with the box refiner of `--refiner` (the shipped one by default; none, with
-/// a note, if that is missing).
-pub fn add_refiner(pipeline: Pipeline, refiner: Option<&Path>) -> Result<Pipeline> {
-    let refiner_dir = refiner
-        .map(Path::to_path_buf)
-        .unwrap_or_else(default_refiner);
-    if refiner.is_none() && !refiner_dir.join(drogue_nn::CONFIG_FILE).is_file() {
-        eprintln!(
-            "note: no box refiner at {}: the landmark model refines the detector's boxes",
-            refiner_dir.display()
-        );
-        return Ok(pipeline);
+/// The shipped fine box refiner, or `$DROGUE_FINE_REFINER`.
+pub fn default_fine_refiner() -> PathBuf {
+    std::env::var_os("DROGUE_FINE_REFINER")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| crate::experiment::repo().join("models/refiner-fine"))
+}
+
+/// `pipeline` with the box refiner of `--refiner` and the fine one of `--fine-refiner`
+/// (the shipped ones by default; none, with a note, if a default one is missing).
+pub fn add_refiner(
+    pipeline: Pipeline,
+    refiner: Option<&Path>,
+    fine_refiner: Option<&Path>,
+) -> Result<Pipeline> {
+    let pipeline = match load_refiner(refiner, default_refiner(), "--jitter 0.3")? {
+        Some(r) => pipeline.with_refiner(Some(r))?,
+        None => {
+            eprintln!(
+                "note: no box refiner at {}: the landmark model refines the detector's boxes",
+                default_refiner().display()
+            );
+            pipeline
+        }
+    };
+    match load_refiner(
+        fine_refiner,
+        default_fine_refiner(),
+        "--fine-tune models/refiner --jitter 0.15",
+    )? {
+        Some(f) => Ok(pipeline.with_fine_refiner(Some(f))?),
+        None => {
+            eprintln!(
+                "note: no fine box refiner at {}: boxes are refined without that stage",
+                default_fine_refiner().display()
+            );
+            Ok(pipeline)
+        }
     }
-    let r = drogue_nn::load_model(&refiner_dir).with_context(|| {
+}
+
+/// The refiner in `given`, else in `default` if that folder has a model (`None` if not).
+fn load_refiner(
+    given: Option<&Path>,
+    default: PathBuf,
+    how: &str,
+) -> Result<Option<drogue_nn::Network>> {
+    let dir = given.map(Path::to_path_buf).unwrap_or(default);
+    if given.is_none() && !dir.join(drogue_nn::CONFIG_FILE).is_file() {
+        return Ok(None);
+    }
+    let network = drogue_nn::load_model(&dir).with_context(|| {
         format!(
-            "loading the box refiner {} (train one with `drogue train --arch sc2 --jitter 0.3`)",
-            refiner_dir.display()
+            "loading the box refiner {} (train one with `drogue train --arch sc2 {how}`)",
+            dir.display()
         )
     })?;
-    Ok(pipeline.with_refiner(Some(r))?)
+    Ok(Some(network))
 }
 
 /// Find the drogue's box in whole frames with the learned detector (a heat map on the
@@ -109,9 +150,18 @@ pub struct DetectArgs {
     #[arg(long, value_name = "DIR")]
     refiner: Option<PathBuf>,
 
-    /// Refiner passes (0 and --no-polish: the detector's coarse box).
+    /// The network that refines a box already close, after the refiner [default:
+    /// models/refiner-fine or $DROGUE_FINE_REFINER; none if that is missing].
+    #[arg(long, value_name = "DIR")]
+    fine_refiner: Option<PathBuf>,
+
+    /// Refiner passes (0, --refine-fine 0 and --no-polish: the detector's coarse box).
     #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(0..=4))]
     refine: u64,
+
+    /// Fine-refiner passes after the refiner's (when there is a fine refiner).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(0..=4))]
+    refine_fine: u64,
 
     /// No last refinement pass with the landmark model.
     #[arg(long)]
@@ -192,7 +242,10 @@ fn dataset_items(dir: &Path) -> Result<Vec<Item>> {
 }
 
 /// Per image: coarse and refined box with the score, or an error.
-type Outcome = std::result::Result<Option<(BoundingBox, BoundingBox, f32)>, String>;
+/// Per image: an error, or the coarse and refined boxes and the score, or why there is no
+/// drogue.
+type Outcome =
+    std::result::Result<std::result::Result<(BoundingBox, BoundingBox, f32), String>, String>;
 
 fn box_json(b: &BoundingBox) -> serde_json::Value {
     json!([b.x, b.y, b.width, b.height])
@@ -204,10 +257,15 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
     if let Some(t) = args.threshold {
         detector.set_score_threshold(t)?;
     }
-    let pipeline = finding_pipeline(args.model.as_deref(), args.refiner.as_deref())?;
+    let pipeline = finding_pipeline(
+        args.model.as_deref(),
+        args.refiner.as_deref(),
+        args.fine_refiner.as_deref(),
+    )?;
     let items = items(args)?;
     let refinement = Refinement {
         passes: args.refine as usize,
+        fine_passes: args.refine_fine as usize,
         polish: !args.no_polish,
     };
     let outcomes: Vec<Outcome> = items
@@ -219,7 +277,10 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
             let finding = pipeline
                 .find(&detector, &frame, refinement, ws)
                 .map_err(|e| format!("{}: {e}", item.file.display()))?;
-            Ok(finding.found().map(|f| (f.coarse.bbox, f.bbox, f.score)))
+            Ok(match finding {
+                Finding::Found(f) => Ok((f.coarse.bbox, f.bbox, f.score)),
+                Finding::NoDrogue(why) => Err(why),
+            })
         })
         .collect();
     let mut failures = 0;
@@ -242,7 +303,8 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
                     eprintln!("error: {e}");
                 }
             }
-            Ok(found) => {
+            Ok(finding) => {
+                let found = finding.as_ref().ok();
                 if let Some(truth) = &item.truth {
                     let iou = |b: &BoundingBox| truth.map(|t| b.iou(&t)).unwrap_or(0.0);
                     coarse_results.push((found.map(|f| iou(&f.0)), truth.is_some()));
@@ -256,6 +318,9 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
                         "score": found.map(|f| f.2),
                         "coarse_box": found.map(|f| box_json(&f.0)),
                     });
+                    if let Err(why) = finding {
+                        record["no_drogue"] = json!(why);
+                    }
                     if let Some(truth) = &item.truth {
                         record["truth_box"] = truth.map(|t| box_json(&t)).into();
                         record["iou"] = match (found, truth) {

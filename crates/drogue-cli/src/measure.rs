@@ -72,6 +72,11 @@ pub struct MeasureArgs {
     #[arg(long, value_name = "DIR")]
     refiner: Option<PathBuf>,
 
+    /// With the detector: the network that refines a box already close, after the refiner
+    /// [default: models/refiner-fine or $DROGUE_FINE_REFINER; none if that is missing].
+    #[arg(long, value_name = "DIR")]
+    fine_refiner: Option<PathBuf>,
+
     /// The drogue box `x,y,w,h` (pixels, top-left corner) for every --image.
     #[arg(long = "box", value_name = "X,Y,W,H", value_parser = parse_box, conflicts_with = "boxes")]
     bbox: Option<[f64; 4]>,
@@ -535,7 +540,11 @@ fn collect_items(
                 .unwrap_or_else(crate::detect::default_detector),
         )?;
         // The pipeline above (model, camera, geometry, settings, check) plus the refiner.
-        let finder = crate::detect::add_refiner(pipeline, args.refiner.as_deref())?;
+        let finder = crate::detect::add_refiner(
+            pipeline,
+            args.refiner.as_deref(),
+            args.fine_refiner.as_deref(),
+        )?;
         let mut fws = drogue_pipeline::FinderWorkspace::default();
         if let Some(dir) = &args.data {
             let dataset = drogue_data::Dataset::open(dir)?;

@@ -67,6 +67,21 @@ pub struct TrackArgs {
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(0..=4))]
     track_refine: u64,
 
+    /// Fine-refiner passes on the predicted box while tracking, after the refiner's (when
+    /// there is a fine refiner).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(0..=4))]
+    track_refine_fine: u64,
+
+    /// The network that refines a box already close, after the refiner [default:
+    /// models/refiner-fine or $DROGUE_FINE_REFINER; none if that is missing].
+    #[arg(long, value_name = "DIR")]
+    fine_refiner: Option<PathBuf>,
+
+    /// While tracking, the detector looks around the predicted box on every N-th frame (1:
+    /// every frame; 0: never); the others start from the predicted box.
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    look_every: usize,
+
     /// No last pass with the landmark model when refining a box.
     #[arg(long)]
     no_polish: bool,
@@ -97,7 +112,11 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
             .clone()
             .unwrap_or_else(crate::detect::default_detector),
     )?;
-    let base = crate::detect::finding_pipeline(args.model.as_deref(), args.refiner.as_deref())?;
+    let base = crate::detect::finding_pipeline(
+        args.model.as_deref(),
+        args.refiner.as_deref(),
+        args.fine_refiner.as_deref(),
+    )?;
     let dataset = drogue_data::Dataset::open(&args.data)
         .with_context(|| format!("reading the sequence {}", args.data.display()))?;
     if dataset.coco.images.is_empty() {
@@ -147,8 +166,10 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
         },
         track_refinement: drogue_pipeline::Refinement {
             passes: args.track_refine as usize,
+            fine_passes: args.track_refine_fine as usize,
             polish: !args.no_polish,
         },
+        look_every: args.look_every,
         ..Default::default()
     });
     let mut ws = FinderWorkspace::default();

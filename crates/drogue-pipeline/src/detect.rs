@@ -52,19 +52,24 @@ impl Finding {
 /// How the detector's box is refined.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Refinement {
-    /// Landmark-network passes on the box (0: the detector's box as it is). Each pass
-    /// replaces the box by the tight box of the fitted rim ellipse.
+    /// Passes of the refiner (the landmark network when the pipeline has none) on the box
+    /// (0: the box as it is). Each pass replaces the box by the tight box of the fitted rim
+    /// ellipse.
     pub passes: usize,
-    /// After the refiner's passes, one more with the landmark network (trained on boxes
-    /// within 5 %, it is the more precise once the box is close).
+    /// Then passes of the fine refiner (trained on boxes closer than the refiner's), when
+    /// the pipeline has one ([`Pipeline::with_fine_refiner`]).
+    pub fine_passes: usize,
+    /// Then one pass of the landmark network (trained on boxes within 5 %, it is the most
+    /// precise once the box is close), when the pipeline has a refiner.
     pub polish: bool,
 }
 
 impl Default for Refinement {
-    /// Two refiner passes and a polish (measured: see docs/DETECTION.md).
+    /// Two refiner passes, one fine pass and a polish (measured: see docs/DETECTION.md).
     fn default() -> Self {
         Self {
             passes: 2,
+            fine_passes: 1,
             polish: true,
         }
     }
@@ -78,8 +83,23 @@ pub struct FinderWorkspace {
     /// The box refiner's (its own, so that neither network's buffers are resized for the
     /// other's on every call).
     pub refiner: Workspace,
+    /// The fine refiner's.
+    pub fine_refiner: Workspace,
     /// The detector's.
     pub detector: DetectorWorkspace,
+}
+
+/// `network` as an `Arc`, if it predicts the rim's landmarks (a box refiner must).
+fn rim_network(network: Option<Network>) -> Result<Option<std::sync::Arc<Network>>> {
+    if let Some(r) = &network {
+        if !r.config().arch.predicts_outer() {
+            return Err(PipelineError::IncompleteModel(format!(
+                "{} (a box refiner must predict the rim's landmarks)",
+                r.config().arch.name()
+            )));
+        }
+    }
+    Ok(network.map(std::sync::Arc::new))
 }
 
 impl Pipeline {
@@ -97,16 +117,28 @@ impl Pipeline {
     /// assert!(p.with_refiner(Some(sc1)).is_err()); // no rim landmarks
     /// ```
     pub fn with_refiner(&self, refiner: Option<Network>) -> Result<Self> {
-        if let Some(r) = &refiner {
-            if !r.config().arch.predicts_outer() {
-                return Err(PipelineError::IncompleteModel(format!(
-                    "{} (a box refiner must predict the rim's landmarks)",
-                    r.config().arch.name()
-                )));
-            }
-        }
         Ok(Self {
-            refiner: refiner.map(std::sync::Arc::new),
+            refiner: rim_network(refiner)?,
+            ..self.clone()
+        })
+    }
+
+    /// A copy whose box refinement has a fine stage after the refiner's passes: `fine`, a
+    /// rim-landmark network trained on boxes closer than the refiner's (e.g. SC2 fine-tuned
+    /// from the refiner with `--jitter 0.15`); `None` removes the stage.
+    ///
+    /// ```
+    /// use drogue_nn::{Arch, NetConfig, Network};
+    /// # let net = Network::new(NetConfig::preset(Arch::Mpdcnn)).unwrap();
+    /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
+    /// let sc2 = Network::new(NetConfig::preset(Arch::Sc2)).unwrap();
+    /// assert!(p.with_fine_refiner(Some(sc2)).is_ok());
+    /// let sc1 = Network::new(NetConfig::preset(Arch::Sc1)).unwrap();
+    /// assert!(p.with_fine_refiner(Some(sc1)).is_err()); // no rim landmarks
+    /// ```
+    pub fn with_fine_refiner(&self, fine: Option<Network>) -> Result<Self> {
+        Ok(Self {
+            fine_refiner: rim_network(fine)?,
             ..self.clone()
         })
     }
@@ -126,8 +158,9 @@ impl Pipeline {
 
     /// Replace `bbox` by the tight box of the rim ellipse fitted to the refiner's (see
     /// [`Pipeline::with_refiner`]) rim landmarks in it, `refinement.passes` times, then
-    /// (with `polish` and a refiner) once with the landmark network's. A pass whose fit fails, or whose box would be
-    /// unusable, stops the refinement and keeps the box so far.
+    /// the fine refiner's `fine_passes` times (when there is one), then (with `polish` and
+    /// a refiner) once the landmark network's. A pass whose fit fails, or whose box would
+    /// be unusable, stops the refinement and keeps the box so far.
     ///
     /// ```no_run
     /// # let (p, frame, coarse): (drogue_pipeline::Pipeline, image::GrayImage, drogue_geometry::BoundingBox) = todo!();
@@ -142,10 +175,19 @@ impl Pipeline {
     ) -> BoundingBox {
         let mut current = *bbox;
         let refiner = self.refiner.as_deref();
+        let fine = self.fine_refiner.as_deref();
+        let fine_passes = if fine.is_some() {
+            refinement.fine_passes
+        } else {
+            0
+        };
         let polish = refinement.polish && refiner.is_some();
-        for pass in 0..refinement.passes + usize::from(polish) {
-            let (network, workspace) = match refiner {
-                Some(r) if pass < refinement.passes => (r, &mut workspace.refiner),
+        for pass in 0..refinement.passes + fine_passes + usize::from(polish) {
+            let (network, workspace) = match (refiner, fine) {
+                (Some(r), _) if pass < refinement.passes => (r, &mut workspace.refiner),
+                (_, Some(f)) if pass < refinement.passes + fine_passes => {
+                    (f, &mut workspace.fine_refiner)
+                }
                 _ => (&self.network, &mut workspace.network),
             };
             if Self::check_box(image, &current).is_err() {

@@ -76,6 +76,9 @@ pub struct Pipeline {
     /// The network that refines a detector's coarse box (its rim landmarks); `None`: the
     /// landmark network itself.
     refiner: Option<std::sync::Arc<Network>>,
+    /// The network that refines a box already close (trained with a smaller jitter), run
+    /// after the refiner's passes; `None`: no such stage.
+    fine_refiner: Option<std::sync::Arc<Network>>,
 }
 
 /// The image evidence a box must show to count as a drogue. The network draws a drogue in
@@ -148,6 +151,7 @@ impl Pipeline {
             config,
             drogue_check: Some(DrogueCheck::default()),
             refiner: None,
+            fine_refiner: None,
         })
     }
 

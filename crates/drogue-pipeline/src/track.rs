@@ -310,6 +310,10 @@ pub struct TrackerConfig {
     /// Refinement of the predicted box while tracking (it starts closer than a detector
     /// box). Default: one refiner pass and the polish.
     pub track_refinement: Refinement,
+    /// While tracking, the detector looks at the region around the predicted box on every
+    /// this many frames (1: every frame; 0: never); the frames between start from the
+    /// predicted box itself. Default 1.
+    pub look_every: usize,
     /// A gap between frames longer than this (seconds) restarts the track. Default 0.5.
     pub max_gap: f64,
     /// Frames without a measurement after which the filter is reset. Default 15.
@@ -323,8 +327,10 @@ impl Default for TrackerConfig {
             refinement: Refinement::default(),
             track_refinement: Refinement {
                 passes: 1,
+                fine_passes: 1,
                 polish: true,
             },
+            look_every: 1,
             max_gap: 0.5,
             max_lost: 15,
         }
@@ -359,6 +365,8 @@ pub struct Tracker {
     last_time: Option<f64>,
     last_size: Option<(u32, u32)>,
     lost: usize,
+    /// Frames tracked since the detector last looked.
+    since_look: usize,
 }
 
 impl Tracker {
@@ -376,6 +384,7 @@ impl Tracker {
             last_time: None,
             last_size: None,
             lost: 0,
+            since_look: 0,
         }
     }
 
@@ -405,6 +414,7 @@ impl Tracker {
         self.filter.reset();
         self.last_box = None;
         self.lost = 0;
+        self.since_look = 0;
     }
 
     /// The box where the drogue should be at `t`: the filter's predicted hub centre
@@ -514,7 +524,15 @@ impl Tracker {
             // The detector on the region around the predicted box gives a fresh coarse box
             // (a chain of refinements from the last box alone drifts in size); the
             // predicted box is the fallback.
-            let start = look_around(detector, frame, &predicted, ws).unwrap_or(predicted);
+            let every = self.config.look_every;
+            let look = every > 0 && self.since_look + 1 >= every;
+            let start = if look {
+                self.since_look = 0;
+                look_around(detector, frame, &predicted, ws).unwrap_or(predicted)
+            } else {
+                self.since_look += 1;
+                predicted
+            };
             let refined = pipeline.refine_box(frame, &start, self.config.track_refinement, ws);
             match pipeline.measure(frame, &refined, &mut ws.network) {
                 Ok(m) => {
@@ -526,6 +544,7 @@ impl Tracker {
         }
         // 2. Otherwise ask the detector.
         if result.is_none() {
+            self.since_look = 0;
             match pipeline.find(detector, frame, self.config.refinement, ws) {
                 Ok(Finding::Found(found)) => {
                     score = Some(found.score);
