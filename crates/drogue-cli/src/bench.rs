@@ -66,10 +66,14 @@ struct FindingTimings {
     find: [f64; 3],
     track: [f64; 3],
     filter: [f64; 3],
+    /// One pass of the refiner, and of the fine refiner (when shipped), on the frame's box.
+    refiner_pass: [f64; 3],
+    fine_pass: Option<[f64; 3]>,
 }
 
 fn detector_timings(
     frame: &image::GrayImage,
+    bbox: &drogue_geometry::BoundingBox,
     pipeline: &Pipeline,
     runs: u32,
 ) -> std::result::Result<FindingTimings, String> {
@@ -77,6 +81,19 @@ fn detector_timings(
         .map_err(|e| format!("{e:#}"))?;
     let finder =
         crate::detect::add_refiner(pipeline.clone(), None, None).map_err(|e| format!("{e:#}"))?;
+    let mut fws = drogue_pipeline::FinderWorkspace::default();
+    let mut pass = |passes: usize, fine_passes: usize| {
+        let refinement = drogue_pipeline::Refinement {
+            passes,
+            fine_passes,
+            polish: false,
+        };
+        time(runs, || {
+            std::hint::black_box(finder.refine_box(frame, bbox, refinement, &mut fws));
+        })
+    };
+    let refiner_pass = pass(1, 0);
+    let fine_pass = finder.has_fine_refiner().then(|| pass(0, 1));
     let mut dws = drogue_nn::DetectorWorkspace::default();
     let detector_t = time(runs, || {
         std::hint::black_box(detector.detect(frame, &mut dws).ok());
@@ -110,6 +127,8 @@ fn detector_timings(
         find: find_t,
         track: track_t,
         filter: filter_t,
+        refiner_pass,
+        fine_pass,
     })
 }
 
@@ -264,7 +283,7 @@ pub fn run(args: &BenchArgs) -> Result<ExitCode> {
         scaling.push(json!({"threads": threads, "frames_per_s": frames as f64 / t[0]}));
     }
     // The detector and the tracker (issue 7), when their models are there.
-    let finding = detector_timings(&frame, &pipeline, runs);
+    let finding = detector_timings(&frame, &bbox, &pipeline, runs);
     eprintln!("timing the reference engines …");
     let tract = tract_timing(&network, runs)?;
     let ort = onnxruntime_timing(&network, runs);
@@ -300,7 +319,10 @@ pub fn run(args: &BenchArgs) -> Result<ExitCode> {
                 Ok(f) => json!({
                     "detector": stage("detector (1280×960 frame, downscale included)", f.detector),
                     "find": stage("detector + box refinement", f.find),
-                    "track_frame": stage("tracker, one frame (refine + measure + filter)", f.track),
+                    "track_frame": stage("tracker, one frame (region look + refine + measure + filter)", f.track),
+                    "tracking_adds_s": f.track[0] - pipeline_t[0],
+                    "refiner_pass": stage("one refiner pass", f.refiner_pass),
+                    "fine_pass": f.fine_pass.map(|t| stage("one fine-refiner pass", t)),
                     "filter_update": stage("position filter update", f.filter),
                 }),
                 Err(why) => json!({"skipped": why}),
@@ -355,7 +377,17 @@ pub fn run(args: &BenchArgs) -> Result<ExitCode> {
             row(&mut out, "detector (whole frame)", f.detector)?;
             row(&mut out, "detector + box refinement", f.find)?;
             row(&mut out, "tracker, one frame", f.track)?;
+            row(&mut out, "  (one refiner pass)", f.refiner_pass)?;
+            if let Some(t) = f.fine_pass {
+                row(&mut out, "  (one fine-refiner pass)", t)?;
+            }
             row(&mut out, "  (position filter update)", f.filter)?;
+            writeln!(
+                out,
+                "{:<28} {:>8.1} µs (tracker frame − whole pipeline on a given box)",
+                "tracking adds",
+                1e6 * (f.track[0] - pipeline_t[0])
+            )?;
         }
         Err(why) => writeln!(out, "{:<28} skipped: {why}", "detector and tracker")?,
     }

@@ -160,7 +160,7 @@ pub struct DetectArgs {
     refine: u64,
 
     /// Fine-refiner passes after the refiner's (when there is a fine refiner).
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(0..=4))]
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(0..=4))]
     refine_fine: u64,
 
     /// No last refinement pass with the landmark model.
@@ -350,16 +350,17 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
             println!(
                 "{}",
                 json!({"summary": {"refined": refined, "coarse": coarse, "failed": failures,
-                    "threshold": detector.config().score_threshold, "refine_passes": args.refine}})
+                    "threshold": detector.config().score_threshold,
+                    "refinement": pipeline.describe_refinement(refinement)}})
             );
         } else {
             println!();
             println!(
-                "{} frames with a drogue, {} without (threshold {:.3}, {} refinement pass(es))",
+                "{} frames with a drogue, {} without (threshold {:.3}; refinement: {})",
                 refined.drogue_frames,
                 refined.empty_frames,
                 detector.config().score_threshold,
-                args.refine
+                pipeline.describe_refinement(refinement)
             );
             println!(
                 "{:<8} {:>10} {:>11} {:>12} {:>13}",

@@ -62,15 +62,19 @@ pub struct TrackArgs {
     #[arg(long, value_name = "M_S2", default_value_t = 1.0, value_parser = positive)]
     depth_acceleration: f64,
 
-    /// Refiner passes on the predicted box while tracking (then one with the landmark
-    /// model, unless --no-polish).
+    /// Refiner passes on the tracked box (the region detector's or the predicted one).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(0..=4))]
     track_refine: u64,
 
-    /// Fine-refiner passes on the predicted box while tracking, after the refiner's (when
-    /// there is a fine refiner).
+    /// Fine-refiner passes on the tracked box, after the refiner's (when there is a fine
+    /// refiner).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(0..=4))]
     track_refine_fine: u64,
+
+    /// Also a pass with the landmark model on the tracked box before measuring (costs a
+    /// landmark-network pass a frame; measured no more accurate: docs/DETECTION.md).
+    #[arg(long)]
+    track_polish: bool,
 
     /// The network that refines a box already close, after the refiner [default:
     /// models/refiner-fine or $DROGUE_FINE_REFINER; none if that is missing].
@@ -82,9 +86,14 @@ pub struct TrackArgs {
     #[arg(long, value_name = "N", default_value_t = 1)]
     look_every: usize,
 
-    /// No last pass with the landmark model when refining a box.
+    /// No last pass with the landmark model when refining a detector's box.
     #[arg(long)]
     no_polish: bool,
+
+    /// The largest side, in downscaled pixels, at which the detector looks at the region
+    /// around the predicted box (larger regions are downscaled more).
+    #[arg(long, value_name = "PX", default_value_t = 192.0, value_parser = positive)]
+    region_input: f64,
 
     /// Print one JSON object per frame and a summary object instead of a table.
     #[arg(long)]
@@ -167,9 +176,10 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
         track_refinement: drogue_pipeline::Refinement {
             passes: args.track_refine as usize,
             fine_passes: args.track_refine_fine as usize,
-            polish: !args.no_polish,
+            polish: args.track_polish,
         },
         look_every: args.look_every,
+        region_input: args.region_input,
         ..Default::default()
     });
     let mut ws = FinderWorkspace::default();

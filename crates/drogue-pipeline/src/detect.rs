@@ -65,11 +65,11 @@ pub struct Refinement {
 }
 
 impl Default for Refinement {
-    /// Two refiner passes, one fine pass and a polish (measured: see docs/DETECTION.md).
+    /// Two refiner passes, two fine passes and a polish (measured: see docs/DETECTION.md).
     fn default() -> Self {
         Self {
             passes: 2,
-            fine_passes: 1,
+            fine_passes: 2,
             polish: true,
         }
     }
@@ -141,6 +141,45 @@ impl Pipeline {
             fine_refiner: rim_network(fine)?,
             ..self.clone()
         })
+    }
+
+    /// Whether box refinement has a fine stage ([`Pipeline::with_fine_refiner`]).
+    ///
+    /// ```
+    /// # let net = drogue_nn::Network::new(drogue_nn::NetConfig::preset(drogue_nn::Arch::Mpdcnn)).unwrap();
+    /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
+    /// assert!(!p.has_fine_refiner());
+    /// ```
+    pub fn has_fine_refiner(&self) -> bool {
+        self.fine_refiner.is_some()
+    }
+
+    /// What `refinement` does with this pipeline's networks, in words (e.g. "2 refiner
+    /// passes, 2 fine passes, polish").
+    ///
+    /// ```
+    /// # let net = drogue_nn::Network::new(drogue_nn::NetConfig::preset(drogue_nn::Arch::Mpdcnn)).unwrap();
+    /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
+    /// // No refiner: the landmark network refines, and there is neither a fine stage nor a polish.
+    /// assert_eq!(p.describe_refinement(Default::default()), "2 landmark-network passes");
+    /// ```
+    pub fn describe_refinement(&self, refinement: Refinement) -> String {
+        let mut parts = vec![format!(
+            "{} {} passes",
+            refinement.passes,
+            if self.refiner.is_some() {
+                "refiner"
+            } else {
+                "landmark-network"
+            }
+        )];
+        if self.fine_refiner.is_some() {
+            parts.push(format!("{} fine passes", refinement.fine_passes));
+        }
+        if refinement.polish && self.refiner.is_some() {
+            parts.push("polish".into());
+        }
+        parts.join(", ")
     }
 
     /// The rim landmarks the refiner (or the landmark network) finds in `bbox`.

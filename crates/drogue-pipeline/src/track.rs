@@ -307,13 +307,19 @@ pub struct TrackerConfig {
     pub filter: FilterConfig,
     /// Refinement of a detector box.
     pub refinement: Refinement,
-    /// Refinement of the predicted box while tracking (it starts closer than a detector
-    /// box). Default: one refiner pass and the polish.
+    /// Refinement of the box while tracking (the region detector's box, or the predicted
+    /// one). Default: one refiner pass and one fine pass, no polish (the measurement's own
+    /// landmark-network pass follows; measured: docs/DETECTION.md).
     pub track_refinement: Refinement,
     /// While tracking, the detector looks at the region around the predicted box on every
     /// this many frames (1: every frame; 0: never); the frames between start from the
     /// predicted box itself. Default 1.
     pub look_every: usize,
+    /// The largest side, in downscaled pixels, at which the detector looks at the region
+    /// around the predicted box: a larger region (a near, large drogue) is downscaled by
+    /// more than the detector's own factor, so that its cost stays that of a small one.
+    /// Default 192 (regions up to 768 pixels at the detector's 4×).
+    pub region_input: f64,
     /// A gap between frames longer than this (seconds) restarts the track. Default 0.5.
     pub max_gap: f64,
     /// Frames without a measurement after which the filter is reset. Default 15.
@@ -328,9 +334,10 @@ impl Default for TrackerConfig {
             track_refinement: Refinement {
                 passes: 1,
                 fine_passes: 1,
-                polish: true,
+                polish: false,
             },
             look_every: 1,
+            region_input: 192.0,
             max_gap: 0.5,
             max_lost: 15,
         }
@@ -528,7 +535,8 @@ impl Tracker {
             let look = every > 0 && self.since_look + 1 >= every;
             let start = if look {
                 self.since_look = 0;
-                look_around(detector, frame, &predicted, ws).unwrap_or(predicted)
+                look_around(detector, frame, &predicted, self.config.region_input, ws)
+                    .unwrap_or(predicted)
             } else {
                 self.since_look += 1;
                 predicted
@@ -596,12 +604,14 @@ impl Tracker {
 }
 
 /// The detector's best box in a square region around `predicted` (six times its size,
-/// at least 384 pixels, inside the frame), in frame pixels; `None` when the region is
-/// too small or the best cell's box is not near the predicted one.
+/// at least 384 pixels, inside the frame; downscaled to at most `region_input` pixels a
+/// side, or by the detector's own factor if that is more), in frame pixels; `None` when
+/// the region is too small or the best cell's box is not near the predicted one.
 fn look_around(
     detector: &Detector,
     frame: &GrayImage,
     predicted: &BoundingBox,
+    region_input: f64,
     ws: &mut FinderWorkspace,
 ) -> Option<BoundingBox> {
     let (fw, fh) = (f64::from(frame.width()), f64::from(frame.height()));
@@ -613,7 +623,13 @@ fn look_around(
     let y0 = (c.y - side / 2.0).clamp(0.0, (fh - side).max(0.0)).floor();
     let region =
         image::imageops::crop_imm(frame, x0 as u32, y0 as u32, side as u32, side as u32).to_image();
-    let input = DetectorInput::of_frame(&region, detector.config().downscale);
+    // A large region is looked at more coarsely: its drogue is large too, and the cost
+    // stays that of a smaller region.
+    let factor = detector
+        .config()
+        .downscale
+        .max((side / region_input.max(1.0)).ceil() as u32);
+    let input = DetectorInput::of_frame(&region, factor);
     let found = detector.detect_input(&input, &mut ws.detector).ok()??;
     let b = BoundingBox {
         x: found.bbox.x + x0,
