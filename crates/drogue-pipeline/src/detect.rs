@@ -224,6 +224,7 @@ impl Pipeline {
         for pass in 0..refinement.passes + fine_passes + usize::from(polish) {
             let (network, workspace) = match (refiner, fine) {
                 (Some(r), _) if pass < refinement.passes => (r, &mut workspace.refiner),
+                (None, _) if pass < refinement.passes => (&self.network, &mut workspace.network),
                 (_, Some(f)) if pass < refinement.passes + fine_passes => {
                     (f, &mut workspace.fine_refiner)
                 }
@@ -327,5 +328,90 @@ impl Pipeline {
                 Ok((*found, m))
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use drogue_nn::{Arch, NetConfig};
+
+    /// A network that ignores its image and draws circles centred in the box: the rim of
+    /// radius `rim` (a share of the box side), the hub of half that.
+    fn circles(arch: Arch, rim: f32) -> Network {
+        let mut net = Network::new(NetConfig::preset(arch)).unwrap_or_else(|e| panic!("{e}"));
+        net.visit_mut(|name, values| {
+            if name.ends_with("fc2.bias") {
+                let radius = if values.len() == 2 * INNER_LANDMARKS {
+                    rim / 2.0
+                } else {
+                    rim
+                };
+                let n = values.len() / 2;
+                for (i, xy) in values.chunks_exact_mut(2).enumerate() {
+                    let a = std::f32::consts::TAU * i as f32 / n as f32;
+                    xy[0] = 0.5 + radius * a.cos();
+                    xy[1] = 0.5 + radius * a.sin();
+                }
+            } else if name.ends_with("fc2.weight") {
+                values.fill(0.0);
+            }
+        });
+        net
+    }
+
+    /// A pipeline whose landmark network shrinks a box by 0.95 a pass, the refiner by 0.9
+    /// and the fine refiner by 0.8, so the final size tells which passes ran.
+    fn shrinking(refiner: bool, fine: bool) -> Pipeline {
+        let p = Pipeline::new(
+            circles(Arch::Mpdcnn, 0.475),
+            drogue_geometry::Camera::platform_default(),
+            Default::default(),
+            Default::default(),
+        )
+        .unwrap_or_else(|e| panic!("{e}"));
+        let p = p
+            .with_refiner(refiner.then(|| circles(Arch::Sc2, 0.45)))
+            .unwrap_or_else(|e| panic!("{e}"));
+        p.with_fine_refiner(fine.then(|| circles(Arch::Sc2, 0.4)))
+            .unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    fn refined_side(p: &Pipeline, passes: usize, fine_passes: usize, polish: bool) -> f64 {
+        let image = GrayImage::from_pixel(640, 480, image::Luma([128]));
+        let start = BoundingBox::new(220.0, 140.0, 200.0, 200.0).unwrap_or_else(|e| panic!("{e}"));
+        let refinement = Refinement {
+            passes,
+            fine_passes,
+            polish,
+        };
+        let b = p.refine_box(&image, &start, refinement, &mut Default::default());
+        // Every pass keeps the centre.
+        assert!((b.centre().x - 320.0).abs() < 0.5 && (b.centre().y - 240.0).abs() < 0.5);
+        b.width / 200.0
+    }
+
+    #[test]
+    fn refinement_runs_each_network_its_number_of_passes_in_order() {
+        let close = |got: f64, want: f64| assert!((got - want).abs() < 0.01, "{got} vs {want}");
+        let all = shrinking(true, true);
+        close(refined_side(&all, 2, 2, true), 0.9 * 0.9 * 0.8 * 0.8 * 0.95);
+        close(refined_side(&all, 1, 1, false), 0.9 * 0.8);
+        close(refined_side(&all, 0, 0, false), 1.0);
+        assert_eq!(
+            all.describe_refinement(Default::default()),
+            "2 refiner passes, 2 fine passes, polish"
+        );
+        // Without a fine refiner its passes are skipped.
+        close(
+            refined_side(&shrinking(true, false), 2, 2, true),
+            0.9 * 0.9 * 0.95,
+        );
+        // Without a refiner the landmark network makes the refiner's passes, the fine
+        // refiner follows, and there is no polish.
+        close(
+            refined_side(&shrinking(false, true), 2, 1, true),
+            0.95 * 0.95 * 0.8,
+        );
     }
 }
