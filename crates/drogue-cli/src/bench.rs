@@ -69,12 +69,75 @@ struct FindingTimings {
     /// One pass of the refiner, and of the fine refiner (when shipped), on the frame's box.
     refiner_pass: [f64; 3],
     fine_pass: Option<[f64; 3]>,
+    /// Tracking along a `flight` approach: frames far, midway and near.
+    approach: Vec<ApproachTiming>,
+}
+
+/// The tracker on one frame of an approach, against measuring its exact box.
+struct ApproachTiming {
+    distance_m: f64,
+    rim_px: f64,
+    measure: [f64; 3],
+    track: [f64; 3],
+}
+
+/// Frames of the `flight` sequence preset (seed 1) at which tracking is timed: 30, about
+/// 10 and about 4 metres.
+const APPROACH_FRAMES: [u64; 3] = [0, 200, 270];
+
+/// The tracker on frames of a rendered approach, each repeated at 30 fps (so that every
+/// timed call tracks), and the pipeline on the same frame's exact box.
+fn approach_timings(
+    finder: &Pipeline,
+    detector: &drogue_nn::Detector,
+    scheme: drogue_geometry::LandmarkScheme,
+    runs: u32,
+) -> std::result::Result<Vec<ApproachTiming>, String> {
+    let scenario = Scenario::preset("flight").map_err(|e| e.to_string())?;
+    let spec = drogue_synth::SequenceSpec::preset("flight").map_err(|e| e.to_string())?;
+    let trajectory = spec.trajectory(1).map_err(|e| e.to_string())?;
+    let camera = scenario.camera().map_err(|e| e.to_string())?;
+    let finder = finder.with_camera(camera);
+    let options = SampleOptions {
+        framing: Framing::FullFrame,
+        grey: true,
+        scheme,
+        ..Default::default()
+    };
+    let mut rows = Vec::new();
+    for frame in APPROACH_FRAMES {
+        let (scene, conditions, _) = drogue_synth::sequence_frame(&scenario, &trajectory, 1, frame)
+            .map_err(|e| e.to_string())?;
+        let sample = drogue_synth::render_sample(scene, conditions, &camera, &options)
+            .map_err(|e| e.to_string())?;
+        let image = sample.image.to_luma8();
+        let bbox = sample.truth.projected.bbox;
+        let mut ws = drogue_pipeline::FinderWorkspace::default();
+        let measure = time(runs, || {
+            std::hint::black_box(finder.measure(&image, &bbox, &mut ws.network).ok());
+        });
+        let mut tracker = drogue_pipeline::Tracker::new(Default::default());
+        let mut t = 0.0;
+        tracker.track(&finder, detector, &image, t, &mut ws);
+        let track = time(runs, || {
+            t += 1.0 / 30.0;
+            std::hint::black_box(tracker.track(&finder, detector, &image, t, &mut ws));
+        });
+        rows.push(ApproachTiming {
+            distance_m: sample.conditions.distance_m,
+            rim_px: bbox.width.max(bbox.height),
+            measure,
+            track,
+        });
+    }
+    Ok(rows)
 }
 
 fn detector_timings(
     frame: &image::GrayImage,
     bbox: &drogue_geometry::BoundingBox,
     pipeline: &Pipeline,
+    scheme: drogue_geometry::LandmarkScheme,
     runs: u32,
 ) -> std::result::Result<FindingTimings, String> {
     let detector = crate::detect::load_detector(&crate::detect::default_detector())
@@ -129,6 +192,7 @@ fn detector_timings(
         filter: filter_t,
         refiner_pass,
         fine_pass,
+        approach: approach_timings(&finder, &detector, scheme, runs)?,
     })
 }
 
@@ -283,7 +347,7 @@ pub fn run(args: &BenchArgs) -> Result<ExitCode> {
         scaling.push(json!({"threads": threads, "frames_per_s": frames as f64 / t[0]}));
     }
     // The detector and the tracker (issue 7), when their models are there.
-    let finding = detector_timings(&frame, &bbox, &pipeline, runs);
+    let finding = detector_timings(&frame, &bbox, &pipeline, network.config().scheme, runs);
     eprintln!("timing the reference engines …");
     let tract = tract_timing(&network, runs)?;
     let ort = onnxruntime_timing(&network, runs);
@@ -324,6 +388,13 @@ pub fn run(args: &BenchArgs) -> Result<ExitCode> {
                     "refiner_pass": stage("one refiner pass", f.refiner_pass),
                     "fine_pass": f.fine_pass.map(|t| stage("one fine-refiner pass", t)),
                     "filter_update": stage("position filter update", f.filter),
+                    "approach": f.approach.iter().map(|a| json!({
+                        "distance_m": a.distance_m,
+                        "rim_px": a.rim_px,
+                        "measure_given_box": stage("pipeline on the exact box", a.measure),
+                        "track_frame": stage("tracker, one frame", a.track),
+                        "tracking_adds_s": a.track[0] - a.measure[0],
+                    })).collect::<Vec<_>>(),
                 }),
                 Err(why) => json!({"skipped": why}),
             },
@@ -388,6 +459,21 @@ pub fn run(args: &BenchArgs) -> Result<ExitCode> {
                 "tracking adds",
                 1e6 * (f.track[0] - pipeline_t[0])
             )?;
+            writeln!(
+                out,
+                "tracking a `flight` approach (sequence preset, seed 1), medians:"
+            )?;
+            for a in &f.approach {
+                writeln!(
+                    out,
+                    "  {:>5.1} m, rim {:>4.0} px: tracker {:>7.1} µs, exact box {:>6.1} µs, tracking adds {:>7.1} µs",
+                    a.distance_m,
+                    a.rim_px,
+                    1e6 * a.track[0],
+                    1e6 * a.measure[0],
+                    1e6 * (a.track[0] - a.measure[0])
+                )?;
+            }
         }
         Err(why) => writeln!(out, "{:<28} skipped: {why}", "detector and tracker")?,
     }
