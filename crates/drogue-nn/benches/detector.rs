@@ -1,12 +1,15 @@
 //! The drogue detector on one thread: area-averaging a 1280 × 960 frame into its input,
-//! the network on that input, and both together (what `Detector::detect` does).
+//! the network on that input and on a 384 × 384 region's (the tracker's look), on the
+//! kernels this CPU runs (AVX-512F where present) and on the portable training path, with
+//! the default channels (12/24/32/32) and the shipped ones (16/32/48/48), and both
+//! together (what `Detector::detect` does).
 //!
 //! ```text
 //! cargo bench -p drogue-nn --bench detector
 //! ```
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use drogue_nn::{Detector, DetectorConfig, DetectorInput, DetectorWorkspace};
+use drogue_nn::{Detector, DetectorConfig, DetectorInput, DetectorWorkspace, Kernels};
 
 fn main() {
     rayon::ThreadPoolBuilder::new()
@@ -17,31 +20,90 @@ fn main() {
 }
 
 /// A frame with some structure (the timing does not depend on the content).
-fn frame() -> image::GrayImage {
-    image::GrayImage::from_fn(1280, 960, |x, y| {
+fn frame(width: u32, height: u32) -> image::GrayImage {
+    image::GrayImage::from_fn(width, height, |x, y| {
         image::Luma([((x * 7 + y * 13 + (x * y) % 29) % 251) as u8])
     })
 }
 
-#[divan::bench]
-fn input_of_a_1280x960_frame(bencher: divan::Bencher) {
-    let f = frame();
-    bencher.bench_local(|| DetectorInput::of_frame(divan::black_box(&f), 4));
+fn detector(channels: [usize; 4]) -> Detector {
+    Detector::new(DetectorConfig {
+        channels,
+        ..DetectorConfig::default()
+    })
+    .unwrap()
+}
+
+const DEFAULT: [usize; 4] = [12, 24, 32, 32];
+const SHIPPED: [usize; 4] = [16, 32, 48, 48];
+
+fn bench_network(
+    bencher: divan::Bencher,
+    channels: [usize; 4],
+    side: (u32, u32),
+    kernels: Kernels,
+) {
+    let det = detector(channels);
+    let input = DetectorInput::of_frame(&frame(side.0, side.1), 4);
+    let mut ws = DetectorWorkspace::default();
+    det.detect_input_with(&input, kernels, &mut ws).unwrap();
+    bencher.bench_local(|| {
+        det.detect_input_with(divan::black_box(&input), kernels, &mut ws)
+            .unwrap()
+    });
 }
 
 #[divan::bench]
+fn input_of_a_1280x960_frame(bencher: divan::Bencher) {
+    let f = frame(1280, 960);
+    bencher.bench_local(|| DetectorInput::of_frame(divan::black_box(&f), 4));
+}
+
+/// The default channels on a 1280 × 960 frame's input, on the kernels `detect` runs.
+#[divan::bench]
 fn network_on_the_input(bencher: divan::Bencher) {
-    let det = Detector::new(DetectorConfig::default()).unwrap();
-    let input = DetectorInput::of_frame(&frame(), 4);
-    let mut ws = DetectorWorkspace::default();
-    det.detect_input(&input, &mut ws).unwrap();
-    bencher.bench_local(|| det.detect_input(divan::black_box(&input), &mut ws).unwrap());
+    bench_network(bencher, DEFAULT, (1280, 960), Kernels::detect());
+}
+
+#[divan::bench]
+fn network_on_the_input_portable(bencher: divan::Bencher) {
+    bench_network(bencher, DEFAULT, (1280, 960), Kernels::Portable);
+}
+
+#[divan::bench]
+fn network_on_a_384_region(bencher: divan::Bencher) {
+    bench_network(bencher, DEFAULT, (384, 384), Kernels::detect());
+}
+
+#[divan::bench]
+fn network_on_a_384_region_portable(bencher: divan::Bencher) {
+    bench_network(bencher, DEFAULT, (384, 384), Kernels::Portable);
+}
+
+#[divan::bench]
+fn shipped_network_on_the_input(bencher: divan::Bencher) {
+    bench_network(bencher, SHIPPED, (1280, 960), Kernels::detect());
+}
+
+#[divan::bench]
+fn shipped_network_on_the_input_portable(bencher: divan::Bencher) {
+    bench_network(bencher, SHIPPED, (1280, 960), Kernels::Portable);
+}
+
+#[divan::bench]
+fn shipped_network_on_a_384_region(bencher: divan::Bencher) {
+    bench_network(bencher, SHIPPED, (384, 384), Kernels::detect());
+}
+
+#[divan::bench]
+fn shipped_network_on_a_384_region_portable(bencher: divan::Bencher) {
+    bench_network(bencher, SHIPPED, (384, 384), Kernels::Portable);
 }
 
 #[divan::bench]
 fn detect_a_1280x960_frame(bencher: divan::Bencher) {
-    let det = Detector::new(DetectorConfig::default()).unwrap();
-    let f = frame();
+    let det = detector(DEFAULT);
+    let f = frame(1280, 960);
     let mut ws = DetectorWorkspace::default();
     bencher.bench_local(|| det.detect(divan::black_box(&f), &mut ws).unwrap());
 }

@@ -23,6 +23,7 @@ use serde::{Deserialize, Serialize};
 use drogue_geometry::BoundingBox;
 
 use crate::error::{NnError, Result};
+use crate::infer::{ConvWeights, DetectorBuffers, DetectorPacked, FastCache, Kernels};
 use crate::matmul::{View, matmul};
 use crate::ops;
 
@@ -349,6 +350,9 @@ pub struct Detector {
     config: DetectorConfig,
     /// `conv1` … `conv4`, then `head`.
     layers: Vec<Layer>,
+    /// The weights packed for the batch-1 kernels (`crate::infer`), built on first use;
+    /// dropped by everything that can change a weight.
+    fast: FastCache<DetectorPacked>,
 }
 
 /// Buffers reused across calls (and the activations the backward pass needs).
@@ -359,6 +363,7 @@ pub struct DetectorWorkspace {
     pooled: [Vec<f32>; 3],
     argmax: [Vec<u8>; 3],
     head: Vec<f32>,
+    fast: DetectorBuffers,
     d_t: Vec<f32>,
     d_pooled: [Vec<f32>; 3],
     d_cols: Vec<f32>,
@@ -399,7 +404,11 @@ impl Detector {
         // the many empty cells do not swamp the first steps.
         head.bias[0] = -4.6;
         layers.push(head);
-        Ok(Self { config, layers })
+        Ok(Self {
+            config,
+            layers,
+            fast: FastCache::default(),
+        })
     }
 
     /// The configuration.
@@ -472,6 +481,7 @@ impl Detector {
     }
 
     fn tensors_mut(&mut self) -> Vec<&mut Vec<f32>> {
+        self.fast.reset();
         self.layers
             .iter_mut()
             .flat_map(|l| [&mut l.weight, &mut l.bias])
@@ -538,10 +548,57 @@ impl Detector {
         ops::add_row_bias(&mut ws.head, p, &head.bias);
     }
 
+    /// The weights packed for the batch-1 kernels (`None` where they do not run).
+    fn packed(&self) -> Option<&std::sync::Arc<DetectorPacked>> {
+        self.fast.get_or(|| {
+            fn view(l: &Layer) -> ConvWeights<'_> {
+                ConvWeights {
+                    weight: &l.weight,
+                    bias: &l.bias,
+                    shape: (l.inputs, l.outputs, l.kernel),
+                }
+            }
+            let convs = [0, 1, 2, 3].map(|i| self.layers.get(i).map(view));
+            let [Some(a), Some(b), Some(c), Some(d)] = convs else {
+                return None;
+            };
+            DetectorPacked::new(&[a, b, c, d], &view(self.layers.get(4)?))
+        })
+    }
+
+    /// Forward pass over one input into `ws.head` (`[5][cells]`), on `kernels`: the
+    /// direct AVX-512 convolutions (`crate::infer`) or the training path.
+    fn forward_one(
+        &self,
+        planes: &[f32],
+        shape: &Shape,
+        kernels: Kernels,
+        ws: &mut DetectorWorkspace,
+    ) -> Result<()> {
+        match kernels {
+            Kernels::Portable => self.forward_into(planes, 1, shape, ws),
+            Kernels::Avx512 => {
+                let packed = self.packed().ok_or_else(|| {
+                    NnError::Config("this CPU has no AVX-512F: use Kernels::Portable".into())
+                })?;
+                crate::infer::run_detector(
+                    packed,
+                    planes,
+                    shape.conv_in,
+                    shape.grid,
+                    &mut ws.fast,
+                    &mut ws.head,
+                );
+            }
+        }
+        Ok(())
+    }
+
     /// The best cell of a frame, whatever its score: `(score, box in frame pixels)`.
     fn best(
         &self,
         input: &DetectorInput,
+        kernels: Kernels,
         ws: &mut DetectorWorkspace,
     ) -> Result<(f32, BoundingBox)> {
         let shape = Shape::of_input(input.rows, input.columns).ok_or_else(|| {
@@ -558,7 +615,7 @@ impl Detector {
                 input.columns
             )));
         }
-        self.forward_into(&input.planes, 1, &shape, ws);
+        self.forward_one(&input.planes, &shape, kernels, ws)?;
         let (gh, gw) = shape.grid;
         let cells = gh * gw;
         let logits = &ws.head[..cells];
@@ -619,7 +676,29 @@ impl Detector {
         input: &DetectorInput,
         ws: &mut DetectorWorkspace,
     ) -> Result<Option<Detection>> {
-        match self.best(input, ws) {
+        self.detect_input_with(input, Kernels::detect(), ws)
+    }
+
+    /// [`Detector::detect_input`] on the given kernels: [`Kernels::Avx512`] (what
+    /// `detect_input` runs where the CPU has AVX-512F) or [`Kernels::Portable`] (the
+    /// training path); an error when this CPU does not run them.
+    ///
+    /// ```
+    /// use drogue_nn::{Detector, DetectorInput, Kernels};
+    /// let d = Detector::new(Default::default()).unwrap();
+    /// let input = DetectorInput::of_downscaled(&vec![0.5; 200 * 150], 200, 150, 4);
+    /// let mut ws = Default::default();
+    /// let portable = d.detect_input_with(&input, Kernels::Portable, &mut ws).unwrap().unwrap();
+    /// let fast = d.detect_input(&input, &mut ws).unwrap().unwrap();
+    /// assert!((portable.score - fast.score).abs() < 1e-5);
+    /// ```
+    pub fn detect_input_with(
+        &self,
+        input: &DetectorInput,
+        kernels: Kernels,
+        ws: &mut DetectorWorkspace,
+    ) -> Result<Option<Detection>> {
+        match self.best(input, kernels, ws) {
             Ok((score, bbox)) => Ok(Some(Detection { bbox, score })),
             Err(NnError::Geometry(_)) => Ok(None),
             Err(e) => Err(e),
@@ -637,6 +716,7 @@ impl Detector {
         grads: &mut Detector,
     ) -> f64 {
         let (input, count, shape) = (batch.input, batch.count, batch.shape);
+        grads.fast.reset(); // its layers are written below
         self.forward_into(input, count, shape, ws);
         let (gh, gw) = shape.grid;
         let cells = gh * gw;
@@ -944,6 +1024,169 @@ mod tests {
             }
         }
         d
+    }
+
+    /// The head's values for one input on `kernels`.
+    fn head_on(
+        det: &Detector,
+        input: &DetectorInput,
+        kernels: Kernels,
+        ws: &mut DetectorWorkspace,
+    ) -> Vec<f32> {
+        let shape = Shape::of_input(input.rows, input.columns).unwrap_or_else(|| panic!("size"));
+        det.forward_one(&input.planes, &shape, kernels, ws)
+            .unwrap_or_else(|e| panic!("{e}"));
+        let cells = shape.grid.0 * shape.grid.1;
+        assert_eq!(ws.head.len(), HEAD_OUTPUTS * cells);
+        ws.head.clone()
+    }
+
+    fn worst(a: &[f32], b: &[f32]) -> f32 {
+        assert_eq!(a.len(), b.len());
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| {
+                assert!(x.is_finite() && y.is_finite());
+                (x - y).abs()
+            })
+            .fold(0.0, f32::max)
+    }
+
+    fn random_input(rows: usize, columns: usize, seed: u64) -> DetectorInput {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let pixels: Vec<f32> = (0..4 * rows * columns)
+            .map(|_| rng.random_range(0.0..1.0))
+            .collect();
+        DetectorInput::of_downscaled(&pixels, 2 * columns, 2 * rows, 4)
+    }
+
+    /// The fast path against the training path on one input (both workspaces reused).
+    fn compare(det: &Detector, input: &DetectorInput, fast: &mut DetectorWorkspace) -> f32 {
+        let mut slow = DetectorWorkspace::default();
+        let reference = head_on(det, input, Kernels::Portable, &mut slow);
+        let out = head_on(det, input, Kernels::Avx512, fast);
+        worst(&out, &reference)
+    }
+
+    #[test]
+    fn the_avx512_path_matches_the_training_path_at_any_size() {
+        if !Kernels::Avx512.is_available() {
+            return;
+        }
+        // Space-to-depth (rows, columns): a 1280 × 960 frame, a 384 × 384 region, a 96 × 96
+        // downscaled region, the smallest input, odd and rectangular ones either way.
+        let sizes = [
+            (120, 160),
+            (48, 48),
+            (38, 38),
+            (39, 41),
+            (61, 97),
+            (77, 50),
+            (45, 130),
+            (101, 39),
+        ];
+        for (k, channels) in [[12, 24, 32, 32], [16, 32, 48, 48], [5, 17, 33, 7]]
+            .into_iter()
+            .enumerate()
+        {
+            let det = random_detector(channels, 5 + k as u64);
+            // One workspace through every size, larger and smaller in turn.
+            let mut ws = DetectorWorkspace::default();
+            for (i, &(rows, columns)) in sizes.iter().enumerate() {
+                let input = random_input(rows, columns, (10 * k + i) as u64);
+                let d = compare(&det, &input, &mut ws);
+                assert!(d < 1e-5, "{channels:?} {rows}×{columns}: {d}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_shipped_detector_matches_the_training_path_on_a_rendered_frame() {
+        if !Kernels::Avx512.is_available() {
+            return;
+        }
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/detector");
+        let det = Detector::load(&dir).unwrap_or_else(|e| panic!("{e}"));
+        let scenario = drogue_synth::Scenario::preset("flight").unwrap_or_else(|e| panic!("{e}"));
+        let options = drogue_synth::SampleOptions {
+            framing: drogue_synth::Framing::FullFrame,
+            supersampling: 1,
+            ..Default::default()
+        };
+        let sample =
+            drogue_synth::make_sample(&scenario, 3, 0, &options).unwrap_or_else(|e| panic!("{e}"));
+        let frame = sample.image.to_luma8();
+        let input = DetectorInput::of_frame(&frame, det.config().downscale);
+        let mut ws = DetectorWorkspace::default();
+        let d = compare(&det, &input, &mut ws);
+        assert!(d < 1e-5, "full frame: {d}");
+        // A 384 × 384 region of it, as the tracker looks.
+        let region = image::imageops::crop_imm(&frame, 400, 300, 384, 384).to_image();
+        let input = DetectorInput::of_frame(&region, det.config().downscale);
+        let d = compare(&det, &input, &mut ws);
+        assert!(d < 1e-5, "region: {d}");
+        // detect and detect_input take the fast path and agree with the training path.
+        let fast = det
+            .detect(&frame, &mut ws)
+            .unwrap_or_else(|e| panic!("{e}"));
+        let input = DetectorInput::of_frame(&frame, det.config().downscale);
+        let slow = det
+            .detect_input_with(&input, Kernels::Portable, &mut DetectorWorkspace::default())
+            .unwrap_or_else(|e| panic!("{e}"))
+            .filter(|d| d.score >= det.config().score_threshold);
+        assert!(det.fast.is_built());
+        match (fast, slow) {
+            (Some(a), Some(b)) => {
+                assert!((a.score - b.score).abs() < 1e-5);
+                assert!((a.bbox.centre().x - b.bbox.centre().x).abs() < 1e-2);
+            }
+            (None, None) => {}
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn a_changed_weight_drops_the_packed_detector() {
+        if !Kernels::Avx512.is_available() {
+            return;
+        }
+        let mut det = random_detector([12, 24, 32, 32], 9);
+        let input = random_input(60, 80, 1);
+        let mut ws = DetectorWorkspace::default();
+        let before = head_on(&det, &input, Kernels::Avx512, &mut ws);
+        assert!(det.fast.is_built());
+        let copy = det.clone();
+        // What Adam does: every tensor through tensors_mut.
+        for t in det.tensors_mut() {
+            t.iter_mut().for_each(|v| *v *= 0.5);
+        }
+        assert!(!det.fast.is_built() && copy.fast.is_built());
+        let after = head_on(&det, &input, Kernels::Avx512, &mut ws);
+        assert!(compare(&det, &input, &mut ws) < 1e-5);
+        assert!(worst(&after, &before) > 1e-3);
+        // The clone kept the old weights and their packing.
+        assert!(worst(&head_on(&copy, &input, Kernels::Avx512, &mut ws), &before) < 1e-6);
+        // Loading weights drops it too.
+        let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+        copy.save(dir.path()).unwrap_or_else(|e| panic!("{e}"));
+        let loaded = Detector::load(dir.path()).unwrap_or_else(|e| panic!("{e}"));
+        assert!(worst(&head_on(&loaded, &input, Kernels::Avx512, &mut ws), &before) < 1e-5);
+    }
+
+    #[test]
+    fn the_portable_path_always_runs_and_avx512_is_refused_where_absent() {
+        let det = random_detector([4, 4, 4, 4], 3);
+        let input = random_input(40, 44, 2);
+        let mut ws = DetectorWorkspace::default();
+        assert!(
+            det.detect_input_with(&input, Kernels::Portable, &mut ws)
+                .is_ok()
+        );
+        assert_eq!(
+            det.detect_input_with(&input, Kernels::Avx512, &mut ws)
+                .is_ok(),
+            Kernels::Avx512.is_available()
+        );
     }
 
     #[test]

@@ -195,30 +195,53 @@ impl<'a> Inference<'a> {
 }
 
 /// A network's packed weights, built on first use (only where the kernels run) and shared
-/// by its clones; every method that can change a weight drops it.
-#[derive(Clone, Default)]
-pub(crate) struct FastCache(OnceLock<Option<Arc<Packed>>>);
+/// by its clones; every method that can change a weight drops it. The detector keeps one
+/// too (`FastCache<DetectorPacked>`).
+pub(crate) struct FastCache<T = Packed>(OnceLock<Option<Arc<T>>>);
 
-impl FastCache {
+impl<T> Clone for FastCache<T> {
+    fn clone(&self) -> Self {
+        Self(self.0.clone())
+    }
+}
+
+impl<T> Default for FastCache<T> {
+    fn default() -> Self {
+        Self(OnceLock::new())
+    }
+}
+
+impl<T> FastCache<T> {
     pub(crate) fn reset(&mut self) {
         self.0 = OnceLock::new();
     }
 
+    /// The packed weights, built by `pack` on first use (`None`: the kernels do not run).
+    pub(crate) fn get_or(&self, pack: impl FnOnce() -> Option<T>) -> Option<&Arc<T>> {
+        self.0.get_or_init(|| pack().map(Arc::new)).as_ref()
+    }
+
+    /// Whether the packed weights are built.
+    #[cfg(test)]
+    pub(crate) fn is_built(&self) -> bool {
+        matches!(self.0.get(), Some(Some(_)))
+    }
+}
+
+impl FastCache<Packed> {
     pub(crate) fn get(&self, network: &Network) -> Option<&Arc<Packed>> {
-        self.0
-            .get_or_init(|| Packed::new(network).map(Arc::new))
-            .as_ref()
+        self.get_or(|| Packed::new(network))
     }
 }
 
 /// A cache, not part of the network's value.
-impl PartialEq for FastCache {
+impl<T> PartialEq for FastCache<T> {
     fn eq(&self, _: &Self) -> bool {
         true
     }
 }
 
-impl fmt::Debug for FastCache {
+impl<T> fmt::Debug for FastCache<T> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let state = match self.0.get() {
             None => "not built",
@@ -262,39 +285,46 @@ struct Block {
     bias: usize,
 }
 
+/// A convolution's weights packed for one kind of kernel (no map size: [`Geometry`] gives
+/// it at run time).
 #[derive(Debug)]
-struct Layer {
+struct Packing {
     kind: Kind,
-    /// Input channels, output channels, kernel side, input side, convolution output side.
+    /// Input channels, output channels, kernel side.
     inputs: usize,
     outputs: usize,
     kernel: usize,
-    side: usize,
-    out: usize,
     pool: bool,
     weights: Vec<f32>,
     bias: Vec<f32>,
     blocks: Vec<Block>,
 }
 
-impl Layer {
-    fn new(conv: &Conv, side: usize, pool: bool) -> Self {
-        let (c, o, k) = (conv.inputs, conv.outputs, conv.kernel);
-        let out = side + 1 - k;
+/// A convolution's input map: `rows × cols` per channel (any shape).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Geometry {
+    rows: usize,
+    cols: usize,
+}
+
+impl Packing {
+    /// `weight[O][C·k·k]`, `bias[O]` packed for `kind`; a spatial packing puts `per`
+    /// channels in a block (at most [`spatial_channels`] of the widest block it will run).
+    fn new(
+        conv: (&[f32], &[f32]),
+        (c, o, k): (usize, usize, usize),
+        kind: Kind,
+        pool: bool,
+        per: usize,
+    ) -> Self {
+        let (weight, conv_bias) = conv;
         let taps = c * k * k;
-        let kind = if pool && out >= 24 {
-            Kind::Spatial
-        } else {
-            Kind::Channel
-        };
         let mut weights = Vec::new();
         let mut bias = Vec::new();
         let mut blocks = Vec::new();
         match kind {
             Kind::Spatial => {
                 // [block][c][ky][kx][channel of the block]
-                let nvec = (2 * (out / 2)).div_ceil(16);
-                let per = spatial_channels(nvec.min(MAX_NX));
                 let mut first = 0;
                 while first < o {
                     let count = per.min(o - first);
@@ -306,12 +336,12 @@ impl Layer {
                     });
                     for t in 0..taps {
                         for j in 0..count {
-                            weights.push(conv.weight[(first + j) * taps + t]);
+                            weights.push(weight[(first + j) * taps + t]);
                         }
                     }
                     first += count;
                 }
-                bias.extend_from_slice(&conv.bias);
+                bias.extend_from_slice(conv_bias);
             }
             Kind::Channel => {
                 // [block][c][ky][kx][16 × vectors of the block], zero past the last channel.
@@ -330,16 +360,12 @@ impl Layer {
                     for t in 0..taps {
                         for lane in 0..16 * count {
                             let ch = first + lane;
-                            weights.push(if ch < o {
-                                conv.weight[ch * taps + t]
-                            } else {
-                                0.0
-                            });
+                            weights.push(if ch < o { weight[ch * taps + t] } else { 0.0 });
                         }
                     }
                     for lane in 0..16 * count {
                         let ch = first + lane;
-                        bias.push(if ch < o { conv.bias[ch] } else { 0.0 });
+                        bias.push(if ch < o { conv_bias[ch] } else { 0.0 });
                     }
                     v += count;
                 }
@@ -350,8 +376,6 @@ impl Layer {
             inputs: c,
             outputs: o,
             kernel: k,
-            side,
-            out,
             pool,
             weights,
             bias,
@@ -359,19 +383,100 @@ impl Layer {
         }
     }
 
+    /// Convolution output (rows, columns) of an input map, before pooling.
+    fn conv_out(&self, g: Geometry) -> (usize, usize) {
+        (g.rows + 1 - self.kernel, g.cols + 1 - self.kernel)
+    }
+
     /// Values of the output map.
-    fn output_len(&self) -> usize {
-        let s = if self.pool { self.out / 2 } else { self.out };
-        self.outputs * s * s
+    fn output_len(&self, g: Geometry) -> usize {
+        let (r, c) = self.conv_out(g);
+        if self.pool {
+            self.outputs * (r / 2) * (c / 2)
+        } else {
+            self.outputs * r * c
+        }
     }
 
     /// Values the kernels may read from the input buffer.
-    fn input_len(&self) -> usize {
-        self.inputs * self.side * self.side
+    fn input_len(&self, g: Geometry) -> usize {
+        self.inputs * g.rows * g.cols
             + match self.kind {
                 Kind::Spatial => 16 + self.kernel,
                 Kind::Channel => 0,
             }
+    }
+
+    /// Whether the kernels run this packing on `g` (the map fits the kernel, and a
+    /// spatial block's channels fit its registers).
+    fn runs_on(&self, g: Geometry) -> bool {
+        if g.rows < self.kernel || g.cols < self.kernel {
+            return false;
+        }
+        let (r, c) = self.conv_out(g);
+        match self.kind {
+            Kind::Spatial => {
+                let nvec = (2 * (c / 2)).div_ceil(16);
+                self.pool
+                    && r >= 2
+                    && c >= 2
+                    && self
+                        .blocks
+                        .iter()
+                        .all(|b| b.count <= spatial_channels(nvec.min(MAX_NX)))
+            }
+            Kind::Channel => {
+                let per = if self.pool { 2 } else { 3 };
+                self.blocks.iter().all(|b| b.count <= per)
+            }
+        }
+    }
+}
+
+/// The kernel kind for a convolution output of `cols` columns: spatial blocks for wide,
+/// pooled maps, channel blocks otherwise.
+fn kind_for(pool: bool, cols: usize) -> Kind {
+    if pool && cols >= 24 {
+        Kind::Spatial
+    } else {
+        Kind::Channel
+    }
+}
+
+/// A landmark network's layer: its packing for its one input size.
+#[derive(Debug)]
+struct Layer {
+    packing: Packing,
+    geometry: Geometry,
+}
+
+impl Layer {
+    fn new(conv: &Conv, side: usize, pool: bool) -> Self {
+        let out = side + 1 - conv.kernel;
+        let kind = kind_for(pool, out);
+        let nvec = (2 * (out / 2)).div_ceil(16);
+        let packing = Packing::new(
+            (&conv.weight, &conv.bias),
+            (conv.inputs, conv.outputs, conv.kernel),
+            kind,
+            pool,
+            spatial_channels(nvec.min(MAX_NX)),
+        );
+        Self {
+            packing,
+            geometry: Geometry {
+                rows: side,
+                cols: side,
+            },
+        }
+    }
+
+    fn output_len(&self) -> usize {
+        self.packing.output_len(self.geometry)
+    }
+
+    fn input_len(&self) -> usize {
+        self.packing.input_len(self.geometry)
     }
 }
 
@@ -517,18 +622,24 @@ pub(crate) fn run_packed(
 
 /// One convolution layer with its fused stage.
 fn conv(layer: &Layer, input: &[f32], output: &mut [f32]) {
+    conv_on(&layer.packing, layer.geometry, input, output);
+}
+
+/// A packed convolution with its fused stage on an input map of `g`.
+fn conv_on(p: &Packing, g: Geometry, input: &[f32], output: &mut [f32]) {
     assert!(
-        input.len() >= layer.input_len() && output.len() >= layer.output_len(),
+        p.runs_on(g) && input.len() >= p.input_len(g) && output.len() >= p.output_len(g),
         "inference buffers too small for the layer"
     );
     #[cfg(target_arch = "x86_64")]
-    // SAFETY: a `Packed` exists only where AVX-512F was detected (`Packed::new`), and the
-    // kernels read at most `input_len()` values of `input` and write within
-    // `output_len()` values of `output`, both checked above.
+    // SAFETY: a packing exists only where AVX-512F was detected (`Packed::new`,
+    // `DetectorPacked::new`), its blocks are ones the kernels have (`runs_on`), and the
+    // kernels read at most `input_len(g)` values of `input` and write within
+    // `output_len(g)` values of `output`, both checked above.
     unsafe {
-        match layer.kind {
-            Kind::Spatial => avx512::spatial_layer(layer, input.as_ptr(), output.as_mut_ptr()),
-            Kind::Channel => avx512::channel_layer(layer, input.as_ptr(), output.as_mut_ptr()),
+        match p.kind {
+            Kind::Spatial => avx512::spatial_layer(p, g, input.as_ptr(), output.as_mut_ptr()),
+            Kind::Channel => avx512::channel_layer(p, g, input.as_ptr(), output.as_mut_ptr()),
         }
     }
 }
@@ -551,6 +662,124 @@ fn dense(weight: &[f32], bias: &[f32], x: &[f32], y: &mut [f32]) {
     }
 }
 
+/// One of the detector's convolutions as the packer reads it: `weight[O][C·k·k]`,
+/// `bias[O]`, (C, O, k).
+pub(crate) struct ConvWeights<'a> {
+    pub(crate) weight: &'a [f32],
+    pub(crate) bias: &'a [f32],
+    pub(crate) shape: (usize, usize, usize),
+}
+
+/// The detector's weights packed for the kernels: conv1 … conv3 (tanh → |·| → 2 × 2
+/// max-pool, fused as |·| → pool → tanh), conv4 (tanh) and the 1 × 1 head (plain loops).
+///
+/// The convolutions run on channel blocks at every size. (Spatial blocks, the landmark
+/// network's choice for its wide maps, measured 1.4–2.5× slower on a 1280 × 960 frame's
+/// conv1 … conv3 and no faster on a 384 × 384 region's conv1.)
+#[derive(Debug)]
+pub(crate) struct DetectorPacked {
+    convs: [Packing; 4],
+    head_weight: Vec<f32>,
+    head_bias: Vec<f32>,
+    head_inputs: usize,
+}
+
+impl DetectorPacked {
+    /// `None` where the kernels do not run (no AVX-512F) or the layers are not 3 × 3-like
+    /// convolutions chained as the detector's (`convs[i]` outputs feed `convs[i + 1]`).
+    pub(crate) fn new(convs: &[ConvWeights<'_>; 4], head: &ConvWeights<'_>) -> Option<Self> {
+        if !Kernels::Avx512.is_available() {
+            return None;
+        }
+        let (hc, ho, hk) = head.shape;
+        let chained = convs.windows(2).all(|p| p[0].shape.1 == p[1].shape.0);
+        let sized = convs.iter().chain([head]).all(|c| {
+            let (i, o, k) = c.shape;
+            k >= 1 && c.weight.len() == o * i * k * k && c.bias.len() == o
+        });
+        if !chained || !sized || hk != 1 || ho == 0 || hc != convs[3].shape.1 {
+            return None;
+        }
+        Some(Self {
+            convs: std::array::from_fn(|i| {
+                let c = &convs[i];
+                Packing::new((c.weight, c.bias), c.shape, Kind::Channel, i < 3, 0)
+            }),
+            head_weight: head.weight.to_vec(),
+            head_bias: head.bias.to_vec(),
+            head_inputs: hc,
+        })
+    }
+}
+
+/// The detector's inference buffers (in its workspace): they only grow, so that
+/// alternating input sizes allocate nothing once the largest has run.
+#[derive(Debug, Default)]
+pub(crate) struct DetectorBuffers {
+    input: Vec<f32>,
+    maps: [Vec<f32>; 4],
+}
+
+fn grow(v: &mut Vec<f32>, n: usize) {
+    if v.len() < n {
+        v.resize(n, 0.0);
+    }
+}
+
+/// The detector on one input, `[4][rows][columns]` planes whose convolution inputs are
+/// `conv_in` (rows, columns) and output cells `grid`: the head's `[5][cells]` into `head`.
+/// `conv_in` must chain as the detector's layers do (each the previous one's output,
+/// pooled after conv1 … conv3); the buffer sizes follow from it, and every kernel call
+/// checks its buffers.
+pub(crate) fn run_detector(
+    packed: &DetectorPacked,
+    planes: &[f32],
+    conv_in: [(usize, usize); 4],
+    grid: (usize, usize),
+    buffers: &mut DetectorBuffers,
+    head: &mut Vec<f32>,
+) {
+    let g = conv_in.map(|(rows, cols)| Geometry { rows, cols });
+    let p = &packed.convs;
+    let DetectorBuffers { input, maps } = buffers;
+    // The first layer reads straight from the planes unless its blocks reach past them
+    // (spatial blocks would).
+    let need = p[0].input_len(g[0]);
+    let x: &[f32] = if need > planes.len() {
+        grow(input, need + PAD);
+        input[..planes.len()].copy_from_slice(planes);
+        &input[..]
+    } else {
+        planes
+    };
+    for i in 0..3 {
+        grow(
+            &mut maps[i],
+            p[i].output_len(g[i]).max(p[i + 1].input_len(g[i + 1])) + PAD,
+        );
+    }
+    grow(&mut maps[3], p[3].output_len(g[3]));
+    let [m0, m1, m2, m3] = maps;
+    conv_on(&p[0], g[0], x, m0);
+    conv_on(&p[1], g[1], m0, m1);
+    conv_on(&p[2], g[2], m1, m2);
+    conv_on(&p[3], g[3], m2, m3);
+    let cells = grid.0 * grid.1;
+    let c = packed.head_inputs;
+    let t = &m3[..(c * cells).min(m3.len())];
+    head.clear();
+    head.resize(packed.head_bias.len() * cells, 0.0);
+    for (o, row) in head.chunks_exact_mut(cells.max(1)).enumerate() {
+        row.fill(packed.head_bias[o]);
+        let w = &packed.head_weight[o * c..(o + 1) * c];
+        for (wc, tc) in w.iter().zip(t.chunks_exact(cells.max(1))) {
+            for (y, v) in row.iter_mut().zip(tc) {
+                *y += wc * v;
+            }
+        }
+    }
+}
+
 /// `tanh` on 16 lanes, as [`ops::tanh`] (exposed for its accuracy test).
 #[cfg(all(test, target_arch = "x86_64"))]
 fn tanh_lanes(x: &[f32; 16]) -> [f32; 16] {
@@ -568,7 +797,7 @@ mod avx512 {
     //! pointers valid for the ranges their callers checked.
     use std::arch::x86_64::*;
 
-    use super::{Kind, Layer, MAX_NX};
+    use super::{Geometry, Kind, MAX_NX, Packing};
 
     /// `tanh` as the rational function of [`crate::ops::tanh`], with the division done as a
     /// reciprocal estimate and one Newton step (about 1 ulp).
@@ -611,19 +840,20 @@ mod avx512 {
 
     /// A spatial layer: `[C][H][W]` in (padded), pooled `[O][H/2][W/2]` out.
     #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn spatial_layer(l: &Layer, x: *const f32, y: *mut f32) {
+    pub(super) unsafe fn spatial_layer(l: &Packing, g: Geometry, x: *const f32, y: *mut f32) {
         debug_assert!(l.kind == Kind::Spatial && l.pool);
-        let h = l.side;
-        let pw = l.out / 2;
+        let w = g.cols;
+        let (or, oc) = l.conv_out(g);
+        let (ph, pw) = (or / 2, oc / 2);
         let nvec = (2 * pw).div_ceil(16);
         let shape = Shape {
-            plane: h * h,
-            w: h,
+            plane: g.rows * w,
+            w,
             k: l.kernel,
             c: l.inputs,
-            pw,
+            plane_out: ph * pw,
         };
-        for py in 0..pw {
+        for py in 0..ph {
             let mut seg = 0;
             while seg < nvec {
                 let nx = (nvec - seg).min(MAX_NX);
@@ -635,10 +865,10 @@ mod avx512 {
                     // to the pooled map.
                     unsafe {
                         let at = Spot {
-                            x: x.add(2 * py * h + x0),
+                            x: x.add(2 * py * w + x0),
                             w: l.weights.as_ptr().add(b.weights),
                             b: l.bias.as_ptr().add(b.bias),
-                            y: y.add(b.first * pw * pw + py * pw + x0 / 2),
+                            y: y.add(b.first * ph * pw + py * pw + x0 / 2),
                             valid: pw - x0 / 2,
                         };
                         spatial_dispatch(nx, b.count, &shape, &at);
@@ -654,7 +884,8 @@ mod avx512 {
         w: usize,
         k: usize,
         c: usize,
-        pw: usize,
+        /// Values of one pooled output plane.
+        plane_out: usize,
     }
 
     struct Spot {
@@ -747,7 +978,7 @@ mod avx512 {
             }
             let even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
             let odd = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
-            let plane_out = s.pw * s.pw;
+            let plane_out = s.plane_out;
             for (o, a) in acc.iter().enumerate() {
                 let mut m = [_mm512_setzero_ps(); NX];
                 for v in 0..NX {
@@ -782,14 +1013,15 @@ mod avx512 {
 
     /// A channel layer: `[C][H][W]` in, `[O][H'][W']` out (pooled or not).
     #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn channel_layer(l: &Layer, x: *const f32, y: *mut f32) {
+    pub(super) unsafe fn channel_layer(l: &Packing, g: Geometry, x: *const f32, y: *mut f32) {
         debug_assert!(l.kind == Kind::Channel);
-        let h = l.side;
-        let ow = if l.pool { l.out / 2 } else { l.out };
-        let plane_out = ow * ow;
+        let w = g.cols;
+        let (or, oc) = l.conv_out(g);
+        let (oh, ow) = if l.pool { (or / 2, oc / 2) } else { (or, oc) };
+        let plane_out = oh * ow;
         let shape = CShape {
-            plane: h * h,
-            w: h,
+            plane: g.rows * w,
+            w,
             k: l.kernel,
             c: l.inputs,
             ow,
@@ -805,7 +1037,7 @@ mod avx512 {
             // all inside the input map, and scatters into its channels' planes of the
             // output map, lanes past the last channel masked off.
             let at = |y0: usize, x0: usize| CSpot {
-                x: x.wrapping_add(y0 * h + x0),
+                x: x.wrapping_add(y0 * w + x0),
                 w: l.weights.as_ptr().wrapping_add(b.weights),
                 b: l.bias.as_ptr().wrapping_add(b.bias),
                 y,
@@ -814,7 +1046,7 @@ mod avx512 {
                 x0,
             };
             if l.pool {
-                for py in 0..ow {
+                for py in 0..oh {
                     let mut x0 = 0;
                     while x0 < 2 * ow {
                         let rw = (2 * ow - x0).min(6);
@@ -839,8 +1071,8 @@ mod avx512 {
                 }
             } else {
                 let mut y0 = 0;
-                while y0 < ow {
-                    let rh = (ow - y0).min(2);
+                while y0 < oh {
+                    let rh = (oh - y0).min(2);
                     let mut x0 = 0;
                     while x0 < ow {
                         let rw = (ow - x0).min(4);
@@ -1164,6 +1396,88 @@ mod tests {
             Kernels::Avx512.is_available()
         );
         assert!(Inference::with_kernels(&net, Kernels::Portable).is_ok());
+    }
+
+    /// A valid `k × k` convolution, tanh, then |·| and the 2 × 2 max-pool (floor) where
+    /// `pool`, in scalars: `[C][rows][cols]` in, `[O][..][..]` out.
+    fn reference_conv(
+        x: &[f32],
+        w: &[f32],
+        b: &[f32],
+        (c, o, k): (usize, usize, usize),
+        (rows, cols): (usize, usize),
+        pool: bool,
+    ) -> Vec<f32> {
+        let (or, oc) = (rows + 1 - k, cols + 1 - k);
+        let mut z = vec![0.0f32; o * or * oc];
+        for oi in 0..o {
+            for y in 0..or {
+                for xx in 0..oc {
+                    let mut s = b[oi];
+                    for ci in 0..c {
+                        for ky in 0..k {
+                            for kx in 0..k {
+                                s += w[((oi * c + ci) * k + ky) * k + kx]
+                                    * x[(ci * rows + y + ky) * cols + xx + kx];
+                            }
+                        }
+                    }
+                    z[(oi * or + y) * oc + xx] = ops::tanh(s);
+                }
+            }
+        }
+        if !pool {
+            return z;
+        }
+        let (ph, pw) = (or / 2, oc / 2);
+        let mut out = vec![0.0f32; o * ph * pw];
+        for oi in 0..o {
+            for y in 0..ph {
+                for xx in 0..pw {
+                    let at =
+                        |dy: usize, dx: usize| z[(oi * or + 2 * y + dy) * oc + 2 * xx + dx].abs();
+                    out[(oi * ph + y) * pw + xx] =
+                        at(0, 0).max(at(0, 1)).max(at(1, 0)).max(at(1, 1));
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn both_block_kinds_run_rectangular_maps() {
+        if !Kernels::Avx512.is_available() {
+            return;
+        }
+        // (rows, cols): wide, tall, odd either way, a spatial segment of one vector.
+        let sizes = [(30, 70), (57, 41), (26, 36), (41, 100), (9, 27), (33, 19)];
+        for (i, &(c, o)) in [(4, 16), (5, 17), (16, 32)].iter().enumerate() {
+            let w: Vec<f32> = (0..o * c * 9)
+                .map(|j| ((j * 37 + i) % 101) as f32 / 300.0 - 0.17)
+                .collect();
+            let b: Vec<f32> = (0..o).map(|j| (j % 7) as f32 * 0.1 - 0.3).collect();
+            for &(rows, cols) in &sizes {
+                let g = Geometry { rows, cols };
+                let x: Vec<f32> = (0..c * rows * cols + PAD)
+                    .map(|j| ((j * 7919) % 997) as f32 / 997.0)
+                    .collect();
+                for pool in [true, false] {
+                    let want = reference_conv(&x, &w, &b, (c, o, 3), (rows, cols), pool);
+                    for kind in [Kind::Spatial, Kind::Channel] {
+                        let per = spatial_channels(MAX_NX);
+                        let p = Packing::new((&w, &b), (c, o, 3), kind, pool, per);
+                        if !p.runs_on(g) {
+                            assert!(kind == Kind::Spatial && !pool);
+                            continue;
+                        }
+                        let mut y = vec![f32::NAN; p.output_len(g)];
+                        conv_on(&p, g, &x, &mut y);
+                        let d = worst(&y, &want);
+                        assert!(d < 1e-5, "{kind:?} {c}→{o} {rows}×{cols} pool {pool}: {d}");
+                    }
+                }
+            }
+        }
     }
 
     #[cfg(target_arch = "x86_64")]
