@@ -16,6 +16,11 @@
 //! max-pooling, then tanh of the pooled values only — tanh is odd and increasing, so
 //! `max |tanh z| = tanh max |z|` and a quarter of the tanh evaluations are needed. The heads
 //! are matrix–vector products over rows of eight (`fc1` streams its weights once per crop).
+//!
+//! The kernels take any map shape (rows × columns: a [`Packing`] holds the weights, a
+//! [`Geometry`] the size at run time), so the drogue detector runs on them too
+//! ([`run_detector`]: conv1 … conv3 fused as above, conv4 with tanh only, the 1 × 1 head as
+//! a plain loop), with its packed weights in a [`FastCache`] of its own.
 #![allow(unsafe_code)] // std::arch kernels; each unsafe block says why it is sound
 
 use std::fmt;
@@ -295,6 +300,9 @@ struct Packing {
     outputs: usize,
     kernel: usize,
     pool: bool,
+    /// Channel blocks only: pooled blocks of up to three vectors of channels and
+    /// `24 / (2 · vectors)` pixels a row (24 accumulators), else two vectors and 6 pixels.
+    wide: bool,
     weights: Vec<f32>,
     bias: Vec<f32>,
     blocks: Vec<Block>,
@@ -309,7 +317,9 @@ struct Geometry {
 
 impl Packing {
     /// `weight[O][C·k·k]`, `bias[O]` packed for `kind`; a spatial packing puts `per`
-    /// channels in a block (at most [`spatial_channels`] of the widest block it will run).
+    /// channels in a block (at most [`spatial_channels`] of the widest block it will run),
+    /// a channel packing with `per == 3` is [`Packing::wide`] where pooled (the detector's),
+    /// any other `per` the landmark networks' plan.
     fn new(
         conv: (&[f32], &[f32]),
         (c, o, k): (usize, usize, usize),
@@ -345,7 +355,7 @@ impl Packing {
             }
             Kind::Channel => {
                 // [block][c][ky][kx][16 × vectors of the block], zero past the last channel.
-                let per = if pool { 2 } else { 3 };
+                let per = if pool && per != 3 { 2 } else { 3 };
                 let nvec = o.div_ceil(16);
                 let mut v = 0;
                 while v < nvec {
@@ -377,6 +387,7 @@ impl Packing {
             outputs: o,
             kernel: k,
             pool,
+            wide: kind == Kind::Channel && pool && per == 3,
             weights,
             bias,
             blocks,
@@ -426,7 +437,7 @@ impl Packing {
                         .all(|b| b.count <= spatial_channels(nvec.min(MAX_NX)))
             }
             Kind::Channel => {
-                let per = if self.pool { 2 } else { 3 };
+                let per = if self.pool && !self.wide { 2 } else { 3 };
                 self.blocks.iter().all(|b| b.count <= per)
             }
         }
@@ -673,9 +684,9 @@ pub(crate) struct ConvWeights<'a> {
 /// The detector's weights packed for the kernels: conv1 … conv3 (tanh → |·| → 2 × 2
 /// max-pool, fused as |·| → pool → tanh), conv4 (tanh) and the 1 × 1 head (plain loops).
 ///
-/// The convolutions run on channel blocks at every size. (Spatial blocks, the landmark
-/// network's choice for its wide maps, measured 1.4–2.5× slower on a 1280 × 960 frame's
-/// conv1 … conv3 and no faster on a 384 × 384 region's conv1.)
+/// The convolutions run on wide channel blocks ([`Packing::wide`]) at every size. (Spatial
+/// blocks, the landmark network's choice for its wide maps, measured 1.4–2.5× slower on a
+/// 1280 × 960 frame's conv1 … conv3 and no faster on a 384 × 384 region's conv1.)
 #[derive(Debug)]
 pub(crate) struct DetectorPacked {
     convs: [Packing; 4],
@@ -703,7 +714,7 @@ impl DetectorPacked {
         Some(Self {
             convs: std::array::from_fn(|i| {
                 let c = &convs[i];
-                Packing::new((c.weight, c.bias), c.shape, Kind::Channel, i < 3, 0)
+                Packing::new((c.weight, c.bias), c.shape, Kind::Channel, i < 3, 3)
             }),
             head_weight: head.weight.to_vec(),
             head_bias: head.bias.to_vec(),
@@ -1048,8 +1059,10 @@ mod avx512 {
             if l.pool {
                 for py in 0..oh {
                     let mut x0 = 0;
+                    // Pixels a row of the block: 24 accumulators where wide.
+                    let max_rw = if l.wide { 12 / b.count } else { 6 };
                     while x0 < 2 * ow {
-                        let rw = (2 * ow - x0).min(6);
+                        let rw = (2 * ow - x0).min(max_rw);
                         // SAFETY: see above.
                         unsafe {
                             dispatch!(
@@ -1059,9 +1072,14 @@ mod avx512 {
                                     (1, 2, 2, true),
                                     (1, 2, 4, true),
                                     (1, 2, 6, true),
+                                    (1, 2, 8, true),
+                                    (1, 2, 10, true),
+                                    (1, 2, 12, true),
                                     (2, 2, 2, true),
                                     (2, 2, 4, true),
                                     (2, 2, 6, true),
+                                    (3, 2, 2, true),
+                                    (3, 2, 4, true),
                                 ],
                                 (&shape, &at(2 * py, x0))
                             )
@@ -1463,8 +1481,13 @@ mod tests {
                     .collect();
                 for pool in [true, false] {
                     let want = reference_conv(&x, &w, &b, (c, o, 3), (rows, cols), pool);
-                    for kind in [Kind::Spatial, Kind::Channel] {
-                        let per = spatial_channels(MAX_NX);
+                    // Spatial blocks, the landmark networks' channel blocks, the detector's.
+                    let three = spatial_channels(MAX_NX);
+                    for (kind, per) in [
+                        (Kind::Spatial, three),
+                        (Kind::Channel, 0),
+                        (Kind::Channel, 3),
+                    ] {
                         let p = Packing::new((&w, &b), (c, o, 3), kind, pool, per);
                         if !p.runs_on(g) {
                             assert!(kind == Kind::Spatial && !pool);
@@ -1473,7 +1496,10 @@ mod tests {
                         let mut y = vec![f32::NAN; p.output_len(g)];
                         conv_on(&p, g, &x, &mut y);
                         let d = worst(&y, &want);
-                        assert!(d < 1e-5, "{kind:?} {c}→{o} {rows}×{cols} pool {pool}: {d}");
+                        assert!(
+                            d < 1e-5,
+                            "{kind:?}/{per} {c}→{o} {rows}×{cols} pool {pool}: {d}"
+                        );
                     }
                 }
             }
