@@ -970,17 +970,18 @@ mod avx512 {
                     for kx in 0..s.k {
                         let p0 = r0.add(kx);
                         let p1 = p0.add(s.w);
-                        let mut v0 = [_mm512_setzero_ps(); NX];
-                        let mut v1 = [_mm512_setzero_ps(); NX];
-                        for v in 0..NX {
-                            v0[v] = _mm512_loadu_ps(p0.add(16 * v));
-                            v1[v] = _mm512_loadu_ps(p1.add(16 * v));
+                        // The weights first, then one pair of input vectors at a time:
+                        // 2·NX·OB accumulators + OB weights + 2 inputs fit the registers.
+                        let mut wv = [_mm512_setzero_ps(); OB];
+                        for (o, w) in wv.iter_mut().enumerate() {
+                            *w = _mm512_set1_ps(*wp.add(o));
                         }
-                        for (o, a) in acc.iter_mut().enumerate() {
-                            let wv = _mm512_set1_ps(*wp.add(o));
-                            for v in 0..NX {
-                                a[0][v] = _mm512_fmadd_ps(v0[v], wv, a[0][v]);
-                                a[1][v] = _mm512_fmadd_ps(v1[v], wv, a[1][v]);
+                        for v in 0..NX {
+                            let v0 = _mm512_loadu_ps(p0.add(16 * v));
+                            let v1 = _mm512_loadu_ps(p1.add(16 * v));
+                            for o in 0..OB {
+                                acc[o][0][v] = _mm512_fmadd_ps(v0, wv[o], acc[o][0][v]);
+                                acc[o][1][v] = _mm512_fmadd_ps(v1, wv[o], acc[o][1][v]);
                             }
                         }
                         wp = wp.add(OB);
