@@ -420,6 +420,15 @@ pub struct TrainDetectorArgs {
     #[arg(long, value_name = "C1,C2,C3,C4", default_value = "12,24,32,32", value_parser = parse_channels)]
     channels: [usize; 4],
 
+    /// Downscaled pixels of edge padding on each side of a frame, so that drogues at the
+    /// frame's edges are covered by cells (0: none, as detectors before it).
+    #[arg(long, value_name = "PX", default_value_t = 32, value_parser = clap::value_parser!(u32).range(0..=256))]
+    pad: u32,
+
+    /// Start from this trained detector's weights (same channels) instead of random ones.
+    #[arg(long, value_name = "DIR")]
+    init: Option<PathBuf>,
+
     /// Most false alarms allowed on the validation split's drogue-free frames when the
     /// score threshold is set (a share).
     #[arg(long, default_value_t = drogue_nn::DEFAULT_FALSE_ALARMS)]
@@ -466,6 +475,7 @@ pub fn train(args: &TrainDetectorArgs) -> Result<ExitCode> {
     let detector = DetectorConfig {
         seed: args.seed,
         channels: args.channels,
+        pad: args.pad,
         ..Default::default()
     };
     // A resumed run keeps the schedule it started with (the decay at four fifths of its
@@ -491,6 +501,7 @@ pub fn train(args: &TrainDetectorArgs) -> Result<ExitCode> {
         validate_every: args.validate_every,
         checkpoint_every: args.validate_every,
         seed: args.seed,
+        init: args.init.clone(),
         ..Default::default()
     };
     config.validate()?;

@@ -48,6 +48,13 @@ pub struct DetectorConfig {
     pub score_threshold: f32,
     /// Seed of the initial weights.
     pub seed: u64,
+    /// Downscaled pixels added on each side of the frame before the network, repeating its
+    /// edge pixels: without them the first cell's centre lies `CELL_ORIGIN` pixels inside
+    /// the frame, and drogues nearer its edge are found badly (measured:
+    /// docs/DETECTION.md). Training draws its windows from frames padded the same way.
+    /// Missing in a file: 0 (detectors trained before it existed).
+    #[serde(default)]
+    pub pad: u32,
 }
 
 impl Default for DetectorConfig {
@@ -59,6 +66,7 @@ impl Default for DetectorConfig {
             channels: [12, 24, 32, 32],
             score_threshold: 0.5,
             seed: 1,
+            pad: 0,
         }
     }
 }
@@ -82,6 +90,12 @@ impl DetectorConfig {
         if let Some(c) = self.channels.iter().find(|c| !(1..=512).contains(*c)) {
             return Err(NnError::Config(format!(
                 "detector channels: {c} must be within 1–512"
+            )));
+        }
+        if self.pad > 256 {
+            return Err(NnError::Config(format!(
+                "detector pad {} must be at most 256",
+                self.pad
             )));
         }
         if !(self.score_threshold.is_finite() && (0.0..1.0).contains(&self.score_threshold)) {
@@ -130,7 +144,8 @@ impl Shape {
     /// For a frame of `width × height` pixels.
     fn of(config: &DetectorConfig, width: u32, height: u32) -> Result<Self> {
         let f = config.downscale.max(1);
-        let (dw, dh) = ((width / f) as usize, (height / f) as usize);
+        let pad = 2 * config.pad as usize;
+        let (dw, dh) = ((width / f) as usize + pad, (height / f) as usize + pad);
         Self::of_input(dh / 2, dw / 2).ok_or_else(|| {
             NnError::Shape(format!(
                 "a {width}×{height} frame is too small for the detector (at least {}×{} pixels)",
@@ -200,6 +215,8 @@ pub struct DetectorInput {
     pub columns: usize,
     /// The factor from frame to downscaled pixels.
     pub downscale: u32,
+    /// Downscaled pixels of padding on each side, included in the planes.
+    pub pad: u32,
 }
 
 /// Area-average a grey frame by `factor` (dropping leftover rows and columns) into values in
@@ -281,8 +298,63 @@ impl DetectorInput {
             rows,
             columns,
             downscale,
+            pad: 0,
         }
     }
+
+    /// The input of an already downscaled frame with `pad` pixels added on each side
+    /// (repeating the edge pixels; see [`DetectorConfig::pad`]).
+    ///
+    /// ```
+    /// let input = drogue_nn::DetectorInput::of_downscaled_padded(&vec![0.5; 100 * 80], 100, 80, 4, 10);
+    /// assert_eq!((input.columns, input.rows, input.pad), (60, 50, 10));
+    /// ```
+    pub fn of_downscaled_padded(
+        pixels: &[f32],
+        width: usize,
+        height: usize,
+        downscale: u32,
+        pad: u32,
+    ) -> Self {
+        if pad == 0 {
+            return Self::of_downscaled(pixels, width, height, downscale);
+        }
+        let (padded, w, h) = pad_edges(pixels, width, height, pad as usize);
+        Self {
+            pad,
+            ..Self::of_downscaled(&padded, w, h, downscale)
+        }
+    }
+}
+
+/// `pixels` (`width × height`, row-major) with `pad` pixels added on each side, each the
+/// nearest edge pixel; the padded image and its size.
+///
+/// ```
+/// let (p, w, h) = drogue_nn::pad_edges(&[1.0, 2.0, 3.0, 4.0], 2, 2, 1);
+/// assert_eq!((w, h), (4, 4));
+/// assert_eq!(&p[..4], &[1.0, 1.0, 2.0, 2.0]);
+/// assert_eq!(&p[12..], &[3.0, 3.0, 4.0, 4.0]);
+/// ```
+pub fn pad_edges(
+    pixels: &[f32],
+    width: usize,
+    height: usize,
+    pad: usize,
+) -> (Vec<f32>, usize, usize) {
+    let (w, h) = (width + 2 * pad, height + 2 * pad);
+    let mut out = Vec::with_capacity(w * h);
+    if width == 0 || height == 0 {
+        return (vec![0.0; w * h], w, h);
+    }
+    for y in 0..h {
+        let sy = y.saturating_sub(pad).min(height - 1);
+        let row = &pixels[sy * width..(sy + 1) * width];
+        out.extend(std::iter::repeat_n(row[0], pad));
+        out.extend_from_slice(row);
+        out.extend(std::iter::repeat_n(row[width - 1], pad));
+    }
+    (out, w, h)
 }
 
 /// Frame pixel coordinate of a downscaled-pixel coordinate (pixel centres at integers in
@@ -489,6 +561,13 @@ impl Detector {
     }
 
     /// A detector of the same shape with every value zero (gradients, Adam's moments).
+    /// Take the weights of `other`, a detector of the same channels.
+    pub(crate) fn copy_weights_from(&mut self, other: &Detector) {
+        for (mine, theirs) in self.tensors_mut().into_iter().zip(other.parameters()) {
+            mine.copy_from_slice(theirs.1);
+        }
+    }
+
     fn zeros_like(&self) -> Self {
         let mut z = self.clone();
         for t in z.tensors_mut() {
@@ -627,8 +706,9 @@ impl Detector {
         }
         let value = |channel: usize| f64::from(ws.head[channel * cells + best]);
         let (row, col) = ((best / gw) as f64, (best % gw) as f64);
-        let cx = CELL * (col + value(1)) + CELL_ORIGIN;
-        let cy = CELL * (row + value(2)) + CELL_ORIGIN;
+        let pad = f64::from(input.pad);
+        let cx = CELL * (col + value(1)) + CELL_ORIGIN - pad;
+        let cy = CELL * (row + value(2)) + CELL_ORIGIN - pad;
         let w = CELL * value(3).clamp(-6.0, 6.0).exp();
         let h = CELL * value(4).clamp(-6.0, 6.0).exp();
         let f = input.downscale;
@@ -656,10 +736,24 @@ impl Detector {
         frame: &GrayImage,
         ws: &mut DetectorWorkspace,
     ) -> Result<Option<Detection>> {
-        let input = DetectorInput::of_frame(frame, self.config.downscale);
+        let input = self.input(frame, self.config.downscale);
         Ok(self
             .detect_input(&input, ws)?
             .filter(|d| d.score >= self.config.score_threshold))
+    }
+
+    /// This detector's input for a frame, area-averaged by `downscale` (the detector's own
+    /// factor, or more for a large region whose drogue is large too) and padded as the
+    /// detector was trained ([`DetectorConfig::pad`]).
+    ///
+    /// ```
+    /// let d = drogue_nn::Detector::new(drogue_nn::DetectorConfig { pad: 8, ..Default::default() }).unwrap();
+    /// let input = d.input(&image::GrayImage::new(1280, 960), 4);
+    /// assert_eq!((input.columns, input.rows), (168, 128));
+    /// ```
+    pub fn input(&self, frame: &GrayImage, downscale: u32) -> DetectorInput {
+        let (pixels, w, h) = downscale_frame(frame, downscale);
+        DetectorInput::of_downscaled_padded(&pixels, w, h, downscale, self.config.pad)
     }
 
     /// The best cell of a prepared input as a [`Detection`], whatever its score (`None`
@@ -1008,6 +1102,44 @@ pub mod training;
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_padded_input_gives_the_box_of_the_same_frame_padded_by_hand() {
+        // For a frame constant over each 4 × 4 block, padding the downscaled frame by P
+        // equals padding the frame by 4 P (edge blocks repeat either way), so the boxes
+        // differ by exactly that offset.
+        let frame = GrayImage::from_fn(320, 256, |x, y| {
+            image::Luma([((x / 4 * 29 + y / 4 * 13) % 251) as u8])
+        });
+        let (p, f) = (6u32, 4u32);
+        let padded = Detector::new(DetectorConfig {
+            pad: p,
+            ..Default::default()
+        })
+        .unwrap_or_else(|e| panic!("{e}"));
+        let plain = Detector::new(DetectorConfig::default()).unwrap_or_else(|e| panic!("{e}"));
+        let big = GrayImage::from_fn(320 + 2 * p * f, 256 + 2 * p * f, |x, y| {
+            let sx = x.saturating_sub(p * f).min(319);
+            let sy = y.saturating_sub(p * f).min(255);
+            *frame.get_pixel(sx, sy)
+        });
+        let mut ws = DetectorWorkspace::default();
+        let a = padded
+            .detect_input(&padded.input(&frame, f), &mut ws)
+            .unwrap_or_else(|e| panic!("{e}"))
+            .unwrap_or_else(|| panic!("no box"));
+        let b = plain
+            .detect_input(&plain.input(&big, f), &mut ws)
+            .unwrap_or_else(|e| panic!("{e}"))
+            .unwrap_or_else(|| panic!("no box"));
+        let shift = f64::from(p * f);
+        assert!(
+            (b.bbox.x - shift - a.bbox.x).abs() < 1e-3
+                && (b.bbox.y - shift - a.bbox.y).abs() < 1e-3,
+            "{a:?} {b:?}"
+        );
+        assert!((a.bbox.width - b.bbox.width).abs() < 1e-3 && (a.score - b.score).abs() < 1e-6);
+    }
 
     fn random_detector(channels: [usize; 4], seed: u64) -> Detector {
         let mut d = Detector::new(DetectorConfig {

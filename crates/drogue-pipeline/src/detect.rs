@@ -4,8 +4,7 @@
 
 use drogue_geometry::{BoundingBox, INNER_LANDMARKS, fit_ellipse};
 use drogue_nn::{
-    Detection, Detector, DetectorInput, DetectorWorkspace, Network, Workspace, box_input,
-    denormalise,
+    Detection, Detector, DetectorWorkspace, Network, Workspace, box_input, denormalise,
 };
 use image::GrayImage;
 
@@ -267,7 +266,7 @@ impl Pipeline {
         refinement: Refinement,
         workspace: &mut FinderWorkspace,
     ) -> Result<Finding> {
-        let input = DetectorInput::of_frame(image, detector.config().downscale);
+        let input = detector.input(image, detector.config().downscale);
         let threshold = detector.config().score_threshold;
         let coarse = match detector.detect_input(&input, &mut workspace.detector)? {
             Some(c) if c.score >= threshold => c,

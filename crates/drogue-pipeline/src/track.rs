@@ -4,7 +4,7 @@
 
 use drogue_geometry::nalgebra::{Matrix3, Matrix3x6, Matrix6, Vector3, Vector6};
 use drogue_geometry::{BoundingBox, Camera};
-use drogue_nn::{Detector, DetectorInput};
+use drogue_nn::Detector;
 use image::GrayImage;
 
 use crate::detect::{FinderWorkspace, Finding, Refinement};
@@ -629,7 +629,7 @@ fn look_around(
         .config()
         .downscale
         .max((side / region_input.max(1.0)).ceil() as u32);
-    let input = DetectorInput::of_frame(&region, factor);
+    let input = detector.input(&region, factor);
     let found = detector.detect_input(&input, &mut ws.detector).ok()??;
     let b = BoundingBox {
         x: found.bbox.x + x0,

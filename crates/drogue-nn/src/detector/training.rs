@@ -146,6 +146,10 @@ pub struct DetectorTrainConfig {
     pub checkpoint_every: u64,
     /// Seed of the window draws and augmentation.
     pub seed: u64,
+    /// Start from the weights of this trained detector folder (same downscale and
+    /// channels; its padding and threshold are not taken) instead of random ones.
+    #[serde(default)]
+    pub init: Option<std::path::PathBuf>,
 }
 
 impl Default for DetectorTrainConfig {
@@ -169,6 +173,7 @@ impl Default for DetectorTrainConfig {
             validate_every: 250,
             checkpoint_every: 250,
             seed: 1,
+            init: None,
         }
     }
 }
@@ -298,11 +303,12 @@ pub fn best_detections(
     frames
         .par_iter()
         .map_init(DetectorWorkspace::default, |ws, f| {
-            let input = DetectorInput::of_downscaled(
+            let input = DetectorInput::of_downscaled_padded(
                 &f.pixels,
                 f.width,
                 f.height,
                 detector.config().downscale,
+                detector.config().pad,
             );
             Ok(detector
                 .detect_input(&input, ws)?
@@ -617,6 +623,43 @@ fn load_checkpoint(
     Ok((det, adam, state))
 }
 
+/// A detector of `config` with the weights of the trained detector in `dir`.
+fn initial_weights(dir: &Path, config: &DetectorConfig) -> Result<Detector> {
+    let from = Detector::load(dir)?;
+    let c = from.config();
+    if (c.downscale, c.channels) != (config.downscale, config.channels) {
+        return Err(NnError::Config(format!(
+            "{}: a detector of downscale {} and channels {:?} cannot start one of downscale {} and channels {:?}",
+            dir.display(),
+            c.downscale,
+            c.channels,
+            config.downscale,
+            config.channels
+        )));
+    }
+    let mut det = Detector::new(config.clone())?;
+    det.copy_weights_from(&from);
+    Ok(det)
+}
+
+/// `frame` with `pad` pixels of its edges repeated on each side, its box moved with it.
+fn pad_frame(frame: &DetectorFrame, pad: u32) -> DetectorFrame {
+    let (pixels, width, height) =
+        crate::detector::pad_edges(&frame.pixels, frame.width, frame.height, pad as usize);
+    let p = f64::from(pad);
+    DetectorFrame {
+        pixels,
+        width,
+        height,
+        bbox: frame.bbox.map(|b| BoundingBox {
+            x: b.x + p,
+            y: b.y + p,
+            ..b
+        }),
+        ..frame.clone()
+    }
+}
+
 /// Train a detector on `train` frames, validating on `validation`, writing into `out`
 /// (`detector.json`, `model.safetensors`, `train.json`, `state.json`, Adam's moments). With
 /// `resume`, an interrupted run continues from its last checkpoint. At the end the score
@@ -649,11 +692,23 @@ pub fn train_detector(
             f.source, f.width, f.height, config.window[0], config.window[1]
         )));
     }
+    // Windows are drawn from frames padded as the detector will see them.
+    let padded: Vec<DetectorFrame>;
+    let train = match config.detector.pad {
+        0 => train,
+        pad => {
+            padded = train.iter().map(|f| pad_frame(f, pad)).collect();
+            &padded[..]
+        }
+    };
     std::fs::create_dir_all(out).map_err(io(out))?;
     let (mut det, mut adam, mut state) = if resume && out.join(STATE_FILE).is_file() {
         load_checkpoint(out, config)?
     } else {
-        let det = Detector::new(config.detector.clone())?;
+        let det = match &config.init {
+            None => Detector::new(config.detector.clone())?,
+            Some(dir) => initial_weights(dir, &config.detector)?,
+        };
         let adam = DetectorAdam {
             config: config.adam,
             step: 0,
@@ -877,6 +932,87 @@ mod tests {
             s.false_alarms >= 0.03,
             "{s:?} at {t}: far stricter than asked"
         );
+    }
+
+    #[test]
+    fn padding_moves_the_box_with_the_frame_and_init_checks_the_channels() {
+        let frame = frame_with_disk(240, 180, (150.0, 90.0), 12.0);
+        let padded = pad_frame(&frame, 8);
+        assert_eq!((padded.width, padded.height), (256, 196));
+        let (a, b) = (
+            frame.bbox.unwrap_or_else(|| panic!()),
+            padded.bbox.unwrap_or_else(|| panic!()),
+        );
+        assert_eq!((b.x - a.x, b.y - a.y, b.width), (8.0, 8.0, a.width));
+        assert_eq!(padded.frame_bbox, frame.frame_bbox);
+        // The disk's centre pixel moved by the padding.
+        assert_eq!(padded.pixels[98 * 256 + 158], frame.pixels[90 * 240 + 150]);
+
+        let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+        Detector::new(DetectorConfig::default())
+            .and_then(|d| d.save(dir.path()))
+            .unwrap_or_else(|e| panic!("{e}"));
+        let wider = DetectorConfig {
+            channels: [16, 32, 48, 48],
+            ..Default::default()
+        };
+        let e = initial_weights(dir.path(), &wider).map(|_| ()).unwrap_err();
+        assert!(e.to_string().contains("channels"), "{e}");
+        let padded_config = DetectorConfig {
+            pad: 16,
+            seed: 9,
+            ..Default::default()
+        };
+        let started = initial_weights(dir.path(), &padded_config).unwrap_or_else(|e| panic!("{e}"));
+        let original = Detector::load(dir.path()).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(started.parameters(), original.parameters());
+        assert_eq!(started.config().pad, 16);
+    }
+
+    #[test]
+    fn a_padded_detector_finds_disks_at_the_frame_edge() {
+        // Disks whose centres lie within 12 pixels of an edge: outside every cell of an
+        // unpadded detector (the first cell's centre is 37.5 pixels in).
+        let frames: Vec<DetectorFrame> = (0..24)
+            .map(|i| {
+                let along = 30.0 + (i * 37 % 160) as f64;
+                let near = 4.0 + (i % 3) as f64 * 4.0;
+                let (cx, cy) = match i % 4 {
+                    0 => (near, along * 0.7),
+                    1 => (223.0 - near, along * 0.7),
+                    2 => (along, near),
+                    _ => (along, 159.0 - near),
+                };
+                frame_with_disk(224, 160, (cx, cy), 10.0 + (i % 5) as f64 * 2.0)
+            })
+            .collect();
+        let config = DetectorTrainConfig {
+            detector: DetectorConfig {
+                channels: [6, 8, 8, 8],
+                pad: 32,
+                ..Default::default()
+            },
+            batch: 8,
+            iterations: 600,
+            window: [112, 96],
+            learning_rate: 3e-3,
+            decay_step: 480,
+            validate_every: 600,
+            checkpoint_every: 600,
+            ..Default::default()
+        };
+        let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+        train_detector(&config, &frames, &frames, dir.path(), false, |_| {})
+            .unwrap_or_else(|e| panic!("{e}"));
+        let trained = Detector::load(dir.path()).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(trained.config().pad, 32);
+        let truth: Vec<_> = frames.iter().map(|f| f.frame_bbox).collect();
+        let after = score_detections(
+            &best_detections(&trained, &frames).unwrap_or_else(|e| panic!("{e}")),
+            &truth,
+            0.0,
+        );
+        assert!(after.median_iou > 0.5, "{after:?}");
     }
 
     #[test]
