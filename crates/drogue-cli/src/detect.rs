@@ -171,9 +171,34 @@ pub struct DetectArgs {
     #[arg(long, value_parser = unit_interval)]
     threshold: Option<f32>,
 
+    /// Choose the score threshold on these frames: the lowest that keeps the false alarms
+    /// on their drogue-free frames, after refinement and the no-drogue check, at most this
+    /// share (the frames are run once at threshold 0; a frame's best cell does not depend
+    /// on the threshold). Prints the threshold; results are given at it.
+    #[arg(long, value_name = "SHARE", value_parser = unit_interval, conflicts_with = "threshold")]
+    calibrate: Option<f32>,
+
+    /// With --calibrate: write the chosen threshold into the detector folder's
+    /// detector.json (the weights are rewritten unchanged).
+    #[arg(long, requires = "calibrate")]
+    save_threshold: bool,
+
     /// Print one JSON object per image and a summary object instead of a table.
     #[arg(long)]
     json: bool,
+}
+
+/// The lowest threshold at which at most `max_false_alarms` of `empty_frames` drogue-free
+/// frames give a drogue, from the scores of those that gave one at threshold 0.
+fn calibrated_threshold(mut passing: Vec<f32>, empty_frames: usize, max_false_alarms: f32) -> f32 {
+    passing.sort_by(|a, b| b.total_cmp(a));
+    // (The nudge keeps 0.02 × 100 at 2 although 0.02 is a little less as an f32.)
+    let allowed = (f64::from(max_false_alarms) * empty_frames as f64 + 1e-6).floor() as usize;
+    match passing.get(allowed) {
+        // Just above the first score that would be one false alarm too many.
+        Some(&s) => (s + 1e-6).min(0.999_999),
+        None => 0.0,
+    }
 }
 
 fn unit_interval(s: &str) -> std::result::Result<f32, String> {
@@ -241,11 +266,65 @@ fn dataset_items(dir: &Path) -> Result<Vec<Item>> {
     Ok(out)
 }
 
-/// Per image: coarse and refined box with the score, or an error.
 /// Per image: an error, or the coarse and refined boxes and the score, or why there is no
 /// drogue.
 type Outcome =
     std::result::Result<std::result::Result<(BoundingBox, BoundingBox, f32), String>, String>;
+
+/// Choose the threshold on `outcomes` (found at threshold 0), set it (and save it with
+/// --save-threshold), and return the outcomes at it.
+fn calibrate(
+    args: &DetectArgs,
+    dir: &Path,
+    detector: &mut Detector,
+    items: &[Item],
+    outcomes: Vec<Outcome>,
+    max_false_alarms: f32,
+) -> Result<Vec<Outcome>> {
+    let empty: Vec<&Outcome> = items
+        .iter()
+        .zip(&outcomes)
+        .filter(|(item, _)| matches!(item.truth, Some(None)))
+        .map(|(_, o)| o)
+        .collect();
+    if empty.is_empty() {
+        bail!(
+            "--calibrate needs drogue-free frames (images without an annotation in a --data folder, e.g. `drogue synth --full-frame --no-drogue`)"
+        );
+    }
+    let passing: Vec<f32> = empty
+        .iter()
+        .filter_map(|o| match o {
+            Ok(Ok((_, _, score))) => Some(*score),
+            _ => None,
+        })
+        .collect();
+    let threshold = calibrated_threshold(passing, empty.len(), max_false_alarms);
+    detector.set_score_threshold(threshold)?;
+    eprintln!(
+        "calibrated threshold {threshold:.4}: at most {:.1} % false alarms on {} drogue-free frame(s)",
+        100.0 * max_false_alarms,
+        empty.len()
+    );
+    if args.save_threshold {
+        detector
+            .save(dir)
+            .with_context(|| format!("saving the threshold into {}", dir.display()))?;
+        eprintln!(
+            "wrote the threshold into {}",
+            dir.join(drogue_nn::DETECTOR_FILE).display()
+        );
+    }
+    Ok(outcomes
+        .into_iter()
+        .map(|o| match o {
+            Ok(Ok((_, _, score))) if score < threshold => Ok(Err(format!(
+                "the detector's best score {score:.2} is below its threshold {threshold:.2}"
+            ))),
+            other => other,
+        })
+        .collect())
+}
 
 fn box_json(b: &BoundingBox) -> serde_json::Value {
     json!([b.x, b.y, b.width, b.height])
@@ -253,9 +332,13 @@ fn box_json(b: &BoundingBox) -> serde_json::Value {
 
 /// Run `drogue detect`.
 pub fn run(args: &DetectArgs) -> Result<ExitCode> {
-    let mut detector = load_detector(&args.detector.clone().unwrap_or_else(default_detector))?;
+    let detector_dir = args.detector.clone().unwrap_or_else(default_detector);
+    let mut detector = load_detector(&detector_dir)?;
     if let Some(t) = args.threshold {
         detector.set_score_threshold(t)?;
+    }
+    if args.calibrate.is_some() {
+        detector.set_score_threshold(0.0)?;
     }
     let pipeline = finding_pipeline(
         args.model.as_deref(),
@@ -283,6 +366,10 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
             })
         })
         .collect();
+    let outcomes = match args.calibrate {
+        Some(max) => calibrate(args, &detector_dir, &mut detector, &items, outcomes, max)?,
+        None => outcomes,
+    };
     let mut failures = 0;
     let mut coarse_results = Vec::new();
     let mut refined_results = Vec::new();
@@ -609,4 +696,23 @@ pub fn train(args: &TrainDetectorArgs) -> Result<ExitCode> {
         args.out.display()
     );
     Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_calibrated_threshold_allows_the_share_of_false_alarms_and_no_more() {
+        let passing = vec![0.9, 0.2, 0.5, 0.7];
+        // 100 drogue-free frames, 2 % allowed: two may pass, so just above the third.
+        let t = calibrated_threshold(passing.clone(), 100, 0.02);
+        assert!(t > 0.5 && t < 0.5001, "{t}");
+        assert_eq!(passing.iter().filter(|s| **s >= t).count(), 2);
+        // None allowed: above the best.
+        let t = calibrated_threshold(passing.clone(), 100, 0.0);
+        assert!(passing.iter().all(|s| *s < t));
+        // As many allowed as pass: no threshold is needed.
+        assert_eq!(calibrated_threshold(passing, 100, 0.05), 0.0);
+    }
 }

@@ -110,6 +110,110 @@ fn a_missing_detector_is_named_with_how_to_get_one() {
 }
 
 #[test]
+fn calibrate_chooses_a_threshold_for_the_false_alarms_and_saves_it_only_when_asked() {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let (drogues, empty) = (dir.path().join("drogues"), dir.path().join("empty"));
+    let (d, e) = (
+        drogues.to_str().unwrap_or_default(),
+        empty.to_str().unwrap_or_default(),
+    );
+    synth(&[
+        "--preset",
+        "flight",
+        "--full-frame",
+        "--count",
+        "3",
+        "--seed",
+        "78",
+        "--out",
+        d,
+    ]);
+    synth(&[
+        "--preset",
+        "flight",
+        "--full-frame",
+        "--no-drogue",
+        "--count",
+        "4",
+        "--seed",
+        "79",
+        "--out",
+        e,
+    ]);
+    // A copy of the shipped detector, so that saving touches nothing of the repository's.
+    let det = dir.path().join("detector");
+    std::fs::create_dir_all(&det).unwrap_or_else(|e| panic!("{e}"));
+    for f in ["detector.json", "model.safetensors"] {
+        let from = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../models/detector")
+            .join(f);
+        std::fs::copy(&from, det.join(f)).unwrap_or_else(|e| panic!("{}: {e}", from.display()));
+    }
+    let det_s = det.to_str().unwrap_or_default();
+    let threshold = |path: &Path| -> f64 {
+        let text = std::fs::read_to_string(path.join("detector.json")).unwrap_or_default();
+        let v: Value = serde_json::from_str(&text).unwrap_or_else(|e| panic!("{e}"));
+        v["score_threshold"].as_f64().unwrap_or(f64::NAN)
+    };
+    let before = threshold(&det);
+    let run = |extra: &[&str]| {
+        drogue(
+            &[
+                &[
+                    "detect",
+                    "--detector",
+                    det_s,
+                    "--data",
+                    d,
+                    "--data",
+                    e,
+                    "--json",
+                ],
+                extra,
+            ]
+            .concat(),
+        )
+    };
+    let out = run(&["--calibrate", "0"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(text(&out.stderr).contains("calibrated threshold"));
+    let records = json_lines(&out.stdout);
+    let summary = &records[records.len() - 1]["summary"];
+    // No false alarm allowed: none at the chosen threshold.
+    assert_eq!(
+        summary["refined"]["false_alarms"].as_f64(),
+        Some(0.0),
+        "{summary}"
+    );
+    let chosen = summary["threshold"].as_f64().unwrap_or(f64::NAN);
+    assert!((0.0..1.0).contains(&chosen));
+    assert_eq!(
+        threshold(&det),
+        before,
+        "not saved without --save-threshold"
+    );
+    let out = run(&["--calibrate", "0", "--save-threshold"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!((threshold(&det) - chosen).abs() < 1e-6);
+    // Without drogue-free frames there is nothing to calibrate on.
+    let out = drogue(&[
+        "detect",
+        "--detector",
+        det_s,
+        "--data",
+        d,
+        "--calibrate",
+        "0.01",
+    ]);
+    assert!(!out.status.success());
+    assert!(
+        text(&out.stderr).contains("drogue-free"),
+        "{}",
+        text(&out.stderr)
+    );
+}
+
+#[test]
 fn train_detector_trains_refuses_to_overwrite_and_resumes() {
     let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
     let data = dir.path().join("frames");
