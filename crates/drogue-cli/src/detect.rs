@@ -156,11 +156,11 @@ pub struct DetectArgs {
     fine_refiner: Option<PathBuf>,
 
     /// Refiner passes (0, --refine-fine 0 and --no-polish: the detector's coarse box).
-    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(0..=4))]
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(0..=4))]
     refine: u64,
 
     /// Fine-refiner passes after the refiner's (when there is a fine refiner).
-    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(0..=4))]
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(0..=4))]
     refine_fine: u64,
 
     /// No last refinement pass with the landmark model.

@@ -64,11 +64,12 @@ pub struct Refinement {
 }
 
 impl Default for Refinement {
-    /// Two refiner passes, two fine passes and a polish (measured: see docs/DETECTION.md).
+    /// One refiner pass, three fine passes and a polish (chosen on calibration frames:
+    /// see docs/DETECTION.md).
     fn default() -> Self {
         Self {
-            passes: 2,
-            fine_passes: 2,
+            passes: 1,
+            fine_passes: 3,
             polish: true,
         }
     }
@@ -153,27 +154,26 @@ impl Pipeline {
         self.fine_refiner.is_some()
     }
 
-    /// What `refinement` does with this pipeline's networks, in words (e.g. "2 refiner
-    /// passes, 2 fine passes, polish").
+    /// What `refinement` does with this pipeline's networks, in words (e.g. "1 refiner
+    /// pass, 3 fine passes, polish").
     ///
     /// ```
     /// # let net = drogue_nn::Network::new(drogue_nn::NetConfig::preset(drogue_nn::Arch::Mpdcnn)).unwrap();
     /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
     /// // No refiner: the landmark network refines, and there is neither a fine stage nor a polish.
-    /// assert_eq!(p.describe_refinement(Default::default()), "2 landmark-network passes");
+    /// assert_eq!(p.describe_refinement(Default::default()), "1 landmark-network pass");
     /// ```
     pub fn describe_refinement(&self, refinement: Refinement) -> String {
-        let mut parts = vec![format!(
-            "{} {} passes",
-            refinement.passes,
-            if self.refiner.is_some() {
-                "refiner"
-            } else {
-                "landmark-network"
-            }
-        )];
+        let passes =
+            |n: usize, what: &str| format!("{n} {what} pass{}", if n == 1 { "" } else { "es" });
+        let first = if self.refiner.is_some() {
+            "refiner"
+        } else {
+            "landmark-network"
+        };
+        let mut parts = vec![passes(refinement.passes, first)];
         if self.fine_refiner.is_some() {
-            parts.push(format!("{} fine passes", refinement.fine_passes));
+            parts.push(passes(refinement.fine_passes, "fine"));
         }
         if refinement.polish && self.refiner.is_some() {
             parts.push("polish".into());
@@ -399,7 +399,7 @@ mod tests {
         close(refined_side(&all, 0, 0, false), 1.0);
         assert_eq!(
             all.describe_refinement(Default::default()),
-            "2 refiner passes, 2 fine passes, polish"
+            "1 refiner pass, 3 fine passes, polish"
         );
         // Without a fine refiner its passes are skipped.
         close(
