@@ -64,7 +64,6 @@ fn stage(name: &str, t: [f64; 3]) -> Value {
 struct FindingTimings {
     detector: [f64; 3],
     find: [f64; 3],
-    track: [f64; 3],
     filter: [f64; 3],
     /// One pass of the refiner, and of the fine refiner (when shipped), on the frame's box.
     refiner_pass: [f64; 3],
@@ -169,15 +168,6 @@ fn detector_timings(
                 .ok(),
         );
     });
-    // The same frame over and over at 30 fps: after the first detection every frame is
-    // tracked (a look at the predicted box, the measurement, the filter).
-    let mut tracker = drogue_pipeline::Tracker::new(Default::default());
-    let mut t = 0.0;
-    tracker.track(&finder, &detector, frame, t, &mut fws);
-    let track_t = time(runs, || {
-        t += 1.0 / 30.0;
-        std::hint::black_box(tracker.track(&finder, &detector, frame, t, &mut fws));
-    });
     let mut filter = drogue_pipeline::PositionFilter::new(Default::default());
     let mut ft = 0.0f64;
     let filter_t = time(runs, || {
@@ -188,7 +178,6 @@ fn detector_timings(
     Ok(FindingTimings {
         detector: detector_t,
         find: find_t,
-        track: track_t,
         filter: filter_t,
         refiner_pass,
         fine_pass,
@@ -383,8 +372,6 @@ pub fn run(args: &BenchArgs) -> Result<ExitCode> {
                 Ok(f) => json!({
                     "detector": stage("detector (1280×960 frame, downscale included)", f.detector),
                     "find": stage("detector + box refinement", f.find),
-                    "track_frame": stage("tracker, one frame (region look + refine + measure + filter)", f.track),
-                    "tracking_adds_s": f.track[0] - pipeline_t[0],
                     "refiner_pass": stage("one refiner pass", f.refiner_pass),
                     "fine_pass": f.fine_pass.map(|t| stage("one fine-refiner pass", t)),
                     "filter_update": stage("position filter update", f.filter),
@@ -447,18 +434,11 @@ pub fn run(args: &BenchArgs) -> Result<ExitCode> {
         Ok(f) => {
             row(&mut out, "detector (whole frame)", f.detector)?;
             row(&mut out, "detector + box refinement", f.find)?;
-            row(&mut out, "tracker, one frame", f.track)?;
             row(&mut out, "  (one refiner pass)", f.refiner_pass)?;
             if let Some(t) = f.fine_pass {
                 row(&mut out, "  (one fine-refiner pass)", t)?;
             }
             row(&mut out, "  (position filter update)", f.filter)?;
-            writeln!(
-                out,
-                "{:<28} {:>8.1} µs (tracker frame − whole pipeline on a given box)",
-                "tracking adds",
-                1e6 * (f.track[0] - pipeline_t[0])
-            )?;
             writeln!(
                 out,
                 "tracking a `flight` approach (sequence preset, seed 1), medians:"

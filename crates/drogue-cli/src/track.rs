@@ -92,7 +92,7 @@ pub struct TrackArgs {
 
     /// The largest side, in downscaled pixels, at which the detector looks at the region
     /// around the predicted box (larger regions are downscaled more).
-    #[arg(long, value_name = "PX", default_value_t = 192.0, value_parser = positive)]
+    #[arg(long, value_name = "PX", default_value_t = 128.0, value_parser = positive)]
     region_input: f64,
 
     /// Print one JSON object per frame and a summary object instead of a table.

@@ -229,8 +229,29 @@ pub struct DetectorInput {
 /// assert_eq!(pixels, vec![0.0, 1.0]);
 /// ```
 pub fn downscale_frame(frame: &GrayImage, factor: u32) -> (Vec<f32>, usize, usize) {
+    downscale_region(frame, [0, 0, frame.width(), frame.height()], factor)
+}
+
+/// [`downscale_frame`] of the region `[x, y, width, height]` of `frame` (clipped to the
+/// frame), without copying it first.
+///
+/// ```
+/// let frame = image::GrayImage::from_fn(8, 8, |x, y| image::Luma([if x >= 4 && y >= 4 { 255 } else { 0 }]));
+/// let (pixels, w, h) = drogue_nn::downscale_region(&frame, [4, 4, 4, 4], 2);
+/// assert_eq!((w, h), (2, 2));
+/// assert_eq!(pixels, vec![1.0; 4]);
+/// ```
+pub fn downscale_region(
+    frame: &GrayImage,
+    region: [u32; 4],
+    factor: u32,
+) -> (Vec<f32>, usize, usize) {
     let f = factor.max(1) as usize;
-    let (fw, fh) = (frame.width() as usize, frame.height() as usize);
+    let stride = frame.width() as usize;
+    let x0 = (region[0] as usize).min(stride);
+    let y0 = (region[1] as usize).min(frame.height() as usize);
+    let fw = (region[2] as usize).min(stride - x0);
+    let fh = (region[3] as usize).min(frame.height() as usize - y0);
     let (w, h) = (fw / f, fh / f);
     let raw = frame.as_raw();
     let mut out = vec![0.0f32; w * h];
@@ -239,7 +260,8 @@ pub fn downscale_frame(frame: &GrayImage, factor: u32) -> (Vec<f32>, usize, usiz
     for y in 0..h {
         sums.iter_mut().for_each(|s| *s = 0);
         for r in 0..f {
-            let line = &raw[(y * f + r) * fw..(y * f + r + 1) * fw];
+            let start = (y0 + y * f + r) * stride + x0;
+            let line = &raw[start..start + fw];
             for (s, &v) in sums.iter_mut().zip(line) {
                 *s += u32::from(v);
             }
@@ -756,6 +778,27 @@ impl Detector {
         DetectorInput::of_downscaled_padded(&pixels, w, h, downscale, self.config.pad)
     }
 
+    /// The input of the region `[x, y, width, height]` of a frame (boxes found in it are
+    /// in the region's pixels), area-averaged by `downscale`, padded as trained when `pad`.
+    ///
+    /// ```
+    /// let d = drogue_nn::Detector::new(drogue_nn::DetectorConfig { pad: 8, ..Default::default() }).unwrap();
+    /// let frame = image::GrayImage::new(1280, 960);
+    /// let input = d.input_region(&frame, [100, 100, 400, 400], 4, false);
+    /// assert_eq!((input.columns, input.rows, input.pad), (50, 50, 0));
+    /// ```
+    pub fn input_region(
+        &self,
+        frame: &GrayImage,
+        region: [u32; 4],
+        downscale: u32,
+        pad: bool,
+    ) -> DetectorInput {
+        let (pixels, w, h) = downscale_region(frame, region, downscale);
+        let pad = if pad { self.config.pad } else { 0 };
+        DetectorInput::of_downscaled_padded(&pixels, w, h, downscale, pad)
+    }
+
     /// The best cell of a prepared input as a [`Detection`], whatever its score (`None`
     /// only when the box is degenerate).
     ///
@@ -1102,6 +1145,27 @@ pub mod training;
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_region_downscales_as_its_crop_and_is_clipped_to_the_frame() {
+        let frame = GrayImage::from_fn(301, 203, |x, y| {
+            image::Luma([((x * 31 + y * 17) % 256) as u8])
+        });
+        for (region, factor) in [
+            ([17, 9, 150, 101], 4),
+            ([0, 0, 301, 203], 3),
+            ([290, 190, 64, 64], 2),
+        ] {
+            let crop =
+                image::imageops::crop_imm(&frame, region[0], region[1], region[2], region[3])
+                    .to_image();
+            assert_eq!(
+                downscale_region(&frame, region, factor),
+                downscale_frame(&crop, factor),
+                "{region:?}"
+            );
+        }
+    }
 
     #[test]
     fn a_padded_input_gives_the_box_of_the_same_frame_padded_by_hand() {

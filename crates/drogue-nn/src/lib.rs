@@ -25,7 +25,7 @@ pub use detector::training::{
 };
 pub use detector::{
     CELL, CELL_ORIGIN, DETECTOR_FILE, Detection, Detector, DetectorConfig, DetectorInput,
-    DetectorWorkspace, box_to_downscaled, downscale_frame, pad_edges,
+    DetectorWorkspace, box_to_downscaled, downscale_frame, downscale_region, pad_edges,
 };
 pub use error::{NnError, Result};
 pub use eval::{Evaluation, GroupErrors, evaluate};

@@ -318,7 +318,7 @@ pub struct TrackerConfig {
     /// The largest side, in downscaled pixels, at which the detector looks at the region
     /// around the predicted box: a larger region (a near, large drogue) is downscaled by
     /// more than the detector's own factor, so that its cost stays that of a small one.
-    /// Default 192 (regions up to 768 pixels at the detector's 4×).
+    /// Default 128 (regions up to 512 pixels at the detector's 4×).
     pub region_input: f64,
     /// A gap between frames longer than this (seconds) restarts the track. Default 0.5.
     pub max_gap: f64,
@@ -337,7 +337,7 @@ impl Default for TrackerConfig {
                 polish: false,
             },
             look_every: 1,
-            region_input: 192.0,
+            region_input: 128.0,
             max_gap: 0.5,
             max_lost: 15,
         }
@@ -621,15 +621,23 @@ fn look_around(
     let c = predicted.centre();
     let x0 = (c.x - side / 2.0).clamp(0.0, (fw - side).max(0.0)).floor();
     let y0 = (c.y - side / 2.0).clamp(0.0, (fh - side).max(0.0)).floor();
-    let region =
-        image::imageops::crop_imm(frame, x0 as u32, y0 as u32, side as u32, side as u32).to_image();
     // A large region is looked at more coarsely: its drogue is large too, and the cost
     // stays that of a smaller region.
     let factor = detector
         .config()
         .downscale
         .max((side / region_input.max(1.0)).ceil() as u32);
-    let input = detector.input(&region, factor);
+    // The detector's edge padding is for drogues nearer the input's edge than its first
+    // cells reach; a drogue well inside the region needs none, and padding would only add
+    // cost.
+    let reach = (drogue_nn::CELL_ORIGIN + drogue_nn::CELL) * f64::from(factor);
+    let near_edge = (c.x - x0)
+        .min(x0 + side - c.x)
+        .min(c.y - y0)
+        .min(y0 + side - c.y)
+        < reach;
+    let region = [x0 as u32, y0 as u32, side as u32, side as u32];
+    let input = detector.input_region(frame, region, factor, near_edge);
     let found = detector.detect_input(&input, &mut ws.detector).ok()??;
     let b = BoundingBox {
         x: found.bbox.x + x0,
