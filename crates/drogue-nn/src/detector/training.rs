@@ -934,6 +934,25 @@ mod tests {
         );
     }
 
+    /// A tiny detector's training for 600 steps on small windows, with `pad`.
+    fn tiny_config(pad: u32) -> DetectorTrainConfig {
+        DetectorTrainConfig {
+            detector: DetectorConfig {
+                channels: [6, 8, 8, 8],
+                pad,
+                ..Default::default()
+            },
+            batch: 8,
+            iterations: 600,
+            window: [112, 96],
+            learning_rate: 3e-3,
+            decay_step: 480,
+            validate_every: 600,
+            checkpoint_every: 600,
+            ..Default::default()
+        }
+    }
+
     #[test]
     fn padding_moves_the_box_with_the_frame_and_init_checks_the_channels() {
         let frame = frame_with_disk(240, 180, (150.0, 90.0), 12.0);
@@ -986,21 +1005,7 @@ mod tests {
                 frame_with_disk(224, 160, (cx, cy), 10.0 + (i % 5) as f64 * 2.0)
             })
             .collect();
-        let config = DetectorTrainConfig {
-            detector: DetectorConfig {
-                channels: [6, 8, 8, 8],
-                pad: 32,
-                ..Default::default()
-            },
-            batch: 8,
-            iterations: 600,
-            window: [112, 96],
-            learning_rate: 3e-3,
-            decay_step: 480,
-            validate_every: 600,
-            checkpoint_every: 600,
-            ..Default::default()
-        };
+        let config = tiny_config(32);
         let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
         train_detector(&config, &frames, &frames, dir.path(), false, |_| {})
             .unwrap_or_else(|e| panic!("{e}"));
@@ -1026,20 +1031,7 @@ mod tests {
                 frame_with_disk(224, 160, (cx, cy), 10.0 + (i % 5) as f64 * 3.0)
             })
             .collect();
-        let config = DetectorTrainConfig {
-            detector: DetectorConfig {
-                channels: [6, 8, 8, 8],
-                ..Default::default()
-            },
-            batch: 8,
-            iterations: 600,
-            window: [112, 96],
-            learning_rate: 3e-3,
-            decay_step: 480,
-            validate_every: 600,
-            checkpoint_every: 600,
-            ..Default::default()
-        };
+        let config = tiny_config(0);
         let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
         let untrained = Detector::new(config.detector.clone()).unwrap_or_else(|e| panic!("{e}"));
         let truth: Vec<_> = frames.iter().map(|f| f.frame_bbox).collect();
