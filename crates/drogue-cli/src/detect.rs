@@ -68,12 +68,17 @@ pub fn default_fine_refiner() -> PathBuf {
 }
 
 /// `pipeline` with the box refiner of `--refiner` and the fine one of `--fine-refiner`
-/// (the shipped ones by default; none, with a note, if a default one is missing).
+/// (the shipped ones by default; none, with a note, if a default one is missing), and the
+/// no-drogue check for detector boxes (unless the check is off).
 pub fn add_refiner(
     pipeline: Pipeline,
     refiner: Option<&Path>,
     fine_refiner: Option<&Path>,
 ) -> Result<Pipeline> {
+    let pipeline = match pipeline.drogue_check() {
+        Some(_) => pipeline.with_drogue_check(Some(drogue_pipeline::DrogueCheck::after_detector())),
+        None => pipeline,
+    };
     let pipeline = match load_refiner(refiner, default_refiner(), "--jitter 0.3")? {
         Some(r) => pipeline.with_refiner(Some(r))?,
         None => {

@@ -109,6 +109,27 @@ impl Default for DrogueCheck {
     }
 }
 
+impl DrogueCheck {
+    /// The check for boxes the detector found, whose score has already passed a threshold
+    /// calibrated for false alarms (`drogue detect --calibrate`): a weaker rim edge is
+    /// enough. Chosen with the shipped detector on calibration frames (`flight` 801, `hard`
+    /// 802, drogue-free 901 and 902), each setting with the threshold recalibrated for
+    /// 0.5 % false alarms: rim edge 0.03 → `flight` recall 97.0 %, `hard` 77.3 %; 0.015 →
+    /// 98.7 % and 77.7 % (0.01 gave the same as 0.015). The faint canopies against bright
+    /// cloud that the default rejects are real drogues there.
+    ///
+    /// ```
+    /// let c = drogue_pipeline::DrogueCheck::after_detector();
+    /// assert!(c.min_rim_edge < drogue_pipeline::DrogueCheck::default().min_rim_edge);
+    /// ```
+    pub fn after_detector() -> Self {
+        Self {
+            min_rim_edge: 0.015,
+            ..Self::default()
+        }
+    }
+}
+
 /// One measured frame: the predicted landmarks, the measurement and both baselines.
 #[derive(Debug, Clone)]
 pub struct FrameMeasurement {
