@@ -139,8 +139,7 @@ fn detector_timings(
     scheme: drogue_geometry::LandmarkScheme,
     runs: u32,
 ) -> std::result::Result<FindingTimings, String> {
-    let detector = crate::detect::load_detector(&crate::detect::default_detector())
-        .map_err(|e| format!("{e:#}"))?;
+    let detector = crate::detect::load_detector_arg(None).map_err(|e| format!("{e:#}"))?;
     let finder =
         crate::detect::add_refiner(pipeline.clone(), None, None).map_err(|e| format!("{e:#}"))?;
     let mut fws = drogue_pipeline::FinderWorkspace::default();

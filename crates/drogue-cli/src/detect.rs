@@ -22,6 +22,11 @@ pub fn default_detector() -> PathBuf {
         .unwrap_or_else(|| crate::experiment::repo().join("models/detector"))
 }
 
+/// Load the detector of `--detector` (the shipped one, or `$DROGUE_DETECTOR`, by default).
+pub fn load_detector_arg(dir: Option<&Path>) -> Result<Detector> {
+    load_detector(&dir.map_or_else(default_detector, Path::to_path_buf))
+}
+
 /// Load a detector folder, saying how to get one when it fails.
 pub fn load_detector(dir: &Path) -> Result<Detector> {
     Detector::load(dir).with_context(|| {

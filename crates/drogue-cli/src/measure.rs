@@ -533,12 +533,7 @@ fn collect_items(
     let detecting =
         args.detect || (args.data.is_none() && args.bbox.is_none() && args.boxes.is_none());
     if detecting {
-        let detector = crate::detect::load_detector(
-            &args
-                .detector
-                .clone()
-                .unwrap_or_else(crate::detect::default_detector),
-        )?;
+        let detector = crate::detect::load_detector_arg(args.detector.as_deref())?;
         // The pipeline above (model, camera, geometry, settings, check) plus the refiner.
         let finder = crate::detect::add_refiner(
             pipeline,

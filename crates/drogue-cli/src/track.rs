@@ -115,12 +115,7 @@ fn xyz(v: &Vector3<f64>) -> serde_json::Value {
 
 /// Run `drogue track`.
 pub fn run(args: &TrackArgs) -> Result<ExitCode> {
-    let detector = crate::detect::load_detector(
-        &args
-            .detector
-            .clone()
-            .unwrap_or_else(crate::detect::default_detector),
-    )?;
+    let detector = crate::detect::load_detector_arg(args.detector.as_deref())?;
     let base = crate::detect::finding_pipeline(
         args.model.as_deref(),
         args.refiner.as_deref(),

@@ -774,8 +774,12 @@ impl Detector {
     /// assert_eq!((input.columns, input.rows), (168, 128));
     /// ```
     pub fn input(&self, frame: &GrayImage, downscale: u32) -> DetectorInput {
-        let (pixels, w, h) = downscale_frame(frame, downscale);
-        DetectorInput::of_downscaled_padded(&pixels, w, h, downscale, self.config.pad)
+        self.input_region(
+            frame,
+            [0, 0, frame.width(), frame.height()],
+            downscale,
+            true,
+        )
     }
 
     /// The input of the region `[x, y, width, height]` of a frame (boxes found in it are
