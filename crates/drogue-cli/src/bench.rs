@@ -148,6 +148,7 @@ fn detector_timings(
             passes,
             fine_passes,
             polish: false,
+            closer_look: None,
         };
         time(runs, || {
             std::hint::black_box(finder.refine_box(frame, bbox, refinement, &mut fws));

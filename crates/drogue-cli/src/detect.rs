@@ -10,7 +10,7 @@ use drogue_nn::{
     DetectionScores, Detector, DetectorConfig, DetectorFrame, DetectorTrainConfig, Split,
     load_detector_frames, train_detector,
 };
-use drogue_pipeline::{FinderWorkspace, Finding, Pipeline, Refinement};
+use drogue_pipeline::{CloserLook, FinderWorkspace, Finding, Pipeline, Refinement};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde_json::json;
@@ -176,6 +176,18 @@ pub struct DetectArgs {
     /// No last refinement pass with the landmark model.
     #[arg(long)]
     no_polish: bool,
+
+    /// Look again, closer, at drogues whose first box is under this many pixels (0: never).
+    #[arg(long, value_name = "PX", default_value_t = CloserLook::default().below_px, value_parser = crate::measure::non_negative)]
+    closer_below: f64,
+
+    /// The closer look's factor from frame to detector pixels.
+    #[arg(long, value_name = "FACTOR", default_value_t = CloserLook::default().downscale, value_parser = clap::value_parser!(u32).range(1..))]
+    closer_downscale: u32,
+
+    /// The closer look's region side, detector input pixels.
+    #[arg(long, value_name = "PX", default_value_t = CloserLook::default().region_input, value_parser = clap::value_parser!(u32).range(16..))]
+    closer_region: u32,
 
     /// Score threshold [default: the detector's, chosen on its validation frames].
     #[arg(long, value_parser = unit_interval)]
@@ -360,6 +372,11 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
         passes: args.refine as usize,
         fine_passes: args.refine_fine as usize,
         polish: !args.no_polish,
+        closer_look: (args.closer_below > 0.0).then_some(CloserLook {
+            below_px: args.closer_below,
+            downscale: args.closer_downscale,
+            region_input: args.closer_region,
+        }),
     };
     let outcomes: Vec<Outcome> = items
         .par_iter()

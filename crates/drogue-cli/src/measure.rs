@@ -180,7 +180,7 @@ fn parse_finite(s: &str) -> std::result::Result<f64, String> {
     }
 }
 
-fn non_negative(s: &str) -> std::result::Result<f64, String> {
+pub(crate) fn non_negative(s: &str) -> std::result::Result<f64, String> {
     let v = parse_finite(s)?;
     if v >= 0.0 {
         Ok(v)

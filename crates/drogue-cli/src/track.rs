@@ -172,6 +172,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
             passes: args.track_refine as usize,
             fine_passes: args.track_refine_fine as usize,
             polish: args.track_polish,
+            closer_look: None,
         },
         look_every: args.look_every,
         region_input: args.region_input,

@@ -230,6 +230,48 @@ fn run_one(
     Ok(validation_error)
 }
 
+/// The drogues labelled in one scheme: the fine-tuned model's (`fine_tune`), else the first
+/// drogue's. Drogues labelled in another scheme get their landmarks regenerated from their
+/// ellipses (said on stderr): a network trained on mixed orderings would learn their average.
+fn in_one_scheme(
+    train_set: Vec<LabelledDrogue>,
+    validation: Vec<LabelledDrogue>,
+    fine_tune: Option<&Path>,
+) -> Result<(Vec<LabelledDrogue>, Vec<LabelledDrogue>)> {
+    let scheme = match fine_tune {
+        Some(dir) => {
+            drogue_nn::load_model(dir)
+                .with_context(|| format!("reading the model to fine-tune, {}", dir.display()))?
+                .config()
+                .scheme
+        }
+        None => match train_set.first() {
+            Some(d) => d.scheme,
+            None => return Ok((train_set, validation)),
+        },
+    };
+    let others = train_set
+        .iter()
+        .chain(&validation)
+        .filter(|d| d.scheme != scheme)
+        .count();
+    if others > 0 {
+        eprintln!(
+            "note: {others} drogue(s) labelled in another scheme than {scheme}{}: their \
+             landmarks are regenerated in {scheme} from their ellipses",
+            if fine_tune.is_some() {
+                " (the model's)"
+            } else {
+                ""
+            }
+        );
+    }
+    let relabel = |set: Vec<LabelledDrogue>| -> Vec<LabelledDrogue> {
+        set.into_iter().map(|d| d.in_scheme(scheme)).collect()
+    };
+    Ok((relabel(train_set), relabel(validation)))
+}
+
 /// Refuse to train into a non-empty output folder unless resuming or forced.
 pub fn refuse_non_empty(out: &Path, resume: bool, force: bool) -> Result<()> {
     if out.is_dir() && std::fs::read_dir(out)?.next().is_some() && !resume && !force {
@@ -269,6 +311,7 @@ pub fn run(args: &TrainArgs) -> Result<ExitCode> {
         validation.len(),
         args.data.len()
     );
+    let (train_set, validation) = in_one_scheme(train_set, validation, args.fine_tune.as_deref())?;
     if args.three_step {
         let steps = args.out.join("steps");
         let single = (args.iterations / 2).max(1);

@@ -41,6 +41,34 @@ pub struct LabelledDrogue {
     pub landmarks: Vec<Point2<f64>>,
 }
 
+impl LabelledDrogue {
+    /// The drogue labelled in `scheme`: its landmarks regenerated from its ellipses when its
+    /// labels are in another scheme (exact for synthetic data, whose ellipses are exact; on
+    /// the fitted ellipses otherwise), so that datasets of both schemes train one network.
+    ///
+    /// ```no_run
+    /// # let drogue: drogue_nn::LabelledDrogue = todo!();
+    /// use drogue_geometry::LandmarkScheme;
+    /// let d = drogue.in_scheme(LandmarkScheme::ImageAxis);
+    /// assert_eq!(d.scheme, LandmarkScheme::ImageAxis);
+    /// ```
+    pub fn in_scheme(self, scheme: LandmarkScheme) -> Self {
+        if self.scheme == scheme {
+            return self;
+        }
+        let landmarks = scheme
+            .landmarks(&self.inner, INNER_LANDMARKS)
+            .into_iter()
+            .chain(scheme.landmarks(&self.outer, OUTER_LANDMARKS))
+            .collect();
+        Self {
+            scheme,
+            landmarks,
+            ..self
+        }
+    }
+}
+
 /// Which part of a 3:1:1 split an image belongs to (by a hash of its id, so that the split is
 /// the same whatever the order or number of images).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -519,6 +547,32 @@ mod tests {
                 .chain(scheme.landmarks(&outer, OUTER_LANDMARKS))
                 .collect(),
         }
+    }
+
+    #[test]
+    fn relabelling_in_another_scheme_keeps_the_points_on_the_ellipses_and_reorders_them() {
+        let d = drogue();
+        let same = d.clone().in_scheme(LandmarkScheme::MajorAxis);
+        assert_eq!(same.landmarks, d.landmarks);
+        let other = d.clone().in_scheme(LandmarkScheme::ImageAxis);
+        assert_eq!(other.scheme, LandmarkScheme::ImageAxis);
+        assert_eq!(other.landmarks.len(), INNER_LANDMARKS + OUTER_LANDMARKS);
+        for (k, p) in other.landmarks.iter().enumerate() {
+            let e = if k < INNER_LANDMARKS {
+                &d.inner
+            } else {
+                &d.outer
+            };
+            assert!(
+                e.conic().evaluate(*p).abs() < 1e-9,
+                "landmark {k} off its ellipse"
+            );
+        }
+        // The rim's first landmark starts from the image's +u direction now: right of the
+        // centre, not at the end of the major axis (tilted by 0.3 rad).
+        let first = other.landmarks[INNER_LANDMARKS];
+        assert!((first.y - d.outer.centre().y).abs() < 1e-9 && first.x > d.outer.centre().x);
+        assert!((first - d.landmarks[INNER_LANDMARKS]).norm() > 1.0);
     }
 
     #[test]

@@ -49,7 +49,7 @@ impl Finding {
 }
 
 /// How the detector's box is refined.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Refinement {
     /// Passes of the refiner (the landmark network when the pipeline has none) on the box
     /// (0: the box as it is). Each pass replaces the box by the tight box of the fitted rim
@@ -61,16 +61,98 @@ pub struct Refinement {
     /// Then one pass of the landmark network (trained on boxes within 5 %, it is the most
     /// precise once the box is close), when the pipeline has a refiner.
     pub polish: bool,
+    /// Before all that, for a small drogue, a second look by the detector at the region
+    /// around its first box at a finer scale (`None`: none). Used by [`Pipeline::find`].
+    pub closer_look: Option<CloserLook>,
+}
+
+/// A second look by the detector at the region around a small drogue's first box, at a
+/// finer scale than the whole frame's: a drogue a few cells wide in the frame's input is
+/// several times wider there, and its box and score are the closer look's.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CloserLook {
+    /// Look closer when the first box's longer side is below this, frame pixels.
+    pub below_px: f64,
+    /// The factor from frame to detector pixels of the closer look (finer than the
+    /// detector's own).
+    pub downscale: u32,
+    /// Side of the region looked at, detector input pixels (the region is this many times
+    /// `downscale` frame pixels a side).
+    pub region_input: u32,
+}
+
+impl Default for CloserLook {
+    /// Drogues under 64 px, at twice the shipped detector's resolution, in a 128-pixel
+    /// input (a 256-pixel region).
+    fn default() -> Self {
+        Self {
+            below_px: 64.0,
+            downscale: 2,
+            region_input: 128,
+        }
+    }
+}
+
+impl CloserLook {
+    /// The closer look at `first` (frame pixels) in `frame`: the detector's best box in the
+    /// region around it, in frame pixels, with its score; `None` when `first` is not small
+    /// enough, the look would be no finer than the detector's own, or gives no box.
+    ///
+    /// ```
+    /// use drogue_pipeline::CloserLook;
+    /// let det = drogue_nn::Detector::new(Default::default()).unwrap();
+    /// let frame = image::GrayImage::from_pixel(640, 480, image::Luma([128]));
+    /// let small = drogue_geometry::BoundingBox::new(300.0, 200.0, 30.0, 30.0).unwrap();
+    /// let look = CloserLook::default();
+    /// let closer = look.look(&det, &frame, &small, &mut Default::default()).unwrap();
+    /// assert!(closer.is_some()); // an untrained detector's best cell, with a low score
+    /// let large = drogue_geometry::BoundingBox::new(200.0, 100.0, 200.0, 200.0).unwrap();
+    /// assert!(look.look(&det, &frame, &large, &mut Default::default()).unwrap().is_none());
+    /// ```
+    pub fn look(
+        &self,
+        detector: &Detector,
+        frame: &GrayImage,
+        first: &BoundingBox,
+        workspace: &mut DetectorWorkspace,
+    ) -> Result<Option<Detection>> {
+        if first.width.max(first.height) >= self.below_px
+            || self.downscale == 0
+            || self.downscale >= detector.config().downscale
+        {
+            return Ok(None);
+        }
+        let (fw, fh) = (f64::from(frame.width()), f64::from(frame.height()));
+        let side = f64::from(self.region_input * self.downscale)
+            .min(fw)
+            .min(fh);
+        let c = first.centre();
+        let x0 = (c.x - side / 2.0).clamp(0.0, (fw - side).max(0.0)).floor();
+        let y0 = (c.y - side / 2.0).clamp(0.0, (fh - side).max(0.0)).floor();
+        let region = [x0 as u32, y0 as u32, side as u32, side as u32];
+        let input = detector.input_region(frame, region, self.downscale, true);
+        Ok(detector
+            .detect_input(&input, workspace)?
+            .map(|d| Detection {
+                bbox: BoundingBox {
+                    x: d.bbox.x + x0,
+                    y: d.bbox.y + y0,
+                    ..d.bbox
+                },
+                score: d.score,
+            }))
+    }
 }
 
 impl Default for Refinement {
-    /// One refiner pass, three fine passes and a polish (chosen on calibration frames:
-    /// see docs/DETECTION.md).
+    /// The default closer look, one refiner pass, three fine passes and a polish (chosen
+    /// on calibration frames: see docs/DETECTION.md).
     fn default() -> Self {
         Self {
             passes: 1,
             fine_passes: 3,
             polish: true,
+            closer_look: Some(CloserLook::default()),
         }
     }
 }
@@ -268,7 +350,14 @@ impl Pipeline {
     ) -> Result<Finding> {
         let input = detector.input(image, detector.config().downscale);
         let threshold = detector.config().score_threshold;
-        let coarse = match detector.detect_input(&input, &mut workspace.detector)? {
+        let first = detector.detect_input(&input, &mut workspace.detector)?;
+        let closer = match (&refinement.closer_look, &first) {
+            (Some(look), Some(f)) => {
+                look.look(detector, image, &f.bbox, &mut workspace.detector)?
+            }
+            _ => None,
+        };
+        let coarse = match closer.or(first) {
             Some(c) if c.score >= threshold => c,
             best => {
                 return Ok(Finding::NoDrogue(format!(
@@ -383,11 +472,62 @@ mod tests {
             passes,
             fine_passes,
             polish,
+            closer_look: None,
         };
         let b = p.refine_box(&image, &start, refinement, &mut Default::default());
         // Every pass keeps the centre.
         assert!((b.centre().x - 320.0).abs() < 0.5 && (b.centre().y - 240.0).abs() < 0.5);
         b.width / 200.0
+    }
+
+    #[test]
+    fn the_closer_look_boxes_in_frame_pixels_inside_its_region() {
+        let det = Detector::new(drogue_nn::DetectorConfig {
+            pad: 8,
+            ..Default::default()
+        })
+        .unwrap_or_else(|e| panic!("{e}"));
+        let frame = GrayImage::from_fn(1280, 960, |x, y| {
+            image::Luma([((x * 7 + y * 3) % 251) as u8])
+        });
+        let look = CloserLook::default();
+        let side = f64::from(look.region_input * look.downscale);
+        let mut ws = DetectorWorkspace::default();
+        // Well inside the frame, and at its corner (the region is shifted to stay inside).
+        for (first, x0, y0) in [
+            ((1000.0, 700.0, 30.0, 30.0), 887.0, 587.0),
+            ((1260.0, 940.0, 15.0, 15.0), 1280.0 - side, 960.0 - side),
+        ] {
+            let b = BoundingBox::new(first.0, first.1, first.2, first.3)
+                .unwrap_or_else(|e| panic!("{e}"));
+            let closer = look
+                .look(&det, &frame, &b, &mut ws)
+                .unwrap_or_else(|e| panic!("{e}"))
+                .unwrap_or_else(|| panic!("no box"));
+            let c = closer.bbox.centre();
+            assert!(
+                (x0..x0 + side).contains(&c.x) && (y0..y0 + side).contains(&c.y),
+                "{c:?} outside the region at ({x0}, {y0})"
+            );
+        }
+        // No closer look at large drogues, nor at the detector's own scale.
+        let large = BoundingBox::new(500.0, 400.0, 64.0, 64.0).unwrap_or_else(|e| panic!("{e}"));
+        assert!(
+            look.look(&det, &frame, &large, &mut ws)
+                .unwrap_or_else(|e| panic!("{e}"))
+                .is_none()
+        );
+        let coarse = CloserLook {
+            downscale: det.config().downscale,
+            ..look
+        };
+        let small = BoundingBox::new(500.0, 400.0, 20.0, 20.0).unwrap_or_else(|e| panic!("{e}"));
+        assert!(
+            coarse
+                .look(&det, &frame, &small, &mut ws)
+                .unwrap_or_else(|e| panic!("{e}"))
+                .is_none()
+        );
     }
 
     #[test]

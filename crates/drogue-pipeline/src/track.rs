@@ -335,6 +335,7 @@ impl Default for TrackerConfig {
                 passes: 1,
                 fine_passes: 1,
                 polish: false,
+                closer_look: None,
             },
             look_every: 1,
             region_input: 128.0,
