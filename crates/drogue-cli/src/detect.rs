@@ -177,8 +177,10 @@ pub struct DetectArgs {
     #[arg(long)]
     no_polish: bool,
 
-    /// Look again, closer, at drogues whose first box is under this many pixels (0: never).
-    #[arg(long, value_name = "PX", default_value_t = CloserLook::default().below_px, value_parser = crate::measure::non_negative)]
+    /// Look again, closer, at drogues whose first box is under this many pixels (0: never;
+    /// 64 makes the detector's boxes better, worth it with little or no refinement: see
+    /// docs/DETECTION.md).
+    #[arg(long, value_name = "PX", default_value_t = 0.0, value_parser = crate::measure::non_negative)]
     closer_below: f64,
 
     /// The closer look's factor from frame to detector pixels.

@@ -63,6 +63,9 @@ pub struct Refinement {
     pub polish: bool,
     /// Before all that, for a small drogue, a second look by the detector at the region
     /// around its first box at a finer scale (`None`: none). Used by [`Pipeline::find`].
+    /// It makes the detector's boxes much better (held-out `flight` recall at IoU 0.5
+    /// 94.7 → 98.0 %, `hard` 72.7 → 80.7 %) but not the refined ones, which the refiners
+    /// had already made as good: worth it without refinement.
     pub closer_look: Option<CloserLook>,
 }
 
@@ -145,14 +148,14 @@ impl CloserLook {
 }
 
 impl Default for Refinement {
-    /// The default closer look, one refiner pass, three fine passes and a polish (chosen
-    /// on calibration frames: see docs/DETECTION.md).
+    /// One refiner pass, three fine passes and a polish, no closer look (chosen on
+    /// calibration frames: see docs/DETECTION.md).
     fn default() -> Self {
         Self {
             passes: 1,
             fine_passes: 3,
             polish: true,
-            closer_look: Some(CloserLook::default()),
+            closer_look: None,
         }
     }
 }
