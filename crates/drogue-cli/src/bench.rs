@@ -51,9 +51,36 @@ fn time(runs: u32, mut f: impl FnMut()) -> [f64; 3] {
             start.elapsed().as_secs_f64()
         })
         .collect();
+    quantiles(&mut t)
+}
+
+/// Median, p10 and p90 of `t` (sorted in place).
+fn quantiles(t: &mut [f64]) -> [f64; 3] {
     t.sort_by(|a, b| a.total_cmp(b));
     let q = |p: f64| t[((t.len() - 1) as f64 * p).round() as usize];
     [q(0.5), q(0.1), q(0.9)]
+}
+
+/// `f` and `g` timed in turn, run after run (so that both meet the same machine load):
+/// the quantiles of each and of the run-by-run difference `g − f`.
+fn time_pair(runs: u32, mut f: impl FnMut(), mut g: impl FnMut()) -> [[f64; 3]; 3] {
+    for _ in 0..(runs / 10).max(1) {
+        f();
+        g();
+    }
+    let (mut tf, mut tg, mut diff) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..runs {
+        let start = Instant::now();
+        f();
+        let a = start.elapsed().as_secs_f64();
+        let start = Instant::now();
+        g();
+        let b = start.elapsed().as_secs_f64();
+        tf.push(a);
+        tg.push(b);
+        diff.push(b - a);
+    }
+    [quantiles(&mut tf), quantiles(&mut tg), quantiles(&mut diff)]
 }
 
 fn stage(name: &str, t: [f64; 3]) -> Value {
@@ -78,6 +105,8 @@ struct ApproachTiming {
     rim_px: f64,
     measure: [f64; 3],
     track: [f64; 3],
+    /// Run by run, tracker minus exact box.
+    adds: [f64; 3],
 }
 
 /// Frames of the `flight` sequence preset (seed 1) at which tracking is timed: 30, about
@@ -112,21 +141,26 @@ fn approach_timings(
         let image = sample.image.to_luma8();
         let bbox = sample.truth.projected.bbox;
         let mut ws = drogue_pipeline::FinderWorkspace::default();
-        let measure = time(runs, || {
-            std::hint::black_box(finder.measure(&image, &bbox, &mut ws.network).ok());
-        });
         let mut tracker = drogue_pipeline::Tracker::new(Default::default());
         let mut t = 0.0;
-        tracker.track(&finder, detector, &image, t, &mut ws);
-        let track = time(runs, || {
-            t += 1.0 / 30.0;
-            std::hint::black_box(tracker.track(&finder, detector, &image, t, &mut ws));
-        });
+        let mut tws = drogue_pipeline::FinderWorkspace::default();
+        tracker.track(&finder, detector, &image, t, &mut tws);
+        let [measure, track, adds] = time_pair(
+            runs,
+            || {
+                std::hint::black_box(finder.measure(&image, &bbox, &mut ws.network).ok());
+            },
+            || {
+                t += 1.0 / 30.0;
+                std::hint::black_box(tracker.track(&finder, detector, &image, t, &mut tws));
+            },
+        );
         rows.push(ApproachTiming {
             distance_m: sample.conditions.distance_m,
             rim_px: bbox.width.max(bbox.height),
             measure,
             track,
+            adds,
         });
     }
     Ok(rows)
@@ -380,7 +414,7 @@ pub fn run(args: &BenchArgs) -> Result<ExitCode> {
                         "rim_px": a.rim_px,
                         "measure_given_box": stage("pipeline on the exact box", a.measure),
                         "track_frame": stage("tracker, one frame", a.track),
-                        "tracking_adds_s": a.track[0] - a.measure[0],
+                        "tracking_adds": stage("tracker minus exact box, run by run", a.adds),
                     })).collect::<Vec<_>>(),
                 }),
                 Err(why) => json!({"skipped": why}),
@@ -451,7 +485,7 @@ pub fn run(args: &BenchArgs) -> Result<ExitCode> {
                     a.rim_px,
                     1e6 * a.track[0],
                     1e6 * a.measure[0],
-                    1e6 * (a.track[0] - a.measure[0])
+                    1e6 * a.adds[0]
                 )?;
             }
         }

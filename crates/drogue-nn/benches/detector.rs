@@ -1,7 +1,7 @@
 //! The drogue detector on one thread: area-averaging a 1280 × 960 frame into its input,
 //! the network on that input and on a 384 × 384 region's (the tracker's look), on the
 //! kernels this CPU runs (AVX-512F where present) and on the portable training path, with
-//! the default channels (12/24/32/32) and the shipped ones (16/32/48/48), and both
+//! the default channels (12/24/32/32) and the shipped ones (16/32/64/64), and both
 //! together (what `Detector::detect` does).
 //!
 //! ```text
@@ -35,7 +35,7 @@ fn detector(channels: [usize; 4]) -> Detector {
 }
 
 const DEFAULT: [usize; 4] = [12, 24, 32, 32];
-const SHIPPED: [usize; 4] = [16, 32, 48, 48];
+const SHIPPED: [usize; 4] = [16, 32, 64, 64];
 
 fn bench_network(
     bencher: divan::Bencher,
@@ -106,4 +106,14 @@ fn detect_a_1280x960_frame(bencher: divan::Bencher) {
     let f = frame(1280, 960);
     let mut ws = DetectorWorkspace::default();
     bencher.bench_local(|| det.detect(divan::black_box(&f), &mut ws).unwrap());
+}
+
+/// The tracker's input of its region around a far drogue (384 pixels at the detector's
+/// factor 4) and around a near one (the frame's full height, 960 pixels, at factor 8).
+#[divan::bench(args = [(384, 4), (960, 8)])]
+fn tracker_region_input(bencher: divan::Bencher, (side, factor): (u32, u32)) {
+    let det = detector(SHIPPED);
+    let f = frame(1280, 960);
+    bencher
+        .bench_local(|| det.input_region(divan::black_box(&f), [0, 0, side, side], factor, false));
 }

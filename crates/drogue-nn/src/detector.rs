@@ -255,20 +255,38 @@ pub fn downscale_region(
     let (w, h) = (fw / f, fh / f);
     let raw = frame.as_raw();
     let mut out = vec![0.0f32; w * h];
-    let mut sums = vec![0u32; fw];
     let scale = 1.0 / (255.0 * (f * f) as f32);
-    for y in 0..h {
-        sums.iter_mut().for_each(|s| *s = 0);
-        for r in 0..f {
-            let start = (y0 + y * f + r) * stride + x0;
-            let line = &raw[start..start + fw];
-            for (s, &v) in sums.iter_mut().zip(line) {
-                *s += u32::from(v);
+    // Column sums of `f` rows fit 16 bits up to f = 257, and 16-bit lanes add twice as
+    // many pixels a step as 32-bit ones (a near drogue's region is a million pixels).
+    if f <= 257 {
+        let mut sums = vec![0u16; fw];
+        for y in 0..h {
+            sums.iter_mut().for_each(|s| *s = 0);
+            for r in 0..f {
+                let start = (y0 + y * f + r) * stride + x0;
+                for (s, &v) in sums.iter_mut().zip(&raw[start..start + fw]) {
+                    *s += u16::from(v);
+                }
+            }
+            for (x, o) in out[y * w..(y + 1) * w].iter_mut().enumerate() {
+                let block: u32 = sums[x * f..(x + 1) * f].iter().map(|&v| u32::from(v)).sum();
+                *o = block as f32 * scale;
             }
         }
-        for (x, o) in out[y * w..(y + 1) * w].iter_mut().enumerate() {
-            let block: u32 = sums[x * f..(x + 1) * f].iter().sum();
-            *o = block as f32 * scale;
+    } else {
+        let mut sums = vec![0u32; fw];
+        for y in 0..h {
+            sums.iter_mut().for_each(|s| *s = 0);
+            for r in 0..f {
+                let start = (y0 + y * f + r) * stride + x0;
+                for (s, &v) in sums.iter_mut().zip(&raw[start..start + fw]) {
+                    *s += u32::from(v);
+                }
+            }
+            for (x, o) in out[y * w..(y + 1) * w].iter_mut().enumerate() {
+                let block: u32 = sums[x * f..(x + 1) * f].iter().sum();
+                *o = block as f32 * scale;
+            }
         }
     }
     (out, w, h)
