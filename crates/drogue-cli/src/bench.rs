@@ -174,13 +174,14 @@ fn detector_timings(
     runs: u32,
 ) -> std::result::Result<FindingTimings, String> {
     let detector = crate::detect::load_detector_arg(None).map_err(|e| format!("{e:#}"))?;
-    let finder =
-        crate::detect::add_refiner(pipeline.clone(), None, None).map_err(|e| format!("{e:#}"))?;
+    let finder = crate::detect::add_refiner(pipeline.clone(), &Default::default())
+        .map_err(|e| format!("{e:#}"))?;
     let mut fws = drogue_pipeline::FinderWorkspace::default();
     let mut pass = |passes: usize, fine_passes: usize| {
         let refinement = drogue_pipeline::Refinement {
             passes,
             fine_passes,
+            finer_passes: 0,
             polish: false,
             closer_look: None,
         };

@@ -37,21 +37,51 @@ pub fn load_detector(dir: &Path) -> Result<Detector> {
     })
 }
 
-/// The shipped box refiner, or `$DROGUE_REFINER`.
-pub fn default_refiner() -> PathBuf {
-    std::env::var_os("DROGUE_REFINER")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| crate::experiment::repo().join("models/refiner"))
+/// The box refiners of `drogue detect`, `measure` and `track` (each stage defaults to the
+/// shipped model, and is left out, with a note, when that is missing).
+#[derive(Debug, Clone, Default, Args)]
+pub struct RefinerArgs {
+    /// The network that refines the detector's box [default: models/refiner or
+    /// $DROGUE_REFINER; the landmark model if that is missing].
+    #[arg(long, value_name = "DIR")]
+    pub refiner: Option<PathBuf>,
+
+    /// The network that refines a box already close, after the refiner [default:
+    /// models/refiner-fine or $DROGUE_FINE_REFINER; none if that is missing].
+    #[arg(long, value_name = "DIR")]
+    pub fine_refiner: Option<PathBuf>,
+
+    /// The network for a box closer still, after the fine refiner [default:
+    /// models/refiner-finer or $DROGUE_FINER_REFINER; none if that is missing].
+    #[arg(long, value_name = "DIR")]
+    pub finer_refiner: Option<PathBuf>,
 }
 
-/// The pipeline that finds and measures drogues: the landmark model, and the refiner of
-/// detector boxes (`--refiner`; the shipped one by default, the landmark model itself if
-/// that is missing, with a note).
-pub fn finding_pipeline(
-    model: Option<&Path>,
-    refiner: Option<&Path>,
-    fine_refiner: Option<&Path>,
-) -> Result<Pipeline> {
+/// A shipped model folder, or the environment variable's.
+fn shipped(variable: &str, folder: &str) -> PathBuf {
+    std::env::var_os(variable)
+        .map(PathBuf::from)
+        .unwrap_or_else(|| crate::experiment::repo().join(folder))
+}
+
+/// The shipped box refiner, or `$DROGUE_REFINER`.
+pub fn default_refiner() -> PathBuf {
+    shipped("DROGUE_REFINER", "models/refiner")
+}
+
+/// The shipped fine box refiner, or `$DROGUE_FINE_REFINER`.
+pub fn default_fine_refiner() -> PathBuf {
+    shipped("DROGUE_FINE_REFINER", "models/refiner-fine")
+}
+
+/// The shipped finer box refiner, or `$DROGUE_FINER_REFINER`.
+pub fn default_finer_refiner() -> PathBuf {
+    shipped("DROGUE_FINER_REFINER", "models/refiner-finer")
+}
+
+/// The pipeline that finds and measures drogues: the landmark model and the refiners of
+/// detector boxes ([`add_refiner`]).
+pub fn finding_pipeline(model: Option<&Path>, refiners: &RefinerArgs) -> Result<Pipeline> {
     let model = model
         .map(Path::to_path_buf)
         .unwrap_or_else(crate::eval::default_model);
@@ -62,29 +92,22 @@ pub fn finding_pipeline(
         Default::default(),
         Default::default(),
     )?;
-    add_refiner(pipeline, refiner, fine_refiner)
+    add_refiner(pipeline, refiners)
 }
 
-/// The shipped fine box refiner, or `$DROGUE_FINE_REFINER`.
-pub fn default_fine_refiner() -> PathBuf {
-    std::env::var_os("DROGUE_FINE_REFINER")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| crate::experiment::repo().join("models/refiner-fine"))
-}
-
-/// `pipeline` with the box refiner of `--refiner` and the fine one of `--fine-refiner`
-/// (the shipped ones by default; none, with a note, if a default one is missing), and the
-/// no-drogue check for detector boxes (unless the check is off).
-pub fn add_refiner(
-    pipeline: Pipeline,
-    refiner: Option<&Path>,
-    fine_refiner: Option<&Path>,
-) -> Result<Pipeline> {
+/// `pipeline` with the box refiners of `refiners` (the shipped ones by default; a stage
+/// whose default model is missing is left out, with a note), and the no-drogue check for
+/// detector boxes (unless the check is off).
+pub fn add_refiner(pipeline: Pipeline, refiners: &RefinerArgs) -> Result<Pipeline> {
     let pipeline = match pipeline.drogue_check() {
         Some(_) => pipeline.with_drogue_check(Some(drogue_pipeline::DrogueCheck::after_detector())),
         None => pipeline,
     };
-    let pipeline = match load_refiner(refiner, default_refiner(), "--jitter 0.3")? {
+    let pipeline = match load_refiner(
+        refiners.refiner.as_deref(),
+        default_refiner(),
+        "--jitter 0.3",
+    )? {
         Some(r) => pipeline.with_refiner(Some(r))?,
         None => {
             eprintln!(
@@ -94,16 +117,30 @@ pub fn add_refiner(
             pipeline
         }
     };
-    match load_refiner(
-        fine_refiner,
+    let pipeline = match load_refiner(
+        refiners.fine_refiner.as_deref(),
         default_fine_refiner(),
         "--fine-tune models/refiner --jitter 0.15",
     )? {
-        Some(f) => Ok(pipeline.with_fine_refiner(Some(f))?),
+        Some(f) => pipeline.with_fine_refiner(Some(f))?,
         None => {
             eprintln!(
                 "note: no fine box refiner at {}: boxes are refined without that stage",
                 default_fine_refiner().display()
+            );
+            pipeline
+        }
+    };
+    match load_refiner(
+        refiners.finer_refiner.as_deref(),
+        default_finer_refiner(),
+        "--fine-tune models/refiner-fine --jitter 0.08",
+    )? {
+        Some(f) => Ok(pipeline.with_finer_refiner(Some(f))?),
+        None => {
+            eprintln!(
+                "note: no finer box refiner at {}: boxes are refined without that stage",
+                default_finer_refiner().display()
             );
             Ok(pipeline)
         }
@@ -155,23 +192,21 @@ pub struct DetectArgs {
     #[arg(long, value_name = "DIR")]
     model: Option<PathBuf>,
 
-    /// The network that refines the detector's box [default: models/refiner or
-    /// $DROGUE_REFINER].
-    #[arg(long, value_name = "DIR")]
-    refiner: Option<PathBuf>,
+    #[command(flatten)]
+    refiners: RefinerArgs,
 
-    /// The network that refines a box already close, after the refiner [default:
-    /// models/refiner-fine or $DROGUE_FINE_REFINER; none if that is missing].
-    #[arg(long, value_name = "DIR")]
-    fine_refiner: Option<PathBuf>,
-
-    /// Refiner passes (0, --refine-fine 0 and --no-polish: the detector's coarse box).
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(0..=4))]
+    /// Refiner passes (0, --refine-fine 0, --refine-finer 0 and --no-polish: the detector's
+    /// coarse box).
+    #[arg(long, default_value_t = Refinement::default().passes as u64, value_parser = clap::value_parser!(u64).range(0..=4))]
     refine: u64,
 
     /// Fine-refiner passes after the refiner's (when there is a fine refiner).
-    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(0..=4))]
+    #[arg(long, default_value_t = Refinement::default().fine_passes as u64, value_parser = clap::value_parser!(u64).range(0..=4))]
     refine_fine: u64,
+
+    /// Finer-refiner passes after the fine refiner's (when there is a finer refiner).
+    #[arg(long, default_value_t = Refinement::default().finer_passes as u64, value_parser = clap::value_parser!(u64).range(0..=4))]
+    refine_finer: u64,
 
     /// No last refinement pass with the landmark model.
     #[arg(long)]
@@ -364,15 +399,12 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
     if args.calibrate.is_some() {
         detector.set_score_threshold(0.0)?;
     }
-    let pipeline = finding_pipeline(
-        args.model.as_deref(),
-        args.refiner.as_deref(),
-        args.fine_refiner.as_deref(),
-    )?;
+    let pipeline = finding_pipeline(args.model.as_deref(), &args.refiners)?;
     let items = items(args)?;
     let refinement = Refinement {
         passes: args.refine as usize,
         fine_passes: args.refine_fine as usize,
+        finer_passes: args.refine_finer as usize,
         polish: !args.no_polish,
         closer_look: (args.closer_below > 0.0).then_some(CloserLook {
             below_px: args.closer_below,

@@ -67,15 +67,9 @@ pub struct MeasureArgs {
     #[arg(long, value_name = "DIR")]
     detector: Option<PathBuf>,
 
-    /// The network that refines the detector's box [default: models/refiner or
-    /// $DROGUE_REFINER].
-    #[arg(long, value_name = "DIR")]
-    refiner: Option<PathBuf>,
-
-    /// With the detector: the network that refines a box already close, after the refiner
-    /// [default: models/refiner-fine or $DROGUE_FINE_REFINER; none if that is missing].
-    #[arg(long, value_name = "DIR")]
-    fine_refiner: Option<PathBuf>,
+    /// With the detector: the box refiners.
+    #[command(flatten)]
+    refiners: crate::detect::RefinerArgs,
 
     /// The drogue box `x,y,w,h` (pixels, top-left corner) for every --image.
     #[arg(long = "box", value_name = "X,Y,W,H", value_parser = parse_box, conflicts_with = "boxes")]
@@ -535,11 +529,7 @@ fn collect_items(
     if detecting {
         let detector = crate::detect::load_detector_arg(args.detector.as_deref())?;
         // The pipeline above (model, camera, geometry, settings, check) plus the refiner.
-        let finder = crate::detect::add_refiner(
-            pipeline,
-            args.refiner.as_deref(),
-            args.fine_refiner.as_deref(),
-        )?;
+        let finder = crate::detect::add_refiner(pipeline, &args.refiners)?;
         let mut fws = drogue_pipeline::FinderWorkspace::default();
         if let Some(dir) = &args.data {
             let dataset = drogue_data::Dataset::open(dir)?;

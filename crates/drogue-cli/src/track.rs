@@ -31,10 +31,8 @@ pub struct TrackArgs {
     #[arg(long, value_name = "DIR")]
     detector: Option<PathBuf>,
 
-    /// The network that refines the detector's box [default: models/refiner or
-    /// $DROGUE_REFINER].
-    #[arg(long, value_name = "DIR")]
-    refiner: Option<PathBuf>,
+    #[command(flatten)]
+    refiners: crate::detect::RefinerArgs,
 
     /// The landmark model [default: models/mpdcnn or $DROGUE_MODEL].
     #[arg(long, value_name = "DIR")]
@@ -71,15 +69,15 @@ pub struct TrackArgs {
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(0..=4))]
     track_refine_fine: u64,
 
+    /// Finer-refiner passes on the tracked box, after the fine refiner's (when there is a
+    /// finer refiner; each costs about 0.3 ms).
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u64).range(0..=4))]
+    track_refine_finer: u64,
+
     /// Also a pass with the landmark model on the tracked box before measuring (costs a
     /// landmark-network pass a frame; measured no more accurate: docs/DETECTION.md).
     #[arg(long)]
     track_polish: bool,
-
-    /// The network that refines a box already close, after the refiner [default:
-    /// models/refiner-fine or $DROGUE_FINE_REFINER; none if that is missing].
-    #[arg(long, value_name = "DIR")]
-    fine_refiner: Option<PathBuf>,
 
     /// While tracking, the detector looks around the predicted box on every N-th frame (1:
     /// every frame; 0: never); the others start from the predicted box.
@@ -89,6 +87,11 @@ pub struct TrackArgs {
     /// No last pass with the landmark model when refining a detector's box.
     #[arg(long)]
     no_polish: bool,
+
+    /// When the detector looks at the whole frame: look again, closer, at drogues whose
+    /// first box is under this many pixels (0: never; see `drogue detect --closer-below`).
+    #[arg(long, value_name = "PX", default_value_t = 0.0, value_parser = crate::measure::non_negative)]
+    closer_below: f64,
 
     /// The largest side, in downscaled pixels, at which the detector looks at the region
     /// around the predicted box (larger regions are downscaled more).
@@ -116,11 +119,7 @@ fn xyz(v: &Vector3<f64>) -> serde_json::Value {
 /// Run `drogue track`.
 pub fn run(args: &TrackArgs) -> Result<ExitCode> {
     let detector = crate::detect::load_detector_arg(args.detector.as_deref())?;
-    let base = crate::detect::finding_pipeline(
-        args.model.as_deref(),
-        args.refiner.as_deref(),
-        args.fine_refiner.as_deref(),
-    )?;
+    let base = crate::detect::finding_pipeline(args.model.as_deref(), &args.refiners)?;
     let dataset = drogue_data::Dataset::open(&args.data)
         .with_context(|| format!("reading the sequence {}", args.data.display()))?;
     if dataset.coco.images.is_empty() {
@@ -166,11 +165,16 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
         },
         refinement: drogue_pipeline::Refinement {
             polish: !args.no_polish,
+            closer_look: (args.closer_below > 0.0).then_some(drogue_pipeline::CloserLook {
+                below_px: args.closer_below,
+                ..Default::default()
+            }),
             ..Default::default()
         },
         track_refinement: drogue_pipeline::Refinement {
             passes: args.track_refine as usize,
             fine_passes: args.track_refine_fine as usize,
+            finer_passes: args.track_refine_finer as usize,
             polish: args.track_polish,
             closer_look: None,
         },

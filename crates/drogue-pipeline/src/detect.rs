@@ -58,6 +58,9 @@ pub struct Refinement {
     /// Then passes of the fine refiner (trained on boxes closer than the refiner's), when
     /// the pipeline has one ([`Pipeline::with_fine_refiner`]).
     pub fine_passes: usize,
+    /// Then passes of the finer refiner (trained on boxes closer still), when the pipeline
+    /// has one ([`Pipeline::with_finer_refiner`]).
+    pub finer_passes: usize,
     /// Then one pass of the landmark network (trained on boxes within 5 %, it is the most
     /// precise once the box is close), when the pipeline has a refiner.
     pub polish: bool,
@@ -148,12 +151,13 @@ impl CloserLook {
 }
 
 impl Default for Refinement {
-    /// One refiner pass, three fine passes and a polish, no closer look (chosen on
-    /// calibration frames: see docs/DETECTION.md).
+    /// One refiner pass, two fine passes, two finer passes and a polish, no closer look
+    /// (chosen on calibration frames: see docs/DETECTION.md).
     fn default() -> Self {
         Self {
             passes: 1,
-            fine_passes: 3,
+            fine_passes: 2,
+            finer_passes: 2,
             polish: true,
             closer_look: None,
         }
@@ -170,6 +174,8 @@ pub struct FinderWorkspace {
     pub refiner: Workspace,
     /// The fine refiner's.
     pub fine_refiner: Workspace,
+    /// The finer refiner's.
+    pub finer_refiner: Workspace,
     /// The detector's.
     pub detector: DetectorWorkspace,
 }
@@ -228,6 +234,37 @@ impl Pipeline {
         })
     }
 
+    /// A copy whose box refinement has a finer stage after the fine refiner's passes:
+    /// `finer`, a rim-landmark network trained on boxes closer still (e.g. SC2 fine-tuned
+    /// from the fine refiner with `--jitter 0.08`); `None` removes the stage.
+    ///
+    /// ```
+    /// use drogue_nn::{Arch, NetConfig, Network};
+    /// # let net = Network::new(NetConfig::preset(Arch::Mpdcnn)).unwrap();
+    /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
+    /// let sc2 = Network::new(NetConfig::preset(Arch::Sc2)).unwrap();
+    /// assert!(p.with_finer_refiner(Some(sc2)).unwrap().has_finer_refiner());
+    /// let sc1 = Network::new(NetConfig::preset(Arch::Sc1)).unwrap();
+    /// assert!(p.with_finer_refiner(Some(sc1)).is_err()); // no rim landmarks
+    /// ```
+    pub fn with_finer_refiner(&self, finer: Option<Network>) -> Result<Self> {
+        Ok(Self {
+            finer_refiner: rim_network(finer)?,
+            ..self.clone()
+        })
+    }
+
+    /// Whether box refinement has a finer stage ([`Pipeline::with_finer_refiner`]).
+    ///
+    /// ```
+    /// # let net = drogue_nn::Network::new(drogue_nn::NetConfig::preset(drogue_nn::Arch::Mpdcnn)).unwrap();
+    /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
+    /// assert!(!p.has_finer_refiner());
+    /// ```
+    pub fn has_finer_refiner(&self) -> bool {
+        self.finer_refiner.is_some()
+    }
+
     /// Whether box refinement has a fine stage ([`Pipeline::with_fine_refiner`]).
     ///
     /// ```
@@ -260,6 +297,9 @@ impl Pipeline {
         if self.fine_refiner.is_some() {
             parts.push(passes(refinement.fine_passes, "fine"));
         }
+        if self.finer_refiner.is_some() {
+            parts.push(passes(refinement.finer_passes, "finer"));
+        }
         if refinement.polish && self.refiner.is_some() {
             parts.push("polish".into());
         }
@@ -281,8 +321,9 @@ impl Pipeline {
 
     /// Replace `bbox` by the tight box of the rim ellipse fitted to the refiner's (see
     /// [`Pipeline::with_refiner`]) rim landmarks in it, `refinement.passes` times, then
-    /// the fine refiner's `fine_passes` times (when there is one), then (with `polish` and
-    /// a refiner) once the landmark network's. A pass whose fit fails, or whose box would
+    /// the fine refiner's `fine_passes` times and the finer refiner's `finer_passes` times
+    /// (when there are such), then (with `polish` and a refiner) once the landmark
+    /// network's. A pass whose fit fails, or whose box would
     /// be unusable, stops the refinement and keeps the box so far.
     ///
     /// ```no_run
@@ -297,23 +338,27 @@ impl Pipeline {
         workspace: &mut FinderWorkspace,
     ) -> BoundingBox {
         let mut current = *bbox;
-        let refiner = self.refiner.as_deref();
-        let fine = self.fine_refiner.as_deref();
-        let fine_passes = if fine.is_some() {
-            refinement.fine_passes
-        } else {
-            0
+        type Buffers = fn(&mut FinderWorkspace) -> &mut Workspace;
+        let (first, first_buffers): (&Network, Buffers) = match self.refiner.as_deref() {
+            Some(r) => (r, |w| &mut w.refiner),
+            None => (&self.network, |w| &mut w.network),
         };
-        let polish = refinement.polish && refiner.is_some();
-        for pass in 0..refinement.passes + fine_passes + usize::from(polish) {
-            let (network, workspace) = match (refiner, fine) {
-                (Some(r), _) if pass < refinement.passes => (r, &mut workspace.refiner),
-                (None, _) if pass < refinement.passes => (&self.network, &mut workspace.network),
-                (_, Some(f)) if pass < refinement.passes + fine_passes => {
-                    (f, &mut workspace.fine_refiner)
-                }
-                _ => (&self.network, &mut workspace.network),
-            };
+        let mut schedule: Vec<(&Network, Buffers, usize)> =
+            vec![(first, first_buffers, refinement.passes)];
+        if let Some(f) = self.fine_refiner.as_deref() {
+            schedule.push((f, |w| &mut w.fine_refiner, refinement.fine_passes));
+        }
+        if let Some(f) = self.finer_refiner.as_deref() {
+            schedule.push((f, |w| &mut w.finer_refiner, refinement.finer_passes));
+        }
+        if refinement.polish && self.refiner.is_some() {
+            schedule.push((&self.network, |w| &mut w.network, 1));
+        }
+        let passes = schedule
+            .into_iter()
+            .flat_map(|(network, buffers, n)| std::iter::repeat_n((network, buffers), n));
+        for (network, buffers) in passes {
+            let workspace = buffers(workspace);
             if Self::check_box(image, &current).is_err() {
                 break;
             }
@@ -451,9 +496,10 @@ mod tests {
         net
     }
 
-    /// A pipeline whose landmark network shrinks a box by 0.95 a pass, the refiner by 0.9
-    /// and the fine refiner by 0.8, so the final size tells which passes ran.
-    fn shrinking(refiner: bool, fine: bool) -> Pipeline {
+    /// A pipeline whose landmark network shrinks a box by 0.95 a pass, the refiner by 0.9,
+    /// the fine refiner by 0.8 and the finer one by 0.7, so the final size tells which
+    /// passes ran.
+    fn shrinking(refiner: bool, fine: bool, finer: bool) -> Pipeline {
         let p = Pipeline::new(
             circles(Arch::Mpdcnn, 0.475),
             drogue_geometry::Camera::platform_default(),
@@ -464,16 +510,20 @@ mod tests {
         let p = p
             .with_refiner(refiner.then(|| circles(Arch::Sc2, 0.45)))
             .unwrap_or_else(|e| panic!("{e}"));
-        p.with_fine_refiner(fine.then(|| circles(Arch::Sc2, 0.4)))
+        let p = p
+            .with_fine_refiner(fine.then(|| circles(Arch::Sc2, 0.4)))
+            .unwrap_or_else(|e| panic!("{e}"));
+        p.with_finer_refiner(finer.then(|| circles(Arch::Sc2, 0.35)))
             .unwrap_or_else(|e| panic!("{e}"))
     }
 
-    fn refined_side(p: &Pipeline, passes: usize, fine_passes: usize, polish: bool) -> f64 {
+    fn refined_side(p: &Pipeline, passes: [usize; 3], polish: bool) -> f64 {
         let image = GrayImage::from_pixel(640, 480, image::Luma([128]));
         let start = BoundingBox::new(220.0, 140.0, 200.0, 200.0).unwrap_or_else(|e| panic!("{e}"));
         let refinement = Refinement {
-            passes,
-            fine_passes,
+            passes: passes[0],
+            fine_passes: passes[1],
+            finer_passes: passes[2],
             polish,
             closer_look: None,
         };
@@ -534,26 +584,34 @@ mod tests {
     }
 
     #[test]
-    fn refinement_runs_each_network_its_number_of_passes_in_order() {
+    fn refinement_runs_each_network_its_number_of_passes() {
         let close = |got: f64, want: f64| assert!((got - want).abs() < 0.01, "{got} vs {want}");
-        let all = shrinking(true, true);
-        close(refined_side(&all, 2, 2, true), 0.9 * 0.9 * 0.8 * 0.8 * 0.95);
-        close(refined_side(&all, 1, 1, false), 0.9 * 0.8);
-        close(refined_side(&all, 0, 0, false), 1.0);
+        let all = shrinking(true, true, true);
+        close(
+            refined_side(&all, [2, 2, 1], true),
+            0.9 * 0.9 * 0.8 * 0.8 * 0.7 * 0.95,
+        );
+        close(refined_side(&all, [1, 1, 0], false), 0.9 * 0.8);
+        close(refined_side(&all, [0, 0, 2], false), 0.7 * 0.7);
+        close(refined_side(&all, [0, 0, 0], false), 1.0);
         assert_eq!(
             all.describe_refinement(Default::default()),
-            "1 refiner pass, 3 fine passes, polish"
+            "1 refiner pass, 2 fine passes, 2 finer passes, polish"
         );
-        // Without a fine refiner its passes are skipped.
+        // Without a fine or a finer refiner their passes are skipped.
         close(
-            refined_side(&shrinking(true, false), 2, 2, true),
+            refined_side(&shrinking(true, false, false), [2, 2, 2], true),
             0.9 * 0.9 * 0.95,
         );
-        // Without a refiner the landmark network makes the refiner's passes, the fine
-        // refiner follows, and there is no polish.
         close(
-            refined_side(&shrinking(false, true), 2, 1, true),
-            0.95 * 0.95 * 0.8,
+            refined_side(&shrinking(true, true, false), [1, 1, 2], false),
+            0.9 * 0.8,
+        );
+        // Without a refiner the landmark network makes the refiner's passes, the fine
+        // and finer refiners follow, and there is no polish.
+        close(
+            refined_side(&shrinking(false, true, true), [2, 1, 1], true),
+            0.95 * 0.95 * 0.8 * 0.7,
         );
     }
 }

@@ -79,6 +79,9 @@ pub struct Pipeline {
     /// The network that refines a box already close (trained with a smaller jitter), run
     /// after the refiner's passes; `None`: no such stage.
     fine_refiner: Option<std::sync::Arc<Network>>,
+    /// The network for a box closer still (a yet smaller jitter), after the fine refiner's
+    /// passes; `None`: no such stage.
+    finer_refiner: Option<std::sync::Arc<Network>>,
 }
 
 /// The image evidence a box must show to count as a drogue. The network draws a drogue in
@@ -173,6 +176,7 @@ impl Pipeline {
             drogue_check: Some(DrogueCheck::default()),
             refiner: None,
             fine_refiner: None,
+            finer_refiner: None,
         })
     }
 

@@ -334,6 +334,7 @@ impl Default for TrackerConfig {
             track_refinement: Refinement {
                 passes: 1,
                 fine_passes: 1,
+                finer_passes: 0,
                 polish: false,
                 closer_look: None,
             },
