@@ -95,6 +95,7 @@ struct FindingTimings {
     /// One pass of the refiner, and of the fine refiner (when shipped), on the frame's box.
     refiner_pass: [f64; 3],
     fine_pass: Option<[f64; 3]>,
+    finer_pass: Option<[f64; 3]>,
     /// Tracking along a `flight` approach: frames far, midway and near.
     approach: Vec<ApproachTiming>,
 }
@@ -177,11 +178,11 @@ fn detector_timings(
     let finder = crate::detect::add_refiner(pipeline.clone(), &Default::default())
         .map_err(|e| format!("{e:#}"))?;
     let mut fws = drogue_pipeline::FinderWorkspace::default();
-    let mut pass = |passes: usize, fine_passes: usize| {
+    let mut pass = |passes: usize, fine_passes: usize, finer_passes: usize| {
         let refinement = drogue_pipeline::Refinement {
             passes,
             fine_passes,
-            finer_passes: 0,
+            finer_passes,
             polish: false,
             closer_look: None,
         };
@@ -189,8 +190,9 @@ fn detector_timings(
             std::hint::black_box(finder.refine_box(frame, bbox, refinement, &mut fws));
         })
     };
-    let refiner_pass = pass(1, 0);
-    let fine_pass = finder.has_fine_refiner().then(|| pass(0, 1));
+    let refiner_pass = pass(1, 0, 0);
+    let fine_pass = finder.has_fine_refiner().then(|| pass(0, 1, 0));
+    let finer_pass = finder.has_finer_refiner().then(|| pass(0, 0, 1));
     let mut dws = drogue_nn::DetectorWorkspace::default();
     let detector_t = time(runs, || {
         std::hint::black_box(detector.detect(frame, &mut dws).ok());
@@ -216,6 +218,7 @@ fn detector_timings(
         filter: filter_t,
         refiner_pass,
         fine_pass,
+        finer_pass,
         approach: approach_timings(&finder, &detector, scheme, runs)?,
     })
 }
@@ -409,6 +412,7 @@ pub fn run(args: &BenchArgs) -> Result<ExitCode> {
                     "find": stage("detector + box refinement", f.find),
                     "refiner_pass": stage("one refiner pass", f.refiner_pass),
                     "fine_pass": f.fine_pass.map(|t| stage("one fine-refiner pass", t)),
+                    "finer_pass": f.finer_pass.map(|t| stage("one finer-refiner pass", t)),
                     "filter_update": stage("position filter update", f.filter),
                     "approach": f.approach.iter().map(|a| json!({
                         "distance_m": a.distance_m,
@@ -472,6 +476,9 @@ pub fn run(args: &BenchArgs) -> Result<ExitCode> {
             row(&mut out, "  (one refiner pass)", f.refiner_pass)?;
             if let Some(t) = f.fine_pass {
                 row(&mut out, "  (one fine-refiner pass)", t)?;
+            }
+            if let Some(t) = f.finer_pass {
+                row(&mut out, "  (one finer-refiner pass)", t)?;
             }
             row(&mut out, "  (position filter update)", f.filter)?;
             writeln!(
