@@ -172,7 +172,9 @@ fn load_refiner(
 /// Prints per image `image_id`, `box` [x, y, w, h] and `score` (no box: no drogue). When
 /// the dataset has ground truth, the summary gives median IoU with the rim box, recall at
 /// IoU 0.5 and 0.75, and false alarms on the drogue-free frames (images without an
-/// annotation), for the detector's coarse box and the refined one.
+/// annotation), for the detector's coarse box and the refined one. A drogue wholly hidden
+/// (every landmark labelled hidden, e.g. behind the tanker) is left out of the scores and
+/// counted apart: no detector can see it, and no box there is a false alarm either.
 #[derive(Debug, Args)]
 pub struct DetectArgs {
     /// Full-frame dataset folders (DIR/annotations.json, DIR/images/; repeat to pool them,
@@ -274,6 +276,8 @@ struct Item {
     image_id: u64,
     file: PathBuf,
     truth: Option<Option<BoundingBox>>,
+    /// The drogue is there but wholly hidden: every landmark labelled hidden.
+    hidden: bool,
 }
 
 fn items(args: &DetectArgs) -> Result<Vec<Item>> {
@@ -292,6 +296,7 @@ fn items(args: &DetectArgs) -> Result<Vec<Item>> {
             image_id: i as u64,
             file: f.clone(),
             truth: None,
+            hidden: false,
         })
         .collect())
 }
@@ -302,9 +307,10 @@ fn dataset_items(dir: &Path) -> Result<Vec<Item>> {
     let by_image = dataset.coco.annotations_by_image();
     let mut out = Vec::new();
     for image in &dataset.coco.images {
-        let truth = match by_image.get(&image.id).map(|a| a.as_slice()) {
-            None | Some([]) => None,
-            Some([a, ..]) => Some(a.bounding_box().map_err(|e| {
+        let first = by_image.get(&image.id).and_then(|a| a.first());
+        let truth = match first {
+            None => None,
+            Some(a) => Some(a.bounding_box().map_err(|e| {
                 anyhow::anyhow!(
                     "{}: annotation {} (image {}): {e}",
                     dir.display(),
@@ -313,10 +319,15 @@ fn dataset_items(dir: &Path) -> Result<Vec<Item>> {
                 )
             })?),
         };
+        // Unlabelled keypoints (an annotation with a box only) say nothing about visibility.
+        let hidden = first
+            .and_then(|a| a.labelled_landmarks().ok())
+            .is_some_and(|l| l.visibility.iter().all(|&v| v == 1));
         out.push(Item {
             image_id: image.id,
             file: dataset.image_path(image),
             truth: Some(truth),
+            hidden,
         });
     }
     if out.is_empty() {
@@ -432,6 +443,7 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
         None => outcomes,
     };
     let mut failures = 0;
+    let mut hidden = 0usize;
     let mut coarse_results = Vec::new();
     let mut refined_results = Vec::new();
     if !args.json {
@@ -453,10 +465,14 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
             }
             Ok(finding) => {
                 let found = finding.as_ref().ok();
-                if let Some(truth) = &item.truth {
-                    let iou = |b: &BoundingBox| truth.map(|t| b.iou(&t)).unwrap_or(0.0);
-                    coarse_results.push((found.map(|f| iou(&f.0)), truth.is_some()));
-                    refined_results.push((found.map(|f| iou(&f.1)), truth.is_some()));
+                match &item.truth {
+                    Some(_) if item.hidden => hidden += 1,
+                    Some(truth) => {
+                        let iou = |b: &BoundingBox| truth.map(|t| b.iou(&t)).unwrap_or(0.0);
+                        coarse_results.push((found.map(|f| iou(&f.0)), truth.is_some()));
+                        refined_results.push((found.map(|f| iou(&f.1)), truth.is_some()));
+                    }
+                    None => {}
                 }
                 if args.json {
                     let mut record = json!({
@@ -468,6 +484,9 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
                     });
                     if let Err(why) = finding {
                         record["no_drogue"] = json!(why);
+                    }
+                    if item.hidden {
+                        record["hidden"] = json!(true);
                     }
                     if let Some(truth) = &item.truth {
                         record["truth_box"] = truth.map(|t| box_json(&t)).into();
@@ -498,6 +517,7 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
             println!(
                 "{}",
                 json!({"summary": {"refined": refined, "coarse": coarse, "failed": failures,
+                    "hidden_drogue_frames": hidden,
                     "threshold": detector.config().score_threshold,
                     "refinement": pipeline.describe_refinement(refinement)}})
             );
@@ -510,6 +530,9 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
                 detector.config().score_threshold,
                 pipeline.describe_refinement(refinement)
             );
+            if hidden > 0 {
+                println!("{hidden} frame(s) whose drogue is wholly hidden left out of the scores");
+            }
             println!(
                 "{:<8} {:>10} {:>11} {:>12} {:>13}",
                 "box", "median IoU", "recall@0.5", "recall@0.75", "false alarms"

@@ -70,6 +70,51 @@ fn detect_finds_rendered_drogues_and_reports_what_it_cannot_read() {
     let summary = &records[4]["summary"]["refined"];
     assert_eq!(summary["drogue_frames"], 4);
     assert_eq!(summary["recall_50"].as_f64(), Some(0.75), "{summary}");
+    assert_eq!(records[4]["summary"]["hidden_drogue_frames"], 0);
+
+    // A drogue labelled wholly hidden (every landmark's visibility 1) is left out of the
+    // scores and counted apart.
+    let annotations = data.join("annotations.json");
+    let mut coco: Value = serde_json::from_str(
+        &std::fs::read_to_string(&annotations).unwrap_or_else(|e| panic!("{e}")),
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    let missed = records[..4]
+        .iter()
+        .find(|r| r["box"].is_null())
+        .map(|r| r["image_id"].clone())
+        .unwrap_or_else(|| panic!("no missed drogue"));
+    for a in coco["annotations"].as_array_mut().into_iter().flatten() {
+        if a["image_id"] == missed {
+            for (i, v) in a["keypoints"]
+                .as_array_mut()
+                .into_iter()
+                .flatten()
+                .enumerate()
+            {
+                if i % 3 == 2 {
+                    *v = 1.into();
+                }
+            }
+        }
+    }
+    std::fs::write(&annotations, coco.to_string()).unwrap_or_else(|e| panic!("{e}"));
+    let out = drogue(&["detect", "--data", d, "--json"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let records = json_lines(&out.stdout);
+    let summary = &records[4]["summary"];
+    assert_eq!(summary["hidden_drogue_frames"], 1, "{summary}");
+    assert_eq!(summary["refined"]["drogue_frames"], 3, "{summary}");
+    assert_eq!(
+        summary["refined"]["recall_50"].as_f64(),
+        Some(1.0),
+        "{summary}"
+    );
+    assert!(
+        records
+            .iter()
+            .any(|r| r["image_id"] == missed && r["hidden"] == true)
+    );
 
     // An unreadable image is an error record; the readable one is still detected.
     let bad = dir.path().join("bad.png");
