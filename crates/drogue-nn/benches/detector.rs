@@ -117,3 +117,12 @@ fn tracker_region_input(bencher: divan::Bencher, (side, factor): (u32, u32)) {
     bencher
         .bench_local(|| det.input_region(divan::black_box(&f), [0, 0, side, side], factor, false));
 }
+
+/// The refiners' and the landmark network's input: a box of a 1280 × 960 frame resampled to
+/// 64 × 64 (a far drogue's 27-pixel box, a near one's 213-pixel box).
+#[divan::bench(args = [27.0, 213.0])]
+fn box_input_64(bencher: divan::Bencher, side: f64) {
+    let f = frame(1280, 960);
+    let b = drogue_geometry::BoundingBox::new(500.0, 400.0, side, side).unwrap();
+    bencher.bench_local(|| drogue_nn::box_input(divan::black_box(&f), &b, 64));
+}
