@@ -253,43 +253,54 @@ pub fn downscale_region(
     let fw = (region[2] as usize).min(stride - x0);
     let fh = (region[3] as usize).min(frame.height() as usize - y0);
     let (w, h) = (fw / f, fh / f);
-    let raw = frame.as_raw();
+    let rows = Rows {
+        raw: frame.as_raw(),
+        stride,
+        x0,
+        y0,
+        width: fw,
+    };
     let mut out = vec![0.0f32; w * h];
-    let scale = 1.0 / (255.0 * (f * f) as f32);
     // Column sums of `f` rows fit 16 bits up to f = 257, and 16-bit lanes add twice as
     // many pixels a step as 32-bit ones (a near drogue's region is a million pixels).
     if f <= 257 {
-        let mut sums = vec![0u16; fw];
-        for y in 0..h {
-            sums.iter_mut().for_each(|s| *s = 0);
-            for r in 0..f {
-                let start = (y0 + y * f + r) * stride + x0;
-                for (s, &v) in sums.iter_mut().zip(&raw[start..start + fw]) {
-                    *s += u16::from(v);
-                }
-            }
-            for (x, o) in out[y * w..(y + 1) * w].iter_mut().enumerate() {
-                let block: u32 = sums[x * f..(x + 1) * f].iter().map(|&v| u32::from(v)).sum();
-                *o = block as f32 * scale;
-            }
-        }
+        area_means::<u16>(&rows, f, w, &mut out);
     } else {
-        let mut sums = vec![0u32; fw];
-        for y in 0..h {
-            sums.iter_mut().for_each(|s| *s = 0);
-            for r in 0..f {
-                let start = (y0 + y * f + r) * stride + x0;
-                for (s, &v) in sums.iter_mut().zip(&raw[start..start + fw]) {
-                    *s += u32::from(v);
-                }
-            }
-            for (x, o) in out[y * w..(y + 1) * w].iter_mut().enumerate() {
-                let block: u32 = sums[x * f..(x + 1) * f].iter().sum();
-                *o = block as f32 * scale;
-            }
-        }
+        area_means::<u32>(&rows, f, w, &mut out);
     }
     (out, w, h)
+}
+
+/// The rows of a region of a frame's raw pixels.
+struct Rows<'a> {
+    raw: &'a [u8],
+    stride: usize,
+    x0: usize,
+    y0: usize,
+    width: usize,
+}
+
+/// The means of `f × f` blocks of `rows` into `out` (`w` a row), in [0, 1], with column
+/// sums accumulated in `S` (wide enough for `f` pixels).
+fn area_means<S>(rows: &Rows<'_>, f: usize, w: usize, out: &mut [f32])
+where
+    S: Copy + Default + std::ops::AddAssign + From<u8> + Into<u32>,
+{
+    let scale = 1.0 / (255.0 * (f * f) as f32);
+    let mut sums = vec![S::default(); rows.width];
+    for (y, line_out) in out.chunks_exact_mut(w.max(1)).enumerate() {
+        sums.iter_mut().for_each(|s| *s = S::default());
+        for r in 0..f {
+            let start = (rows.y0 + y * f + r) * rows.stride + rows.x0;
+            for (s, &v) in sums.iter_mut().zip(&rows.raw[start..start + rows.width]) {
+                *s += S::from(v);
+            }
+        }
+        for (x, o) in line_out.iter_mut().enumerate() {
+            let block: u32 = sums[x * f..(x + 1) * f].iter().map(|&v| v.into()).sum();
+            *o = block as f32 * scale;
+        }
+    }
 }
 
 /// Fold a row-major `width × height` image into the detector's four channels (an odd last
