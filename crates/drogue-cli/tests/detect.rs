@@ -156,6 +156,26 @@ fn a_missing_detector_is_named_with_how_to_get_one() {
         err.contains("/no/such/detector") && err.contains("train-detector"),
         "{err}"
     );
+    // So is a missing box refiner of any stage, with the command that trains it.
+    for (flag, how) in [
+        ("--refiner", "--jitter 0.3"),
+        ("--fine-refiner", "--jitter 0.15"),
+        ("--finer-refiner", "--jitter 0.08"),
+    ] {
+        let out = drogue(&[
+            "detect",
+            "--image",
+            "whatever.png",
+            flag,
+            "/no/such/refiner",
+        ]);
+        assert!(!out.status.success());
+        let err = text(&out.stderr);
+        assert!(
+            err.contains("/no/such/refiner") && err.contains(how),
+            "{flag}: {err}"
+        );
+    }
 }
 
 #[test]
