@@ -10,7 +10,7 @@ use drogue_nn::{
     DetectionScores, Detector, DetectorConfig, DetectorFrame, DetectorTrainConfig, Split,
     load_detector_frames, train_detector,
 };
-use drogue_pipeline::{CloserLook, FinderWorkspace, Finding, Pipeline, Refinement};
+use drogue_pipeline::{CloserLook, FinderWorkspace, Finding, NoDrogue, Pipeline, Refinement};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde_json::json;
@@ -339,7 +339,7 @@ fn dataset_items(dir: &Path) -> Result<Vec<Item>> {
 /// Per image: an error, or the coarse and refined boxes and the score, or why there is no
 /// drogue.
 type Outcome =
-    std::result::Result<std::result::Result<(BoundingBox, BoundingBox, f32), String>, String>;
+    std::result::Result<std::result::Result<(BoundingBox, BoundingBox, f32), NoDrogue>, String>;
 
 /// Choose the threshold on `outcomes` (found at threshold 0), set it (and save it with
 /// --save-threshold), and return the outcomes at it.
@@ -388,12 +388,23 @@ fn calibrate(
     Ok(outcomes
         .into_iter()
         .map(|o| match o {
-            Ok(Ok((_, _, score))) if score < threshold => Ok(Err(format!(
-                "the detector's best score {score:.2} is below its threshold {threshold:.2}"
-            ))),
+            // At the threshold the detector stops before the refinement and the check.
+            Ok(Ok((_, _, score)) | Err(NoDrogue::NotADrogue { score, .. }))
+                if score < threshold =>
+            {
+                Ok(Err(NoDrogue::BelowThreshold { score, threshold }))
+            }
             other => other,
         })
         .collect())
+}
+
+/// The name of a miss's kind in the summary and the JSON records.
+fn miss_kind(why: &NoDrogue) -> &'static str {
+    match why {
+        NoDrogue::BelowThreshold { .. } => "below_threshold",
+        NoDrogue::NotADrogue { .. } => "not_a_drogue",
+    }
 }
 
 fn box_json(b: &BoundingBox) -> serde_json::Value {
@@ -444,6 +455,8 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
     };
     let mut failures = 0;
     let mut hidden = 0usize;
+    // Drogues not found at IoU 0.5, by why.
+    let mut misses = std::collections::BTreeMap::<&str, usize>::new();
     let mut coarse_results = Vec::new();
     let mut refined_results = Vec::new();
     if !args.json {
@@ -471,6 +484,16 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
                         let iou = |b: &BoundingBox| truth.map(|t| b.iou(&t)).unwrap_or(0.0);
                         coarse_results.push((found.map(|f| iou(&f.0)), truth.is_some()));
                         refined_results.push((found.map(|f| iou(&f.1)), truth.is_some()));
+                        if truth.is_some() {
+                            let kind = match finding {
+                                Ok(f) if iou(&f.1) >= 0.5 => None,
+                                Ok(_) => Some("box_off"),
+                                Err(why) => Some(miss_kind(why)),
+                            };
+                            if let Some(kind) = kind {
+                                *misses.entry(kind).or_insert(0) += 1;
+                            }
+                        }
                     }
                     None => {}
                 }
@@ -483,7 +506,8 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
                         "coarse_box": found.map(|f| box_json(&f.0)),
                     });
                     if let Err(why) = finding {
-                        record["no_drogue"] = json!(why);
+                        record["no_drogue"] = json!(why.to_string());
+                        record["no_drogue_reason"] = json!(miss_kind(why));
                     }
                     if item.hidden {
                         record["hidden"] = json!(true);
@@ -517,7 +541,7 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
             println!(
                 "{}",
                 json!({"summary": {"refined": refined, "coarse": coarse, "failed": failures,
-                    "hidden_drogue_frames": hidden,
+                    "hidden_drogue_frames": hidden, "misses": misses,
                     "threshold": detector.config().score_threshold,
                     "refinement": pipeline.describe_refinement(refinement)}})
             );
@@ -532,6 +556,10 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
             );
             if hidden > 0 {
                 println!("{hidden} frame(s) whose drogue is wholly hidden left out of the scores");
+            }
+            if !misses.is_empty() {
+                let parts: Vec<String> = misses.iter().map(|(k, n)| format!("{n} {k}")).collect();
+                println!("drogues missed at IoU 0.5: {}", parts.join(", "));
             }
             println!(
                 "{:<8} {:>10} {:>11} {:>12} {:>13}",

@@ -71,6 +71,19 @@ fn detect_finds_rendered_drogues_and_reports_what_it_cannot_read() {
     assert_eq!(summary["drogue_frames"], 4);
     assert_eq!(summary["recall_50"].as_f64(), Some(0.75), "{summary}");
     assert_eq!(records[4]["summary"]["hidden_drogue_frames"], 0);
+    // The miss is counted by why, as its record says.
+    let missed_record = records[..4]
+        .iter()
+        .find(|r| r["box"].is_null())
+        .unwrap_or_else(|| panic!("no missed drogue"));
+    let kind = missed_record["no_drogue_reason"]
+        .as_str()
+        .unwrap_or_default();
+    assert!(
+        ["below_threshold", "not_a_drogue"].contains(&kind),
+        "{missed_record}"
+    );
+    assert_eq!(records[4]["summary"]["misses"][kind], 1, "{}", records[4]);
 
     // A drogue labelled wholly hidden (every landmark's visibility 1) is left out of the
     // scores and counted apart.
@@ -110,6 +123,7 @@ fn detect_finds_rendered_drogues_and_reports_what_it_cannot_read() {
         Some(1.0),
         "{summary}"
     );
+    assert_eq!(summary["misses"], serde_json::json!({}), "{summary}");
     assert!(
         records
             .iter()

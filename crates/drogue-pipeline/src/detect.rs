@@ -28,17 +28,56 @@ pub struct Found {
 pub enum Finding {
     /// A drogue.
     Found(Box<Found>),
-    /// No drogue, and why: the detector's best score below its threshold, or the image
-    /// under the refined box's ellipses not a drogue ([`crate::DrogueCheck`]).
-    NoDrogue(String),
+    /// No drogue, and why.
+    NoDrogue(NoDrogue),
+}
+
+/// Why a frame has no drogue.
+#[derive(Debug, Clone, PartialEq)]
+pub enum NoDrogue {
+    /// The detector's best score (0 when it gave no box at all) is below its threshold.
+    BelowThreshold {
+        /// The best score.
+        score: f32,
+        /// The detector's threshold.
+        threshold: f32,
+    },
+    /// The image under the refined box's ellipses is not a drogue ([`crate::DrogueCheck`]).
+    NotADrogue {
+        /// The detector's score.
+        score: f32,
+        /// What the check found.
+        why: String,
+    },
+}
+
+impl std::fmt::Display for NoDrogue {
+    /// ```
+    /// let n = drogue_pipeline::NoDrogue::BelowThreshold { score: 0.2, threshold: 0.43 };
+    /// assert_eq!(n.to_string(), "the detector's best score 0.20 is below its threshold 0.43");
+    /// ```
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            NoDrogue::BelowThreshold { score, threshold } => write!(
+                f,
+                "the detector's best score {score:.2} is below its threshold {threshold:.2}"
+            ),
+            NoDrogue::NotADrogue { score, why } => {
+                write!(
+                    f,
+                    "the detector's box (score {score:.2}) shows no drogue: {why}"
+                )
+            }
+        }
+    }
 }
 
 impl Finding {
     /// The drogue, if one was found.
     ///
     /// ```
-    /// let f = drogue_pipeline::Finding::NoDrogue("none".into());
-    /// assert!(f.found().is_none());
+    /// let none = drogue_pipeline::NoDrogue::BelowThreshold { score: 0.1, threshold: 0.4 };
+    /// assert!(drogue_pipeline::Finding::NoDrogue(none).found().is_none());
     /// ```
     pub fn found(&self) -> Option<&Found> {
         match self {
@@ -408,20 +447,20 @@ impl Pipeline {
         let coarse = match closer.or(first) {
             Some(c) if c.score >= threshold => c,
             best => {
-                return Ok(Finding::NoDrogue(format!(
-                    "the detector's best score {:.2} is below its threshold {threshold:.2}",
-                    best.map_or(0.0, |b| b.score)
-                )));
+                return Ok(Finding::NoDrogue(NoDrogue::BelowThreshold {
+                    score: best.map_or(0.0, |b| b.score),
+                    threshold,
+                }));
             }
         };
         let bbox = self.refine_box(image, &coarse.bbox, refinement, workspace);
         let measurement = match self.measure(image, &bbox, &mut workspace.network) {
             Ok(m) => Ok(m),
             Err(PipelineError::NoDrogue(why)) => {
-                return Ok(Finding::NoDrogue(format!(
-                    "the detector's box (score {:.2}) shows no drogue: {why}",
-                    coarse.score
-                )));
+                return Ok(Finding::NoDrogue(NoDrogue::NotADrogue {
+                    score: coarse.score,
+                    why,
+                }));
             }
             Err(e) => Err(e.to_string()),
         };
@@ -449,7 +488,7 @@ impl Pipeline {
         workspace: &mut FinderWorkspace,
     ) -> Result<(Found, FrameMeasurement)> {
         match self.find(detector, image, refinement, workspace)? {
-            Finding::NoDrogue(why) => Err(PipelineError::NoDrogue(why)),
+            Finding::NoDrogue(why) => Err(PipelineError::NoDrogue(why.to_string())),
             Finding::Found(found) => {
                 let m = found
                     .measurement

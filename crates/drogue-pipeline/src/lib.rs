@@ -14,7 +14,7 @@ mod detect;
 mod experiments;
 mod track;
 
-pub use detect::{CloserLook, FinderWorkspace, Finding, Found, Refinement};
+pub use detect::{CloserLook, FinderWorkspace, Finding, Found, NoDrogue, Refinement};
 pub use track::{
     FilterConfig, FilterOutcome, PositionFilter, TrackFrame, TrackStatus, Tracker, TrackerConfig,
 };

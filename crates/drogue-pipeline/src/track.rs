@@ -571,7 +571,7 @@ impl Tracker {
                         Err(e) => notes.push(format!("the detector's box: {e}")),
                     }
                 }
-                Ok(Finding::NoDrogue(why)) => notes.push(why),
+                Ok(Finding::NoDrogue(why)) => notes.push(why.to_string()),
                 Err(e) => notes.push(format!("detector: {e}")),
             }
         }
