@@ -103,58 +103,45 @@ pub fn add_refiner(pipeline: Pipeline, refiners: &RefinerArgs) -> Result<Pipelin
         Some(_) => pipeline.with_drogue_check(Some(drogue_pipeline::DrogueCheck::after_detector())),
         None => pipeline,
     };
-    let pipeline = match load_refiner(
+    let refiner = load_refiner(
         refiners.refiner.as_deref(),
         default_refiner(),
+        "box refiner",
         "--jitter 0.3",
-    )? {
-        Some(r) => pipeline.with_refiner(Some(r))?,
-        None => {
-            eprintln!(
-                "note: no box refiner at {}: the landmark model refines the detector's boxes",
-                default_refiner().display()
-            );
-            pipeline
-        }
-    };
-    let pipeline = match load_refiner(
+        "the landmark model refines the detector's boxes",
+    )?;
+    let fine = load_refiner(
         refiners.fine_refiner.as_deref(),
         default_fine_refiner(),
+        "fine box refiner",
         "--fine-tune models/refiner --jitter 0.15",
-    )? {
-        Some(f) => pipeline.with_fine_refiner(Some(f))?,
-        None => {
-            eprintln!(
-                "note: no fine box refiner at {}: boxes are refined without that stage",
-                default_fine_refiner().display()
-            );
-            pipeline
-        }
-    };
-    match load_refiner(
+        "boxes are refined without that stage",
+    )?;
+    let finer = load_refiner(
         refiners.finer_refiner.as_deref(),
         default_finer_refiner(),
+        "finer box refiner",
         "--fine-tune models/refiner-fine --jitter 0.08",
-    )? {
-        Some(f) => Ok(pipeline.with_finer_refiner(Some(f))?),
-        None => {
-            eprintln!(
-                "note: no finer box refiner at {}: boxes are refined without that stage",
-                default_finer_refiner().display()
-            );
-            Ok(pipeline)
-        }
-    }
+        "boxes are refined without that stage",
+    )?;
+    Ok(pipeline
+        .with_refiner(refiner)?
+        .with_fine_refiner(fine)?
+        .with_finer_refiner(finer)?)
 }
 
-/// The refiner in `given`, else in `default` if that folder has a model (`None` if not).
+/// The refiner (`what`) in `given`, else in `default` if that folder has a model; `None`
+/// if not, with a note saying so and what follows (`without`).
 fn load_refiner(
     given: Option<&Path>,
     default: PathBuf,
+    what: &str,
     how: &str,
+    without: &str,
 ) -> Result<Option<drogue_nn::Network>> {
     let dir = given.map(Path::to_path_buf).unwrap_or(default);
     if given.is_none() && !dir.join(drogue_nn::CONFIG_FILE).is_file() {
+        eprintln!("note: no {what} at {}: {without}", dir.display());
         return Ok(None);
     }
     let network = drogue_nn::load_model(&dir).with_context(|| {

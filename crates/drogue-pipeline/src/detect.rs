@@ -2,6 +2,7 @@
 //! closer look with the landmark network (the tight box of the rim ellipse fitted to its
 //! 32 rim landmarks), then measured with that box.
 
+use drogue_geometry::nalgebra::Point2;
 use drogue_geometry::{BoundingBox, INNER_LANDMARKS, fit_ellipse};
 use drogue_nn::{
     Detection, Detector, DetectorWorkspace, Network, Workspace, box_input, denormalise,
@@ -167,25 +168,63 @@ impl CloserLook {
         {
             return Ok(None);
         }
-        let (fw, fh) = (f64::from(frame.width()), f64::from(frame.height()));
-        let side = f64::from(self.region_input * self.downscale)
-            .min(fw)
-            .min(fh);
-        let c = first.centre();
-        let x0 = (c.x - side / 2.0).clamp(0.0, (fw - side).max(0.0)).floor();
-        let y0 = (c.y - side / 2.0).clamp(0.0, (fh - side).max(0.0)).floor();
-        let region = [x0 as u32, y0 as u32, side as u32, side as u32];
-        let input = detector.input_region(frame, region, self.downscale, true);
+        let region = SquareRegion::around(
+            frame,
+            first.centre(),
+            f64::from(self.region_input * self.downscale),
+        );
+        let input = detector.input_region(frame, region.pixels(), self.downscale, true);
         Ok(detector
             .detect_input(&input, workspace)?
             .map(|d| Detection {
-                bbox: BoundingBox {
-                    x: d.bbox.x + x0,
-                    y: d.bbox.y + y0,
-                    ..d.bbox
-                },
+                bbox: region.in_frame(&d.bbox),
                 score: d.score,
             }))
+    }
+}
+
+/// A square region of a frame that the detector looks at (the closer look, the tracker's
+/// look around its predicted box).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct SquareRegion {
+    /// Left edge, whole frame pixels.
+    pub x0: f64,
+    /// Top edge, whole frame pixels.
+    pub y0: f64,
+    /// Side, frame pixels (at most the frame's shorter side).
+    pub side: f64,
+}
+
+impl SquareRegion {
+    /// The region of `side` pixels (at most the frame's shorter side) centred on `centre`,
+    /// moved to lie inside the frame.
+    pub fn around(frame: &GrayImage, centre: Point2<f64>, side: f64) -> Self {
+        let (fw, fh) = (f64::from(frame.width()), f64::from(frame.height()));
+        let side = side.min(fw.min(fh));
+        Self {
+            x0: (centre.x - side / 2.0)
+                .clamp(0.0, (fw - side).max(0.0))
+                .floor(),
+            y0: (centre.y - side / 2.0)
+                .clamp(0.0, (fh - side).max(0.0))
+                .floor(),
+            side,
+        }
+    }
+
+    /// `[x, y, width, height]` for [`Detector::input_region`].
+    pub fn pixels(&self) -> [u32; 4] {
+        let side = self.side as u32;
+        [self.x0 as u32, self.y0 as u32, side, side]
+    }
+
+    /// A box found in the region, in frame pixels.
+    pub fn in_frame(&self, b: &BoundingBox) -> BoundingBox {
+        BoundingBox {
+            x: b.x + self.x0,
+            y: b.y + self.y0,
+            ..*b
+        }
     }
 }
 

@@ -7,7 +7,7 @@ use drogue_geometry::{BoundingBox, Camera};
 use drogue_nn::Detector;
 use image::GrayImage;
 
-use crate::detect::{FinderWorkspace, Finding, Refinement};
+use crate::detect::{FinderWorkspace, Finding, Refinement, SquareRegion};
 use crate::{FrameMeasurement, Pipeline};
 
 /// Settings of the position filter.
@@ -616,13 +616,13 @@ fn look_around(
     region_input: f64,
     ws: &mut FinderWorkspace,
 ) -> Option<BoundingBox> {
-    let (fw, fh) = (f64::from(frame.width()), f64::from(frame.height()));
-    let side = (6.0 * predicted.width.max(predicted.height))
-        .max(384.0)
-        .min(fw.min(fh));
     let c = predicted.centre();
-    let x0 = (c.x - side / 2.0).clamp(0.0, (fw - side).max(0.0)).floor();
-    let y0 = (c.y - side / 2.0).clamp(0.0, (fh - side).max(0.0)).floor();
+    let region = SquareRegion::around(
+        frame,
+        c,
+        (6.0 * predicted.width.max(predicted.height)).max(384.0),
+    );
+    let SquareRegion { x0, y0, side } = region;
     // A large region is looked at more coarsely: its drogue is large too, and the cost
     // stays that of a smaller region.
     let factor = detector
@@ -638,14 +638,9 @@ fn look_around(
         .min(c.y - y0)
         .min(y0 + side - c.y)
         < reach;
-    let region = [x0 as u32, y0 as u32, side as u32, side as u32];
-    let input = detector.input_region(frame, region, factor, near_edge);
+    let input = detector.input_region(frame, region.pixels(), factor, near_edge);
     let found = detector.detect_input(&input, &mut ws.detector).ok()??;
-    let b = BoundingBox {
-        x: found.bbox.x + x0,
-        y: found.bbox.y + y0,
-        ..found.bbox
-    };
+    let b = region.in_frame(&found.bbox);
     (b.iou(predicted) >= 0.3).then_some(b)
 }
 
