@@ -33,8 +33,9 @@ pub struct FilterConfig {
     /// A measurement whose squared Mahalanobis distance from the prediction exceeds this
     /// is an outlier and is not used. Default 16.27 (χ², 3 degrees of freedom, 0.1 %).
     pub gate: f64,
-    /// After this many outliers in a row the filter restarts from the measurement (the
-    /// drogue really moved, e.g. under the bow wave). Default 3.
+    /// After this many outliers in a row, each within the measurement noise of the one
+    /// before, the filter restarts from the last (the drogue really moved, e.g. under the
+    /// bow wave; outliers that scatter are bad measurements, not a new place). Default 3.
     pub restart_after_outliers: usize,
 }
 
@@ -72,6 +73,8 @@ pub struct PositionFilter {
     config: FilterConfig,
     state: Option<(Vector6<f64>, Matrix6<f64>, f64)>,
     outliers: usize,
+    /// The last outlier of the current run, to tell a new place from scatter.
+    last_outlier: Option<Vector3<f64>>,
 }
 
 impl PositionFilter {
@@ -86,6 +89,7 @@ impl PositionFilter {
             config,
             state: None,
             outliers: 0,
+            last_outlier: None,
         }
     }
 
@@ -101,6 +105,7 @@ impl PositionFilter {
     pub fn reset(&mut self) {
         self.state = None;
         self.outliers = 0;
+        self.last_outlier = None;
     }
 
     /// The current position estimate.
@@ -168,38 +173,72 @@ impl PositionFilter {
     /// assert_eq!(f.time(), Some(0.5));
     /// ```
     pub fn predict(&mut self, t: f64) {
+        if let Some(predicted) = self.predicted_state(t) {
+            self.state = Some((predicted.0, predicted.1, t));
+        }
+    }
+
+    /// The state and covariance predicted for time `t` (no earlier than the state's).
+    fn predicted_state(&self, t: f64) -> Option<(Vector6<f64>, Matrix6<f64>)> {
         let (lateral, along) = (
             self.config.lateral_acceleration.powi(2),
             self.config.depth_acceleration.powi(2),
         );
-        if let Some((x, p, t0)) = self.state.as_mut() {
-            // Process noise across and along the line of sight to the drogue.
-            let los = Vector3::new(x[0], x[1], x[2])
-                .try_normalize(1e-9)
-                .unwrap_or_else(Vector3::z);
-            let q = Matrix3::identity() * lateral + los * los.transpose() * (along - lateral);
-            let dt = (t - *t0).max(0.0);
-            let mut f = Matrix6::identity();
-            for i in 0..3 {
-                f[(i, i + 3)] = dt;
-            }
-            // Discrete white-noise acceleration.
-            let (dt2, dt3) = (dt * dt, dt * dt * dt);
-            let mut noise = Matrix6::zeros();
-            noise
-                .fixed_view_mut::<3, 3>(0, 0)
-                .copy_from(&(q * (dt3 / 3.0)));
-            noise
-                .fixed_view_mut::<3, 3>(0, 3)
-                .copy_from(&(q * (dt2 / 2.0)));
-            noise
-                .fixed_view_mut::<3, 3>(3, 0)
-                .copy_from(&(q * (dt2 / 2.0)));
-            noise.fixed_view_mut::<3, 3>(3, 3).copy_from(&(q * dt));
-            *x = f * *x;
-            *p = f * *p * f.transpose() + noise;
-            *t0 = t;
+        let (x, p, t0) = self.state.as_ref()?;
+        // Process noise across and along the line of sight to the drogue.
+        let los = Vector3::new(x[0], x[1], x[2])
+            .try_normalize(1e-9)
+            .unwrap_or_else(Vector3::z);
+        let q = Matrix3::identity() * lateral + los * los.transpose() * (along - lateral);
+        let dt = (t - *t0).max(0.0);
+        let mut f = Matrix6::identity();
+        for i in 0..3 {
+            f[(i, i + 3)] = dt;
         }
+        // Discrete white-noise acceleration.
+        let (dt2, dt3) = (dt * dt, dt * dt * dt);
+        let mut noise = Matrix6::zeros();
+        noise
+            .fixed_view_mut::<3, 3>(0, 0)
+            .copy_from(&(q * (dt3 / 3.0)));
+        noise
+            .fixed_view_mut::<3, 3>(0, 3)
+            .copy_from(&(q * (dt2 / 2.0)));
+        noise
+            .fixed_view_mut::<3, 3>(3, 0)
+            .copy_from(&(q * (dt2 / 2.0)));
+        noise.fixed_view_mut::<3, 3>(3, 3).copy_from(&(q * dt));
+        Some((f * x, f * p * f.transpose() + noise))
+    }
+
+    /// The squared Mahalanobis distance of a measured position `z` at time `t` from the
+    /// filter's prediction, without using it (`None` with no track): above the gate,
+    /// [`update`](Self::update) would reject it.
+    ///
+    /// ```
+    /// use drogue_geometry::nalgebra::Vector3;
+    /// let mut f = drogue_pipeline::PositionFilter::new(Default::default());
+    /// assert!(f.distance(0.0, &Vector3::new(0.0, 0.0, 10.0)).is_none());
+    /// f.update(0.0, &Vector3::new(0.0, 0.0, 10.0));
+    /// let near = f.distance(0.033, &Vector3::new(0.0, 0.0, 10.01)).unwrap();
+    /// let far = f.distance(0.033, &Vector3::new(3.0, 0.0, 10.0)).unwrap();
+    /// assert!(near < 1.0 && far > 16.27);
+    /// ```
+    pub fn distance(&self, t: f64, z: &Vector3<f64>) -> Option<f64> {
+        let (x, p) = self.predicted_state(t)?;
+        let s = p.fixed_view::<3, 3>(0, 0) + self.measurement_noise(z);
+        let innovation = z - Vector3::new(x[0], x[1], x[2]);
+        let s_inv = s.try_inverse()?;
+        Some((innovation.transpose() * s_inv * innovation)[(0, 0)])
+    }
+
+    /// Whether two measurements could be of one place (their difference within the gate
+    /// of both measurements' noise).
+    fn same_place(&self, a: &Vector3<f64>, b: &Vector3<f64>) -> bool {
+        let s = self.measurement_noise(a) + self.measurement_noise(b);
+        let d = a - b;
+        s.try_inverse()
+            .is_some_and(|s_inv| (d.transpose() * s_inv * d)[(0, 0)] <= self.config.gate)
     }
 
     fn measurement_noise(&self, z: &Vector3<f64>) -> Matrix3<f64> {
@@ -222,6 +261,7 @@ impl PositionFilter {
         let x = Vector6::new(z.x, z.y, z.z, 0.0, 0.0, 0.0);
         self.state = Some((x, p, t));
         self.outliers = 0;
+        self.last_outlier = None;
     }
 
     /// Predict to `t` and use the measured position `z` unless it is an outlier.
@@ -256,7 +296,12 @@ impl PositionFilter {
         };
         let d2 = (innovation.transpose() * s_inv * innovation)[(0, 0)];
         if d2 > self.config.gate {
-            self.outliers += 1;
+            let run_goes_on = self.outliers > 0
+                && self
+                    .last_outlier
+                    .is_some_and(|previous| self.same_place(&previous, z));
+            self.outliers = if run_goes_on { self.outliers + 1 } else { 1 };
+            self.last_outlier = Some(*z);
             if self.outliers >= self.config.restart_after_outliers {
                 self.start(t, z);
                 return FilterOutcome::Restarted;
@@ -264,6 +309,7 @@ impl PositionFilter {
             return FilterOutcome::Rejected(d2);
         }
         self.outliers = 0;
+        self.last_outlier = None;
         let k = *p * h.transpose() * s_inv;
         *x += k * innovation;
         *p = (Matrix6::identity() - k * h) * *p;
@@ -721,6 +767,42 @@ mod tests {
         ));
         assert_eq!(filter.update(1.2, &jumped), FilterOutcome::Restarted);
         assert_eq!(filter.position(), Some(jumped));
+    }
+
+    /// Outliers that scatter (a look that slid onto a wing edge, then onto the hose) are
+    /// bad measurements, not a new place: the filter keeps its track, and a run that
+    /// agrees after them still restarts it.
+    #[test]
+    fn scattered_outliers_do_not_restart_the_filter() {
+        let mut filter = PositionFilter::new(SMOOTH);
+        for i in 0..10 {
+            filter.update(i as f64 * 0.1, &Vector3::new(0.0, 0.0, 10.0));
+        }
+        let before = filter.position().unwrap_or_else(|| panic!("no state"));
+        for (k, wrong) in [
+            Vector3::new(3.0, 0.0, 10.0),
+            Vector3::new(-3.0, 0.0, 10.0),
+            Vector3::new(0.0, 0.0, 6.0),
+            Vector3::new(0.0, 3.0, 10.0),
+        ]
+        .iter()
+        .enumerate()
+        {
+            let t = 1.0 + k as f64 * 0.1;
+            assert!(filter.distance(t, wrong).is_some_and(|d| d > SMOOTH.gate));
+            assert!(
+                matches!(filter.update(t, wrong), FilterOutcome::Rejected(_)),
+                "outlier {k}"
+            );
+        }
+        let after = filter.position().unwrap_or_else(|| panic!("no state"));
+        assert!((after - before).norm() < 0.05, "{before:?} → {after:?}");
+        let moved = Vector3::new(0.0, 3.0, 10.0);
+        assert!(matches!(
+            filter.update(1.4, &moved),
+            FilterOutcome::Rejected(_)
+        ));
+        assert_eq!(filter.update(1.5, &moved), FilterOutcome::Restarted);
     }
 
     #[test]
