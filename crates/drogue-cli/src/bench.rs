@@ -96,6 +96,8 @@ struct FindingTimings {
     refiner_pass: [f64; 3],
     fine_pass: Option<[f64; 3]>,
     finer_pass: Option<[f64; 3]>,
+    /// Snapping the box's inscribed ellipse to the image's edge.
+    rim_snap: [f64; 3],
     /// Tracking along a `flight` approach: frames far, midway and near.
     approach: Vec<ApproachTiming>,
 }
@@ -185,6 +187,7 @@ fn detector_timings(
             finer_passes,
             polish: false,
             closer_look: None,
+            snap: None,
         };
         time(runs, || {
             std::hint::black_box(finder.refine_box(frame, bbox, refinement, &mut fws));
@@ -193,6 +196,13 @@ fn detector_timings(
     let refiner_pass = pass(1, 0, 0);
     let fine_pass = finder.has_fine_refiner().then(|| pass(0, 1, 0));
     let finer_pass = finder.has_finer_refiner().then(|| pass(0, 0, 1));
+    let c = bbox.centre();
+    let rim = drogue_geometry::Ellipse::new(c, bbox.width / 2.0, bbox.height / 2.0, 0.0)
+        .map_err(|e| format!("the bench frame's box: {e}"))?;
+    let snap = drogue_pipeline::RimSnap::default();
+    let rim_snap = time(runs, || {
+        std::hint::black_box(drogue_pipeline::snap_rim(frame, &rim, &snap));
+    });
     let mut dws = drogue_nn::DetectorWorkspace::default();
     let detector_t = time(runs, || {
         std::hint::black_box(detector.detect(frame, &mut dws).ok());
@@ -219,6 +229,7 @@ fn detector_timings(
         refiner_pass,
         fine_pass,
         finer_pass,
+        rim_snap,
         approach: approach_timings(&finder, &detector, scheme, runs)?,
     })
 }
@@ -413,6 +424,7 @@ pub fn run(args: &BenchArgs) -> Result<ExitCode> {
                     "refiner_pass": stage("one refiner pass", f.refiner_pass),
                     "fine_pass": f.fine_pass.map(|t| stage("one fine-refiner pass", t)),
                     "finer_pass": f.finer_pass.map(|t| stage("one finer-refiner pass", t)),
+                    "rim_snap": stage("rim snap", f.rim_snap),
                     "filter_update": stage("position filter update", f.filter),
                     "approach": f.approach.iter().map(|a| json!({
                         "distance_m": a.distance_m,
@@ -480,6 +492,7 @@ pub fn run(args: &BenchArgs) -> Result<ExitCode> {
             if let Some(t) = f.finer_pass {
                 row(&mut out, "  (one finer-refiner pass)", t)?;
             }
+            row(&mut out, "  (rim snap)", f.rim_snap)?;
             row(&mut out, "  (position filter update)", f.filter)?;
             writeln!(
                 out,

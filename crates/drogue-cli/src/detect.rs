@@ -10,7 +10,9 @@ use drogue_nn::{
     DetectionScores, Detector, DetectorConfig, DetectorFrame, DetectorTrainConfig, Split,
     load_detector_frames, train_detector,
 };
-use drogue_pipeline::{CloserLook, FinderWorkspace, Finding, NoDrogue, Pipeline, Refinement};
+use drogue_pipeline::{
+    CloserLook, FinderWorkspace, Finding, NoDrogue, Pipeline, Refinement, RimSnap,
+};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde_json::json;
@@ -200,6 +202,11 @@ pub struct DetectArgs {
     /// No last refinement pass with the landmark model.
     #[arg(long)]
     no_polish: bool,
+
+    /// Do not snap the refined rim to the image's edge (the box is then the last
+    /// network pass's; see docs/DETECTION.md).
+    #[arg(long)]
+    no_snap: bool,
 
     /// Look again, closer, at drogues whose first box is under this many pixels (0: never;
     /// 64 makes the detector's boxes better, worth it with little or no refinement: see
@@ -420,6 +427,7 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
             downscale: args.closer_downscale,
             region_input: args.closer_region,
         }),
+        snap: (!args.no_snap).then(RimSnap::default),
     };
     let outcomes: Vec<Outcome> = items
         .par_iter()

@@ -60,6 +60,14 @@ pub struct TrackArgs {
     #[arg(long, value_name = "M_S2", default_value_t = 1.0, value_parser = positive)]
     depth_acceleration: f64,
 
+    /// The filter's measurement noise across the line of sight, as a share of the distance.
+    #[arg(long, value_name = "SHARE", default_value_t = drogue_pipeline::FilterConfig::default().lateral_noise, value_parser = positive)]
+    lateral_noise: f64,
+
+    /// The filter's measurement noise along the line of sight, as a share of the distance.
+    #[arg(long, value_name = "SHARE", default_value_t = drogue_pipeline::FilterConfig::default().depth_noise, value_parser = positive)]
+    depth_noise: f64,
+
     /// Refiner passes on the tracked box (the region detector's or the predicted one).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(0..=4))]
     track_refine: u64,
@@ -87,6 +95,11 @@ pub struct TrackArgs {
     /// No last pass with the landmark model when refining a detector's box.
     #[arg(long)]
     no_polish: bool,
+
+    /// Do not snap the refined rim to the image's edge, when detecting or tracking (see
+    /// docs/DETECTION.md).
+    #[arg(long)]
+    no_snap: bool,
 
     /// When the detector looks at the whole frame: look again, closer, at drogues whose
     /// first box is under this many pixels (0: never; see `drogue detect --closer-below`).
@@ -161,6 +174,8 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
         filter: drogue_pipeline::FilterConfig {
             lateral_acceleration: args.lateral_acceleration,
             depth_acceleration: args.depth_acceleration,
+            lateral_noise: args.lateral_noise,
+            depth_noise: args.depth_noise,
             ..Default::default()
         },
         refinement: drogue_pipeline::Refinement {
@@ -169,6 +184,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
                 below_px: args.closer_below,
                 ..Default::default()
             }),
+            snap: (!args.no_snap).then(drogue_pipeline::RimSnap::default),
             ..Default::default()
         },
         track_refinement: drogue_pipeline::Refinement {
@@ -177,6 +193,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
             finer_passes: args.track_refine_finer as usize,
             polish: args.track_polish,
             closer_look: None,
+            snap: (!args.no_snap).then(drogue_pipeline::RimSnap::default),
         },
         look_every: args.look_every,
         region_input: args.region_input,

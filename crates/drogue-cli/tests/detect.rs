@@ -84,6 +84,27 @@ fn detect_finds_rendered_drogues_and_reports_what_it_cannot_read() {
         "{missed_record}"
     );
     assert_eq!(records[4]["summary"]["misses"][kind], 1, "{}", records[4]);
+    let snapped_boxes: Vec<Value> = records[..4].iter().map(|r| r["box"].clone()).collect();
+    assert!(
+        records[4]["summary"]["refinement"]
+            .as_str()
+            .is_some_and(|r| r.ends_with("rim snap")),
+        "{}",
+        records[4]
+    );
+    // Without the snap the boxes are the last network pass's: the same drogues, other boxes.
+    let out = drogue(&["detect", "--data", d, "--json", "--no-snap"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let unsnapped = json_lines(&out.stdout);
+    assert!(
+        unsnapped[4]["summary"]["refinement"]
+            .as_str()
+            .is_some_and(|r| !r.contains("snap")),
+        "{}",
+        unsnapped[4]
+    );
+    let unsnapped_boxes: Vec<Value> = unsnapped[..4].iter().map(|r| r["box"].clone()).collect();
+    assert_ne!(snapped_boxes, unsnapped_boxes);
 
     // A drogue labelled wholly hidden (every landmark's visibility 1) is left out of the
     // scores and counted apart.

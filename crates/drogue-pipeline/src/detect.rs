@@ -9,7 +9,7 @@ use drogue_nn::{
 };
 use image::GrayImage;
 
-use crate::{FrameMeasurement, Pipeline, PipelineError, Result};
+use crate::{FrameMeasurement, Pipeline, PipelineError, Result, RimSnap, snap_rim};
 
 /// A drogue found in a frame.
 #[derive(Debug, Clone)]
@@ -110,6 +110,12 @@ pub struct Refinement {
     /// 94.7 → 98.0 %, `hard` 72.7 → 80.7 %) but not the refined ones, which the refiners
     /// had already made as good: worth it without refinement.
     pub closer_look: Option<CloserLook>,
+    /// Last, the rim ellipse of the last pass snapped to the image's edge, and the box
+    /// made its tight box ([`snap_rim`](crate::snap_rim); `None`: no snap). The networks
+    /// place the rim where the box says it is, so a box that settles a few per cent too
+    /// large or small (scene-dependent) gives a depth as many per cent off; the image's
+    /// edge does not share that error.
+    pub snap: Option<RimSnap>,
 }
 
 /// A second look by the detector at the region around a small drogue's first box, at a
@@ -229,8 +235,8 @@ impl SquareRegion {
 }
 
 impl Default for Refinement {
-    /// One refiner pass, two fine passes, two finer passes and a polish, no closer look
-    /// (chosen on calibration frames: see docs/DETECTION.md).
+    /// One refiner pass, two fine passes, two finer passes, a polish and the rim snap, no
+    /// closer look (chosen on calibration frames: see docs/DETECTION.md).
     fn default() -> Self {
         Self {
             passes: 1,
@@ -238,6 +244,7 @@ impl Default for Refinement {
             finer_passes: 2,
             polish: true,
             closer_look: None,
+            snap: Some(RimSnap::default()),
         }
     }
 }
@@ -355,13 +362,13 @@ impl Pipeline {
     }
 
     /// What `refinement` does with this pipeline's networks, in words (e.g. "1 refiner
-    /// pass, 3 fine passes, polish").
+    /// pass, 3 fine passes, polish, rim snap").
     ///
     /// ```
     /// # let net = drogue_nn::Network::new(drogue_nn::NetConfig::preset(drogue_nn::Arch::Mpdcnn)).unwrap();
     /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
     /// // No refiner: the landmark network refines, and there is neither a fine stage nor a polish.
-    /// assert_eq!(p.describe_refinement(Default::default()), "1 landmark-network pass");
+    /// assert_eq!(p.describe_refinement(Default::default()), "1 landmark-network pass, rim snap");
     /// ```
     pub fn describe_refinement(&self, refinement: Refinement) -> String {
         let passes =
@@ -380,6 +387,9 @@ impl Pipeline {
         }
         if refinement.polish && self.refiner.is_some() {
             parts.push("polish".into());
+        }
+        if refinement.snap.is_some() {
+            parts.push("rim snap".into());
         }
         parts.join(", ")
     }
@@ -402,7 +412,9 @@ impl Pipeline {
     /// the fine refiner's `fine_passes` times and the finer refiner's `finer_passes` times
     /// (when there are such), then (with `polish` and a refiner) once the landmark
     /// network's. A pass whose fit fails, or whose box would
-    /// be unusable, stops the refinement and keeps the box so far.
+    /// be unusable, stops the refinement and keeps the box so far. Last, with
+    /// `refinement.snap`, the last pass's rim is snapped to the image's edge (kept as it
+    /// is when the snap finds no rim edge).
     ///
     /// ```no_run
     /// # let (p, frame, coarse): (drogue_pipeline::Pipeline, image::GrayImage, drogue_geometry::BoundingBox) = todo!();
@@ -435,6 +447,7 @@ impl Pipeline {
         let passes = schedule
             .into_iter()
             .flat_map(|(network, buffers, n)| std::iter::repeat_n((network, buffers), n));
+        let mut last_rim = None;
         for (network, buffers) in passes {
             let workspace = buffers(workspace);
             if Self::check_box(image, &current).is_err() {
@@ -453,6 +466,14 @@ impl Pipeline {
                 break;
             }
             current = next;
+            last_rim = Some(fit.ellipse);
+        }
+        let snapped = refinement
+            .snap
+            .zip(last_rim)
+            .and_then(|(snap, rim)| snap_rim(image, &rim, &snap));
+        if let Some(rim) = snapped {
+            current = BoundingBox::around_ellipse(&rim);
         }
         current
     }
@@ -604,6 +625,7 @@ mod tests {
             finer_passes: passes[2],
             polish,
             closer_look: None,
+            snap: Some(RimSnap::default()),
         };
         let b = p.refine_box(&image, &start, refinement, &mut Default::default());
         // Every pass keeps the centre.
@@ -674,7 +696,7 @@ mod tests {
         close(refined_side(&all, [0, 0, 0], false), 1.0);
         assert_eq!(
             all.describe_refinement(Default::default()),
-            "1 refiner pass, 2 fine passes, 2 finer passes, polish"
+            "1 refiner pass, 2 fine passes, 2 finer passes, polish, rim snap"
         );
         // Without a fine or a finer refiner their passes are skipped.
         close(

@@ -12,9 +12,11 @@ use thiserror::Error;
 
 mod detect;
 mod experiments;
+mod snap;
 mod track;
 
 pub use detect::{CloserLook, FinderWorkspace, Finding, Found, NoDrogue, Refinement};
+pub use snap::{RimSnap, snap_rim};
 pub use track::{
     FilterConfig, FilterOutcome, PositionFilter, TrackFrame, TrackStatus, Tracker, TrackerConfig,
 };

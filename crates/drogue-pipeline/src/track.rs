@@ -355,7 +355,7 @@ pub struct TrackerConfig {
     pub refinement: Refinement,
     /// Refinement of the box while tracking (the region detector's box, or the predicted
     /// one). Default: one refiner pass and one fine pass, no polish (the measurement's own
-    /// landmark-network pass follows; measured: docs/DETECTION.md).
+    /// landmark-network pass follows), the rim snap (measured: docs/DETECTION.md).
     pub track_refinement: Refinement,
     /// While tracking, the detector looks at the region around the predicted box on every
     /// this many frames (1: every frame; 0: never); the frames between start from the
@@ -383,6 +383,7 @@ impl Default for TrackerConfig {
                 finer_passes: 0,
                 polish: false,
                 closer_look: None,
+                snap: Some(crate::RimSnap::default()),
             },
             look_every: 1,
             region_input: 128.0,
