@@ -436,6 +436,25 @@ fn track_follows_a_sequence_and_states_a_broken_frame() {
     }
     assert_eq!(records[6]["summary"]["longest_lost_run"], 1);
 
+    // Without the rim snap the boxes, and so the positions, are the networks' alone.
+    let out = drogue(&["track", "--data", s, "--json", "--no-snap"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let unsnapped = json_lines(&out.stdout);
+    assert_eq!(unsnapped.len(), 7);
+    assert_ne!(
+        records[5]["raw_position"], unsnapped[5]["raw_position"],
+        "{} vs {}",
+        records[5], unsnapped[5]
+    );
+    // A filter noise that is not positive is refused, naming the option.
+    let out = drogue(&["track", "--data", s, "--depth-noise", "0"]);
+    assert!(!out.status.success());
+    assert!(
+        text(&out.stderr).contains("--depth-noise"),
+        "{}",
+        text(&out.stderr)
+    );
+
     // An empty folder is an error naming it.
     let empty = dir.path().join("empty");
     std::fs::create_dir_all(&empty).unwrap_or_else(|e| panic!("{e}"));
