@@ -71,6 +71,14 @@ pub struct MeasureArgs {
     #[command(flatten)]
     refiners: crate::detect::RefinerArgs,
 
+    /// Snap each given box to the drogue's rim before measuring: one landmark-network pass
+    /// in the box, its rim ellipse snapped to the image's edge, and the measurement in the
+    /// snapped rim's tight box. For boxes from another detector: the network places the
+    /// rim where the box says it is, so a box's scale error otherwise becomes the depth's
+    /// (docs/DETECTION.md). The detector's boxes (--detect) are always snapped.
+    #[arg(long, conflicts_with = "detect")]
+    snap: bool,
+
     /// The drogue box `x,y,w,h` (pixels, top-left corner) for every --image.
     #[arg(long = "box", value_name = "X,Y,W,H", value_parser = parse_box, conflicts_with = "boxes")]
     bbox: Option<[f64; 4]>,
@@ -456,17 +464,34 @@ fn detect_and_measure(
     })
 }
 
+/// How a given box is snapped to the rim (`--snap`): one landmark-network pass (the
+/// measuring pipeline has no refiner), then the snap.
+const SNAP_GIVEN: drogue_pipeline::Refinement = drogue_pipeline::Refinement {
+    passes: 1,
+    fine_passes: 0,
+    finer_passes: 0,
+    polish: false,
+    closer_look: None,
+    snap: Some(drogue_pipeline::RimSnap::DEFAULT),
+};
+
 fn measure_image(
     pipeline: &drogue_pipeline::Pipeline,
     path: &Path,
-    bbox: &drogue_geometry::BoundingBox,
-    ws: &mut drogue_nn::Workspace,
+    given: &drogue_geometry::BoundingBox,
+    snap: bool,
+    ws: &mut drogue_pipeline::FinderWorkspace,
 ) -> std::result::Result<Measured, String> {
     let image = image::open(path)
         .map_err(|e| format!("cannot read the image: {e}"))?
         .to_luma8();
+    let bbox = &if snap {
+        pipeline.refine_box(&image, given, SNAP_GIVEN, ws)
+    } else {
+        *given
+    };
     let fm = pipeline
-        .measure(&image, bbox, ws)
+        .measure(&image, bbox, &mut ws.network)
         .map_err(|e| e.to_string())?;
     let mut measurement = fm.measurement;
     measurement.notes.extend(fm.notes);
@@ -523,7 +548,7 @@ fn collect_items(
         return Ok(items);
     }
     let pipeline = load_pipeline(args, camera, geometry, config)?;
-    let mut ws = drogue_nn::Workspace::default();
+    let mut ws = drogue_pipeline::FinderWorkspace::default();
     let detecting =
         args.detect || (args.data.is_none() && args.bbox.is_none() && args.boxes.is_none());
     if detecting {
@@ -588,7 +613,7 @@ fn collect_items(
             for a in by_image.get(&image.id).into_iter().flatten() {
                 let result = a
                     .bounding_box()
-                    .and_then(|b| measure_image(&per_image, &path, &b, &mut ws))
+                    .and_then(|b| measure_image(&per_image, &path, &b, args.snap, &mut ws))
                     .map(|m| (m, image_camera));
                 items.push(Item {
                     id: Value::from(a.id),
@@ -631,7 +656,7 @@ fn collect_items(
     }
     for (path, b) in boxes {
         let result = b
-            .and_then(|b| measure_image(&pipeline, &path, &b, &mut ws))
+            .and_then(|b| measure_image(&pipeline, &path, &b, args.snap, &mut ws))
             .map(|m| (m, *camera));
         items.push(Item {
             id: Value::from(path.display().to_string()),

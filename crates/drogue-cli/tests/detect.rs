@@ -502,6 +502,72 @@ fn measure_without_a_box_uses_the_detector() {
     assert!(r.to_string().contains("detector"), "{r}");
 }
 
+/// A box 10 % too large gives a depth about as far off (the network follows the box);
+/// `--snap` measures in the box snapped to the rim instead.
+#[test]
+fn measure_snap_takes_a_loose_box_to_the_rim() {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let data = dir.path().join("frames");
+    let d = data.to_str().unwrap_or_default();
+    synth(&[
+        "--preset",
+        "flight",
+        "--full-frame",
+        "--count",
+        "3",
+        "--seed",
+        "79",
+        "--out",
+        d,
+    ]);
+    let annotations = data.join("annotations.json");
+    let mut coco: Value = serde_json::from_str(
+        &std::fs::read_to_string(&annotations).unwrap_or_else(|e| panic!("{e}")),
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    for a in coco["annotations"].as_array_mut().into_iter().flatten() {
+        let b: Vec<f64> = a["bbox"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter_map(Value::as_f64)
+            .collect();
+        let (cx, cy) = (b[0] + b[2] / 2.0, b[1] + b[3] / 2.0);
+        let (w, h) = (1.1 * b[2], 1.1 * b[3]);
+        a["bbox"] = serde_json::json!([cx - w / 2.0, cy - h / 2.0, w, h]);
+    }
+    std::fs::write(&annotations, coco.to_string()).unwrap_or_else(|e| panic!("{e}"));
+    let depth_errors = |extra: &[&str]| -> Vec<f64> {
+        let mut args = vec!["measure", "--data", d, "--json"];
+        args.extend_from_slice(extra);
+        let out = drogue(&args);
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        json_lines(&out.stdout)
+            .iter()
+            .filter_map(|r| r["errors"]["fused"]["relative"][2].as_f64())
+            .collect()
+    };
+    let loose = depth_errors(&[]);
+    let snapped = depth_errors(&["--snap"]);
+    assert_eq!(
+        (loose.len(), snapped.len()),
+        (3, 3),
+        "{loose:?} {snapped:?}"
+    );
+    for (l, s) in loose.iter().zip(&snapped) {
+        assert!(*l > 0.04, "the loose box's depth error {l}");
+        assert!(*s < 0.5 * l, "snapped {s} against loose {l}");
+    }
+    // The detector's boxes are snapped already: --snap with --detect is refused.
+    let out = drogue(&["measure", "--data", d, "--detect", "--snap"]);
+    assert!(!out.status.success());
+    assert!(
+        text(&out.stderr).contains("--snap"),
+        "{}",
+        text(&out.stderr)
+    );
+}
+
 /// The flight camera as a camera file (the dataset's images carry it too).
 fn camera(data: &Path) -> String {
     let file = data.join("camera.json");

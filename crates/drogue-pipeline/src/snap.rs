@@ -33,16 +33,25 @@ pub struct RimSnap {
     pub gamma: f64,
 }
 
+impl RimSnap {
+    /// The defaults, as a constant (for constant refinement settings).
+    ///
+    /// ```
+    /// assert_eq!(drogue_pipeline::RimSnap::DEFAULT, Default::default());
+    /// ```
+    pub const DEFAULT: Self = Self {
+        band: 0.15,
+        rays: 64,
+        min_step: 4.0,
+        min_share: 0.4,
+        max_residual: 1.0,
+        gamma: DEFAULT_GAMMA,
+    };
+}
+
 impl Default for RimSnap {
     fn default() -> Self {
-        Self {
-            band: 0.15,
-            rays: 64,
-            min_step: 4.0,
-            min_share: 0.4,
-            max_residual: 1.0,
-            gamma: DEFAULT_GAMMA,
-        }
+        Self::DEFAULT
     }
 }
 
