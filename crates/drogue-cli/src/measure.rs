@@ -75,7 +75,8 @@ pub struct MeasureArgs {
     /// in the box, its rim ellipse snapped to the image's edge, and the measurement in the
     /// snapped rim's tight box. For boxes from another detector: the network places the
     /// rim where the box says it is, so a box's scale error otherwise becomes the depth's
-    /// (docs/DETECTION.md). The detector's boxes (--detect) are always snapped.
+    /// (docs/DETECTION.md). Where the rim shows no edge the measurement is in the
+    /// network pass's box. The detector's boxes (--detect) are always snapped.
     #[arg(long, conflicts_with = "detect")]
     snap: bool,
 
