@@ -240,9 +240,8 @@ fn in_one_scheme(
 ) -> Result<(Vec<LabelledDrogue>, Vec<LabelledDrogue>)> {
     let scheme = match fine_tune {
         Some(dir) => {
-            drogue_nn::load_model(dir)
+            drogue_nn::load_config(dir)
                 .with_context(|| format!("reading the model to fine-tune, {}", dir.display()))?
-                .config()
                 .scheme
         }
         None => match train_set.first() {

@@ -188,6 +188,46 @@ fn train_resume_eval_and_the_landmarks_experiment_on_a_tiny_set() {
     ] {
         assert!(report.join(f).is_file(), "{f} missing from the report");
     }
+
+    // Fine-tuning the image-axis model on major-axis labels relabels them in the model's
+    // scheme, and says so; the fine-tuned model keeps that scheme.
+    let major = root.path().join("major");
+    let out = drogue(&[
+        "synth",
+        "--preset",
+        "flight",
+        "--count",
+        "8",
+        "--seed",
+        "8",
+        "--grey",
+        "--out",
+        s(&major),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let tuned = root.path().join("tuned");
+    let out = drogue(&[
+        "train",
+        "--data",
+        s(&major),
+        "--fine-tune",
+        s(&model),
+        "--iterations",
+        "2",
+        "--batch",
+        "4",
+        "--out",
+        s(&tuned),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("another scheme than image-axis"),
+        "{}",
+        text(&out.stderr)
+    );
+    let config: Value =
+        serde_json::from_slice(&std::fs::read(tuned.join("config.json")).unwrap()).unwrap();
+    assert_eq!(config["scheme"], "image-axis", "{config}");
 }
 
 #[test]

@@ -152,6 +152,26 @@ pub fn save_model(network: &Network, dir: &Path) -> Result<()> {
     Ok(())
 }
 
+/// Read only a model folder's configuration (`config.json`): the architecture, landmark
+/// scheme and input size, without the weights.
+///
+/// ```
+/// use drogue_nn::{Arch, NetConfig, Network};
+/// let dir = tempfile::tempdir().unwrap();
+/// let net = Network::new(NetConfig::preset(Arch::Sc1)).unwrap();
+/// drogue_nn::save_model(&net, dir.path()).unwrap();
+/// assert_eq!(&drogue_nn::load_config(dir.path()).unwrap(), net.config());
+/// ```
+pub fn load_config(dir: &Path) -> Result<NetConfig> {
+    let config_path = dir.join(CONFIG_FILE);
+    let text = std::fs::read_to_string(&config_path).map_err(|source| NnError::Io {
+        path: config_path.clone(),
+        source,
+    })?;
+    serde_json::from_str(&text)
+        .map_err(|e| model_error(&config_path, format!("not a network configuration: {e}")))
+}
+
 /// Read a model folder written by [`save_model`] (or by training): the configuration
 /// rebuilds the network, the weights fill it. Missing, truncated or corrupt files and
 /// shapes that do not match the configuration are errors naming the file.
@@ -163,12 +183,7 @@ pub fn save_model(network: &Network, dir: &Path) -> Result<()> {
 /// ```
 pub fn load_model(dir: &Path) -> Result<Network> {
     let config_path = dir.join(CONFIG_FILE);
-    let text = std::fs::read_to_string(&config_path).map_err(|source| NnError::Io {
-        path: config_path.clone(),
-        source,
-    })?;
-    let config: NetConfig = serde_json::from_str(&text)
-        .map_err(|e| model_error(&config_path, format!("not a network configuration: {e}")))?;
+    let config = load_config(dir)?;
     let mut network = Network::new(config).map_err(|e| model_error(&config_path, e.to_string()))?;
     let weights_path = dir.join(WEIGHTS_FILE);
     let bytes = std::fs::read(&weights_path).map_err(|source| NnError::Io {

@@ -14,7 +14,7 @@ mod ops;
 mod train;
 
 pub use adam::{Adam, AdamConfig};
-pub use checkpoint::{CONFIG_FILE, WEIGHTS_FILE, load_model, save_model};
+pub use checkpoint::{CONFIG_FILE, WEIGHTS_FILE, load_config, load_model, save_model};
 pub use data::{
     Augmentation, LabelledDrogue, Prepared, Split, box_input, denormalise, load_labelled, prepare,
 };
