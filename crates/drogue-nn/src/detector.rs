@@ -632,36 +632,19 @@ impl Detector {
     fn forward_into(&self, input: &[f32], count: usize, shape: &Shape, ws: &mut DetectorWorkspace) {
         for i in 0..4 {
             let conv = &self.layers[i];
-            let (h, w) = shape.conv_in[i];
-            let (oh, ow) = shape.conv_out[i];
-            let x: &[f32] = if i == 0 { input } else { &ws.pooled[i - 1] };
-            ops::im2col(x, conv.inputs, count, h, w, 3, &mut ws.cols[i]);
-            let p = count * oh * ow;
-            let k = conv.inputs * 9;
-            let z = &mut ws.t[i];
-            z.resize(conv.outputs * p, 0.0);
-            matmul(
-                z,
-                conv.outputs,
-                p,
-                k,
-                View::rows(&conv.weight, k),
-                View::rows(&ws.cols[i], p),
-                false,
+            let (before, after) = ws.pooled.split_at_mut(i);
+            let x: &[f32] = if i == 0 { input } else { &before[i - 1] };
+            ops::conv_layer_forward(
+                x,
+                conv.inputs,
+                count,
+                shape.conv_in[i],
+                3,
+                (&conv.weight, &conv.bias),
+                &mut ws.cols[i],
+                &mut ws.t[i],
+                (i < 3).then(|| (&mut after[0], &mut ws.argmax[i])),
             );
-            ops::add_row_bias(z, p, &conv.bias);
-            if i < 3 {
-                ops::tanh_abs_pool(
-                    z,
-                    conv.outputs * count,
-                    oh,
-                    ow,
-                    &mut ws.pooled[i],
-                    &mut ws.argmax[i],
-                );
-            } else {
-                ops::tanh_in_place(z);
-            }
         }
         let head = &self.layers[4];
         let p = count * shape.grid.0 * shape.grid.1;

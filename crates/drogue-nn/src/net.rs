@@ -788,43 +788,19 @@ impl Network {
         for (b, cache) in self.branches.iter().zip(ws.branches.iter_mut()) {
             for (i, conv) in b.iter().enumerate() {
                 let side = s.sides[i];
-                let out = side - conv.kernel + 1;
-                let p = n * out * out;
-                let input: &[f32] = if i == 0 { images } else { &cache.pooled[i - 1] };
-                ops::im2col(
+                let (before, after) = cache.pooled.split_at_mut(i);
+                let input: &[f32] = if i == 0 { images } else { &before[i - 1] };
+                ops::conv_layer_forward(
                     input,
                     conv.inputs,
                     n,
-                    side,
-                    side,
+                    (side, side),
                     conv.kernel,
+                    (&conv.weight, &conv.bias),
                     &mut cache.cols[i],
+                    &mut cache.t[i],
+                    (i < 3).then(|| (&mut after[0], &mut cache.argmax[i])),
                 );
-                let z = &mut cache.t[i];
-                z.resize(conv.outputs * p, 0.0);
-                let k = conv.inputs * conv.kernel * conv.kernel;
-                matmul(
-                    z,
-                    conv.outputs,
-                    p,
-                    k,
-                    View::rows(&conv.weight, k),
-                    View::rows(&cache.cols[i], p),
-                    false,
-                );
-                ops::add_row_bias(z, p, &conv.bias);
-                if i < 3 {
-                    ops::tanh_abs_pool(
-                        z,
-                        conv.outputs * n,
-                        out,
-                        out,
-                        &mut cache.pooled[i],
-                        &mut cache.argmax[i],
-                    );
-                } else {
-                    ops::tanh_in_place(z);
-                }
             }
         }
         // Features of every branch: [N][Flat3 | Flat4], branches side by side.

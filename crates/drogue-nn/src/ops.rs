@@ -4,6 +4,8 @@
 //! Activations of convolution layers are stored channel-major, `[C][N][H][W]`, so that a
 //! convolution is one matrix product `Z[O, N·H·W] = W[O, C·k·k] · cols[C·k·k, N·H·W]`.
 
+use crate::matmul::{View, matmul};
+
 /// `tanh` as a rational function (the [13/6] approximation used by Eigen), accurate to a few
 /// ulp in f32 and written so that the compiler vectorises loops over it.
 #[inline]
@@ -202,6 +204,45 @@ pub(crate) fn add_row_bias(values: &mut [f32], width: usize, bias: &[f32]) {
         for v in row {
             *v += b;
         }
+    }
+}
+
+/// One valid `kernel × kernel` convolution layer of the training path, forward: `x`
+/// (`[inputs][n][h][w]`) through [`im2col`] into `cols`, `z = weight · cols + bias`
+/// (`[outputs][n·ho·wo]`, kept for the backward pass), then tanh → |·| → 2×2 max-pool into
+/// `pool`'s buffers (the pooled values and the argmax the backward pass needs) or, without
+/// `pool`, tanh in place. The detector's and the landmark networks' layers share it.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn conv_layer_forward(
+    x: &[f32],
+    inputs: usize,
+    n: usize,
+    (h, w): (usize, usize),
+    kernel: usize,
+    (weight, bias): (&[f32], &[f32]),
+    cols: &mut Vec<f32>,
+    z: &mut Vec<f32>,
+    pool: Option<(&mut Vec<f32>, &mut Vec<u8>)>,
+) {
+    let outputs = bias.len();
+    let (ho, wo) = (h + 1 - kernel, w + 1 - kernel);
+    let p = n * ho * wo;
+    let k = inputs * kernel * kernel;
+    im2col(x, inputs, n, h, w, kernel, cols);
+    z.resize(outputs * p, 0.0);
+    matmul(
+        z,
+        outputs,
+        p,
+        k,
+        View::rows(weight, k),
+        View::rows(cols, p),
+        false,
+    );
+    add_row_bias(z, p, bias);
+    match pool {
+        Some((pooled, argmax)) => tanh_abs_pool(z, outputs * n, ho, wo, pooled, argmax),
+        None => tanh_in_place(z),
     }
 }
 
