@@ -937,37 +937,23 @@ impl Detector {
                     &mut dz,
                 );
             }
-            let op = count * oh * ow;
-            let k = conv.inputs * 9;
             let g = &mut grads.layers[i];
-            matmul(
-                &mut g.weight,
-                conv.outputs,
-                k,
-                op,
-                View::rows(&dz, op),
-                View::transposed(&ws.cols[i], op),
-                true,
-            );
-            for (o, row) in dz.chunks_exact(op).enumerate() {
-                g.bias[o] += row.iter().sum::<f32>();
-            }
-            if i == 0 {
-                break;
-            }
-            ws.d_cols.resize(k * op, 0.0);
-            matmul(
+            let d_input = match i {
+                0 => None,
+                _ => Some(&mut ws.d_pooled[i - 1]),
+            };
+            ops::conv_layer_backward(
+                &dz,
+                conv.inputs,
+                count,
+                (h, w),
+                3,
+                &conv.weight,
+                &ws.cols[i],
+                (&mut g.weight, &mut g.bias),
                 &mut ws.d_cols,
-                k,
-                op,
-                conv.outputs,
-                View::transposed(&conv.weight, k),
-                View::rows(&dz, op),
-                false,
+                d_input,
             );
-            let prev = &mut ws.d_pooled[i - 1];
-            prev.resize(conv.inputs * count * h * w, 0.0);
-            ops::col2im(&ws.d_cols, conv.inputs, count, h, w, 3, prev);
         }
         ws.dz = dz;
         loss / f64::from(normaliser)

@@ -954,40 +954,24 @@ impl Network {
                         &mut dz,
                     );
                 }
-                let p = count * out * out;
-                let k = conv.inputs * conv.kernel * conv.kernel;
-                // dW += dz · colsᵀ, db += Σ dz.
-                matmul(
-                    &mut g[i].weight,
-                    conv.outputs,
-                    k,
-                    p,
-                    View::rows(&dz, p),
-                    View::transposed(&cache.cols[i], p),
-                    true,
+                // d input, added to the previous pooled gradient below.
+                let extra = &mut ws.scratch2;
+                ops::conv_layer_backward(
+                    &dz,
+                    conv.inputs,
+                    count,
+                    (side, side),
+                    conv.kernel,
+                    &conv.weight,
+                    &cache.cols[i],
+                    (&mut g[i].weight, &mut g[i].bias),
+                    &mut ws.scratch,
+                    (i > 0).then_some(&mut *extra),
                 );
-                for (o, row) in dz.chunks_exact(p).enumerate() {
-                    g[i].bias[o] += row.iter().sum::<f32>();
-                }
                 if i == 0 {
                     break; // no gradient for the input image
                 }
-                // d input = col2im(Wᵀ · dz), added to the previous pooled gradient.
-                let dcols = &mut ws.scratch;
-                dcols.resize(k * p, 0.0);
-                matmul(
-                    dcols,
-                    k,
-                    p,
-                    conv.outputs,
-                    View::transposed(&conv.weight, k),
-                    View::rows(&dz, p),
-                    false,
-                );
                 let prev = &mut cache.d_pooled[i - 1];
-                let extra = &mut ws.scratch2;
-                extra.resize(conv.inputs * count * side * side, 0.0);
-                ops::col2im(dcols, conv.inputs, count, side, side, conv.kernel, extra);
                 if i == 3 {
                     for (a, b) in prev.iter_mut().zip(extra.iter()) {
                         *a += b;

@@ -207,6 +207,56 @@ pub(crate) fn add_row_bias(values: &mut [f32], width: usize, bias: &[f32]) {
     }
 }
 
+/// The backward pass of [`conv_layer_forward`] below the activation: from `dz`, the loss's
+/// gradient on the pre-activation `z`, accumulate the weight and bias gradients (using
+/// the forward pass's `cols`) and, with `d_input`, write the gradient on the layer's input
+/// `x` (`[inputs][n][h][w]`; `d_cols` is scratch).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn conv_layer_backward(
+    dz: &[f32],
+    inputs: usize,
+    n: usize,
+    (h, w): (usize, usize),
+    kernel: usize,
+    weight: &[f32],
+    cols: &[f32],
+    (d_weight, d_bias): (&mut [f32], &mut [f32]),
+    d_cols: &mut Vec<f32>,
+    d_input: Option<&mut Vec<f32>>,
+) {
+    let outputs = d_bias.len();
+    let p = n * (h + 1 - kernel) * (w + 1 - kernel);
+    let k = inputs * kernel * kernel;
+    // dW += dz · colsᵀ, db += Σ dz.
+    matmul(
+        d_weight,
+        outputs,
+        k,
+        p,
+        View::rows(dz, p),
+        View::transposed(cols, p),
+        true,
+    );
+    for (o, row) in dz.chunks_exact(p).enumerate() {
+        d_bias[o] += row.iter().sum::<f32>();
+    }
+    // dx = col2im(Wᵀ · dz).
+    if let Some(d_input) = d_input {
+        d_cols.resize(k * p, 0.0);
+        matmul(
+            d_cols,
+            k,
+            p,
+            outputs,
+            View::transposed(weight, k),
+            View::rows(dz, p),
+            false,
+        );
+        d_input.resize(inputs * n * h * w, 0.0);
+        col2im(d_cols, inputs, n, h, w, kernel, d_input);
+    }
+}
+
 /// One valid `kernel × kernel` convolution layer of the training path, forward: `x`
 /// (`[inputs][n][h][w]`) through [`im2col`] into `cols`, `z = weight · cols + bias`
 /// (`[outputs][n·ho·wo]`, kept for the backward pass), then tanh → |·| → 2×2 max-pool into
