@@ -83,7 +83,8 @@ pub struct TrackArgs {
     track_refine_finer: u64,
 
     /// Also a pass with the landmark model on the tracked box before measuring (costs a
-    /// landmark-network pass a frame; measured no more accurate: docs/DETECTION.md).
+    /// landmark-network pass, about 0.6 ms, a frame: past the 1 ms tracking budget; with
+    /// the rim snap a little more accurate on average: docs/DETECTION.md).
     #[arg(long)]
     track_polish: bool,
 
