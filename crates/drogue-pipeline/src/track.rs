@@ -53,6 +53,14 @@ impl Default for FilterConfig {
     }
 }
 
+/// A measurement's innovation: its residual from the prediction, the inverse of the
+/// residual's covariance, and the squared Mahalanobis distance.
+struct Innovation {
+    residual: Vector3<f64>,
+    s_inv: Matrix3<f64>,
+    d2: f64,
+}
+
 /// What the filter did with a measurement.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum FilterOutcome {
@@ -226,10 +234,35 @@ impl PositionFilter {
     /// ```
     pub fn distance(&self, t: f64, z: &Vector3<f64>) -> Option<f64> {
         let (x, p) = self.predicted_state(t)?;
-        let s = p.fixed_view::<3, 3>(0, 0) + self.measurement_noise(z);
-        let innovation = z - Vector3::new(x[0], x[1], x[2]);
-        let s_inv = s.try_inverse()?;
-        Some((innovation.transpose() * s_inv * innovation)[(0, 0)])
+        Self::innovation(&x, &p, z, &self.measurement_noise(z)).map(|i| i.d2)
+    }
+
+    /// The innovation of measurement `z` (noise `r`) against state `x`, covariance `p`;
+    /// `None` when its covariance is singular.
+    fn innovation(
+        x: &Vector6<f64>,
+        p: &Matrix6<f64>,
+        z: &Vector3<f64>,
+        r: &Matrix3<f64>,
+    ) -> Option<Innovation> {
+        let h = Self::observation();
+        let residual = z - h * x;
+        let s_inv = (h * p * h.transpose() + r).try_inverse()?;
+        let d2 = (residual.transpose() * s_inv * residual)[(0, 0)];
+        Some(Innovation {
+            residual,
+            s_inv,
+            d2,
+        })
+    }
+
+    /// The measurement sees the position, not the velocity.
+    fn observation() -> Matrix3x6<f64> {
+        let mut h = Matrix3x6::zeros();
+        for i in 0..3 {
+            h[(i, i)] = 1.0;
+        }
+        h
     }
 
     /// Whether two measurements could be of one place (their difference within the gate
@@ -284,17 +317,15 @@ impl PositionFilter {
         let Some((x, p, _)) = self.state.as_mut() else {
             return FilterOutcome::Started;
         };
-        let mut h = Matrix3x6::zeros();
-        for i in 0..3 {
-            h[(i, i)] = 1.0;
-        }
-        let innovation = z - h * *x;
-        let s = h * *p * h.transpose() + r;
-        let Some(s_inv) = s.try_inverse() else {
+        let Some(Innovation {
+            residual,
+            s_inv,
+            d2,
+        }) = Self::innovation(x, p, z, &r)
+        else {
             self.start(t, z);
             return FilterOutcome::Restarted;
         };
-        let d2 = (innovation.transpose() * s_inv * innovation)[(0, 0)];
         if d2 > self.config.gate {
             let run_goes_on = self.outliers > 0
                 && self
@@ -310,8 +341,9 @@ impl PositionFilter {
         }
         self.outliers = 0;
         self.last_outlier = None;
+        let h = Self::observation();
         let k = *p * h.transpose() * s_inv;
-        *x += k * innovation;
+        *x += k * residual;
         *p = (Matrix6::identity() - k * h) * *p;
         FilterOutcome::Accepted(d2)
     }
