@@ -48,16 +48,16 @@ pub struct TrackArgs {
     fps: f64,
 
     /// A gap longer than this between frames (seconds) restarts the track.
-    #[arg(long, value_name = "S", default_value_t = 0.5, value_parser = positive)]
+    #[arg(long, value_name = "S", default_value_t = drogue_pipeline::TrackerConfig::default().max_gap, value_parser = positive)]
     max_gap: f64,
 
     /// White-noise acceleration of the filter's constant-velocity model across the line of
     /// sight, m/s².
-    #[arg(long, value_name = "M_S2", default_value_t = 5.0, value_parser = positive)]
+    #[arg(long, value_name = "M_S2", default_value_t = drogue_pipeline::TrackerConfig::default().filter.lateral_acceleration, value_parser = positive)]
     lateral_acceleration: f64,
 
     /// The same along the line of sight, m/s².
-    #[arg(long, value_name = "M_S2", default_value_t = 1.0, value_parser = positive)]
+    #[arg(long, value_name = "M_S2", default_value_t = drogue_pipeline::TrackerConfig::default().filter.depth_acceleration, value_parser = positive)]
     depth_acceleration: f64,
 
     /// The filter's measurement noise across the line of sight, as a share of the distance.
@@ -69,17 +69,17 @@ pub struct TrackArgs {
     depth_noise: f64,
 
     /// Refiner passes on the tracked box (the region detector's or the predicted one).
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(0..=4))]
+    #[arg(long, default_value_t = drogue_pipeline::TrackerConfig::default().track_refinement.passes as u64, value_parser = clap::value_parser!(u64).range(0..=4))]
     track_refine: u64,
 
     /// Fine-refiner passes on the tracked box, after the refiner's (when there is a fine
     /// refiner).
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(0..=4))]
+    #[arg(long, default_value_t = drogue_pipeline::TrackerConfig::default().track_refinement.fine_passes as u64, value_parser = clap::value_parser!(u64).range(0..=4))]
     track_refine_fine: u64,
 
     /// Finer-refiner passes on the tracked box, after the fine refiner's (when there is a
     /// finer refiner; each costs about 0.3 ms).
-    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u64).range(0..=4))]
+    #[arg(long, default_value_t = drogue_pipeline::TrackerConfig::default().track_refinement.finer_passes as u64, value_parser = clap::value_parser!(u64).range(0..=4))]
     track_refine_finer: u64,
 
     /// Also a pass with the landmark model on the tracked box before measuring (costs a
@@ -90,7 +90,7 @@ pub struct TrackArgs {
 
     /// While tracking, the detector looks around the predicted box on every N-th frame (1:
     /// every frame; 0: never); the others start from the predicted box.
-    #[arg(long, value_name = "N", default_value_t = 1)]
+    #[arg(long, value_name = "N", default_value_t = drogue_pipeline::TrackerConfig::default().look_every)]
     look_every: usize,
 
     /// No last pass with the landmark model when refining a detector's box.
@@ -109,7 +109,7 @@ pub struct TrackArgs {
 
     /// The largest side, in downscaled pixels, at which the detector looks at the region
     /// around the predicted box (larger regions are downscaled more).
-    #[arg(long, value_name = "PX", default_value_t = 128.0, value_parser = positive)]
+    #[arg(long, value_name = "PX", default_value_t = drogue_pipeline::TrackerConfig::default().region_input, value_parser = positive)]
     region_input: f64,
 
     /// Print one JSON object per frame and a summary object instead of a table.
