@@ -163,13 +163,17 @@ pub fn save_model(network: &Network, dir: &Path) -> Result<()> {
 /// assert_eq!(&drogue_nn::load_config(dir.path()).unwrap(), net.config());
 /// ```
 pub fn load_config(dir: &Path) -> Result<NetConfig> {
-    let config_path = dir.join(CONFIG_FILE);
-    let text = std::fs::read_to_string(&config_path).map_err(|source| NnError::Io {
-        path: config_path.clone(),
+    read_config(&dir.join(CONFIG_FILE), "network")
+}
+
+/// A model folder's JSON configuration file, `what` naming the kind in the error.
+pub(crate) fn read_config<T: serde::de::DeserializeOwned>(path: &Path, what: &str) -> Result<T> {
+    let text = std::fs::read_to_string(path).map_err(|source| NnError::Io {
+        path: path.to_path_buf(),
         source,
     })?;
     serde_json::from_str(&text)
-        .map_err(|e| model_error(&config_path, format!("not a network configuration: {e}")))
+        .map_err(|e| model_error(path, format!("not a {what} configuration: {e}")))
 }
 
 /// Read a model folder written by [`save_model`] (or by training): the configuration

@@ -1029,14 +1029,7 @@ impl Detector {
     /// ```
     pub fn load(dir: &Path) -> Result<Self> {
         let path = dir.join(DETECTOR_FILE);
-        let text = std::fs::read_to_string(&path).map_err(|source| NnError::Io {
-            path: path.clone(),
-            source,
-        })?;
-        let config: DetectorConfig = serde_json::from_str(&text).map_err(|e| NnError::Model {
-            path: path.clone(),
-            message: format!("not a detector configuration: {e}"),
-        })?;
+        let config: DetectorConfig = crate::checkpoint::read_config(&path, "detector")?;
         config.validate().map_err(|e| NnError::Model {
             path: path.clone(),
             message: e.to_string(),
