@@ -13,6 +13,35 @@ fn synth(args: &[&str]) {
     assert!(out.status.success(), "synth: {}", text(&out.stderr));
 }
 
+/// `count` full frames of `preset` (grey, seed `seed`) into `out`.
+fn full_frames(preset: &str, count: u32, seed: u32, out: &str) {
+    let (count, seed) = (count.to_string(), seed.to_string());
+    synth(&[
+        "--preset",
+        preset,
+        "--full-frame",
+        "--count",
+        &count,
+        "--seed",
+        &seed,
+        "--out",
+        out,
+    ]);
+}
+
+/// Rewrite every annotation of the dataset in `data` with `edit`.
+fn edit_annotations(data: &Path, mut edit: impl FnMut(&mut Value)) {
+    let annotations = data.join("annotations.json");
+    let mut coco: Value = serde_json::from_str(
+        &std::fs::read_to_string(&annotations).unwrap_or_else(|e| panic!("{e}")),
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    for a in coco["annotations"].as_array_mut().into_iter().flatten() {
+        edit(a);
+    }
+    std::fs::write(&annotations, coco.to_string()).unwrap_or_else(|e| panic!("{e}"));
+}
+
 fn json_lines(stdout: &[u8]) -> Vec<Value> {
     text(stdout)
         .lines()
@@ -33,17 +62,7 @@ fn detect_finds_rendered_drogues_and_reports_what_it_cannot_read() {
     let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
     let data = dir.path().join("frames");
     let d = data.to_str().unwrap_or_default();
-    synth(&[
-        "--preset",
-        "flight",
-        "--full-frame",
-        "--count",
-        "4",
-        "--seed",
-        "77",
-        "--out",
-        d,
-    ]);
+    full_frames("flight", 4, 77, d);
     let out = drogue(&["detect", "--data", d, "--json"]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let records = json_lines(&out.stdout);
@@ -108,17 +127,12 @@ fn detect_finds_rendered_drogues_and_reports_what_it_cannot_read() {
 
     // A drogue labelled wholly hidden (every landmark's visibility 1) is left out of the
     // scores and counted apart.
-    let annotations = data.join("annotations.json");
-    let mut coco: Value = serde_json::from_str(
-        &std::fs::read_to_string(&annotations).unwrap_or_else(|e| panic!("{e}")),
-    )
-    .unwrap_or_else(|e| panic!("{e}"));
     let missed = records[..4]
         .iter()
         .find(|r| r["box"].is_null())
         .map(|r| r["image_id"].clone())
         .unwrap_or_else(|| panic!("no missed drogue"));
-    for a in coco["annotations"].as_array_mut().into_iter().flatten() {
+    edit_annotations(&data, |a| {
         if a["image_id"] == missed {
             for (i, v) in a["keypoints"]
                 .as_array_mut()
@@ -131,8 +145,7 @@ fn detect_finds_rendered_drogues_and_reports_what_it_cannot_read() {
                 }
             }
         }
-    }
-    std::fs::write(&annotations, coco.to_string()).unwrap_or_else(|e| panic!("{e}"));
+    });
     let out = drogue(&["detect", "--data", d, "--json"]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let records = json_lines(&out.stdout);
@@ -221,17 +234,7 @@ fn calibrate_chooses_a_threshold_for_the_false_alarms_and_saves_it_only_when_ask
         drogues.to_str().unwrap_or_default(),
         empty.to_str().unwrap_or_default(),
     );
-    synth(&[
-        "--preset",
-        "flight",
-        "--full-frame",
-        "--count",
-        "3",
-        "--seed",
-        "78",
-        "--out",
-        d,
-    ]);
+    full_frames("flight", 3, 78, d);
     synth(&[
         "--preset",
         "flight",
@@ -322,17 +325,7 @@ fn train_detector_trains_refuses_to_overwrite_and_resumes() {
     let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
     let data = dir.path().join("frames");
     let d = data.to_str().unwrap_or_default();
-    synth(&[
-        "--preset",
-        "platform",
-        "--full-frame",
-        "--count",
-        "6",
-        "--seed",
-        "5",
-        "--out",
-        d,
-    ]);
+    full_frames("platform", 6, 5, d);
     let out_dir = dir.path().join("det");
     let o = out_dir.to_str().unwrap_or_default();
     let run = |extra: &[&str]| {
@@ -468,17 +461,7 @@ fn measure_without_a_box_uses_the_detector() {
     let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
     let data = dir.path().join("frames");
     let d = data.to_str().unwrap_or_default();
-    synth(&[
-        "--preset",
-        "flight",
-        "--full-frame",
-        "--count",
-        "2",
-        "--seed",
-        "78",
-        "--out",
-        d,
-    ]);
+    full_frames("flight", 2, 78, d);
     let out = drogue(&[
         "measure",
         "--data",
@@ -509,23 +492,8 @@ fn measure_snap_takes_a_loose_box_to_the_rim() {
     let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
     let data = dir.path().join("frames");
     let d = data.to_str().unwrap_or_default();
-    synth(&[
-        "--preset",
-        "flight",
-        "--full-frame",
-        "--count",
-        "3",
-        "--seed",
-        "79",
-        "--out",
-        d,
-    ]);
-    let annotations = data.join("annotations.json");
-    let mut coco: Value = serde_json::from_str(
-        &std::fs::read_to_string(&annotations).unwrap_or_else(|e| panic!("{e}")),
-    )
-    .unwrap_or_else(|e| panic!("{e}"));
-    for a in coco["annotations"].as_array_mut().into_iter().flatten() {
+    full_frames("flight", 3, 79, d);
+    edit_annotations(&data, |a| {
         let b: Vec<f64> = a["bbox"]
             .as_array()
             .into_iter()
@@ -535,8 +503,7 @@ fn measure_snap_takes_a_loose_box_to_the_rim() {
         let (cx, cy) = (b[0] + b[2] / 2.0, b[1] + b[3] / 2.0);
         let (w, h) = (1.1 * b[2], 1.1 * b[3]);
         a["bbox"] = serde_json::json!([cx - w / 2.0, cy - h / 2.0, w, h]);
-    }
-    std::fs::write(&annotations, coco.to_string()).unwrap_or_else(|e| panic!("{e}"));
+    });
     let depth_errors = |extra: &[&str]| -> Vec<f64> {
         let mut args = vec!["measure", "--data", d, "--json"];
         args.extend_from_slice(extra);
