@@ -188,6 +188,7 @@ fn detector_timings(
             polish: false,
             closer_look: None,
             snap: None,
+            washed_canopy: None,
         };
         time(runs, || {
             std::hint::black_box(finder.refine_box(frame, bbox, refinement, &mut fws));

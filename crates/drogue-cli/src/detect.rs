@@ -208,6 +208,12 @@ pub struct DetectArgs {
     #[arg(long)]
     no_snap: bool,
 
+    /// Do not try a box that the no-drogue check rejects as the hub of a drogue whose
+    /// canopy is washed out (clipped white around it; the rim is then drawn from the
+    /// hub; see docs/DETECTION.md).
+    #[arg(long)]
+    no_washed: bool,
+
     /// Look again, closer, at drogues whose first box is under this many pixels (0: never;
     /// 64 makes the detector's boxes better, worth it with little or no refinement: see
     /// docs/DETECTION.md).
@@ -330,10 +336,20 @@ fn dataset_items(dir: &Path) -> Result<Vec<Item>> {
     Ok(out)
 }
 
-/// Per image: an error, or the coarse and refined boxes and the score, or why there is no
-/// drogue.
-type Outcome =
-    std::result::Result<std::result::Result<(BoundingBox, BoundingBox, f32), NoDrogue>, String>;
+/// A drogue found in an image.
+struct Hit {
+    /// The detector's box.
+    coarse: BoundingBox,
+    /// The refined box, measured in.
+    refined: BoundingBox,
+    /// The detector's score.
+    score: f32,
+    /// The rim was drawn from the hub of a washed-out canopy.
+    washed: bool,
+}
+
+/// Per image: an error, the drogue found, or why there is no drogue.
+type Outcome = std::result::Result<std::result::Result<Hit, NoDrogue>, String>;
 
 /// Choose the threshold on `outcomes` (found at threshold 0), set it (and save it with
 /// --save-threshold), and return the outcomes at it.
@@ -359,7 +375,7 @@ fn calibrate(
     let passing: Vec<f32> = empty
         .iter()
         .filter_map(|o| match o {
-            Ok(Ok((_, _, score))) => Some(*score),
+            Ok(Ok(hit)) => Some(hit.score),
             _ => None,
         })
         .collect();
@@ -383,7 +399,7 @@ fn calibrate(
         .into_iter()
         .map(|o| match o {
             // At the threshold the detector stops before the refinement and the check.
-            Ok(Ok((_, _, score)) | Err(NoDrogue::NotADrogue { score, .. }))
+            Ok(Ok(Hit { score, .. }) | Err(NoDrogue::NotADrogue { score, .. }))
                 if score < threshold =>
             {
                 Ok(Err(NoDrogue::BelowThreshold { score, threshold }))
@@ -428,6 +444,7 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
             region_input: args.closer_region,
         }),
         snap: (!args.no_snap).then(RimSnap::default),
+        washed_canopy: (!args.no_washed).then(drogue_pipeline::WashedCanopy::default),
     };
     let outcomes: Vec<Outcome> = items
         .par_iter()
@@ -439,7 +456,12 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
                 .find(&detector, &frame, refinement, ws)
                 .map_err(|e| format!("{}: {e}", item.file.display()))?;
             Ok(match finding {
-                Finding::Found(f) => Ok((f.coarse.bbox, f.bbox, f.score)),
+                Finding::Found(f) => Ok(Hit {
+                    coarse: f.coarse.bbox,
+                    refined: f.bbox,
+                    score: f.score,
+                    washed: f.measurement.as_ref().is_ok_and(|m| m.washed_hub.is_some()),
+                }),
                 Finding::NoDrogue(why) => Err(why),
             })
         })
@@ -477,11 +499,11 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
                     Some(_) if item.hidden => hidden += 1,
                     Some(truth) => {
                         let iou = |b: &BoundingBox| truth.map(|t| b.iou(&t)).unwrap_or(0.0);
-                        coarse_results.push((found.map(|f| iou(&f.0)), truth.is_some()));
-                        refined_results.push((found.map(|f| iou(&f.1)), truth.is_some()));
+                        coarse_results.push((found.map(|f| iou(&f.coarse)), truth.is_some()));
+                        refined_results.push((found.map(|f| iou(&f.refined)), truth.is_some()));
                         if truth.is_some() {
                             let kind = match finding {
-                                Ok(f) if iou(&f.1) >= 0.5 => None,
+                                Ok(f) if iou(&f.refined) >= 0.5 => None,
                                 Ok(_) => Some("box_off"),
                                 Err(why) => Some(miss_kind(why)),
                             };
@@ -496,9 +518,9 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
                     let mut record = json!({
                         "image_id": item.image_id,
                         "file": name,
-                        "box": found.map(|f| box_json(&f.1)),
-                        "score": found.map(|f| f.2),
-                        "coarse_box": found.map(|f| box_json(&f.0)),
+                        "box": found.map(|f| box_json(&f.refined)),
+                        "score": found.map(|f| f.score),
+                        "coarse_box": found.map(|f| box_json(&f.coarse)),
                     });
                     if let Err(why) = finding {
                         record["no_drogue"] = json!(why.to_string());
@@ -507,19 +529,38 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
                     if item.hidden {
                         record["hidden"] = json!(true);
                     }
+                    if found.is_some_and(|f| f.washed) {
+                        record["washed_canopy"] = json!(true);
+                    }
                     if let Some(truth) = &item.truth {
                         record["truth_box"] = truth.map(|t| box_json(&t)).into();
                         record["iou"] = match (found, truth) {
-                            (Some(f), Some(t)) => json!(f.1.iou(t)),
+                            (Some(f), Some(t)) => json!(f.refined.iou(t)),
                             _ => serde_json::Value::Null,
                         };
                     }
                     println!("{record}");
                 } else {
                     match found {
-                        Some((_, b, s)) => println!(
-                            "{:>8}  {:<40} {:>6.3}  [{:.1}, {:.1}, {:.1}, {:.1}]",
-                            item.image_id, name, s, b.x, b.y, b.width, b.height
+                        Some(Hit {
+                            refined: b,
+                            score,
+                            washed,
+                            ..
+                        }) => println!(
+                            "{:>8}  {:<40} {:>6.3}  [{:.1}, {:.1}, {:.1}, {:.1}]{}",
+                            item.image_id,
+                            name,
+                            score,
+                            b.x,
+                            b.y,
+                            b.width,
+                            b.height,
+                            if *washed {
+                                "  (washed-out canopy: rim drawn from the hub)"
+                            } else {
+                                ""
+                            }
                         ),
                         None => {
                             println!("{:>8}  {:<40} {:>6}  no drogue", item.image_id, name, "-")

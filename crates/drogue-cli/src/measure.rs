@@ -474,6 +474,7 @@ const SNAP_GIVEN: drogue_pipeline::Refinement = drogue_pipeline::Refinement {
     polish: false,
     closer_look: None,
     snap: Some(drogue_pipeline::RimSnap::DEFAULT),
+    washed_canopy: None,
 };
 
 fn measure_image(

@@ -102,6 +102,11 @@ pub struct TrackArgs {
     #[arg(long)]
     no_snap: bool,
 
+    /// Do not try a box that the no-drogue check rejects as the hub of a washed-out
+    /// canopy (see docs/DETECTION.md).
+    #[arg(long)]
+    no_washed: bool,
+
     /// When the detector looks at the whole frame: look again, closer, at drogues whose
     /// first box is under this many pixels (0: never; see `drogue detect --closer-below`).
     #[arg(long, value_name = "PX", default_value_t = 0.0, value_parser = crate::measure::non_negative)]
@@ -186,6 +191,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
                 ..Default::default()
             }),
             snap: (!args.no_snap).then(drogue_pipeline::RimSnap::default),
+            washed_canopy: (!args.no_washed).then(drogue_pipeline::WashedCanopy::default),
             ..Default::default()
         },
         track_refinement: drogue_pipeline::Refinement {
@@ -195,6 +201,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
             polish: args.track_polish,
             closer_look: None,
             snap: (!args.no_snap).then(drogue_pipeline::RimSnap::default),
+            washed_canopy: (!args.no_washed).then(drogue_pipeline::WashedCanopy::default),
         },
         look_every: args.look_every,
         region_input: args.region_input,
@@ -246,6 +253,12 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
             }
         };
         notes.extend(frame.notes.iter().cloned());
+        notes.extend(
+            frame
+                .measurement
+                .iter()
+                .flat_map(|m| m.notes.iter().cloned()),
+        );
         *counts.entry(frame.status.name()).or_default() += 1;
         if frame.status == TrackStatus::Lost {
             lost_run += 1;

@@ -107,7 +107,7 @@ fn detect_finds_rendered_drogues_and_reports_what_it_cannot_read() {
     assert!(
         records[4]["summary"]["refinement"]
             .as_str()
-            .is_some_and(|r| r.ends_with("rim snap")),
+            .is_some_and(|r| r.ends_with("rim snap, washed-out canopies")),
         "{}",
         records[4]
     );
@@ -544,4 +544,74 @@ fn camera(data: &Path) -> String {
     )
     .unwrap_or_else(|e| panic!("{e}"));
     file.display().to_string()
+}
+
+#[test]
+fn washed_out_canopies_are_measured_from_the_hub() {
+    // Seed 21's sun washes the canopy out to the sky's white: only the hub shows. A short,
+    // slow stretch of that approach (14 → 12 m).
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let out = drogue(&["synth", "--print-sequence", "flight"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let mut spec: Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}"));
+    spec["frames"] = 8.into();
+    spec["start_distance"] = 14.0.into();
+    spec["end_distance"] = 12.0.into();
+    let config = dir.path().join("washed.json");
+    std::fs::write(&config, spec.to_string()).unwrap_or_else(|e| panic!("{e}"));
+    let seq = dir.path().join("seq");
+    let s = seq.to_str().unwrap_or_default();
+    let c = config.to_str().unwrap_or_default();
+    synth(&[
+        "--sequence",
+        "--preset",
+        "flight",
+        "--sequence-config",
+        c,
+        "--seed",
+        "21",
+        "--out",
+        s,
+    ]);
+
+    let out = drogue(&["track", "--data", s, "--json"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let records = json_lines(&out.stdout);
+    assert_eq!(records.len(), 9);
+    for r in &records[..8] {
+        assert!(r["notes"].to_string().contains("washed out"), "{r}");
+        let error = r["raw_relative_error"].as_f64().unwrap_or(1.0);
+        assert!(error < 0.02, "{r}");
+    }
+    // Without it, the hub's box fails the no-drogue check: nothing is measured.
+    let out = drogue(&["track", "--data", s, "--json", "--no-washed"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let records = json_lines(&out.stdout);
+    let lost = records[..8]
+        .iter()
+        .filter(|r| r["status"] == "lost")
+        .count();
+    assert!(lost >= 6, "{lost} lost");
+
+    // Frame by frame, the box given is the rim drawn from the hub, and says so.
+    let out = drogue(&["detect", "--data", s, "--json"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let records = json_lines(&out.stdout);
+    let washed: Vec<&Value> = records[..8]
+        .iter()
+        .filter(|r| r["washed_canopy"] == true)
+        .collect();
+    assert!(washed.len() >= 6, "{records:?}");
+    for r in washed {
+        assert!(r["iou"].as_f64().unwrap_or(0.0) > 0.75, "{r}");
+    }
+    let out = drogue(&["detect", "--data", s, "--json", "--no-washed"]);
+    let records = json_lines(&out.stdout);
+    assert!(
+        records
+            .iter()
+            .all(|r| r.get("washed_canopy") != Some(&Value::Bool(true)))
+    );
+    let found = records[..8].iter().filter(|r| r["box"].is_array()).count();
+    assert!(found <= 2, "{found} found with --no-washed");
 }

@@ -9,7 +9,10 @@ use drogue_nn::{
 };
 use image::GrayImage;
 
-use crate::{FrameMeasurement, Pipeline, PipelineError, Result, RimSnap, snap_rim};
+use crate::{
+    FrameMeasurement, Pipeline, PipelineError, Result, RimSnap, WashedCanopy, rim_from_hub,
+    snap_rim, washed_out_hub,
+};
 
 /// A drogue found in a frame.
 #[derive(Debug, Clone)]
@@ -116,6 +119,12 @@ pub struct Refinement {
     /// large or small (scene-dependent) gives a depth as many per cent off; the image's
     /// edge does not share that error.
     pub snap: Option<RimSnap>,
+    /// When the no-drogue check rejects the refined box, try it as the hub of a drogue
+    /// whose canopy is washed out ([`washed_out_hub`](crate::washed_out_hub)): the box
+    /// becomes the rim drawn from the hub ([`rim_from_hub`](crate::rim_from_hub)) and is
+    /// measured without the rim-edge check (`None`: such a box is no drogue). Against the
+    /// sun the canopy clips to the sky's white and the networks box the hub alone.
+    pub washed_canopy: Option<WashedCanopy>,
 }
 
 /// A second look by the detector at the region around a small drogue's first box, at a
@@ -245,6 +254,7 @@ impl Default for Refinement {
             polish: true,
             closer_look: None,
             snap: Some(RimSnap::default()),
+            washed_canopy: Some(WashedCanopy::default()),
         }
     }
 }
@@ -368,7 +378,7 @@ impl Pipeline {
     /// # let net = drogue_nn::Network::new(drogue_nn::NetConfig::preset(drogue_nn::Arch::Mpdcnn)).unwrap();
     /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
     /// // No refiner: the landmark network refines, and there is neither a fine stage nor a polish.
-    /// assert_eq!(p.describe_refinement(Default::default()), "1 landmark-network pass, rim snap");
+    /// assert_eq!(p.describe_refinement(Default::default()), "1 landmark-network pass, rim snap, washed-out canopies");
     /// ```
     pub fn describe_refinement(&self, refinement: Refinement) -> String {
         let passes =
@@ -390,6 +400,9 @@ impl Pipeline {
         }
         if refinement.snap.is_some() {
             parts.push("rim snap".into());
+        }
+        if refinement.washed_canopy.is_some() {
+            parts.push("washed-out canopies".into());
         }
         parts.join(", ")
     }
@@ -478,6 +491,82 @@ impl Pipeline {
         current
     }
 
+    /// Measure the drogue in a refined box ([`Pipeline::refine_box`]); with `washed`, a box
+    /// that the no-drogue check rejects is tried as the hub of a washed-out canopy
+    /// ([`Refinement::washed_canopy`]), and the box measured is then the rim drawn from
+    /// the hub, with a note saying so. Gives the box measured and the measurement.
+    ///
+    /// ```no_run
+    /// # let (p, frame, refined): (drogue_pipeline::Pipeline, image::GrayImage, drogue_geometry::BoundingBox) = todo!();
+    /// let washed = drogue_pipeline::WashedCanopy::default();
+    /// let (b, m) = p.measure_refined(&frame, &refined, Some(&washed), &mut Default::default()).unwrap();
+    /// println!("{b:?}: {:?} m", m.measurement.position);
+    /// ```
+    pub fn measure_refined(
+        &self,
+        image: &GrayImage,
+        bbox: &BoundingBox,
+        washed: Option<&WashedCanopy>,
+        workspace: &mut Workspace,
+    ) -> Result<(BoundingBox, FrameMeasurement)> {
+        // A lone hub on clipped white can pass the check as a small whole drogue (its
+        // edge taken for the rim's): look for one first.
+        if let Some(m) = washed
+            .and_then(|w| washed_out_hub(image, bbox, w))
+            .and_then(|hub| self.measure_from_hub(image, &hub, workspace))
+        {
+            return Ok(m);
+        }
+        let why = match self.measure(image, bbox, workspace) {
+            Err(PipelineError::NoDrogue(why)) => why,
+            other => return other.map(|m| (*bbox, m)),
+        };
+        // A box already the size of the rim (a track's, from a hub before): its hub.
+        washed
+            .and_then(|w| self.measure_hub_in(image, bbox, w, workspace))
+            .ok_or(PipelineError::NoDrogue(why))
+    }
+
+    /// The measurement of a washed-out canopy whose rim would be `rim_box` (a track's
+    /// prediction): the hub looked for in the box's middle, its size the rim's scaled by
+    /// the drogue's radii, and the rim drawn from it ([`Pipeline::measure_refined`]).
+    /// `None` when there is no such hub there.
+    pub(crate) fn measure_hub_in(
+        &self,
+        image: &GrayImage,
+        rim_box: &BoundingBox,
+        washed: &WashedCanopy,
+        workspace: &mut Workspace,
+    ) -> Option<(BoundingBox, FrameMeasurement)> {
+        let ratio = self.geometry.outer_radius() / self.geometry.inner_radius();
+        let c = rim_box.centre();
+        let (w, h) = (rim_box.width / ratio, rim_box.height / ratio);
+        let inner = BoundingBox::new(c.x - w / 2.0, c.y - h / 2.0, w, h).ok()?;
+        let hub = washed_out_hub(image, &inner, washed)?;
+        self.measure_from_hub(image, &hub, workspace)
+    }
+
+    /// The measurement in the box of the rim drawn from a washed-out canopy's `hub`
+    /// (without the check's rim edge, which such a rim does not show), with a note.
+    fn measure_from_hub(
+        &self,
+        image: &GrayImage,
+        hub: &drogue_geometry::Ellipse,
+        workspace: &mut Workspace,
+    ) -> Option<(BoundingBox, FrameMeasurement)> {
+        let rim = rim_from_hub(&self.camera, &self.geometry, hub).ok()?;
+        let rim_box = BoundingBox::around_ellipse(&rim);
+        let mut m = self
+            .measure_checking(image, &rim_box, workspace, false)
+            .ok()?;
+        m.notes.push(format!(
+            "the canopy is washed out (clipped white around a hub of {:.1} px): the rim is drawn from the hub",
+            hub.semi_major()
+        ));
+        m.washed_hub = Some(*hub);
+        Some((rim_box, m))
+    }
+
     /// Find the drogue in a grey frame: the detector's best cell if it reaches the
     /// detector's threshold, refined, then measured in the refined box; a box whose image
     /// is not a drogue (the pipeline's no-drogue check, unless turned off) is no drogue.
@@ -513,16 +602,22 @@ impl Pipeline {
                 }));
             }
         };
-        let bbox = self.refine_box(image, &coarse.bbox, refinement, workspace);
-        let measurement = match self.measure(image, &bbox, &mut workspace.network) {
-            Ok(m) => Ok(m),
+        let refined = self.refine_box(image, &coarse.bbox, refinement, workspace);
+        let found = self.measure_refined(
+            image,
+            &refined,
+            refinement.washed_canopy.as_ref(),
+            &mut workspace.network,
+        );
+        let (bbox, measurement) = match found {
+            Ok((b, m)) => (b, Ok(m)),
             Err(PipelineError::NoDrogue(why)) => {
                 return Ok(Finding::NoDrogue(NoDrogue::NotADrogue {
                     score: coarse.score,
                     why,
                 }));
             }
-            Err(e) => Err(e.to_string()),
+            Err(e) => (refined, Err(e.to_string())),
         };
         Ok(Finding::Found(Box::new(Found {
             coarse,
@@ -626,6 +721,7 @@ mod tests {
             polish,
             closer_look: None,
             snap: Some(RimSnap::default()),
+            washed_canopy: None,
         };
         let b = p.refine_box(&image, &start, refinement, &mut Default::default());
         // Every pass keeps the centre.
@@ -696,7 +792,7 @@ mod tests {
         close(refined_side(&all, [0, 0, 0], false), 1.0);
         assert_eq!(
             all.describe_refinement(Default::default()),
-            "1 refiner pass, 2 fine passes, 2 finer passes, polish, rim snap"
+            "1 refiner pass, 2 fine passes, 2 finer passes, polish, rim snap, washed-out canopies"
         );
         // Without a fine or a finer refiner their passes are skipped.
         close(

@@ -14,12 +14,14 @@ mod detect;
 mod experiments;
 mod snap;
 mod track;
+mod washed;
 
 pub use detect::{CloserLook, FinderWorkspace, Finding, Found, NoDrogue, Refinement};
 pub use snap::{RimSnap, snap_rim};
 pub use track::{
     FilterConfig, FilterOutcome, PositionFilter, TrackFrame, TrackStatus, Tracker, TrackerConfig,
 };
+pub use washed::{WashedCanopy, rim_from_hub, washed_out_hub};
 
 pub use experiments::{
     METHODS, MethodErrors, MethodPositions, PlatformFrame, PlatformRun, SWEEP_CASES,
@@ -146,6 +148,9 @@ pub struct FrameMeasurement {
     pub baselines: Baselines,
     /// Notes on the frame itself (e.g. a box partly outside the image).
     pub notes: Vec<String>,
+    /// The hub's ellipse (pixels) when the canopy was washed out and the box measured in
+    /// is the rim drawn from it ([`Refinement::washed_canopy`]); `None` otherwise.
+    pub washed_hub: Option<Ellipse>,
 }
 
 impl Pipeline {
@@ -349,6 +354,18 @@ impl Pipeline {
         bbox: &BoundingBox,
         workspace: &mut Workspace,
     ) -> Result<FrameMeasurement> {
+        self.measure_checking(image, bbox, workspace, true)
+    }
+
+    /// [`Pipeline::measure`], with the check's rim edge left out when `rim_edge` is false
+    /// (a rim drawn from a washed-out canopy's hub has no edge to show).
+    fn measure_checking(
+        &self,
+        image: &GrayImage,
+        bbox: &BoundingBox,
+        workspace: &mut Workspace,
+        rim_edge_check: bool,
+    ) -> Result<FrameMeasurement> {
         let notes = Self::check_box(image, bbox)?;
         let landmarks = self.landmarks(image, bbox, workspace)?;
         let measurement = measure(&self.camera, &self.geometry, &self.config, &landmarks, bbox)?;
@@ -370,7 +387,7 @@ impl Pipeline {
             }
             if let Some(check) = &self.drogue_check {
                 let edge = rim_edge(image, &outer.fit.ellipse).unwrap_or(0.0);
-                if edge < check.min_rim_edge {
+                if rim_edge_check && edge < check.min_rim_edge {
                     return Err(PipelineError::NoDrogue(format!(
                         "no edge along the predicted rim (rim edge {edge:.3} < {})",
                         check.min_rim_edge
@@ -394,6 +411,7 @@ impl Pipeline {
             measurement,
             baselines,
             notes,
+            washed_hub: None,
         })
     }
 }

@@ -416,6 +416,7 @@ impl Default for TrackerConfig {
                 polish: false,
                 closer_look: None,
                 snap: Some(crate::RimSnap::default()),
+                washed_canopy: Some(crate::WashedCanopy::default()),
             },
             look_every: 1,
             region_input: 128.0,
@@ -450,6 +451,8 @@ pub struct Tracker {
     config: TrackerConfig,
     filter: PositionFilter,
     last_box: Option<BoundingBox>,
+    /// Whether the last box was a rim drawn from a washed-out canopy's hub.
+    last_washed: bool,
     last_time: Option<f64>,
     last_size: Option<(u32, u32)>,
     lost: usize,
@@ -469,6 +472,7 @@ impl Tracker {
             config,
             filter: PositionFilter::new(config.filter),
             last_box: None,
+            last_washed: false,
             last_time: None,
             last_size: None,
             lost: 0,
@@ -501,6 +505,7 @@ impl Tracker {
     fn restart(&mut self) {
         self.filter.reset();
         self.last_box = None;
+        self.last_washed = false;
         self.lost = 0;
         self.since_look = 0;
     }
@@ -614,21 +619,30 @@ impl Tracker {
             // predicted box is the fallback.
             let every = self.config.look_every;
             let look = every > 0 && self.since_look + 1 >= every;
-            let start = if look {
-                self.since_look = 0;
-                look_around(detector, frame, &predicted, self.config.region_input, ws)
-                    .unwrap_or(predicted)
-            } else {
-                self.since_look += 1;
-                predicted
-            };
-            let refined = pipeline.refine_box(frame, &start, self.config.track_refinement, ws);
-            match pipeline.measure(frame, &refined, &mut ws.network) {
-                Ok(m) => {
-                    status = TrackStatus::Tracking;
-                    result = Some((refined, m));
+            let refinement = self.config.track_refinement;
+            let washed = refinement.washed_canopy.as_ref();
+            // A washed-out canopy's hub is found again at its predicted place directly:
+            // the region look and the refiners would box the hub, not the rim drawn from it.
+            result = washed
+                .filter(|_| self.last_washed)
+                .and_then(|w| pipeline.measure_hub_in(frame, &predicted, w, &mut ws.network));
+            if result.is_none() {
+                let start = if look {
+                    self.since_look = 0;
+                    look_around(detector, frame, &predicted, self.config.region_input, ws)
+                        .unwrap_or(predicted)
+                } else {
+                    self.since_look += 1;
+                    predicted
+                };
+                let refined = pipeline.refine_box(frame, &start, refinement, ws);
+                match pipeline.measure_refined(frame, &refined, washed, &mut ws.network) {
+                    Ok(found) => result = Some(found),
+                    Err(e) => notes.push(format!("not at the predicted place ({e}); re-detecting")),
                 }
-                Err(e) => notes.push(format!("not at the predicted place ({e}); re-detecting")),
+            }
+            if result.is_some() {
+                status = TrackStatus::Tracking;
             }
         }
         // 2. Otherwise ask the detector.
@@ -658,6 +672,7 @@ impl Tracker {
             Some((b, m)) => {
                 let outcome = self.filter.update(t, &m.measurement.position);
                 self.last_box = Some(b);
+                self.last_washed = m.washed_hub.is_some();
                 self.lost = 0;
                 (Some(b), Some(m), Some(outcome))
             }
