@@ -98,6 +98,9 @@ struct FindingTimings {
     finer_pass: Option<[f64; 3]>,
     /// Snapping the box's inscribed ellipse to the image's edge.
     rim_snap: [f64; 3],
+    /// The washed-out canopy test on the frame's box (a visible canopy: the cheap ring
+    /// test says no), which runs on every refined box before it is measured.
+    washed_test: [f64; 3],
     /// Tracking along a `flight` approach: frames far, midway and near.
     approach: Vec<ApproachTiming>,
 }
@@ -204,6 +207,10 @@ fn detector_timings(
     let rim_snap = time(runs, || {
         std::hint::black_box(drogue_pipeline::snap_rim(frame, &rim, &snap));
     });
+    let washed = drogue_pipeline::WashedCanopy::default();
+    let washed_test = time(runs, || {
+        std::hint::black_box(drogue_pipeline::washed_out_hub(frame, bbox, &washed));
+    });
     let mut dws = drogue_nn::DetectorWorkspace::default();
     let detector_t = time(runs, || {
         std::hint::black_box(detector.detect(frame, &mut dws).ok());
@@ -231,6 +238,7 @@ fn detector_timings(
         fine_pass,
         finer_pass,
         rim_snap,
+        washed_test,
         approach: approach_timings(&finder, &detector, scheme, runs)?,
     })
 }
@@ -426,6 +434,7 @@ pub fn run(args: &BenchArgs) -> Result<ExitCode> {
                     "fine_pass": f.fine_pass.map(|t| stage("one fine-refiner pass", t)),
                     "finer_pass": f.finer_pass.map(|t| stage("one finer-refiner pass", t)),
                     "rim_snap": stage("rim snap", f.rim_snap),
+                    "washed_test": stage("washed-out canopy test", f.washed_test),
                     "filter_update": stage("position filter update", f.filter),
                     "approach": f.approach.iter().map(|a| json!({
                         "distance_m": a.distance_m,
@@ -494,6 +503,7 @@ pub fn run(args: &BenchArgs) -> Result<ExitCode> {
                 row(&mut out, "  (one finer-refiner pass)", t)?;
             }
             row(&mut out, "  (rim snap)", f.rim_snap)?;
+            row(&mut out, "  (washed-out canopy test)", f.washed_test)?;
             row(&mut out, "  (position filter update)", f.filter)?;
             writeln!(
                 out,

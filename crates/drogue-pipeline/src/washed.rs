@@ -174,14 +174,49 @@ fn clipped_around(
     q: f64,
 ) -> Option<f64> {
     let [from, to] = settings.ring;
-    let mut ring = ring_levels(image, hub, from, to);
-    let stride = ((2.0 * to * hub.semi_major() / 96.0).floor()).max(1.0);
-    let area = std::f64::consts::PI * hub.semi_major() * hub.semi_minor() * (to * to - from * from);
-    if (ring.len() as f64) < 0.8 * area / (stride * stride) {
+    let mut ring = ring_samples(image, hub, from, to);
+    if (ring.len() as f64) < 0.8 * f64::from(RING_ANGLES * RING_RADII) {
         return None;
     }
     let level = quantile(&mut ring, q)?;
     (level >= f64::from(settings.min_ring_grey)).then_some(quantile(&mut ring, 0.5)?)
+}
+
+/// Angles and radii of [`ring_samples`]' polar grid.
+const RING_ANGLES: u32 = 90;
+const RING_RADII: u32 = 4;
+
+/// Grey levels of `image` on a polar grid over the ring of `e` scaled from `from` to `to`
+/// (radii spaced for equal areas; the nearest pixel), leaving out points outside the
+/// image. A few hundred samples whatever the size: the ring test runs on every box the
+/// pipeline measures, and a pixel grid over a near drogue's ring costs 0.1 ms.
+fn ring_samples(image: &GrayImage, e: &Ellipse, from: f64, to: f64) -> Vec<u8> {
+    let (s, c) = e.angle().sin_cos();
+    let centre = e.centre();
+    let (w, h) = (f64::from(image.width()), f64::from(image.height()));
+    let mut levels = Vec::with_capacity((RING_ANGLES * RING_RADII) as usize);
+    // The angles by rotation, not by a sine and cosine each.
+    let (step_sin, step_cos) = (std::f64::consts::TAU / f64::from(RING_ANGLES)).sin_cos();
+    for k in 0..RING_RADII {
+        let share = (f64::from(k) + 0.5) / f64::from(RING_RADII);
+        let r = (from * from + share * (to * to - from * from)).sqrt();
+        // Alternate radii start half a step round, so that the samples interleave.
+        let start = std::f64::consts::PI * f64::from(k % 2) / f64::from(RING_ANGLES);
+        let (mut sin_t, mut cos_t) = start.sin_cos();
+        for _ in 0..RING_ANGLES {
+            let (u, v) = (r * e.semi_major() * cos_t, r * e.semi_minor() * sin_t);
+            (cos_t, sin_t) = (
+                cos_t * step_cos - sin_t * step_sin,
+                sin_t * step_cos + cos_t * step_sin,
+            );
+            let x = (centre.x + c * u - s * v).round();
+            let y = (centre.y + s * u + c * v).round();
+            if x >= 0.0 && y >= 0.0 && x < w && y < h {
+                levels.push(image.get_pixel(x as u32, y as u32).0[0]);
+            }
+        }
+    }
+    levels
 }
 
 /// The rim ellipse of a drogue whose hub ellipse is `hub` (pixels), for a box to measure
