@@ -208,9 +208,8 @@ pub struct DetectArgs {
     #[arg(long)]
     no_snap: bool,
 
-    /// Do not try a box that the no-drogue check rejects as the hub of a drogue whose
-    /// canopy is washed out (clipped white around it; the rim is then drawn from the
-    /// hub; see docs/DETECTION.md).
+    /// Do not take a dark disc on clipped white for the hub of a drogue whose canopy is
+    /// washed out (the rim is then drawn from the hub; see docs/DETECTION.md).
     #[arg(long)]
     no_washed: bool,
 

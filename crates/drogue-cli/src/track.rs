@@ -102,8 +102,8 @@ pub struct TrackArgs {
     #[arg(long)]
     no_snap: bool,
 
-    /// Do not try a box that the no-drogue check rejects as the hub of a washed-out
-    /// canopy (see docs/DETECTION.md).
+    /// Do not take a dark disc on clipped white for the hub of a drogue whose canopy is
+    /// washed out (the rim is then drawn from the hub; see docs/DETECTION.md).
     #[arg(long)]
     no_washed: bool,
 

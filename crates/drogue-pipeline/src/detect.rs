@@ -119,11 +119,12 @@ pub struct Refinement {
     /// large or small (scene-dependent) gives a depth as many per cent off; the image's
     /// edge does not share that error.
     pub snap: Option<RimSnap>,
-    /// When the no-drogue check rejects the refined box, try it as the hub of a drogue
-    /// whose canopy is washed out ([`washed_out_hub`](crate::washed_out_hub)): the box
-    /// becomes the rim drawn from the hub ([`rim_from_hub`](crate::rim_from_hub)) and is
-    /// measured without the rim-edge check (`None`: such a box is no drogue). Against the
-    /// sun the canopy clips to the sky's white and the networks box the hub alone.
+    /// Try the refined box as the hub of a drogue whose canopy is washed out
+    /// ([`washed_out_hub`](crate::washed_out_hub)) before measuring it, and, when the
+    /// no-drogue check rejects it, its middle (a track's rim-sized box): a hub found
+    /// becomes the rim drawn from it ([`rim_from_hub`](crate::rim_from_hub)), measured
+    /// without the rim-edge check (`None`: no such try). Against the sun the canopy clips
+    /// to the sky's white and the networks box the hub alone.
     pub washed_canopy: Option<WashedCanopy>,
 }
 
@@ -491,10 +492,11 @@ impl Pipeline {
         current
     }
 
-    /// Measure the drogue in a refined box ([`Pipeline::refine_box`]); with `washed`, a box
-    /// that the no-drogue check rejects is tried as the hub of a washed-out canopy
-    /// ([`Refinement::washed_canopy`]), and the box measured is then the rim drawn from
-    /// the hub, with a note saying so. Gives the box measured and the measurement.
+    /// Measure the drogue in a refined box ([`Pipeline::refine_box`]); with `washed`, the
+    /// box (and, when the no-drogue check rejects it, its middle) is tried as the hub of a
+    /// washed-out canopy ([`Refinement::washed_canopy`]), and the box measured is then the
+    /// rim drawn from the hub, with a note saying so. Gives the box measured and the
+    /// measurement.
     ///
     /// ```no_run
     /// # let (p, frame, refined): (drogue_pipeline::Pipeline, image::GrayImage, drogue_geometry::BoundingBox) = todo!();
