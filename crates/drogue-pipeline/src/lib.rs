@@ -357,8 +357,8 @@ impl Pipeline {
         self.measure_checking(image, bbox, workspace, true)
     }
 
-    /// [`Pipeline::measure`], with the check's rim edge left out when `rim_edge` is false
-    /// (a rim drawn from a washed-out canopy's hub has no edge to show).
+    /// [`Pipeline::measure`], with the check's rim edge left out when `rim_edge_check` is
+    /// false (a rim drawn from a washed-out canopy's hub has no edge to show).
     fn measure_checking(
         &self,
         image: &GrayImage,

@@ -62,9 +62,8 @@ impl Default for WashedCanopy {
     }
 }
 
-/// Grey levels of `image` in the ring of `e` scaled from `from` to `to` (`from` = 0: the
-/// whole disc out to `to`), on at most about 96 × 96 samples.
-fn ring_levels(image: &GrayImage, e: &Ellipse, from: f64, to: f64) -> Vec<u8> {
+/// Grey levels of `image` inside `e` scaled by `to`, on at most about 96 × 96 samples.
+fn disc_levels(image: &GrayImage, e: &Ellipse, to: f64) -> Vec<u8> {
     let (s, c) = e.angle().sin_cos();
     let reach = to * e.semi_major();
     let centre = e.centre();
@@ -73,7 +72,7 @@ fn ring_levels(image: &GrayImage, e: &Ellipse, from: f64, to: f64) -> Vec<u8> {
     let x1 = ((centre.x + reach).ceil().max(0.0) as u32).min(image.width());
     let y1 = ((centre.y + reach).ceil().max(0.0) as u32).min(image.height());
     let stride = ((2.0 * reach / 96.0).floor() as usize).max(1);
-    let (from2, to2) = (from * from, to * to);
+    let to2 = to * to;
     let mut levels = Vec::new();
     for y in (y0..y1).step_by(stride) {
         for x in (x0..x1).step_by(stride) {
@@ -81,7 +80,7 @@ fn ring_levels(image: &GrayImage, e: &Ellipse, from: f64, to: f64) -> Vec<u8> {
             let u = (c * dx + s * dy) / e.semi_major();
             let v = (-s * dx + c * dy) / e.semi_minor();
             let r2 = u * u + v * v;
-            if r2 >= from2 && r2 <= to2 {
+            if r2 <= to2 {
                 levels.push(image.get_pixel(x, y).0[0]);
             }
         }
@@ -154,11 +153,9 @@ fn hub_in(image: &GrayImage, disc: &Ellipse, settings: &WashedCanopy) -> Option<
         return None;
     }
     let ring_level = clipped_around(image, &hub, settings, 0.1)?;
-    let median = |from: f64, to: f64| quantile(&mut ring_levels(image, &hub, from, to), 0.5);
-    let hub_level = median(0.0, 0.7)?;
-    let mut disc_levels = ring_levels(image, &hub, 0.0, 0.8);
-    let spread =
-        (quantile(&mut disc_levels, 0.9)? - quantile(&mut disc_levels, 0.1)?) / (hub_level + 16.0);
+    let hub_level = quantile(&mut disc_levels(image, &hub, 0.7), 0.5)?;
+    let mut inside = disc_levels(image, &hub, 0.8);
+    let spread = (quantile(&mut inside, 0.9)? - quantile(&mut inside, 0.1)?) / (hub_level + 16.0);
     let even = spread <= settings.max_spread;
     let contrast = (ring_level - hub_level) / (ring_level + hub_level + 16.0);
     (even && contrast >= settings.min_contrast).then_some(hub)
