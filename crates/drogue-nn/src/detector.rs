@@ -661,9 +661,10 @@ impl Detector {
         ops::add_row_bias(&mut ws.head, p, &head.bias);
     }
 
-    /// The weights packed for the batch-1 kernels (`None` where they do not run).
-    fn packed(&self) -> Option<&std::sync::Arc<DetectorPacked>> {
-        self.fast.get_or(|| {
+    /// The weights packed for the batch-1 `kernels` (`None`: portable, or they do not run
+    /// here).
+    fn packed(&self, kernels: Kernels) -> Option<&std::sync::Arc<DetectorPacked>> {
+        self.fast.get_or(kernels, || {
             fn view(l: &Layer) -> ConvWeights<'_> {
                 ConvWeights {
                     weight: &l.weight,
@@ -675,12 +676,12 @@ impl Detector {
             let [Some(a), Some(b), Some(c), Some(d)] = convs else {
                 return None;
             };
-            DetectorPacked::new(&[a, b, c, d], &view(self.layers.get(4)?))
+            DetectorPacked::new(&[a, b, c, d], &view(self.layers.get(4)?), kernels)
         })
     }
 
     /// Forward pass over one input into `ws.head` (`[5][cells]`), on `kernels`: the
-    /// direct AVX-512 convolutions (`crate::infer`) or the training path.
+    /// direct AVX-512 or AVX2 convolutions (`crate::infer`) or the training path.
     fn forward_one(
         &self,
         planes: &[f32],
@@ -690,10 +691,8 @@ impl Detector {
     ) -> Result<()> {
         match kernels {
             Kernels::Portable => self.forward_into(planes, 1, shape, ws),
-            Kernels::Avx512 => {
-                let packed = self.packed().ok_or_else(|| {
-                    NnError::Config("this CPU has no AVX-512F: use Kernels::Portable".into())
-                })?;
+            k => {
+                let packed = self.packed(k).ok_or_else(|| k.unavailable())?;
                 crate::infer::run_detector(
                     packed,
                     planes,
@@ -832,8 +831,9 @@ impl Detector {
         self.detect_input_with(input, Kernels::detect(), ws)
     }
 
-    /// [`Detector::detect_input`] on the given kernels: [`Kernels::Avx512`] (what
-    /// `detect_input` runs where the CPU has AVX-512F) or [`Kernels::Portable`] (the
+    /// [`Detector::detect_input`] on the given kernels: [`Kernels::Avx512`] or
+    /// [`Kernels::Avx2`] (what `detect_input` runs where the CPU has them, in that order of
+    /// preference) or [`Kernels::Portable`] (the
     /// training path); an error when this CPU does not run them.
     ///
     /// ```
@@ -1251,17 +1251,20 @@ mod tests {
         DetectorInput::of_downscaled(&pixels, 2 * columns, 2 * rows, 4)
     }
 
-    /// The fast path against the training path on one input (both workspaces reused).
+    /// The fast paths this CPU runs against the training path on one input (both
+    /// workspaces reused): the worst difference of any.
     fn compare(det: &Detector, input: &DetectorInput, fast: &mut DetectorWorkspace) -> f32 {
         let mut slow = DetectorWorkspace::default();
         let reference = head_on(det, input, Kernels::Portable, &mut slow);
-        let out = head_on(det, input, Kernels::Avx512, fast);
-        worst(&out, &reference)
+        Kernels::simd_available()
+            .into_iter()
+            .map(|k| worst(&head_on(det, input, k, fast), &reference))
+            .fold(0.0, f32::max)
     }
 
     #[test]
-    fn the_avx512_path_matches_the_training_path_at_any_size() {
-        if !Kernels::Avx512.is_available() {
+    fn the_simd_paths_match_the_training_path_at_any_size() {
+        if Kernels::simd_available().is_empty() {
             return;
         }
         // Space-to-depth (rows, columns): a 1280 × 960 frame, a 384 × 384 region, a 96 × 96
@@ -1293,7 +1296,7 @@ mod tests {
 
     #[test]
     fn the_shipped_detector_matches_the_training_path_on_a_rendered_frame() {
-        if !Kernels::Avx512.is_available() {
+        if Kernels::simd_available().is_empty() {
             return;
         }
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/detector");
@@ -1338,13 +1341,13 @@ mod tests {
 
     #[test]
     fn a_changed_weight_drops_the_packed_detector() {
-        if !Kernels::Avx512.is_available() {
+        let Some(&fast) = Kernels::simd_available().first() else {
             return;
-        }
+        };
         let mut det = random_detector([12, 24, 32, 32], 9);
         let input = random_input(60, 80, 1);
         let mut ws = DetectorWorkspace::default();
-        let before = head_on(&det, &input, Kernels::Avx512, &mut ws);
+        let before = head_on(&det, &input, fast, &mut ws);
         assert!(det.fast.is_built());
         let copy = det.clone();
         // What Adam does: every tensor through tensors_mut.
@@ -1352,20 +1355,20 @@ mod tests {
             t.iter_mut().for_each(|v| *v *= 0.5);
         }
         assert!(!det.fast.is_built() && copy.fast.is_built());
-        let after = head_on(&det, &input, Kernels::Avx512, &mut ws);
+        let after = head_on(&det, &input, fast, &mut ws);
         assert!(compare(&det, &input, &mut ws) < 1e-5);
         assert!(worst(&after, &before) > 1e-3);
         // The clone kept the old weights and their packing.
-        assert!(worst(&head_on(&copy, &input, Kernels::Avx512, &mut ws), &before) < 1e-6);
+        assert!(worst(&head_on(&copy, &input, fast, &mut ws), &before) < 1e-6);
         // Loading weights drops it too.
         let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
         copy.save(dir.path()).unwrap_or_else(|e| panic!("{e}"));
         let loaded = Detector::load(dir.path()).unwrap_or_else(|e| panic!("{e}"));
-        assert!(worst(&head_on(&loaded, &input, Kernels::Avx512, &mut ws), &before) < 1e-5);
+        assert!(worst(&head_on(&loaded, &input, fast, &mut ws), &before) < 1e-5);
     }
 
     #[test]
-    fn the_portable_path_always_runs_and_avx512_is_refused_where_absent() {
+    fn the_portable_path_always_runs_and_simd_paths_are_refused_where_absent() {
         let det = random_detector([4, 4, 4, 4], 3);
         let input = random_input(40, 44, 2);
         let mut ws = DetectorWorkspace::default();
@@ -1373,11 +1376,15 @@ mod tests {
             det.detect_input_with(&input, Kernels::Portable, &mut ws)
                 .is_ok()
         );
-        assert_eq!(
-            det.detect_input_with(&input, Kernels::Avx512, &mut ws)
-                .is_ok(),
-            Kernels::Avx512.is_available()
-        );
+        for k in [Kernels::Avx512, Kernels::Avx2] {
+            match det.detect_input_with(&input, k, &mut ws) {
+                Ok(_) => assert!(k.is_available()),
+                Err(e) => {
+                    assert!(!k.is_available());
+                    assert!(e.to_string().contains(k.requires()), "{e}");
+                }
+            }
+        }
     }
 
     #[test]

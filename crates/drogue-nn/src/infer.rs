@@ -1,5 +1,6 @@
 //! The batch-1 inference path: the same network and weights as [`Network::forward`], without
-//! the training caches, on AVX-512 kernels chosen at run time (the training path elsewhere).
+//! the training caches, on AVX-512 or AVX2 kernels chosen at run time (the training path
+//! elsewhere).
 //!
 //! Every activation is stored channel-major (`[C][H][W]`), as on the training path, so that
 //! the features the heads read are the training path's own feature row and `fc1` reads the
@@ -11,6 +12,10 @@
 //!   output channels, each weight broadcast;
 //! * *channel* blocks (conv3, conv4: small maps) put 16 output channels in a vector, for up
 //!   to 2 × 6 pixels, each input pixel broadcast.
+//!
+//! The AVX2 kernels (CPUs without AVX-512: 16 vector registers of 8 lanes) run channel
+//! blocks only, 8 output channels a vector and up to 3 vectors × 2 × 2 pixels (12
+//! accumulators), and store each vector's lanes one by one (AVX2 has no scatter).
 //!
 //! Each block ends in the fused stage: bias (the accumulators start from it), |·|, 2 × 2
 //! max-pooling, then tanh of the pooled values only — tanh is odd and increasing, so
@@ -35,6 +40,9 @@ use crate::ops;
 pub enum Kernels {
     /// Direct convolutions fused with |·|, pooling and tanh, on AVX-512F (x86_64).
     Avx512,
+    /// The same direct convolutions in 8-lane vectors, on AVX2 and FMA (x86_64 without
+    /// AVX-512, e.g. AMD Zen 2–3).
+    Avx2,
     /// The training path's forward pass (im2col and the gemm crate): any CPU.
     Portable,
 }
@@ -47,10 +55,53 @@ impl Kernels {
     /// assert!(k.is_available());
     /// ```
     pub fn detect() -> Self {
-        if Kernels::Avx512.is_available() {
-            Kernels::Avx512
-        } else {
-            Kernels::Portable
+        [Kernels::Avx512, Kernels::Avx2]
+            .into_iter()
+            .find(|k| k.is_available())
+            .unwrap_or(Kernels::Portable)
+    }
+
+    /// The direct-convolution kernels this CPU runs, fastest first (none: only
+    /// [`Kernels::Portable`]).
+    ///
+    /// ```
+    /// let fast = drogue_nn::Kernels::simd_available();
+    /// assert!(fast.iter().all(|k| k.is_available() && *k != drogue_nn::Kernels::Portable));
+    /// ```
+    pub fn simd_available() -> Vec<Kernels> {
+        [Kernels::Avx512, Kernels::Avx2]
+            .into_iter()
+            .filter(|k| k.is_available())
+            .collect()
+    }
+
+    /// What the CPU needs for these kernels, for messages.
+    ///
+    /// ```
+    /// assert_eq!(drogue_nn::Kernels::Avx2.requires(), "AVX2 and FMA");
+    /// ```
+    pub fn requires(self) -> &'static str {
+        match self {
+            Kernels::Avx512 => "AVX-512F",
+            Kernels::Avx2 => "AVX2 and FMA",
+            Kernels::Portable => "nothing",
+        }
+    }
+
+    /// The error for kernels this CPU does not run.
+    pub(crate) fn unavailable(self) -> NnError {
+        NnError::Config(format!(
+            "this CPU has no {}: use Kernels::detect() or Kernels::Portable",
+            self.requires()
+        ))
+    }
+
+    /// The slot of these kernels' packed weights in a [`FastCache`] (`None`: portable).
+    fn slot(self) -> Option<usize> {
+        match self {
+            Kernels::Avx512 => Some(0),
+            Kernels::Avx2 => Some(1),
+            Kernels::Portable => None,
         }
     }
 
@@ -63,6 +114,7 @@ impl Kernels {
         match self {
             Kernels::Portable => true,
             Kernels::Avx512 => avx512_detected(),
+            Kernels::Avx2 => avx2_detected(),
         }
     }
 }
@@ -72,13 +124,23 @@ fn avx512_detected() -> bool {
     std::arch::is_x86_feature_detected!("avx512f")
 }
 
+#[cfg(target_arch = "x86_64")]
+fn avx2_detected() -> bool {
+    std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+}
+
 #[cfg(not(target_arch = "x86_64"))]
 fn avx512_detected() -> bool {
     false
 }
 
+#[cfg(not(target_arch = "x86_64"))]
+fn avx2_detected() -> bool {
+    false
+}
+
 /// One crop at a time through a network: pre-packed weights and buffers allocated once, so
-/// that a call allocates nothing (on [`Kernels::Avx512`]).
+/// that a call allocates nothing (on [`Kernels::Avx512`] and [`Kernels::Avx2`]).
 ///
 /// ```
 /// use drogue_nn::{Arch, Inference, NetConfig, Network, Workspace};
@@ -115,7 +177,7 @@ impl<'a> Inference<'a> {
     /// assert_eq!(fast.kernels(), drogue_nn::Kernels::detect());
     /// ```
     pub fn new(network: &'a Network) -> Self {
-        let packed = network.packed().cloned();
+        let packed = network.packed(Kernels::detect()).cloned();
         Self::build(network, packed)
     }
 
@@ -130,9 +192,7 @@ impl<'a> Inference<'a> {
     pub fn with_kernels(network: &'a Network, kernels: Kernels) -> Result<Self> {
         let packed = match kernels {
             Kernels::Portable => None,
-            Kernels::Avx512 => Some(network.packed().cloned().ok_or_else(|| {
-                NnError::Config("this CPU has no AVX-512F: use Kernels::Portable".into())
-            })?),
+            k => Some(network.packed(k).cloned().ok_or_else(|| k.unavailable())?),
         };
         Ok(Self::build(network, packed))
     }
@@ -159,11 +219,9 @@ impl<'a> Inference<'a> {
     /// assert!(fast.kernels().is_available());
     /// ```
     pub fn kernels(&self) -> Kernels {
-        if self.packed.is_some() {
-            Kernels::Avx512
-        } else {
-            Kernels::Portable
-        }
+        self.packed
+            .as_ref()
+            .map_or(Kernels::Portable, |p| p.kernels)
     }
 
     /// The network's output for one grey `input × input` image (row-major, values in
@@ -199,10 +257,10 @@ impl<'a> Inference<'a> {
     }
 }
 
-/// A network's packed weights, built on first use (only where the kernels run) and shared
-/// by its clones; every method that can change a weight drops it. The detector keeps one
-/// too (`FastCache<DetectorPacked>`).
-pub(crate) struct FastCache<T = Packed>(OnceLock<Option<Arc<T>>>);
+/// A network's packed weights, one slot per SIMD kernel set, each built on first use (only
+/// where its kernels run) and shared by the network's clones; every method that can change
+/// a weight drops them. The detector keeps one too (`FastCache<DetectorPacked>`).
+pub(crate) struct FastCache<T = Packed>([OnceLock<Option<Arc<T>>>; 2]);
 
 impl<T> Clone for FastCache<T> {
     fn clone(&self) -> Self {
@@ -212,30 +270,36 @@ impl<T> Clone for FastCache<T> {
 
 impl<T> Default for FastCache<T> {
     fn default() -> Self {
-        Self(OnceLock::new())
+        Self([OnceLock::new(), OnceLock::new()])
     }
 }
 
 impl<T> FastCache<T> {
     pub(crate) fn reset(&mut self) {
-        self.0 = OnceLock::new();
+        *self = Self::default();
     }
 
-    /// The packed weights, built by `pack` on first use (`None`: the kernels do not run).
-    pub(crate) fn get_or(&self, pack: impl FnOnce() -> Option<T>) -> Option<&Arc<T>> {
-        self.0.get_or_init(|| pack().map(Arc::new)).as_ref()
+    /// The packed weights for `kernels`, built by `pack` on first use (`None`: portable
+    /// kernels, or ones that do not run here).
+    pub(crate) fn get_or(
+        &self,
+        kernels: Kernels,
+        pack: impl FnOnce() -> Option<T>,
+    ) -> Option<&Arc<T>> {
+        let slot = self.0.get(kernels.slot()?)?;
+        slot.get_or_init(|| pack().map(Arc::new)).as_ref()
     }
 
-    /// Whether the packed weights are built.
+    /// Whether any packed weights are built.
     #[cfg(test)]
     pub(crate) fn is_built(&self) -> bool {
-        matches!(self.0.get(), Some(Some(_)))
+        self.0.iter().any(|s| matches!(s.get(), Some(Some(_))))
     }
 }
 
 impl FastCache<Packed> {
-    pub(crate) fn get(&self, network: &Network) -> Option<&Arc<Packed>> {
-        self.get_or(|| Packed::new(network))
+    pub(crate) fn get(&self, network: &Network, kernels: Kernels) -> Option<&Arc<Packed>> {
+        self.get_or(kernels, || Packed::new(network, kernels))
     }
 }
 
@@ -248,12 +312,17 @@ impl<T> PartialEq for FastCache<T> {
 
 impl<T> fmt::Debug for FastCache<T> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let state = match self.0.get() {
+        let state = |s: &OnceLock<Option<Arc<T>>>| match s.get() {
             None => "not built",
             Some(None) => "unavailable",
             Some(Some(_)) => "packed",
         };
-        write!(f, "FastCache({state})")
+        write!(
+            f,
+            "FastCache(AVX-512 {}, AVX2 {})",
+            state(&self.0[0]),
+            state(&self.0[1])
+        )
     }
 }
 
@@ -281,7 +350,7 @@ enum Kind {
 }
 
 /// A run of output channels packed together: `count` channels (spatial) or vectors of 16
-/// (channel) from `first`, weights from `weights`, biases from `bias`.
+/// (channel; 8 on AVX2) from `first`, weights from `weights`, biases from `bias`.
 #[derive(Debug, Clone, Copy)]
 struct Block {
     first: usize,
@@ -294,13 +363,16 @@ struct Block {
 /// it at run time).
 #[derive(Debug)]
 struct Packing {
+    /// The SIMD kernels it is packed for (never [`Kernels::Portable`]); spatial blocks are
+    /// AVX-512 only.
+    kernels: Kernels,
     kind: Kind,
     /// Input channels, output channels, kernel side.
     inputs: usize,
     outputs: usize,
     kernel: usize,
     pool: bool,
-    /// Channel blocks only: pooled blocks of up to three vectors of channels and
+    /// AVX-512 channel blocks only: pooled blocks of up to three vectors of channels and
     /// `24 / (2 · vectors)` pixels a row (24 accumulators), else two vectors and 6 pixels.
     wide: bool,
     weights: Vec<f32>,
@@ -315,18 +387,27 @@ struct Geometry {
     cols: usize,
 }
 
+/// Vectors of channels in an AVX2 channel block (at most 12 accumulators: 2 vectors ×
+/// 2 × 3 pixels, or 1 × 2 × 6; with 3 vectors × 2 × 2 the 16 registers overflow and the
+/// compiler spills in the inner loop).
+const AVX2_VECTORS: usize = 2;
+
 impl Packing {
-    /// `weight[O][C·k·k]`, `bias[O]` packed for `kind`; a spatial packing puts `per`
-    /// channels in a block (at most [`spatial_channels`] of the widest block it will run),
-    /// a channel packing with `per == 3` is [`Packing::wide`] where pooled (the detector's),
-    /// any other `per` the landmark networks' plan.
+    /// `weight[O][C·k·k]`, `bias[O]` packed for `kind` on `kernels`; a spatial packing
+    /// puts `per` channels in a block (at most [`spatial_channels`] of the widest block it
+    /// will run), an AVX-512 channel packing with `per == 3` is [`Packing::wide`] where
+    /// pooled (the detector's), any other `per` the landmark networks' plan; an AVX2
+    /// packing is channel blocks of [`AVX2_VECTORS`] (`kind` and `per` unused).
     fn new(
         conv: (&[f32], &[f32]),
         (c, o, k): (usize, usize, usize),
-        kind: Kind,
+        (kind, kernels): (Kind, Kernels),
         pool: bool,
         per: usize,
     ) -> Self {
+        let avx2 = kernels == Kernels::Avx2;
+        let kind = if avx2 { Kind::Channel } else { kind };
+        let lanes = if avx2 { 8 } else { 16 };
         let (weight, conv_bias) = conv;
         let taps = c * k * k;
         let mut weights = Vec::new();
@@ -354,13 +435,18 @@ impl Packing {
                 bias.extend_from_slice(conv_bias);
             }
             Kind::Channel => {
-                // [block][c][ky][kx][16 × vectors of the block], zero past the last channel.
-                let per = if pool && per != 3 { 2 } else { 3 };
-                let nvec = o.div_ceil(16);
+                // [block][c][ky][kx][lanes × vectors of the block], zero past the last
+                // channel.
+                let per = match (avx2, pool && per != 3) {
+                    (true, _) => AVX2_VECTORS,
+                    (false, true) => 2,
+                    (false, false) => 3,
+                };
+                let nvec = o.div_ceil(lanes);
                 let mut v = 0;
                 while v < nvec {
                     let count = per.min(nvec - v);
-                    let first = 16 * v;
+                    let first = lanes * v;
                     blocks.push(Block {
                         first,
                         count,
@@ -368,12 +454,12 @@ impl Packing {
                         bias: bias.len(),
                     });
                     for t in 0..taps {
-                        for lane in 0..16 * count {
+                        for lane in 0..lanes * count {
                             let ch = first + lane;
                             weights.push(if ch < o { weight[ch * taps + t] } else { 0.0 });
                         }
                     }
-                    for lane in 0..16 * count {
+                    for lane in 0..lanes * count {
                         let ch = first + lane;
                         bias.push(if ch < o { conv_bias[ch] } else { 0.0 });
                     }
@@ -382,12 +468,13 @@ impl Packing {
             }
         }
         Self {
+            kernels,
             kind,
             inputs: c,
             outputs: o,
             kernel: k,
             pool,
-            wide: kind == Kind::Channel && pool && per == 3,
+            wide: !avx2 && kind == Kind::Channel && pool && per == 3,
             weights,
             bias,
             blocks,
@@ -437,7 +524,11 @@ impl Packing {
                         .all(|b| b.count <= spatial_channels(nvec.min(MAX_NX)))
             }
             Kind::Channel => {
-                let per = if self.pool && !self.wide { 2 } else { 3 };
+                let per = match self.kernels {
+                    Kernels::Avx2 => AVX2_VECTORS,
+                    _ if self.pool && !self.wide => 2,
+                    _ => 3,
+                };
                 self.blocks.iter().all(|b| b.count <= per)
             }
         }
@@ -462,14 +553,14 @@ struct Layer {
 }
 
 impl Layer {
-    fn new(conv: &Conv, side: usize, pool: bool) -> Self {
+    fn new(conv: &Conv, side: usize, pool: bool, kernels: Kernels) -> Self {
         let out = side + 1 - conv.kernel;
         let kind = kind_for(pool, out);
         let nvec = (2 * (out / 2)).div_ceil(16);
         let packing = Packing::new(
             (&conv.weight, &conv.bias),
             (conv.inputs, conv.outputs, conv.kernel),
-            kind,
+            (kind, kernels),
             pool,
             spatial_channels(nvec.min(MAX_NX)),
         );
@@ -503,6 +594,7 @@ struct HeadPlan {
 /// A network's weights packed for the kernels, and the sizes of the buffers they need.
 #[derive(Debug)]
 pub(crate) struct Packed {
+    kernels: Kernels,
     branches: Vec<[Layer; 4]>,
     heads: Vec<HeadPlan>,
     per_branch: usize,
@@ -514,10 +606,11 @@ pub(crate) struct Packed {
 }
 
 impl Packed {
-    /// `None` where the kernels do not run (no AVX-512F) or the layout is not one they
-    /// handle (a head reading branches that are not side by side).
-    fn new(network: &Network) -> Option<Self> {
-        if !Kernels::Avx512.is_available() {
+    /// `None` for the portable kernels, where `kernels` do not run (no AVX-512F, no AVX2)
+    /// or the layout is not one they handle (a head reading branches that are not side by
+    /// side).
+    fn new(network: &Network, kernels: Kernels) -> Option<Self> {
+        if kernels == Kernels::Portable || !kernels.is_available() {
             return None;
         }
         let s = network.shape;
@@ -525,7 +618,7 @@ impl Packed {
         let branches: Vec<[Layer; 4]> = network
             .branches
             .iter()
-            .map(|b| std::array::from_fn(|i| Layer::new(&b[i], s.sides[i], i < 3)))
+            .map(|b| std::array::from_fn(|i| Layer::new(&b[i], s.sides[i], i < 3, kernels)))
             .collect();
         let mut heads = Vec::new();
         for (h, [fc1, _]) in network.layout.heads.iter().zip(&network.heads) {
@@ -549,6 +642,7 @@ impl Packed {
         ];
         let hidden = network.config().hidden;
         Some(Self {
+            kernels,
             heads,
             per_branch,
             flat3: s.flat3,
@@ -618,11 +712,12 @@ pub(crate) fn run_packed(
     for (i, (plan, [fc1, fc2])) in packed.heads.iter().zip(&network.heads).enumerate() {
         let h = &mut hidden[i * units..(i + 1) * units];
         let x = &features[plan.start..plan.start + plan.width];
-        dense(&fc1.weight, &fc1.bias, x, h);
+        dense(packed.kernels, &fc1.weight, &fc1.bias, x, h);
         for v in h.iter_mut() {
             *v = ops::tanh(*v);
         }
         dense(
+            packed.kernels,
             &fc2.weight,
             &fc2.bias,
             h,
@@ -642,31 +737,41 @@ fn conv_on(p: &Packing, g: Geometry, input: &[f32], output: &mut [f32]) {
         p.runs_on(g) && input.len() >= p.input_len(g) && output.len() >= p.output_len(g),
         "inference buffers too small for the layer"
     );
+    let (x, y) = (input.as_ptr(), output.as_mut_ptr());
     #[cfg(target_arch = "x86_64")]
-    // SAFETY: a packing exists only where AVX-512F was detected (`Packed::new`,
-    // `DetectorPacked::new`), its blocks are ones the kernels have (`runs_on`), and the
-    // kernels read at most `input_len(g)` values of `input` and write within
-    // `output_len(g)` values of `output`, both checked above.
+    // SAFETY: a packing exists only where its kernels were detected (`Packed::new`,
+    // `DetectorPacked::new`), its blocks are ones the kernels have (`runs_on`; AVX2
+    // packings are channel blocks only), and the kernels read at most `input_len(g)`
+    // values of `input` and write within `output_len(g)` values of `output`, both checked
+    // above.
     unsafe {
-        match p.kind {
-            Kind::Spatial => avx512::spatial_layer(p, g, input.as_ptr(), output.as_mut_ptr()),
-            Kind::Channel => avx512::channel_layer(p, g, input.as_ptr(), output.as_mut_ptr()),
+        match (p.kernels, p.kind) {
+            (Kernels::Avx512, Kind::Spatial) => avx512::spatial_layer(p, g, x, y),
+            (Kernels::Avx512, Kind::Channel) => avx512::channel_layer(p, g, x, y),
+            (Kernels::Avx2, _) => avx2::channel_layer(p, g, x, y),
+            (Kernels::Portable, _) => unreachable!("no packing for the portable kernels"),
         }
     }
 }
 
-/// `y = W·x + b` for a row-major `W` of `y.len()` rows of `x.len()` values.
-fn dense(weight: &[f32], bias: &[f32], x: &[f32], y: &mut [f32]) {
+/// `y = W·x + b` for a row-major `W` of `y.len()` rows of `x.len()` values, on the SIMD
+/// `kernels` of the packing that calls it.
+fn dense(kernels: Kernels, weight: &[f32], bias: &[f32], x: &[f32], y: &mut [f32]) {
     let (rows, n) = (y.len(), x.len());
     assert!(
         weight.len() >= rows * n && bias.len() >= rows,
         "dense layer smaller than its input"
     );
     #[cfg(target_arch = "x86_64")]
-    // SAFETY: only reached with a `Packed` (AVX-512F detected); the kernel reads `rows`
-    // rows of `n` values of `weight` and `n` values of `x`, checked above.
+    // SAFETY: only reached with a `Packed` for `kernels` (so they were detected); the
+    // kernel reads `rows` rows of `n` values of `weight` and `n` values of `x`, checked
+    // above.
     unsafe {
-        avx512::matvec(weight.as_ptr(), n, x.as_ptr(), n, y);
+        match kernels {
+            Kernels::Avx512 => avx512::matvec(weight.as_ptr(), n, x.as_ptr(), n, y),
+            Kernels::Avx2 => avx2::matvec(weight.as_ptr(), n, x.as_ptr(), n, y),
+            Kernels::Portable => unreachable!("no packing for the portable kernels"),
+        }
     }
     for (v, b) in y.iter_mut().zip(bias) {
         *v += b;
@@ -696,10 +801,15 @@ pub(crate) struct DetectorPacked {
 }
 
 impl DetectorPacked {
-    /// `None` where the kernels do not run (no AVX-512F) or the layers are not 3 × 3-like
-    /// convolutions chained as the detector's (`convs[i]` outputs feed `convs[i + 1]`).
-    pub(crate) fn new(convs: &[ConvWeights<'_>; 4], head: &ConvWeights<'_>) -> Option<Self> {
-        if !Kernels::Avx512.is_available() {
+    /// `None` for the portable kernels, where `kernels` do not run or the layers are not
+    /// 3 × 3-like convolutions chained as the detector's (`convs[i]` outputs feed
+    /// `convs[i + 1]`).
+    pub(crate) fn new(
+        convs: &[ConvWeights<'_>; 4],
+        head: &ConvWeights<'_>,
+        kernels: Kernels,
+    ) -> Option<Self> {
+        if kernels == Kernels::Portable || !kernels.is_available() {
             return None;
         }
         let (hc, ho, hk) = head.shape;
@@ -714,7 +824,13 @@ impl DetectorPacked {
         Some(Self {
             convs: std::array::from_fn(|i| {
                 let c = &convs[i];
-                Packing::new((c.weight, c.bias), c.shape, Kind::Channel, i < 3, 3)
+                Packing::new(
+                    (c.weight, c.bias),
+                    c.shape,
+                    (Kind::Channel, kernels),
+                    i < 3,
+                    3,
+                )
             }),
             head_weight: head.weight.to_vec(),
             head_bias: head.bias.to_vec(),
@@ -799,6 +915,19 @@ fn tanh_lanes(x: &[f32; 16]) -> [f32; 16] {
     // writes 16 values of arrays of 16.
     unsafe { avx512::tanh_store(x.as_ptr(), out.as_mut_ptr()) };
     out
+}
+
+/// A call of the register block `$f::<K…>` that the run-time `$key` names, from a list of
+/// the blocks a plan makes.
+#[cfg(target_arch = "x86_64")]
+macro_rules! dispatch {
+    ($f:ident, $key:expr, [$(($($k:literal),+)),+ $(,)?], $args:tt) => {
+        match $key {
+            $( ($($k),+) => $f::<$($k),+> $args, )+
+            // The plan (Layer::new) makes only the blocks listed above.
+            _ => unreachable!("no kernel for block {:?}", $key),
+        }
+    };
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -906,16 +1035,6 @@ mod avx512 {
         y: *mut f32,
         /// Pooled columns left in the row from this block's first.
         valid: usize,
-    }
-
-    macro_rules! dispatch {
-        ($f:ident, $key:expr, [$(($($k:literal),+)),+ $(,)?], $args:tt) => {
-            match $key {
-                $( ($($k),+) => $f::<$($k),+> $args, )+
-                // The plan (Layer::new) makes only the blocks listed above.
-                _ => unreachable!("no kernel for block {:?}", $key),
-            }
-        };
     }
 
     #[target_feature(enable = "avx512f")]
@@ -1313,6 +1432,325 @@ mod avx512 {
     }
 }
 
+/// `tanh` on 8 lanes with the AVX2 kernels, as [`ops::tanh`] (exposed for its accuracy
+/// test).
+#[cfg(all(test, target_arch = "x86_64"))]
+fn tanh_lanes_avx2(x: &[f32; 8]) -> [f32; 8] {
+    let mut out = [0.0f32; 8];
+    // SAFETY: only called where AVX2 and FMA were detected (the test checks); reads and
+    // writes 8 values of arrays of 8.
+    unsafe { avx2::tanh_store(x.as_ptr(), out.as_mut_ptr()) };
+    out
+}
+
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::needless_range_loop)] // register blocks read best indexed
+mod avx2 {
+    //! The AVX2 kernels: channel blocks of 8-lane vectors (16 registers: at most 12
+    //! accumulators, the block's weight vectors and one broadcast input). Every function
+    //! here requires AVX2 and FMA (callers check) and raw pointers valid for the ranges
+    //! their callers checked.
+    use std::arch::x86_64::*;
+
+    use super::{Geometry, Kind, Packing};
+
+    /// `tanh` as the rational function of [`crate::ops::tanh`] (a true division: AVX2's
+    /// reciprocal estimate has 12 bits, and tanh runs on pooled values only).
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::excessive_precision)] // the published coefficients, as printed
+    fn tanh8(x: __m256) -> __m256 {
+        let c = _mm256_set1_ps(7.905_311);
+        let x = _mm256_min_ps(_mm256_max_ps(x, _mm256_set1_ps(-7.905_311)), c);
+        let x2 = _mm256_mul_ps(x, x);
+        let s = _mm256_set1_ps;
+        let mut p = _mm256_fmadd_ps(x2, s(-2.760_768_5e-16), s(2.000_187_9e-13));
+        p = _mm256_fmadd_ps(x2, p, s(-8.604_671_5e-11));
+        p = _mm256_fmadd_ps(x2, p, s(5.122_297e-8));
+        p = _mm256_fmadd_ps(x2, p, s(1.485_722_4e-5));
+        p = _mm256_fmadd_ps(x2, p, s(6.372_619e-4));
+        p = _mm256_fmadd_ps(x2, p, s(4.893_524_6e-3));
+        p = _mm256_mul_ps(x, p);
+        let mut q = _mm256_fmadd_ps(x2, s(1.198_258_4e-6), s(1.185_347_1e-4));
+        q = _mm256_fmadd_ps(x2, q, s(2.268_434_6e-3));
+        q = _mm256_fmadd_ps(x2, q, s(4.893_525e-3));
+        _mm256_div_ps(p, q)
+    }
+
+    /// |x| (the sign bit cleared).
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn abs8(x: __m256) -> __m256 {
+        _mm256_andnot_ps(_mm256_set1_ps(-0.0), x)
+    }
+
+    /// [`tanh8`] from and to memory (for the accuracy test).
+    #[cfg(test)]
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn tanh_store(x: *const f32, y: *mut f32) {
+        // SAFETY: the caller passes 8 readable and 8 writable values.
+        unsafe { _mm256_storeu_ps(y, tanh8(_mm256_loadu_ps(x))) }
+    }
+
+    struct CShape {
+        plane: usize,
+        w: usize,
+        k: usize,
+        c: usize,
+        /// Output row width and plane.
+        ow: usize,
+        plane_out: usize,
+        outputs: usize,
+    }
+
+    struct CSpot {
+        /// The input at the block's first pixel (row y0, column x0) of channel 0.
+        x: *const f32,
+        w: *const f32,
+        b: *const f32,
+        y: *mut f32,
+        first: usize,
+        y0: usize,
+        x0: usize,
+    }
+
+    /// A channel layer: `[C][H][W]` in, `[O][H'][W']` out (pooled or not).
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn channel_layer(l: &Packing, g: Geometry, x: *const f32, y: *mut f32) {
+        debug_assert!(l.kind == Kind::Channel);
+        let w = g.cols;
+        let (or, oc) = l.conv_out(g);
+        let (oh, ow) = if l.pool { (or / 2, oc / 2) } else { (or, oc) };
+        let shape = CShape {
+            plane: g.rows * w,
+            w,
+            k: l.kernel,
+            c: l.inputs,
+            ow,
+            plane_out: oh * ow,
+            outputs: l.outputs,
+        };
+        for b in &l.blocks {
+            // SAFETY (the loops): a block reads the k × k windows of its own output pixels,
+            // all inside the input map, and stores into its channels' planes of the output
+            // map, lanes past the last channel dropped.
+            let at = |y0: usize, x0: usize| CSpot {
+                x: x.wrapping_add(y0 * w + x0),
+                w: l.weights.as_ptr().wrapping_add(b.weights),
+                b: l.bias.as_ptr().wrapping_add(b.bias),
+                y,
+                first: b.first,
+                y0,
+                x0,
+            };
+            if l.pool {
+                // 12 accumulators for one vector of channels (2 × 6 pixels), else 2 × 2.
+                let max_rw = if b.count == 1 { 6 } else { 2 };
+                for py in 0..oh {
+                    let mut x0 = 0;
+                    while x0 < 2 * ow {
+                        let rw = (2 * ow - x0).min(max_rw);
+                        // SAFETY: see above.
+                        unsafe {
+                            dispatch!(
+                                channel_block,
+                                (b.count, 2usize, rw, true),
+                                [
+                                    (1, 2, 2, true),
+                                    (1, 2, 4, true),
+                                    (1, 2, 6, true),
+                                    (2, 2, 2, true),
+                                ],
+                                (&shape, &at(2 * py, x0))
+                            )
+                        }
+                        x0 += rw;
+                    }
+                }
+            } else {
+                let max_rw = 6 / b.count;
+                let mut y0 = 0;
+                while y0 < oh {
+                    let rh = (oh - y0).min(2);
+                    let mut x0 = 0;
+                    while x0 < ow {
+                        let rw = (ow - x0).min(max_rw);
+                        // SAFETY: see above.
+                        unsafe {
+                            dispatch!(
+                                channel_block,
+                                (b.count, rh, rw, false),
+                                [
+                                    (1, 1, 1, false),
+                                    (1, 1, 2, false),
+                                    (1, 1, 3, false),
+                                    (1, 1, 4, false),
+                                    (1, 1, 5, false),
+                                    (1, 1, 6, false),
+                                    (1, 2, 1, false),
+                                    (1, 2, 2, false),
+                                    (1, 2, 3, false),
+                                    (1, 2, 4, false),
+                                    (1, 2, 5, false),
+                                    (1, 2, 6, false),
+                                    (2, 1, 1, false),
+                                    (2, 1, 2, false),
+                                    (2, 1, 3, false),
+                                    (2, 2, 1, false),
+                                    (2, 2, 2, false),
+                                    (2, 2, 3, false),
+                                ],
+                                (&shape, &at(y0, x0))
+                            )
+                        }
+                        x0 += rw;
+                    }
+                    y0 += rh;
+                }
+            }
+        }
+    }
+
+    /// `RH` rows × `RW` pixels × `OV` vectors of 8 output channels; with `POOL`, |·|,
+    /// the 2 × 2 max-pool (RH = 2) and tanh, else tanh; stored into the output planes.
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn channel_block<const OV: usize, const RH: usize, const RW: usize, const POOL: bool>(
+        s: &CShape,
+        at: &CSpot,
+    ) {
+        // SAFETY (whole body): reads and writes within the ranges the caller checked.
+        unsafe {
+            let mut bias = [_mm256_setzero_ps(); OV];
+            for (v, b) in bias.iter_mut().enumerate() {
+                *b = _mm256_loadu_ps(at.b.add(8 * v));
+            }
+            let mut acc = [[bias; RW]; RH];
+            let mut wp = at.w;
+            for ci in 0..s.c {
+                let xc = at.x.add(ci * s.plane);
+                for ky in 0..s.k {
+                    let mut rows = [xc; RH];
+                    for (r, p) in rows.iter_mut().enumerate() {
+                        *p = xc.add((r + ky) * s.w);
+                    }
+                    for kx in 0..s.k {
+                        let mut wv = [_mm256_setzero_ps(); OV];
+                        for (v, w) in wv.iter_mut().enumerate() {
+                            *w = _mm256_loadu_ps(wp.add(8 * v));
+                        }
+                        wp = wp.add(8 * OV);
+                        for r in 0..RH {
+                            for j in 0..RW {
+                                let b = _mm256_broadcast_ss(&*rows[r].add(j + kx));
+                                for v in 0..OV {
+                                    acc[r][j][v] = _mm256_fmadd_ps(wv[v], b, acc[r][j][v]);
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            if POOL {
+                let py = at.y0 / 2;
+                for j in 0..RW / 2 {
+                    let pos = py * s.ow + at.x0 / 2 + j;
+                    for v in 0..OV {
+                        let a = &acc;
+                        let m = _mm256_max_ps(
+                            _mm256_max_ps(abs8(a[0][2 * j][v]), abs8(a[0][2 * j + 1][v])),
+                            _mm256_max_ps(abs8(a[1][2 * j][v]), abs8(a[1][2 * j + 1][v])),
+                        );
+                        store(s, at, v, pos, tanh8(m));
+                    }
+                }
+            } else {
+                for (r, row) in acc.iter().enumerate() {
+                    for (j, a) in row.iter().enumerate() {
+                        let pos = (at.y0 + r) * s.ow + at.x0 + j;
+                        for (v, z) in a.iter().enumerate() {
+                            store(s, at, v, pos, tanh8(*z));
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Vector `v` of a block's output pixel `pos`, lane by lane into its 8 channels' planes.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn store(s: &CShape, at: &CSpot, v: usize, pos: usize, t: __m256) {
+        let ch = at.first + 8 * v;
+        if ch < s.outputs {
+            let mut lanes = [0.0f32; 8];
+            // SAFETY: 8 values into an array of 8; channels ch … outputs − 1 of pixel pos
+            // are inside the output map.
+            unsafe {
+                _mm256_storeu_ps(lanes.as_mut_ptr(), t);
+                for (i, value) in lanes.iter().take(s.outputs - ch).enumerate() {
+                    *at.y.add((ch + i) * s.plane_out + pos) = *value;
+                }
+            }
+        }
+    }
+
+    /// `y[r] = Σ_i w[r·stride + i]·x[i]` for `y.len()` rows of `n` values, rows of eight
+    /// at a time (the weights are read once, in order, eight streams).
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn matvec(
+        w: *const f32,
+        stride: usize,
+        x: *const f32,
+        n: usize,
+        y: &mut [f32],
+    ) {
+        let mut r = 0;
+        // SAFETY: the caller checked `y.len()` rows of `n` values and `n` values of `x`.
+        unsafe {
+            while r + 8 <= y.len() {
+                let s = rows::<8>(w.add(r * stride), stride, x, n);
+                y[r..r + 8].copy_from_slice(&s);
+                r += 8;
+            }
+            while r < y.len() {
+                let s = rows::<1>(w.add(r * stride), stride, x, n);
+                y[r] = s[0];
+                r += 1;
+            }
+        }
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn rows<const R: usize>(
+        w: *const f32,
+        stride: usize,
+        x: *const f32,
+        n: usize,
+    ) -> [f32; R] {
+        let mut acc = [_mm256_setzero_ps(); R];
+        let full = n / 8;
+        let mut out = [0.0f32; R];
+        // SAFETY: R rows of n values from w, n values of x.
+        unsafe {
+            for i in 0..full {
+                let xv = _mm256_loadu_ps(x.add(8 * i));
+                for (r, a) in acc.iter_mut().enumerate() {
+                    *a = _mm256_fmadd_ps(_mm256_loadu_ps(w.add(r * stride + 8 * i)), xv, *a);
+                }
+            }
+            for (r, (o, a)) in out.iter_mut().zip(&acc).enumerate() {
+                let half = _mm_add_ps(_mm256_castps256_ps128(*a), _mm256_extractf128_ps(*a, 1));
+                let pair = _mm_add_ps(half, _mm_movehl_ps(half, half));
+                *o = _mm_cvtss_f32(_mm_add_ss(pair, _mm_shuffle_ps(pair, pair, 1)));
+                for i in 8 * full..n {
+                    *o += *w.add(r * stride + i) * *x.add(i);
+                }
+            }
+        }
+        out
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1359,9 +1797,8 @@ mod tests {
                     ..NetConfig::preset(arch)
                 })
                 .unwrap();
-                check(&net, Kernels::Portable);
-                if Kernels::Avx512.is_available() {
-                    check(&net, Kernels::Avx512);
+                for k in std::iter::once(Kernels::Portable).chain(Kernels::simd_available()) {
+                    check(&net, k);
                 }
             }
         }
@@ -1378,9 +1815,8 @@ mod tests {
             wide,
         ] {
             let net = Network::new(config).unwrap();
-            check(&net, Kernels::Portable);
-            if Kernels::Avx512.is_available() {
-                check(&net, Kernels::Avx512);
+            for k in std::iter::once(Kernels::Portable).chain(Kernels::simd_available()) {
+                check(&net, k);
             }
         }
     }
@@ -1389,9 +1825,8 @@ mod tests {
     fn the_shipped_model_matches_the_training_path() {
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/mpdcnn");
         let net = crate::load_model(&dir).unwrap();
-        check(&net, Kernels::Portable);
-        if Kernels::Avx512.is_available() {
-            check(&net, Kernels::Avx512);
+        for k in std::iter::once(Kernels::Portable).chain(Kernels::simd_available()) {
+            check(&net, k);
         }
     }
 
@@ -1408,13 +1843,25 @@ mod tests {
     }
 
     #[test]
-    fn avx512_is_refused_where_absent_and_portable_always_runs() {
+    fn simd_kernels_are_refused_where_absent_and_portable_always_runs() {
         let net = Network::new(NetConfig::preset(Arch::Sc2)).unwrap();
-        assert_eq!(
-            Inference::with_kernels(&net, Kernels::Avx512).is_ok(),
-            Kernels::Avx512.is_available()
-        );
+        for k in [Kernels::Avx512, Kernels::Avx2] {
+            match Inference::with_kernels(&net, k) {
+                Ok(fast) => {
+                    assert!(k.is_available());
+                    assert_eq!(fast.kernels(), k);
+                }
+                Err(e) => {
+                    assert!(!k.is_available());
+                    assert!(e.to_string().contains(k.requires()), "{e}");
+                }
+            }
+        }
         assert!(Inference::with_kernels(&net, Kernels::Portable).is_ok());
+        assert_eq!(Kernels::detect(), {
+            let simd = Kernels::simd_available();
+            simd.first().copied().unwrap_or(Kernels::Portable)
+        });
     }
 
     /// A valid `k × k` convolution, tanh, then |·| and the 2 × 2 max-pool (floor) where
@@ -1464,10 +1911,8 @@ mod tests {
     }
 
     #[test]
-    fn both_block_kinds_run_rectangular_maps() {
-        if !Kernels::Avx512.is_available() {
-            return;
-        }
+    fn every_block_kind_runs_rectangular_maps() {
+        let simd = Kernels::simd_available();
         // (rows, cols): wide, tall, odd either way, a spatial segment of one vector.
         let sizes = [(30, 70), (57, 41), (26, 36), (41, 100), (9, 27), (33, 19)];
         for (i, &(c, o)) in [(4, 16), (5, 17), (16, 32)].iter().enumerate() {
@@ -1482,14 +1927,19 @@ mod tests {
                     .collect();
                 for pool in [true, false] {
                     let want = reference_conv(&x, &w, &b, (c, o, 3), (rows, cols), pool);
-                    // Spatial blocks, the landmark networks' channel blocks, the detector's.
+                    // AVX-512: spatial blocks, the landmark networks' channel blocks, the
+                    // detector's; AVX2: its one plan of channel blocks.
                     let three = spatial_channels(MAX_NX);
-                    for (kind, per) in [
-                        (Kind::Spatial, three),
-                        (Kind::Channel, 0),
-                        (Kind::Channel, 3),
+                    for (kind, kernels, per) in [
+                        (Kind::Spatial, Kernels::Avx512, three),
+                        (Kind::Channel, Kernels::Avx512, 0),
+                        (Kind::Channel, Kernels::Avx512, 3),
+                        (Kind::Channel, Kernels::Avx2, 0),
                     ] {
-                        let p = Packing::new((&w, &b), (c, o, 3), kind, pool, per);
+                        if !simd.contains(&kernels) {
+                            continue;
+                        }
+                        let p = Packing::new((&w, &b), (c, o, 3), (kind, kernels), pool, per);
                         if !p.runs_on(g) {
                             assert!(kind == Kind::Spatial && !pool);
                             continue;
@@ -1499,7 +1949,7 @@ mod tests {
                         let d = worst(&y, &want);
                         assert!(
                             d < 1e-5,
-                            "{kind:?}/{per} {c}→{o} {rows}×{cols} pool {pool}: {d}"
+                            "{kernels:?} {kind:?}/{per} {c}→{o} {rows}×{cols} pool {pool}: {d}"
                         );
                     }
                 }
@@ -1510,28 +1960,38 @@ mod tests {
     #[cfg(target_arch = "x86_64")]
     #[test]
     fn vector_tanh_is_accurate() {
-        if !Kernels::Avx512.is_available() {
-            return;
-        }
-        let (mut abs, mut rel) = (0.0f64, 0.0f64);
-        let mut x = [0.0f32; 16];
-        for i in -1_000_000..1_000_000 / 16 * 16 {
-            let k = (i + 1_000_000) as usize % 16;
-            x[k] = i as f32 * 1e-5;
-            if k == 15 {
-                let t = tanh_lanes(&x);
-                for (a, b) in x.iter().zip(&t) {
-                    let exact = f64::from(*a).tanh();
-                    let e = (f64::from(*b) - exact).abs();
-                    abs = abs.max(e);
-                    if exact != 0.0 {
-                        rel = rel.max(e / exact.abs());
+        /// The worst absolute and relative errors of `tanh_n` over [−10, 10) in steps of
+        /// 1e-5, `N` lanes a call.
+        fn errors<const N: usize>(tanh_n: impl Fn(&[f32; N]) -> [f32; N]) -> (f64, f64) {
+            let (mut abs, mut rel) = (0.0f64, 0.0f64);
+            let mut x = [0.0f32; N];
+            let count = 2_000_000 / N * N;
+            for i in 0..count {
+                let k = i % N;
+                x[k] = (i as f32 - 1_000_000.0) * 1e-5;
+                if k == N - 1 {
+                    let t = tanh_n(&x);
+                    for (a, b) in x.iter().zip(&t) {
+                        let exact = f64::from(*a).tanh();
+                        let e = (f64::from(*b) - exact).abs();
+                        abs = abs.max(e);
+                        if exact != 0.0 {
+                            rel = rel.max(e / exact.abs());
+                        }
                     }
                 }
             }
+            let t = tanh_n(&[100.0; N]);
+            assert!(t.iter().all(|v| (v - 1.0).abs() < 1e-6));
+            (abs, rel)
         }
-        assert!(abs < 6e-7 && rel < 2e-6, "abs {abs:e} rel {rel:e}");
-        let t = tanh_lanes(&[100.0; 16]);
-        assert!(t.iter().all(|v| (v - 1.0).abs() < 1e-6));
+        if Kernels::Avx512.is_available() {
+            let (abs, rel) = errors(tanh_lanes);
+            assert!(abs < 6e-7 && rel < 2e-6, "AVX-512: abs {abs:e} rel {rel:e}");
+        }
+        if Kernels::Avx2.is_available() {
+            let (abs, rel) = errors(tanh_lanes_avx2);
+            assert!(abs < 6e-7 && rel < 2e-6, "AVX2: abs {abs:e} rel {rel:e}");
+        }
     }
 }

@@ -526,10 +526,13 @@ impl Network {
         &self.config
     }
 
-    /// The inference path's packed weights: built on first use, `None` where its kernels do
-    /// not run.
-    pub(crate) fn packed(&self) -> Option<&std::sync::Arc<crate::infer::Packed>> {
-        self.fast.get(self)
+    /// The inference path's weights packed for `kernels`: built on first use, `None` for
+    /// the portable kernels or ones that do not run here.
+    pub(crate) fn packed(
+        &self,
+        kernels: crate::Kernels,
+    ) -> Option<&std::sync::Arc<crate::infer::Packed>> {
+        self.fast.get(self, kernels)
     }
 
     /// The same shapes, all zero (for gradients and optimiser moments).
@@ -744,7 +747,7 @@ impl Network {
         // Batch 1 (the pipeline's case) runs on the inference path when this CPU has its
         // kernels: equal to the path below to 1e-5 (tested).
         if count == 1
-            && let Some(packed) = self.fast.get(self)
+            && let Some(packed) = self.packed(crate::Kernels::detect())
         {
             let mut values = vec![f32::NAN; 96];
             crate::infer::run_packed(self, packed, &mut ws.fast, images, &mut values);
