@@ -392,12 +392,24 @@ struct Geometry {
 /// compiler spills in the inner loop).
 const AVX2_VECTORS: usize = 2;
 
+/// Output channels of an AVX2 spatial block: two rows × one vector of 8 pixels × 6
+/// channels is 12 accumulators, with the two input vectors and a weight, 15 registers.
+const AVX2_SPATIAL_CHANNELS: usize = 6;
+
+/// An AVX2 spatial packing's channels a block for `o` outputs: as even as blocks of at
+/// most [`AVX2_SPATIAL_CHANNELS`] allow (20 as 5 + 5 + 5 + 5, not 6 + 6 + 6 + 2).
+fn avx2_spatial_per(o: usize) -> usize {
+    let blocks = o.div_ceil(AVX2_SPATIAL_CHANNELS).max(1);
+    o.div_ceil(blocks).max(1)
+}
+
 impl Packing {
     /// `weight[O][C·k·k]`, `bias[O]` packed for `kind` on `kernels`; a spatial packing
     /// puts `per` channels in a block (at most [`spatial_channels`] of the widest block it
     /// will run), an AVX-512 channel packing with `per == 3` is [`Packing::wide`] where
     /// pooled (the detector's), any other `per` the landmark networks' plan; an AVX2
-    /// packing is channel blocks of [`AVX2_VECTORS`] (`kind` and `per` unused).
+    /// channel packing is blocks of [`AVX2_VECTORS`] (`per` unused), an AVX2 spatial one
+    /// blocks of `per` ≤ [`AVX2_SPATIAL_CHANNELS`] channels.
     fn new(
         conv: (&[f32], &[f32]),
         (c, o, k): (usize, usize, usize),
@@ -406,7 +418,6 @@ impl Packing {
         per: usize,
     ) -> Self {
         let avx2 = kernels == Kernels::Avx2;
-        let kind = if avx2 { Kind::Channel } else { kind };
         let lanes = if avx2 { 8 } else { 16 };
         let (weight, conv_bias) = conv;
         let taps = c * k * k;
@@ -500,6 +511,7 @@ impl Packing {
     fn input_len(&self, g: Geometry) -> usize {
         self.inputs * g.rows * g.cols
             + match self.kind {
+                // A vector's overhang past the last row (16 lanes or 8).
                 Kind::Spatial => 16 + self.kernel,
                 Kind::Channel => 0,
             }
@@ -514,14 +526,11 @@ impl Packing {
         let (r, c) = self.conv_out(g);
         match self.kind {
             Kind::Spatial => {
-                let nvec = (2 * (c / 2)).div_ceil(16);
-                self.pool
-                    && r >= 2
-                    && c >= 2
-                    && self
-                        .blocks
-                        .iter()
-                        .all(|b| b.count <= spatial_channels(nvec.min(MAX_NX)))
+                let most = match self.kernels {
+                    Kernels::Avx2 => AVX2_SPATIAL_CHANNELS,
+                    _ => spatial_channels((2 * (c / 2)).div_ceil(16).min(MAX_NX)),
+                };
+                self.pool && r >= 2 && c >= 2 && self.blocks.iter().all(|b| b.count <= most)
             }
             Kind::Channel => {
                 let per = match self.kernels {
@@ -545,6 +554,19 @@ fn kind_for(pool: bool, cols: usize) -> Kind {
     }
 }
 
+/// The AVX2 kernel kind for a convolution output of `cols` columns: spatial blocks for
+/// wide, pooled maps, channel blocks otherwise.
+fn avx2_kind_for(pool: bool, cols: usize) -> Kind {
+    if pool && cols >= AVX2_SPATIAL_MIN_COLS {
+        Kind::Spatial
+    } else {
+        Kind::Channel
+    }
+}
+
+/// Convolution output columns from which a pooled AVX2 layer runs on spatial blocks.
+const AVX2_SPATIAL_MIN_COLS: usize = 16;
+
 /// A landmark network's layer: its packing for its one input size.
 #[derive(Debug)]
 struct Layer {
@@ -555,14 +577,19 @@ struct Layer {
 impl Layer {
     fn new(conv: &Conv, side: usize, pool: bool, kernels: Kernels) -> Self {
         let out = side + 1 - conv.kernel;
-        let kind = kind_for(pool, out);
-        let nvec = (2 * (out / 2)).div_ceil(16);
+        let (kind, per) = match kernels {
+            Kernels::Avx2 => (avx2_kind_for(pool, out), avx2_spatial_per(conv.outputs)),
+            _ => {
+                let nvec = (2 * (out / 2)).div_ceil(16);
+                (kind_for(pool, out), spatial_channels(nvec.min(MAX_NX)))
+            }
+        };
         let packing = Packing::new(
             (&conv.weight, &conv.bias),
             (conv.inputs, conv.outputs, conv.kernel),
             (kind, kernels),
             pool,
-            spatial_channels(nvec.min(MAX_NX)),
+            per,
         );
         Self {
             packing,
@@ -748,7 +775,8 @@ fn conv_on(p: &Packing, g: Geometry, input: &[f32], output: &mut [f32]) {
         match (p.kernels, p.kind) {
             (Kernels::Avx512, Kind::Spatial) => avx512::spatial_layer(p, g, x, y),
             (Kernels::Avx512, Kind::Channel) => avx512::channel_layer(p, g, x, y),
-            (Kernels::Avx2, _) => avx2::channel_layer(p, g, x, y),
+            (Kernels::Avx2, Kind::Spatial) => avx2::spatial_layer(p, g, x, y),
+            (Kernels::Avx2, Kind::Channel) => avx2::channel_layer(p, g, x, y),
             (Kernels::Portable, _) => unreachable!("no packing for the portable kernels"),
         }
     }
@@ -789,9 +817,12 @@ pub(crate) struct ConvWeights<'a> {
 /// The detector's weights packed for the kernels: conv1 … conv3 (tanh → |·| → 2 × 2
 /// max-pool, fused as |·| → pool → tanh), conv4 (tanh) and the 1 × 1 head (plain loops).
 ///
-/// The convolutions run on wide channel blocks ([`Packing::wide`]) at every size. (Spatial
-/// blocks, the landmark network's choice for its wide maps, measured 1.4–2.5× slower on a
-/// 1280 × 960 frame's conv1 … conv3 and no faster on a 384 × 384 region's conv1.)
+/// On AVX-512 the convolutions run on wide channel blocks ([`Packing::wide`]) at every
+/// size. (Spatial blocks, the landmark network's choice for its wide maps, measured
+/// 1.4–2.5× slower on a 1280 × 960 frame's conv1 … conv3 and no faster on a 384 × 384
+/// region's conv1.) On AVX2, conv1 (four input channels) runs on spatial blocks and the
+/// rest on channel blocks: the shipped detector on a 1280 × 960 frame's input measured
+/// 1.53 ms so, against 1.59 ms on channel blocks only and 1.55 ms with conv2 spatial too.
 #[derive(Debug)]
 pub(crate) struct DetectorPacked {
     convs: [Packing; 4],
@@ -824,13 +855,11 @@ impl DetectorPacked {
         Some(Self {
             convs: std::array::from_fn(|i| {
                 let c = &convs[i];
-                Packing::new(
-                    (c.weight, c.bias),
-                    c.shape,
-                    (Kind::Channel, kernels),
-                    i < 3,
-                    3,
-                )
+                let (kind, per) = match kernels {
+                    Kernels::Avx2 if i == 0 => (Kind::Spatial, avx2_spatial_per(c.shape.1)),
+                    _ => (Kind::Channel, 3),
+                };
+                Packing::new((c.weight, c.bias), c.shape, (kind, kernels), i < 3, per)
             }),
             head_weight: head.weight.to_vec(),
             head_bias: head.bias.to_vec(),
@@ -1492,6 +1521,128 @@ mod avx2 {
         unsafe { _mm256_storeu_ps(y, tanh8(_mm256_loadu_ps(x))) }
     }
 
+    /// A spatial layer: `[C][H][W]` in (padded), pooled `[O][H/2][W/2]` out; blocks of two
+    /// conv rows × 8 pixels × up to 6 channels.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn spatial_layer(l: &Packing, g: Geometry, x: *const f32, y: *mut f32) {
+        debug_assert!(l.kind == Kind::Spatial && l.pool);
+        let w = g.cols;
+        let (or, oc) = l.conv_out(g);
+        let (ph, pw) = (or / 2, oc / 2);
+        let shape = SShape {
+            plane: g.rows * w,
+            w,
+            k: l.kernel,
+            c: l.inputs,
+            plane_out: ph * pw,
+        };
+        for py in 0..ph {
+            for x0 in (0..2 * pw).step_by(8) {
+                for b in &l.blocks {
+                    // SAFETY: the block reads rows 2·py … 2·py + k of every channel, from
+                    // column x0 to x0 + 8 + k − 2, within the caller's `input_len()` (the
+                    // padding covers the last row's overhang); it stores the pooled
+                    // columns x0 / 2 … of its channels' rows, at most `valid`.
+                    unsafe {
+                        let at = SSpot {
+                            x: x.add(2 * py * w + x0),
+                            w: l.weights.as_ptr().add(b.weights),
+                            b: l.bias.as_ptr().add(b.bias),
+                            y: y.add(b.first * ph * pw + py * pw + x0 / 2),
+                            valid: pw - x0 / 2,
+                        };
+                        match b.count {
+                            1 => spatial_block::<1>(&shape, &at),
+                            2 => spatial_block::<2>(&shape, &at),
+                            3 => spatial_block::<3>(&shape, &at),
+                            4 => spatial_block::<4>(&shape, &at),
+                            5 => spatial_block::<5>(&shape, &at),
+                            6 => spatial_block::<6>(&shape, &at),
+                            // The packing makes blocks of 1 … 6 channels (`runs_on`).
+                            n => unreachable!("no spatial block of {n} channels"),
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    struct SShape {
+        plane: usize,
+        w: usize,
+        k: usize,
+        c: usize,
+        /// Values of one pooled output plane.
+        plane_out: usize,
+    }
+
+    struct SSpot {
+        x: *const f32,
+        w: *const f32,
+        b: *const f32,
+        y: *mut f32,
+        /// Pooled columns left in the row from this block's first.
+        valid: usize,
+    }
+
+    /// Two conv rows × 8 pixels × `OB` output channels, then |·|, the 2 × 2 max-pool and
+    /// tanh (two channels' 4 pooled values to a vector), stored into `OB` pooled rows.
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn spatial_block<const OB: usize>(s: &SShape, at: &SSpot) {
+        let mut acc = [[_mm256_setzero_ps(); 2]; OB];
+        // SAFETY (whole body): reads and writes within the ranges the caller checked.
+        unsafe {
+            for (o, a) in acc.iter_mut().enumerate() {
+                let b = _mm256_broadcast_ss(&*at.b.add(o));
+                *a = [b; 2];
+            }
+            let mut wp = at.w;
+            for ci in 0..s.c {
+                let xc = at.x.add(ci * s.plane);
+                for ky in 0..s.k {
+                    let r0 = xc.add(ky * s.w);
+                    for kx in 0..s.k {
+                        let v0 = _mm256_loadu_ps(r0.add(kx));
+                        let v1 = _mm256_loadu_ps(r0.add(kx + s.w));
+                        for (o, a) in acc.iter_mut().enumerate() {
+                            let wv = _mm256_broadcast_ss(&*wp.add(o));
+                            a[0] = _mm256_fmadd_ps(v0, wv, a[0]);
+                            a[1] = _mm256_fmadd_ps(v1, wv, a[1]);
+                        }
+                        wp = wp.add(OB);
+                    }
+                }
+            }
+            // Rows, then neighbouring columns: the pooled values in lanes 0, 2, 4, 6.
+            let mut pooled = [_mm256_setzero_ps(); OB];
+            for (p, a) in pooled.iter_mut().zip(&acc) {
+                let m = _mm256_max_ps(abs8(a[0]), abs8(a[1]));
+                *p = _mm256_max_ps(m, _mm256_permute_ps::<0b10_11_00_01>(m));
+            }
+            let valid = at.valid.min(4);
+            let mut o = 0;
+            while o < OB {
+                let a = pooled[o];
+                let b = if o + 1 < OB { pooled[o + 1] } else { a };
+                // [a0 a2 b0 b2 | a4 a6 b4 b6] → tanh → [a0 a2 a4 a6 | b0 b2 b4 b6]
+                let t = tanh8(_mm256_shuffle_ps::<0b10_00_10_00>(a, b));
+                let t = _mm256_permutevar8x32_ps(t, _mm256_setr_epi32(0, 1, 4, 5, 2, 3, 6, 7));
+                let halves = [_mm256_castps256_ps128(t), _mm256_extractf128_ps::<1>(t)];
+                for (h, half) in halves.iter().enumerate().take(OB - o) {
+                    let row = at.y.add((o + h) * s.plane_out);
+                    if valid == 4 {
+                        _mm_storeu_ps(row, *half);
+                    } else {
+                        let mut v = [0.0f32; 4];
+                        _mm_storeu_ps(v.as_mut_ptr(), *half);
+                        std::ptr::copy_nonoverlapping(v.as_ptr(), row, valid);
+                    }
+                }
+                o += 2;
+            }
+        }
+    }
+
     struct CShape {
         plane: usize,
         w: usize,
@@ -1568,13 +1719,17 @@ mod avx2 {
                     }
                 }
             } else {
-                let max_rw = 6 / b.count;
+                // A row in equal runs of at most 12 accumulators' pixels (a 4-pixel row
+                // as 2 + 2, not 3 + 1: a lone column's 4 accumulators wait on the FMA
+                // latency).
+                let runs = ow.div_ceil(6 / b.count);
+                let even_rw = ow.div_ceil(runs.max(1));
                 let mut y0 = 0;
                 while y0 < oh {
                     let rh = (oh - y0).min(2);
                     let mut x0 = 0;
                     while x0 < ow {
-                        let rw = (ow - x0).min(max_rw);
+                        let rw = (ow - x0).min(even_rw);
                         // SAFETY: see above.
                         unsafe {
                             dispatch!(
@@ -1928,12 +2083,15 @@ mod tests {
                 for pool in [true, false] {
                     let want = reference_conv(&x, &w, &b, (c, o, 3), (rows, cols), pool);
                     // AVX-512: spatial blocks, the landmark networks' channel blocks, the
-                    // detector's; AVX2: its one plan of channel blocks.
+                    // detector's; AVX2: spatial blocks of 6 and 5 channels (remainders of
+                    // 1 … 4), its one plan of channel blocks.
                     let three = spatial_channels(MAX_NX);
                     for (kind, kernels, per) in [
                         (Kind::Spatial, Kernels::Avx512, three),
                         (Kind::Channel, Kernels::Avx512, 0),
                         (Kind::Channel, Kernels::Avx512, 3),
+                        (Kind::Spatial, Kernels::Avx2, AVX2_SPATIAL_CHANNELS),
+                        (Kind::Spatial, Kernels::Avx2, 5),
                         (Kind::Channel, Kernels::Avx2, 0),
                     ] {
                         if !simd.contains(&kernels) {
