@@ -264,11 +264,64 @@ pub fn downscale_region(
     // Column sums of `f` rows fit 16 bits up to f = 257, and 16-bit lanes add twice as
     // many pixels a step as 32-bit ones (a near drogue's region is a million pixels).
     if f <= 257 {
-        area_means::<u16>(&rows, f, w, &mut out);
+        let Rows {
+            raw,
+            stride,
+            x0,
+            y0,
+            width,
+        } = rows;
+        area_means_u16(raw, [stride, x0, y0, width], f, w, &mut out);
     } else {
         area_means::<u32>(&rows, f, w, &mut out);
     }
     (out, w, h)
+}
+
+/// [`area_means`] in 16-bit column sums, compiled for AVX2 where the CPU has it, with the
+/// block sums of the detector's factors (2, 4, 8) unrolled: the generic loop's
+/// per-pixel slice sum was most of a frame's input time.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2+fma"))]
+fn area_means_u16(
+    raw: &[u8],
+    [stride, x0, y0, width]: [usize; 4],
+    f: usize,
+    w: usize,
+    out: &mut [f32],
+) {
+    let scale = 1.0 / (255.0 * (f * f) as f32);
+    let mut sums = vec![0u16; width];
+    for (y, line_out) in out.chunks_exact_mut(w.max(1)).enumerate() {
+        sums.fill(0);
+        for r in 0..f {
+            let start = (y0 + y * f + r) * stride + x0;
+            for (s, &v) in sums.iter_mut().zip(&raw[start..start + width]) {
+                *s += u16::from(v);
+            }
+        }
+        match f {
+            2 => block_means::<2>(&sums, scale, line_out),
+            4 => block_means::<4>(&sums, scale, line_out),
+            8 => block_means::<8>(&sums, scale, line_out),
+            _ => {
+                for (x, o) in line_out.iter_mut().enumerate() {
+                    let block: u32 = sums[x * f..(x + 1) * f].iter().map(|&v| u32::from(v)).sum();
+                    *o = block as f32 * scale;
+                }
+            }
+        }
+    }
+}
+
+/// `out[x]` = the sum of `sums[F·x .. F·x + F]` × `scale` (F ≤ 257, so that the sum of
+/// 16-bit column sums of F rows fits 31 bits).
+#[inline(always)]
+fn block_means<const F: usize>(sums: &[u16], scale: f32, out: &mut [f32]) {
+    for (o, block) in out.iter_mut().zip(sums.chunks_exact(F)) {
+        let total: u32 = block.iter().map(|&v| u32::from(v)).sum();
+        // Through i32: a signed conversion is one instruction, an unsigned one is not.
+        *o = (total as i32) as f32 * scale;
+    }
 }
 
 /// The rows of a region of a frame's raw pixels.
@@ -1140,6 +1193,33 @@ pub mod training;
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn area_means_are_the_block_means_for_every_factor() {
+        // Unrolled factors (2, 4, 8), the generic loop, the 32-bit sums (f > 257), and
+        // white blocks (the largest sums).
+        let frame = GrayImage::from_fn(613, 601, |x, y| {
+            let v = (x * 37 + y * 91 + x * y % 7) % 300;
+            image::Luma([v.min(255) as u8])
+        });
+        for factor in [1u32, 2, 3, 4, 5, 8, 9, 300] {
+            let (out, w, h) = downscale_frame(&frame, factor);
+            let f = factor as usize;
+            assert_eq!((w, h), (613 / f, 601 / f));
+            for (y, row) in out.chunks_exact(w).enumerate() {
+                for (x, &got) in row.iter().enumerate() {
+                    let mut sum = 0.0f64;
+                    for yy in y * f..(y + 1) * f {
+                        for xx in x * f..(x + 1) * f {
+                            sum += f64::from(frame.get_pixel(xx as u32, yy as u32)[0]);
+                        }
+                    }
+                    let want = sum / (255.0 * (f * f) as f64);
+                    assert!((f64::from(got) - want).abs() < 1e-6, "f {f} ({x}, {y})");
+                }
+            }
+        }
+    }
 
     #[test]
     fn a_region_downscales_as_its_crop_and_is_clipped_to_the_frame() {
