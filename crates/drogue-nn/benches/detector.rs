@@ -1,8 +1,8 @@
 //! The drogue detector on one thread: area-averaging a 1280 × 960 frame into its input,
 //! the network on that input and on a 384 × 384 region's (the tracker's look), on the
-//! kernels this CPU runs (AVX-512F where present) and on the portable training path, with
-//! the default channels (12/24/32/32) and the shipped ones (16/32/64/64), and both
-//! together (what `Detector::detect` does).
+//! kernels this CPU runs (AVX-512F, else AVX2 + FMA, where present) and on the portable
+//! training path, with the default channels (12/24/32/32) and the shipped ones
+//! (16/32/64/64), and both together (what `Detector::detect` does).
 //!
 //! ```text
 //! cargo bench -p drogue-nn --bench detector
