@@ -13,9 +13,11 @@
 //! * *channel* blocks (conv3, conv4: small maps) put 16 output channels in a vector, for up
 //!   to 2 × 6 pixels, each input pixel broadcast.
 //!
-//! The AVX2 kernels (CPUs without AVX-512: 16 vector registers of 8 lanes) run channel
-//! blocks only, 8 output channels a vector and up to 3 vectors × 2 × 2 pixels (12
-//! accumulators), and store each vector's lanes one by one (AVX2 has no scatter).
+//! The AVX2 kernels (CPUs without AVX-512: 16 vector registers of 8 lanes) have smaller
+//! blocks: spatial ones of two rows × 8 pixels × up to 6 channels (the landmark networks'
+//! wide pooled maps, the detector's conv1), channel ones of 8 output channels a vector, 2
+//! vectors × 2 × 2 pixels pooled or 2 × 2 × 3 unpooled (at most 12 accumulators), whose
+//! vectors are stored lane by lane (AVX2 has no scatter).
 //!
 //! Each block ends in the fused stage: bias (the accumulators start from it), |·|, 2 × 2
 //! max-pooling, then tanh of the pooled values only — tanh is odd and increasing, so
@@ -40,8 +42,8 @@ use crate::ops;
 pub enum Kernels {
     /// Direct convolutions fused with |·|, pooling and tanh, on AVX-512F (x86_64).
     Avx512,
-    /// The same direct convolutions in 8-lane vectors, on AVX2 and FMA (x86_64 without
-    /// AVX-512, e.g. AMD Zen 2–3).
+    /// The same direct convolutions in 8-lane vectors, on AVX2 and FMA (for x86_64 CPUs
+    /// without AVX-512).
     Avx2,
     /// The training path's forward pass (im2col and the gemm crate): any CPU.
     Portable,
@@ -1475,8 +1477,8 @@ fn tanh_lanes_avx2(x: &[f32; 8]) -> [f32; 8] {
 #[cfg(target_arch = "x86_64")]
 #[allow(clippy::needless_range_loop)] // register blocks read best indexed
 mod avx2 {
-    //! The AVX2 kernels: channel blocks of 8-lane vectors (16 registers: at most 12
-    //! accumulators, the block's weight vectors and one broadcast input). Every function
+    //! The AVX2 kernels: spatial and channel blocks of 8-lane vectors (16 registers: at
+    //! most 12 accumulators, beside them the inputs or weights of one step). Every function
     //! here requires AVX2 and FMA (callers check) and raw pointers valid for the ranges
     //! their callers checked.
     use std::arch::x86_64::*;
