@@ -792,15 +792,28 @@ fn dense(kernels: Kernels, weight: &[f32], bias: &[f32], x: &[f32], y: &mut [f32
         weight.len() >= rows * n && bias.len() >= rows,
         "dense layer smaller than its input"
     );
+    // Rows of eight at a time (the weights read once, in order, eight streams), then one.
     #[cfg(target_arch = "x86_64")]
-    // SAFETY: only reached with a `Packed` for `kernels` (so they were detected); the
-    // kernel reads `rows` rows of `n` values of `weight` and `n` values of `x`, checked
-    // above.
-    unsafe {
-        match kernels {
-            Kernels::Avx512 => avx512::matvec(weight.as_ptr(), n, x.as_ptr(), n, y),
-            Kernels::Avx2 => avx2::matvec(weight.as_ptr(), n, x.as_ptr(), n, y),
-            Kernels::Portable => unreachable!("no packing for the portable kernels"),
+    {
+        let (w, xp) = (weight.as_ptr(), x.as_ptr());
+        let mut r = 0;
+        while r < rows {
+            let take = if rows - r >= 8 { 8 } else { 1 };
+            let out = &mut y[r..r + take];
+            // SAFETY: only reached with a `Packed` for `kernels` (so they were detected);
+            // the kernel reads rows r … r + take − 1 of `n` values of `weight` and `n`
+            // values of `x`, inside the sizes checked above.
+            unsafe {
+                let at = w.add(r * n);
+                match (kernels, take) {
+                    (Kernels::Avx512, 8) => out.copy_from_slice(&avx512::rows::<8>(at, n, xp, n)),
+                    (Kernels::Avx512, _) => out[0] = avx512::rows::<1>(at, n, xp, n)[0],
+                    (Kernels::Avx2, 8) => out.copy_from_slice(&avx2::rows::<8>(at, n, xp, n)),
+                    (Kernels::Avx2, _) => out[0] = avx2::rows::<1>(at, n, xp, n)[0],
+                    (Kernels::Portable, _) => unreachable!("no packing for the portable kernels"),
+                }
+            }
+            r += take;
         }
     }
     for (v, b) in y.iter_mut().zip(bias) {
@@ -969,27 +982,25 @@ mod avx512 {
     use std::arch::x86_64::*;
 
     use super::{Geometry, Kind, MAX_NX, Packing};
+    use crate::ops::{TANH_CLAMP, TANH_P, TANH_Q};
 
     /// `tanh` as the rational function of [`crate::ops::tanh`], with the division done as a
     /// reciprocal estimate and one Newton step (about 1 ulp).
     #[inline]
     #[target_feature(enable = "avx512f")]
-    #[allow(clippy::excessive_precision)] // the published coefficients, as printed
     fn tanh16(x: __m512) -> __m512 {
-        let c = _mm512_set1_ps(7.905_311);
-        let x = _mm512_min_ps(_mm512_max_ps(x, _mm512_set1_ps(-7.905_311)), c);
-        let x2 = _mm512_mul_ps(x, x);
         let s = _mm512_set1_ps;
-        let mut p = _mm512_fmadd_ps(x2, s(-2.760_768_5e-16), s(2.000_187_9e-13));
-        p = _mm512_fmadd_ps(x2, p, s(-8.604_671_5e-11));
-        p = _mm512_fmadd_ps(x2, p, s(5.122_297e-8));
-        p = _mm512_fmadd_ps(x2, p, s(1.485_722_4e-5));
-        p = _mm512_fmadd_ps(x2, p, s(6.372_619e-4));
-        p = _mm512_fmadd_ps(x2, p, s(4.893_524_6e-3));
-        p = _mm512_mul_ps(x, p);
-        let mut q = _mm512_fmadd_ps(x2, s(1.198_258_4e-6), s(1.185_347_1e-4));
-        q = _mm512_fmadd_ps(x2, q, s(2.268_434_6e-3));
-        q = _mm512_fmadd_ps(x2, q, s(4.893_525e-3));
+        let x = _mm512_min_ps(_mm512_max_ps(x, s(-TANH_CLAMP)), s(TANH_CLAMP));
+        let x2 = _mm512_mul_ps(x, x);
+        let mut p = s(TANH_P[0]);
+        for c in &TANH_P[1..] {
+            p = _mm512_fmadd_ps(x2, p, s(*c));
+        }
+        let p = _mm512_mul_ps(x, p);
+        let mut q = s(TANH_Q[0]);
+        for c in &TANH_Q[1..] {
+            q = _mm512_fmadd_ps(x2, q, s(*c));
+        }
         let r = _mm512_rcp14_ps(q);
         let r = _mm512_mul_ps(r, _mm512_fnmadd_ps(q, r, s(2.0)));
         _mm512_mul_ps(p, r)
@@ -1400,34 +1411,9 @@ mod avx512 {
         }
     }
 
-    /// `y[r] = Σ_i w[r·stride + i]·x[i]` for `y.len()` rows of `n` values, rows of eight
-    /// at a time (the weights are read once, in order, eight streams).
+    /// `Σ_i w[r·stride + i]·x[i]` for the `R` rows `r` from `w`, of `n` values each.
     #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn matvec(
-        w: *const f32,
-        stride: usize,
-        x: *const f32,
-        n: usize,
-        y: &mut [f32],
-    ) {
-        let mut r = 0;
-        // SAFETY: the caller checked `y.len()` rows of `n` values and `n` values of `x`.
-        unsafe {
-            while r + 8 <= y.len() {
-                let s = rows::<8>(w.add(r * stride), stride, x, n);
-                y[r..r + 8].copy_from_slice(&s);
-                r += 8;
-            }
-            while r < y.len() {
-                let s = rows::<1>(w.add(r * stride), stride, x, n);
-                y[r] = s[0];
-                r += 1;
-            }
-        }
-    }
-
-    #[target_feature(enable = "avx512f")]
-    unsafe fn rows<const R: usize>(
+    pub(super) unsafe fn rows<const R: usize>(
         w: *const f32,
         stride: usize,
         x: *const f32,
@@ -1484,27 +1470,25 @@ mod avx2 {
     use std::arch::x86_64::*;
 
     use super::{Geometry, Kind, Packing};
+    use crate::ops::{TANH_CLAMP, TANH_P, TANH_Q};
 
     /// `tanh` as the rational function of [`crate::ops::tanh`] (a true division: AVX2's
     /// reciprocal estimate has 12 bits, and tanh runs on pooled values only).
     #[inline]
     #[target_feature(enable = "avx2,fma")]
-    #[allow(clippy::excessive_precision)] // the published coefficients, as printed
     fn tanh8(x: __m256) -> __m256 {
-        let c = _mm256_set1_ps(7.905_311);
-        let x = _mm256_min_ps(_mm256_max_ps(x, _mm256_set1_ps(-7.905_311)), c);
-        let x2 = _mm256_mul_ps(x, x);
         let s = _mm256_set1_ps;
-        let mut p = _mm256_fmadd_ps(x2, s(-2.760_768_5e-16), s(2.000_187_9e-13));
-        p = _mm256_fmadd_ps(x2, p, s(-8.604_671_5e-11));
-        p = _mm256_fmadd_ps(x2, p, s(5.122_297e-8));
-        p = _mm256_fmadd_ps(x2, p, s(1.485_722_4e-5));
-        p = _mm256_fmadd_ps(x2, p, s(6.372_619e-4));
-        p = _mm256_fmadd_ps(x2, p, s(4.893_524_6e-3));
-        p = _mm256_mul_ps(x, p);
-        let mut q = _mm256_fmadd_ps(x2, s(1.198_258_4e-6), s(1.185_347_1e-4));
-        q = _mm256_fmadd_ps(x2, q, s(2.268_434_6e-3));
-        q = _mm256_fmadd_ps(x2, q, s(4.893_525e-3));
+        let x = _mm256_min_ps(_mm256_max_ps(x, s(-TANH_CLAMP)), s(TANH_CLAMP));
+        let x2 = _mm256_mul_ps(x, x);
+        let mut p = s(TANH_P[0]);
+        for c in &TANH_P[1..] {
+            p = _mm256_fmadd_ps(x2, p, s(*c));
+        }
+        let p = _mm256_mul_ps(x, p);
+        let mut q = s(TANH_Q[0]);
+        for c in &TANH_Q[1..] {
+            q = _mm256_fmadd_ps(x2, q, s(*c));
+        }
         _mm256_div_ps(p, q)
     }
 
@@ -1851,34 +1835,9 @@ mod avx2 {
         }
     }
 
-    /// `y[r] = Σ_i w[r·stride + i]·x[i]` for `y.len()` rows of `n` values, rows of eight
-    /// at a time (the weights are read once, in order, eight streams).
+    /// `Σ_i w[r·stride + i]·x[i]` for the `R` rows `r` from `w`, of `n` values each.
     #[target_feature(enable = "avx2,fma")]
-    pub(super) unsafe fn matvec(
-        w: *const f32,
-        stride: usize,
-        x: *const f32,
-        n: usize,
-        y: &mut [f32],
-    ) {
-        let mut r = 0;
-        // SAFETY: the caller checked `y.len()` rows of `n` values and `n` values of `x`.
-        unsafe {
-            while r + 8 <= y.len() {
-                let s = rows::<8>(w.add(r * stride), stride, x, n);
-                y[r..r + 8].copy_from_slice(&s);
-                r += 8;
-            }
-            while r < y.len() {
-                let s = rows::<1>(w.add(r * stride), stride, x, n);
-                y[r] = s[0];
-                r += 1;
-            }
-        }
-    }
-
-    #[target_feature(enable = "avx2,fma")]
-    unsafe fn rows<const R: usize>(
+    pub(super) unsafe fn rows<const R: usize>(
         w: *const f32,
         stride: usize,
         x: *const f32,

@@ -11,21 +11,38 @@ use crate::matmul::{View, matmul};
 #[inline]
 #[allow(clippy::excessive_precision)] // the published coefficients, as printed
 pub(crate) fn tanh(x: f32) -> f32 {
-    const CLAMP: f32 = 7.905_311;
-    let x = x.clamp(-CLAMP, CLAMP);
+    let x = x.clamp(-TANH_CLAMP, TANH_CLAMP);
     let x2 = x * x;
-    let p = x2 * -2.760_768_5e-16 + 2.000_187_9e-13;
-    let p = x2 * p - 8.604_671_5e-11;
-    let p = x2 * p + 5.122_297e-8;
-    let p = x2 * p + 1.485_722_4e-5;
-    let p = x2 * p + 6.372_619e-4;
-    let p = x2 * p + 4.893_524_6e-3;
-    let p = x * p;
-    let q = x2 * 1.198_258_4e-6 + 1.185_347_1e-4;
-    let q = x2 * q + 2.268_434_6e-3;
-    let q = x2 * q + 4.893_525e-3;
-    p / q
+    let mut p = TANH_P[0];
+    for c in &TANH_P[1..] {
+        p = x2 * p + c;
+    }
+    let mut q = TANH_Q[0];
+    for c in &TANH_Q[1..] {
+        q = x2 * q + c;
+    }
+    x * p / q
 }
+
+/// [`tanh`] is `x·P(x²) / Q(x²)` for |x| ≤ this (and ±1 beyond, to f32).
+pub(crate) const TANH_CLAMP: f32 = 7.905_311;
+
+/// The coefficients of [`tanh`]'s P, highest power first (Horner's order; the inference
+/// kernels' vector versions read them too).
+#[allow(clippy::excessive_precision)] // the published coefficients, as printed
+pub(crate) const TANH_P: [f32; 7] = [
+    -2.760_768_5e-16,
+    2.000_187_9e-13,
+    -8.604_671_5e-11,
+    5.122_297e-8,
+    1.485_722_4e-5,
+    6.372_619e-4,
+    4.893_524_6e-3,
+];
+
+/// The coefficients of [`tanh`]'s Q, highest power first.
+#[allow(clippy::excessive_precision)]
+pub(crate) const TANH_Q: [f32; 4] = [1.198_258_4e-6, 1.185_347_1e-4, 2.268_434_6e-3, 4.893_525e-3];
 
 /// Apply [`tanh`] in place (compiled for AVX-512, AVX2+FMA and the baseline, chosen at run
 /// time).
