@@ -37,8 +37,9 @@ use crate::error::{NnError, Result};
 use crate::net::{Conv, Network, Workspace};
 use crate::ops;
 
-/// Which kernels an [`Inference`] runs.
+/// Which kernels an [`Inference`] runs (more may come: match with a wildcard arm).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[non_exhaustive]
 pub enum Kernels {
     /// Direct convolutions fused with |·|, pooling and tanh, on AVX-512F (x86_64).
     Avx512,
