@@ -567,7 +567,9 @@ fn avx2_kind_for(pool: bool, cols: usize) -> Kind {
     }
 }
 
-/// Convolution output columns from which a pooled AVX2 layer runs on spatial blocks.
+/// Convolution output columns from which a pooled AVX2 layer runs on spatial blocks (the
+/// landmark networks' conv1 and conv2; conv3's 12 columns on spatial blocks too measured
+/// slower, SC2 336 → 363 µs, and conv2 on channel blocks the same).
 const AVX2_SPATIAL_MIN_COLS: usize = 16;
 
 /// A landmark network's layer: its packing for its one input size.
