@@ -772,10 +772,9 @@ fn conv_on(p: &Packing, g: Geometry, input: &[f32], output: &mut [f32]) {
     let (x, y) = (input.as_ptr(), output.as_mut_ptr());
     #[cfg(target_arch = "x86_64")]
     // SAFETY: a packing exists only where its kernels were detected (`Packed::new`,
-    // `DetectorPacked::new`), its blocks are ones the kernels have (`runs_on`; AVX2
-    // packings are channel blocks only), and the kernels read at most `input_len(g)`
-    // values of `input` and write within `output_len(g)` values of `output`, both checked
-    // above.
+    // `DetectorPacked::new`), its blocks are ones the kernels have (`runs_on`), and the
+    // kernels read at most `input_len(g)` values of `input` and write within
+    // `output_len(g)` values of `output`, both checked above.
     unsafe {
         match (p.kernels, p.kind) {
             (Kernels::Avx512, Kind::Spatial) => avx512::spatial_layer(p, g, x, y),
@@ -977,6 +976,64 @@ macro_rules! dispatch {
     };
 }
 
+/// A spatial layer's sizes, as its blocks read them (both kernel sets).
+#[cfg(target_arch = "x86_64")]
+struct Shape {
+    plane: usize,
+    w: usize,
+    k: usize,
+    c: usize,
+    /// Values of one pooled output plane.
+    plane_out: usize,
+}
+
+/// Where a spatial block reads and writes.
+#[cfg(target_arch = "x86_64")]
+struct Spot {
+    x: *const f32,
+    w: *const f32,
+    b: *const f32,
+    y: *mut f32,
+    /// Pooled columns left in the row from this block's first.
+    valid: usize,
+}
+
+/// Where a channel block reads and writes.
+#[cfg(target_arch = "x86_64")]
+struct CSpot {
+    /// The input at the block's first pixel (row y0, column x0) of channel 0.
+    x: *const f32,
+    w: *const f32,
+    b: *const f32,
+    y: *mut f32,
+    first: usize,
+    y0: usize,
+    x0: usize,
+}
+
+#[cfg(target_arch = "x86_64")]
+impl CSpot {
+    /// Block `b` of `l` at input pixel (`y0`, `x0`) of a map `w` columns wide, input `x`
+    /// and output `y` (the pointers are only offset here, not read).
+    fn new(
+        l: &Packing,
+        b: &Block,
+        (x, y): (*const f32, *mut f32),
+        w: usize,
+        (y0, x0): (usize, usize),
+    ) -> Self {
+        Self {
+            x: x.wrapping_add(y0 * w + x0),
+            w: l.weights.as_ptr().wrapping_add(b.weights),
+            b: l.bias.as_ptr().wrapping_add(b.bias),
+            y,
+            first: b.first,
+            y0,
+            x0,
+        }
+    }
+}
+
 #[cfg(target_arch = "x86_64")]
 #[allow(clippy::needless_range_loop)] // register blocks read best indexed
 mod avx512 {
@@ -984,7 +1041,7 @@ mod avx512 {
     //! pointers valid for the ranges their callers checked.
     use std::arch::x86_64::*;
 
-    use super::{Geometry, Kind, MAX_NX, Packing};
+    use super::{CSpot, Geometry, Kind, MAX_NX, Packing, Shape, Spot};
     use crate::ops::{TANH_CLAMP, TANH_P, TANH_Q};
 
     /// `tanh` as the rational function of [`crate::ops::tanh`], with the division done as a
@@ -1062,24 +1119,6 @@ mod avx512 {
                 seg += MAX_NX;
             }
         }
-    }
-
-    struct Shape {
-        plane: usize,
-        w: usize,
-        k: usize,
-        c: usize,
-        /// Values of one pooled output plane.
-        plane_out: usize,
-    }
-
-    struct Spot {
-        x: *const f32,
-        w: *const f32,
-        b: *const f32,
-        y: *mut f32,
-        /// Pooled columns left in the row from this block's first.
-        valid: usize,
     }
 
     #[target_feature(enable = "avx512f")]
@@ -1212,15 +1251,7 @@ mod avx512 {
             // SAFETY (the loops): a block reads the k × k windows of its own output pixels,
             // all inside the input map, and scatters into its channels' planes of the
             // output map, lanes past the last channel masked off.
-            let at = |y0: usize, x0: usize| CSpot {
-                x: x.wrapping_add(y0 * w + x0),
-                w: l.weights.as_ptr().wrapping_add(b.weights),
-                b: l.bias.as_ptr().wrapping_add(b.bias),
-                y,
-                first: b.first,
-                y0,
-                x0,
-            };
+            let at = |y0: usize, x0: usize| CSpot::new(l, b, (x, y), w, (y0, x0));
             if l.pool {
                 for py in 0..oh {
                     let mut x0 = 0;
@@ -1312,17 +1343,6 @@ mod avx512 {
         outputs: usize,
         /// Lane i's offset in the output: i planes.
         scatter: __m512i,
-    }
-
-    struct CSpot {
-        /// The input at the block's first pixel (row y0, column x0) of channel 0.
-        x: *const f32,
-        w: *const f32,
-        b: *const f32,
-        y: *mut f32,
-        first: usize,
-        y0: usize,
-        x0: usize,
     }
 
     /// `RH` rows × `RW` pixels × `OV` vectors of 16 output channels; with `POOL`, |·|,
@@ -1472,7 +1492,7 @@ mod avx2 {
     //! their callers checked.
     use std::arch::x86_64::*;
 
-    use super::{Geometry, Kind, Packing};
+    use super::{CSpot, Geometry, Kind, Packing, Shape, Spot};
     use crate::ops::{TANH_CLAMP, TANH_P, TANH_Q};
 
     /// `tanh` as the rational function of [`crate::ops::tanh`] (a true division: AVX2's
@@ -1518,7 +1538,7 @@ mod avx2 {
         let w = g.cols;
         let (or, oc) = l.conv_out(g);
         let (ph, pw) = (or / 2, oc / 2);
-        let shape = SShape {
+        let shape = Shape {
             plane: g.rows * w,
             w,
             k: l.kernel,
@@ -1533,7 +1553,7 @@ mod avx2 {
                     // padding covers the last row's overhang); it stores the pooled
                     // columns x0 / 2 … of its channels' rows, at most `valid`.
                     unsafe {
-                        let at = SSpot {
+                        let at = Spot {
                             x: x.add(2 * py * w + x0),
                             w: l.weights.as_ptr().add(b.weights),
                             b: l.bias.as_ptr().add(b.bias),
@@ -1556,28 +1576,10 @@ mod avx2 {
         }
     }
 
-    struct SShape {
-        plane: usize,
-        w: usize,
-        k: usize,
-        c: usize,
-        /// Values of one pooled output plane.
-        plane_out: usize,
-    }
-
-    struct SSpot {
-        x: *const f32,
-        w: *const f32,
-        b: *const f32,
-        y: *mut f32,
-        /// Pooled columns left in the row from this block's first.
-        valid: usize,
-    }
-
     /// Two conv rows × 8 pixels × `OB` output channels, then |·|, the 2 × 2 max-pool and
     /// tanh (two channels' 4 pooled values to a vector), stored into `OB` pooled rows.
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn spatial_block<const OB: usize>(s: &SShape, at: &SSpot) {
+    unsafe fn spatial_block<const OB: usize>(s: &Shape, at: &Spot) {
         let mut acc = [[_mm256_setzero_ps(); 2]; OB];
         // SAFETY (whole body): reads and writes within the ranges the caller checked.
         unsafe {
@@ -1643,17 +1645,6 @@ mod avx2 {
         outputs: usize,
     }
 
-    struct CSpot {
-        /// The input at the block's first pixel (row y0, column x0) of channel 0.
-        x: *const f32,
-        w: *const f32,
-        b: *const f32,
-        y: *mut f32,
-        first: usize,
-        y0: usize,
-        x0: usize,
-    }
-
     /// A channel layer: `[C][H][W]` in, `[O][H'][W']` out (pooled or not).
     #[target_feature(enable = "avx2,fma")]
     pub(super) unsafe fn channel_layer(l: &Packing, g: Geometry, x: *const f32, y: *mut f32) {
@@ -1674,15 +1665,7 @@ mod avx2 {
             // SAFETY (the loops): a block reads the k × k windows of its own output pixels,
             // all inside the input map, and stores into its channels' planes of the output
             // map, lanes past the last channel dropped.
-            let at = |y0: usize, x0: usize| CSpot {
-                x: x.wrapping_add(y0 * w + x0),
-                w: l.weights.as_ptr().wrapping_add(b.weights),
-                b: l.bias.as_ptr().wrapping_add(b.bias),
-                y,
-                first: b.first,
-                y0,
-                x0,
-            };
+            let at = |y0: usize, x0: usize| CSpot::new(l, b, (x, y), w, (y0, x0));
             if l.pool {
                 // 12 accumulators for one vector of channels (2 × 6 pixels), else 2 × 2.
                 let max_rw = if b.count == 1 { 6 } else { 2 };
