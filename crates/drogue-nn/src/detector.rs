@@ -253,34 +253,26 @@ pub fn downscale_region(
     let fw = (region[2] as usize).min(stride - x0);
     let fh = (region[3] as usize).min(frame.height() as usize - y0);
     let (w, h) = (fw / f, fh / f);
-    let rows = Rows {
-        raw: frame.as_raw(),
-        stride,
-        x0,
-        y0,
-        width: fw,
-    };
     let mut out = vec![0.0f32; w * h];
     // Column sums of `f` rows fit 16 bits up to f = 257, and 16-bit lanes add twice as
     // many pixels a step as 32-bit ones (a near drogue's region is a million pixels).
     if f <= 257 {
-        let Rows {
-            raw,
+        area_means_u16(frame.as_raw(), [stride, x0, y0, fw], f, w, &mut out);
+    } else {
+        let rows = Rows {
+            raw: frame.as_raw(),
             stride,
             x0,
             y0,
-            width,
-        } = rows;
-        area_means_u16(raw, [stride, x0, y0, width], f, w, &mut out);
-    } else {
+            width: fw,
+        };
         area_means::<u32>(&rows, f, w, &mut out);
     }
     (out, w, h)
 }
 
-/// [`area_means`] in 16-bit column sums, compiled for AVX2 where the CPU has it, with the
-/// block sums of the detector's factors (2, 4, 8) unrolled: the generic loop's
-/// per-pixel slice sum was most of a frame's input time.
+/// [`area_means`] in 16-bit column sums, compiled for AVX2 (or AVX-512) where the CPU has
+/// it (the region `[stride, x0, y0, width]` of `raw`, as [`Rows`]).
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2+fma"))]
 fn area_means_u16(
     raw: &[u8],
@@ -289,39 +281,14 @@ fn area_means_u16(
     w: usize,
     out: &mut [f32],
 ) {
-    let scale = 1.0 / (255.0 * (f * f) as f32);
-    let mut sums = vec![0u16; width];
-    for (y, line_out) in out.chunks_exact_mut(w.max(1)).enumerate() {
-        sums.fill(0);
-        for r in 0..f {
-            let start = (y0 + y * f + r) * stride + x0;
-            for (s, &v) in sums.iter_mut().zip(&raw[start..start + width]) {
-                *s += u16::from(v);
-            }
-        }
-        match f {
-            2 => block_means::<2>(&sums, scale, line_out),
-            4 => block_means::<4>(&sums, scale, line_out),
-            8 => block_means::<8>(&sums, scale, line_out),
-            _ => {
-                for (x, o) in line_out.iter_mut().enumerate() {
-                    let block: u32 = sums[x * f..(x + 1) * f].iter().map(|&v| u32::from(v)).sum();
-                    *o = block as f32 * scale;
-                }
-            }
-        }
-    }
-}
-
-/// `out[x]` = the sum of `sums[F·x .. F·x + F]` × `scale` (F ≤ 257, so that the sum of
-/// 16-bit column sums of F rows fits 31 bits).
-#[inline(always)]
-fn block_means<const F: usize>(sums: &[u16], scale: f32, out: &mut [f32]) {
-    for (o, block) in out.iter_mut().zip(sums.chunks_exact(F)) {
-        let total: u32 = block.iter().map(|&v| u32::from(v)).sum();
-        // Through i32: a signed conversion is one instruction, an unsigned one is not.
-        *o = (total as i32) as f32 * scale;
-    }
+    let rows = Rows {
+        raw,
+        stride,
+        x0,
+        y0,
+        width,
+    };
+    area_means::<u16>(&rows, f, w, out);
 }
 
 /// The rows of a region of a frame's raw pixels.
@@ -334,7 +301,11 @@ struct Rows<'a> {
 }
 
 /// The means of `f × f` blocks of `rows` into `out` (`w` a row), in [0, 1], with column
-/// sums accumulated in `S` (wide enough for `f` pixels).
+/// sums accumulated in `S` (wide enough for `f` pixels). The block sums of the detector's
+/// factors (2, 4, 8) are unrolled: the general loop's per-pixel slice sum was most of a
+/// frame's input time. Inlined into its callers, so that [`area_means_u16`]'s versions
+/// compile it for their instruction sets.
+#[inline(always)]
 fn area_means<S>(rows: &Rows<'_>, f: usize, w: usize, out: &mut [f32])
 where
     S: Copy + Default + std::ops::AddAssign + From<u8> + Into<u32>,
@@ -342,17 +313,35 @@ where
     let scale = 1.0 / (255.0 * (f * f) as f32);
     let mut sums = vec![S::default(); rows.width];
     for (y, line_out) in out.chunks_exact_mut(w.max(1)).enumerate() {
-        sums.iter_mut().for_each(|s| *s = S::default());
+        sums.fill(S::default());
         for r in 0..f {
             let start = (rows.y0 + y * f + r) * rows.stride + rows.x0;
             for (s, &v) in sums.iter_mut().zip(&rows.raw[start..start + rows.width]) {
                 *s += S::from(v);
             }
         }
-        for (x, o) in line_out.iter_mut().enumerate() {
-            let block: u32 = sums[x * f..(x + 1) * f].iter().map(|&v| v.into()).sum();
-            *o = block as f32 * scale;
+        match f {
+            2 => block_means::<S, 2>(&sums, scale, line_out),
+            4 => block_means::<S, 4>(&sums, scale, line_out),
+            8 => block_means::<S, 8>(&sums, scale, line_out),
+            _ => {
+                for (x, o) in line_out.iter_mut().enumerate() {
+                    let block: u32 = sums[x * f..(x + 1) * f].iter().map(|&v| v.into()).sum();
+                    *o = block as f32 * scale;
+                }
+            }
         }
+    }
+}
+
+/// `out[x]` = the sum of `sums[F·x .. F·x + F]` × `scale`, for the small factors F whose
+/// block sums (at most 255 · F², F ≤ 8) fit 31 bits.
+#[inline(always)]
+fn block_means<S: Copy + Into<u32>, const F: usize>(sums: &[S], scale: f32, out: &mut [f32]) {
+    for (o, block) in out.iter_mut().zip(sums.chunks_exact(F)) {
+        let total: u32 = block.iter().map(|&v| v.into()).sum();
+        // Through i32: a signed conversion is one instruction, an unsigned one is not.
+        *o = (total as i32) as f32 * scale;
     }
 }
 
