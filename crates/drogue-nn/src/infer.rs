@@ -547,20 +547,15 @@ impl Packing {
     }
 }
 
-/// The kernel kind for a convolution output of `cols` columns: spatial blocks for wide,
-/// pooled maps, channel blocks otherwise.
-fn kind_for(pool: bool, cols: usize) -> Kind {
-    if pool && cols >= 24 {
-        Kind::Spatial
-    } else {
-        Kind::Channel
-    }
-}
-
-/// The AVX2 kernel kind for a convolution output of `cols` columns: spatial blocks for
-/// wide, pooled maps, channel blocks otherwise.
-fn avx2_kind_for(pool: bool, cols: usize) -> Kind {
-    if pool && cols >= AVX2_SPATIAL_MIN_COLS {
+/// The kernel kind on `kernels` for a convolution output of `cols` columns: spatial
+/// blocks for wide, pooled maps (from 24 columns on AVX-512, [`AVX2_SPATIAL_MIN_COLS`] on
+/// AVX2), channel blocks otherwise.
+fn kind_for(kernels: Kernels, pool: bool, cols: usize) -> Kind {
+    let wide = match kernels {
+        Kernels::Avx2 => AVX2_SPATIAL_MIN_COLS,
+        _ => 24,
+    };
+    if pool && cols >= wide {
         Kind::Spatial
     } else {
         Kind::Channel
@@ -582,13 +577,11 @@ struct Layer {
 impl Layer {
     fn new(conv: &Conv, side: usize, pool: bool, kernels: Kernels) -> Self {
         let out = side + 1 - conv.kernel;
-        let (kind, per) = match kernels {
-            Kernels::Avx2 => (avx2_kind_for(pool, out), avx2_spatial_per(conv.outputs)),
-            _ => {
-                let nvec = (2 * (out / 2)).div_ceil(16);
-                (kind_for(pool, out), spatial_channels(nvec.min(MAX_NX)))
-            }
+        let per = match kernels {
+            Kernels::Avx2 => avx2_spatial_per(conv.outputs),
+            _ => spatial_channels((2 * (out / 2)).div_ceil(16).min(MAX_NX)),
         };
+        let kind = kind_for(kernels, pool, out);
         let packing = Packing::new(
             (&conv.weight, &conv.bias),
             (conv.inputs, conv.outputs, conv.kernel),
