@@ -435,14 +435,7 @@ impl Pipeline {
 /// assert!(drogue_pipeline::hub_contrast(&img, &hub, &rim).unwrap() > 0.7);
 /// ```
 pub fn hub_contrast(image: &GrayImage, hub: &Ellipse, rim: &Ellipse) -> Option<f64> {
-    // Squared normalised radius of `p` in `e` (1 on the ellipse).
-    let radius2 = |e: &Ellipse, x: f64, y: f64| {
-        let (s, c) = e.angle().sin_cos();
-        let (dx, dy) = (x - e.centre().x, y - e.centre().y);
-        let u = (c * dx + s * dy) / e.semi_major();
-        let v = (-s * dx + c * dy) / e.semi_minor();
-        u * u + v * v
-    };
+    let (hub_radius2, rim_radius2) = (Radius2::of(hub), Radius2::of(rim));
     let area = BoundingBox::around_ellipse(rim);
     let x0 = area.x.floor().max(0.0) as u32;
     let y0 = area.y.floor().max(0.0) as u32;
@@ -451,28 +444,87 @@ pub fn hub_contrast(image: &GrayImage, hub: &Ellipse, rim: &Ellipse) -> Option<f
     // At most about 96 × 96 samples: medians need no more, and a near drogue's box can
     // hold a million pixels.
     let stride = ((area.width.max(area.height) / 96.0).floor() as usize).max(1);
-    let (mut inside, mut ring) = (Vec::new(), Vec::new());
+    // Grey levels are bytes: the medians from counts, not from sorting the samples.
+    let (mut inside, mut ring) = ([0u32; 256], [0u32; 256]);
+    let width = image.width() as usize;
+    let pixels = image.as_raw();
     for y in (y0..y1).step_by(stride) {
+        let (hub_row, rim_row) = (hub_radius2.row(f64::from(y)), rim_radius2.row(f64::from(y)));
+        let row = &pixels[y as usize * width..][..width];
         for x in (x0..x1).step_by(stride) {
-            let (fx, fy) = (x as f64, y as f64);
-            let h = radius2(hub, fx, fy);
-            let value = image.get_pixel(x, y).0[0];
+            let fx = f64::from(x);
+            let h = hub_row.at(fx);
+            let value = usize::from(row[x as usize]);
             if h <= 0.49 {
-                inside.push(value);
-            } else if h >= 1.69 && radius2(rim, fx, fy) <= 0.81 {
-                ring.push(value);
+                inside[value] += 1;
+            } else if h >= 1.69 && rim_row.at(fx) <= 0.81 {
+                ring[value] += 1;
             }
         }
     }
-    if inside.len() < 8 || ring.len() < 8 {
-        return None;
-    }
-    let median = |v: &mut Vec<u8>| {
-        let mid = v.len() / 2;
-        *v.select_nth_unstable(mid).1 as f64
+    // The middle sample's level (the `len / 2`-th smallest, counting from 0).
+    let median = |counts: &[u32; 256]| {
+        let n: u32 = counts.iter().sum();
+        if n < 8 {
+            return None;
+        }
+        let mut below = 0;
+        counts.iter().position(|&c| {
+            below += c;
+            below > n / 2
+        })
     };
-    let (hub_level, canopy) = (median(&mut inside), median(&mut ring));
+    let (hub_level, canopy) = (median(&inside)? as f64, median(&ring)? as f64);
     Some((canopy - hub_level) / (canopy + hub_level + 16.0))
+}
+
+/// The squared normalised radius of a point in an ellipse (1 on the ellipse) as a quadratic
+/// form in the offset from its centre, so that a row of pixels costs a few multiply–adds
+/// each rather than a rotation and two divisions.
+struct Radius2 {
+    centre: (f64, f64),
+    /// `xx dx² + xy dx dy + yy dy²`.
+    xx: f64,
+    xy: f64,
+    yy: f64,
+}
+
+/// [`Radius2`] along one row: `xx dx² + linear dx + constant`.
+struct Radius2Row {
+    centre_x: f64,
+    xx: f64,
+    linear: f64,
+    constant: f64,
+}
+
+impl Radius2 {
+    fn of(e: &Ellipse) -> Self {
+        let (s, c) = e.angle().sin_cos();
+        let (a2, b2) = (e.semi_major().powi(2), e.semi_minor().powi(2));
+        Self {
+            centre: (e.centre().x, e.centre().y),
+            xx: c * c / a2 + s * s / b2,
+            xy: 2.0 * c * s * (1.0 / a2 - 1.0 / b2),
+            yy: s * s / a2 + c * c / b2,
+        }
+    }
+
+    fn row(&self, y: f64) -> Radius2Row {
+        let dy = y - self.centre.1;
+        Radius2Row {
+            centre_x: self.centre.0,
+            xx: self.xx,
+            linear: self.xy * dy,
+            constant: self.yy * dy * dy,
+        }
+    }
+}
+
+impl Radius2Row {
+    fn at(&self, x: f64) -> f64 {
+        let dx = x - self.centre_x;
+        (self.xx * dx + self.linear) * dx + self.constant
+    }
 }
 
 /// How sharply the image changes across the rim ellipse: the median over 64 points of the
@@ -525,4 +577,99 @@ pub fn rim_edge(image: &GrayImage, rim: &Ellipse) -> Option<f64> {
 /// ```
 pub fn box_iou(a: &BoundingBox, b: &BoundingBox) -> f64 {
     a.iou(b)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use drogue_geometry::nalgebra::Point2;
+    use rand::{RngExt, SeedableRng};
+
+    /// The rotation-and-division form the quadratic form replaces.
+    fn rotated_radius2(e: &Ellipse, x: f64, y: f64) -> f64 {
+        let (s, c) = e.angle().sin_cos();
+        let (dx, dy) = (x - e.centre().x, y - e.centre().y);
+        let u = (c * dx + s * dy) / e.semi_major();
+        let v = (-s * dx + c * dy) / e.semi_minor();
+        u * u + v * v
+    }
+
+    fn random_ellipse(rng: &mut impl rand::Rng, size: f64) -> Ellipse {
+        let a = rng.random_range(2.0..size);
+        let b = a * rng.random_range(0.2..1.0);
+        let centre = Point2::new(rng.random_range(0.0..size), rng.random_range(0.0..size));
+        Ellipse::new(centre, a, b, rng.random_range(-3.2..3.2)).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    #[test]
+    fn the_quadratic_form_is_the_normalised_radius() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for _ in 0..200 {
+            let e = random_ellipse(&mut rng, 100.0);
+            let form = Radius2::of(&e);
+            for _ in 0..20 {
+                let (x, y) = (
+                    rng.random_range(-50.0..150.0),
+                    rng.random_range(-50.0..150.0),
+                );
+                let (got, want) = (form.row(y).at(x), rotated_radius2(&e, x, y));
+                assert!(
+                    (got - want).abs() <= 1e-9 * want.max(1.0),
+                    "{got} vs {want}"
+                );
+            }
+        }
+    }
+
+    /// `hub_contrast` against the straightforward version: rotated radii, sorted samples.
+    #[test]
+    fn hub_contrast_is_the_contrast_of_the_sample_medians() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(6);
+        let mut checked = 0;
+        for _ in 0..100 {
+            let size = rng.random_range(40..300u32);
+            let img = GrayImage::from_fn(size, size, |_, _| image::Luma([rng.random::<u8>()]));
+            let rim = random_ellipse(&mut rng, f64::from(size));
+            let hub = Ellipse::new(
+                rim.centre() + drogue_geometry::nalgebra::Vector2::new(1.5, -0.5),
+                rim.semi_major() * 0.4,
+                rim.semi_minor() * 0.4,
+                rim.angle(),
+            )
+            .unwrap_or_else(|e| panic!("{e}"));
+            let area = BoundingBox::around_ellipse(&rim);
+            let stride = ((area.width.max(area.height) / 96.0).floor() as usize).max(1);
+            let (x0, y0) = (
+                area.x.floor().max(0.0) as u32,
+                area.y.floor().max(0.0) as u32,
+            );
+            let x1 = ((area.x + area.width).ceil().max(0.0) as u32).min(size);
+            let y1 = ((area.y + area.height).ceil().max(0.0) as u32).min(size);
+            let (mut inside, mut ring) = (Vec::new(), Vec::new());
+            for y in (y0..y1).step_by(stride) {
+                for x in (x0..x1).step_by(stride) {
+                    let (fx, fy) = (f64::from(x), f64::from(y));
+                    let v = img.get_pixel(x, y).0[0];
+                    let h = rotated_radius2(&hub, fx, fy);
+                    if h <= 0.49 {
+                        inside.push(v);
+                    } else if h >= 1.69 && rotated_radius2(&rim, fx, fy) <= 0.81 {
+                        ring.push(v);
+                    }
+                }
+            }
+            let want = (inside.len() >= 8 && ring.len() >= 8).then(|| {
+                inside.sort_unstable();
+                ring.sort_unstable();
+                let (h, c) = (
+                    f64::from(inside[inside.len() / 2]),
+                    f64::from(ring[ring.len() / 2]),
+                );
+                (c - h) / (c + h + 16.0)
+            });
+            checked += usize::from(want.is_some());
+            assert_eq!(hub_contrast(&img, &hub, &rim), want);
+        }
+        assert!(checked > 50, "only {checked} cases had both regions");
+    }
 }
