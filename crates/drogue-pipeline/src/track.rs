@@ -386,8 +386,8 @@ pub struct TrackerConfig {
     /// Refinement of a detector box.
     pub refinement: Refinement,
     /// Refinement of the box while tracking (the region detector's box, or the predicted
-    /// one). Default: one refiner pass and one fine pass, no polish (the measurement's own
-    /// landmark-network pass follows), the rim snap (measured: docs/DETECTION.md).
+    /// one). Default: one fine pass, no polish (the measurement's own landmark-network
+    /// pass follows), the rim snap (measured: docs/DETECTION.md).
     pub track_refinement: Refinement,
     /// While tracking, the detector looks at the region around the predicted box on every
     /// this many frames (1: every frame; 0: never); the frames between start from the
@@ -410,7 +410,7 @@ impl Default for TrackerConfig {
             filter: FilterConfig::default(),
             refinement: Refinement::default(),
             track_refinement: Refinement {
-                passes: 1,
+                passes: 0,
                 fine_passes: 1,
                 finer_passes: 0,
                 polish: false,
@@ -724,9 +724,10 @@ fn look_around(
         .downscale
         .max((side / region_input.max(1.0)).ceil() as u32);
     // The detector's edge padding is for drogues nearer the input's edge than its first
-    // cells reach; a drogue well inside the region needs none, and padding would only add
-    // cost.
-    let reach = (drogue_nn::CELL_ORIGIN + drogue_nn::CELL) * f64::from(factor);
+    // cell's centre; a drogue further in needs none (the cells over it see no padding, so
+    // its box is the same), and padding would only add cost: a 96-pixel input padded is
+    // 160 pixels, 2.8 times the work.
+    let reach = drogue_nn::CELL_ORIGIN * f64::from(factor);
     let near_edge = (c.x - x0)
         .min(x0 + side - c.x)
         .min(c.y - y0)
