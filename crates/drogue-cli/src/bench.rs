@@ -192,6 +192,7 @@ fn detector_timings(
             closer_look: None,
             snap: None,
             washed_canopy: None,
+            coarse_retry: None,
         };
         time(runs, || {
             std::hint::black_box(finder.refine_box(frame, bbox, refinement, &mut fws));

@@ -213,6 +213,12 @@ pub struct DetectArgs {
     #[arg(long)]
     no_washed: bool,
 
+    /// When the no-drogue check rejects the refined box of a detection scoring at least
+    /// 0.6, do not refine the detector's box again with the finer passes, polish and snap
+    /// alone (see docs/DETECTION.md).
+    #[arg(long)]
+    no_coarse_retry: bool,
+
     /// Look again, closer, at drogues whose first box is under this many pixels (0: never;
     /// 64 makes the detector's boxes better, worth it with little or no refinement: see
     /// docs/DETECTION.md).
@@ -444,6 +450,7 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
         }),
         snap: (!args.no_snap).then(RimSnap::default),
         washed_canopy: (!args.no_washed).then(drogue_pipeline::WashedCanopy::default),
+        coarse_retry: (!args.no_coarse_retry).then(drogue_pipeline::CoarseRetry::default),
     };
     let outcomes: Vec<Outcome> = items
         .par_iter()

@@ -475,6 +475,7 @@ const SNAP_GIVEN: drogue_pipeline::Refinement = drogue_pipeline::Refinement {
     closer_look: None,
     snap: Some(drogue_pipeline::RimSnap::DEFAULT),
     washed_canopy: None,
+    coarse_retry: None,
 };
 
 fn measure_image(

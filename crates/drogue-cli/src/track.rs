@@ -107,6 +107,12 @@ pub struct TrackArgs {
     #[arg(long)]
     no_washed: bool,
 
+    /// When the detector looks at the whole frame and the no-drogue check rejects the
+    /// refined box of a detection scoring at least 0.6, do not refine the detector's box
+    /// again with the finer passes, polish and snap alone (see docs/DETECTION.md).
+    #[arg(long)]
+    no_coarse_retry: bool,
+
     /// When the detector looks at the whole frame: look again, closer, at drogues whose
     /// first box is under this many pixels (0: never; see `drogue detect --closer-below`).
     #[arg(long, value_name = "PX", default_value_t = 0.0, value_parser = crate::measure::non_negative)]
@@ -192,6 +198,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
             }),
             snap: (!args.no_snap).then(drogue_pipeline::RimSnap::default),
             washed_canopy: (!args.no_washed).then(drogue_pipeline::WashedCanopy::default),
+            coarse_retry: (!args.no_coarse_retry).then(drogue_pipeline::CoarseRetry::default),
             ..Default::default()
         },
         track_refinement: drogue_pipeline::Refinement {
@@ -202,6 +209,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
             closer_look: None,
             snap: (!args.no_snap).then(drogue_pipeline::RimSnap::default),
             washed_canopy: (!args.no_washed).then(drogue_pipeline::WashedCanopy::default),
+            coarse_retry: None,
         },
         look_every: args.look_every,
         region_input: args.region_input,

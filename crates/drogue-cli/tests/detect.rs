@@ -107,7 +107,9 @@ fn detect_finds_rendered_drogues_and_reports_what_it_cannot_read() {
     assert!(
         records[4]["summary"]["refinement"]
             .as_str()
-            .is_some_and(|r| r.ends_with("rim snap, washed-out canopies")),
+            .is_some_and(|r| r.ends_with(
+                "rim snap, washed-out canopies, a second try from the detector's box above score 0.6"
+            )),
         "{}",
         records[4]
     );

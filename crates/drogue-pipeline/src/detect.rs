@@ -126,6 +126,28 @@ pub struct Refinement {
     /// without the rim-edge check (`None`: no such try). Against the sun the canopy clips
     /// to the sky's white and the networks box the hub alone.
     pub washed_canopy: Option<WashedCanopy>,
+    /// When the no-drogue check rejects the refined box of a confident detection, refine
+    /// the detector's box again with the chain's precise end alone (its finer passes,
+    /// polish and snap) and measure that (`None`: no second try). Used by
+    /// [`Pipeline::find`]. The loose stages sometimes pull a good coarse box off a faint
+    /// or dark canopy (onto the hose, the probe, a wing edge), and the check then rejects
+    /// a drogue the detector had found.
+    pub coarse_retry: Option<CoarseRetry>,
+}
+
+/// The second try of [`Refinement::coarse_retry`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CoarseRetry {
+    /// The least detector score for the second try: below it a rejected box is more often
+    /// no drogue than a drogue the chain lost.
+    pub min_score: f32,
+}
+
+impl Default for CoarseRetry {
+    /// A score of 0.6 (chosen on the calibration frames: docs/DETECTION.md).
+    fn default() -> Self {
+        Self { min_score: 0.6 }
+    }
 }
 
 /// A second look by the detector at the region around a small drogue's first box, at a
@@ -246,7 +268,8 @@ impl SquareRegion {
 
 impl Default for Refinement {
     /// One refiner pass, two fine passes, two finer passes, a polish and the rim snap, no
-    /// closer look (chosen on calibration frames: see docs/DETECTION.md).
+    /// closer look, the washed-out canopy's hub and the second try from the detector's box
+    /// (chosen on calibration frames: see docs/DETECTION.md).
     fn default() -> Self {
         Self {
             passes: 1,
@@ -256,6 +279,7 @@ impl Default for Refinement {
             closer_look: None,
             snap: Some(RimSnap::default()),
             washed_canopy: Some(WashedCanopy::default()),
+            coarse_retry: Some(CoarseRetry::default()),
         }
     }
 }
@@ -404,6 +428,12 @@ impl Pipeline {
         }
         if refinement.washed_canopy.is_some() {
             parts.push("washed-out canopies".into());
+        }
+        if let Some(retry) = refinement.coarse_retry {
+            parts.push(format!(
+                "a second try from the detector's box above score {}",
+                retry.min_score
+            ));
         }
         parts.join(", ")
     }
@@ -604,13 +634,7 @@ impl Pipeline {
                 }));
             }
         };
-        let refined = self.refine_box(image, &coarse.bbox, refinement, workspace);
-        let found = self.measure_refined(
-            image,
-            &refined,
-            refinement.washed_canopy.as_ref(),
-            &mut workspace.network,
-        );
+        let (refined, found) = self.measure_detection(image, &coarse, refinement, workspace);
         let (bbox, measurement) = match found {
             Ok((b, m)) => (b, Ok(m)),
             Err(PipelineError::NoDrogue(why)) => {
@@ -627,6 +651,35 @@ impl Pipeline {
             score: coarse.score,
             measurement,
         })))
+    }
+
+    /// The detector's box refined and measured ([`Pipeline::find`] after the threshold),
+    /// with the second try of [`Refinement::coarse_retry`]. Gives the refined box (for
+    /// errors other than no drogue) and the box measured with its measurement.
+    fn measure_detection(
+        &self,
+        image: &GrayImage,
+        coarse: &Detection,
+        refinement: Refinement,
+        workspace: &mut FinderWorkspace,
+    ) -> (BoundingBox, Result<(BoundingBox, FrameMeasurement)>) {
+        let refined = self.refine_box(image, &coarse.bbox, refinement, workspace);
+        let washed = refinement.washed_canopy.as_ref();
+        let found = self.measure_refined(image, &refined, washed, &mut workspace.network);
+        if let (Err(PipelineError::NoDrogue(_)), Some(retry)) = (&found, refinement.coarse_retry)
+            && coarse.score >= retry.min_score
+        {
+            let precise = Refinement {
+                passes: 0,
+                fine_passes: 0,
+                ..refinement
+            };
+            let again = self.refine_box(image, &coarse.bbox, precise, workspace);
+            if let Ok(m) = self.measure_refined(image, &again, washed, &mut workspace.network) {
+                return (refined, Ok(m));
+            }
+        }
+        (refined, found)
     }
 
     /// Find and measure the drogue of a frame without a given box; the found box's centre
@@ -724,6 +777,7 @@ mod tests {
             closer_look: None,
             snap: Some(RimSnap::default()),
             washed_canopy: None,
+            coarse_retry: None,
         };
         let b = p.refine_box(&image, &start, refinement, &mut Default::default());
         // Every pass keeps the centre.
@@ -781,6 +835,68 @@ mod tests {
         );
     }
 
+    /// A dark hub (radius 24) on a bright canopy (radius 60) on grey, centred at (320, 240):
+    /// a refiner that halves the box loses the rim, and the no-drogue check rejects the
+    /// refined box; the second try from the detector's exact box with the precise stages
+    /// (a finer refiner and the polish that keep it) finds the drogue there, for confident
+    /// detections only.
+    #[test]
+    fn a_rejected_refinement_is_tried_again_from_a_confident_detectors_box() {
+        let image = GrayImage::from_fn(640, 480, |x, y| {
+            let r = (f64::from(x) - 320.0).hypot(f64::from(y) - 240.0);
+            image::Luma([if r < 24.0 {
+                20
+            } else if r < 60.0 {
+                230
+            } else {
+                128
+            }])
+        });
+        let pipeline = Pipeline::new(
+            circles(Arch::Mpdcnn, 0.5),
+            drogue_geometry::Camera::platform_default(),
+            Default::default(),
+            Default::default(),
+        )
+        .and_then(|p| p.with_refiner(Some(circles(Arch::Sc2, 0.25))))
+        .and_then(|p| p.with_finer_refiner(Some(circles(Arch::Sc2, 0.5))))
+        .unwrap_or_else(|e| panic!("{e}"));
+        let exact = BoundingBox::new(260.0, 180.0, 120.0, 120.0).unwrap_or_else(|e| panic!("{e}"));
+        let refinement = Refinement {
+            passes: 1,
+            fine_passes: 0,
+            finer_passes: 1,
+            polish: true,
+            closer_look: None,
+            snap: None,
+            washed_canopy: None,
+            coarse_retry: Some(CoarseRetry { min_score: 0.6 }),
+        };
+        let mut ws = FinderWorkspace::default();
+        let mut measure = |score: f32, refinement: Refinement| {
+            let coarse = Detection { bbox: exact, score };
+            pipeline.measure_detection(&image, &coarse, refinement, &mut ws)
+        };
+        let (refined, found) = measure(0.8, refinement);
+        assert!(
+            (refined.width - 60.0).abs() < 1.0,
+            "the refiner halves: {refined:?}"
+        );
+        let (b, _) = found.unwrap_or_else(|e| panic!("the second try failed: {e}"));
+        assert!(b.iou(&exact) > 0.95, "{b:?}");
+        // Without the second try, or below its score, the rejection stands.
+        let without = Refinement {
+            coarse_retry: None,
+            ..refinement
+        };
+        for (score, r) in [(0.8, without), (0.5, refinement)] {
+            match measure(score, r).1 {
+                Err(PipelineError::NoDrogue(why)) => assert!(why.contains("edge"), "{why}"),
+                other => panic!("score {score}: {:?}", other.map(|(b, _)| b)),
+            }
+        }
+    }
+
     #[test]
     fn refinement_runs_each_network_its_number_of_passes() {
         let close = |got: f64, want: f64| assert!((got - want).abs() < 0.01, "{got} vs {want}");
@@ -794,7 +910,8 @@ mod tests {
         close(refined_side(&all, [0, 0, 0], false), 1.0);
         assert_eq!(
             all.describe_refinement(Default::default()),
-            "1 refiner pass, 2 fine passes, 2 finer passes, polish, rim snap, washed-out canopies"
+            "1 refiner pass, 2 fine passes, 2 finer passes, polish, rim snap, washed-out canopies, \
+             a second try from the detector's box above score 0.6"
         );
         // Without a fine or a finer refiner their passes are skipped.
         close(

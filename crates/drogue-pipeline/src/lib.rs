@@ -16,7 +16,7 @@ mod snap;
 mod track;
 mod washed;
 
-pub use detect::{CloserLook, FinderWorkspace, Finding, Found, NoDrogue, Refinement};
+pub use detect::{CloserLook, CoarseRetry, FinderWorkspace, Finding, Found, NoDrogue, Refinement};
 pub use snap::{RimSnap, snap_rim};
 pub use track::{
     FilterConfig, FilterOutcome, PositionFilter, TrackFrame, TrackStatus, Tracker, TrackerConfig,

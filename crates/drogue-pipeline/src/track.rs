@@ -417,6 +417,7 @@ impl Default for TrackerConfig {
                 closer_look: None,
                 snap: Some(crate::RimSnap::default()),
                 washed_canopy: Some(crate::WashedCanopy::default()),
+                coarse_retry: None,
             },
             look_every: 1,
             region_input: 128.0,
