@@ -56,16 +56,26 @@ pub enum NoDrogue {
 }
 
 impl std::fmt::Display for NoDrogue {
+    /// Scores are given to two decimals, or as many more as tell them from the threshold.
+    ///
     /// ```
     /// let n = drogue_pipeline::NoDrogue::BelowThreshold { score: 0.2, threshold: 0.43 };
     /// assert_eq!(n.to_string(), "the detector's best score 0.20 is below its threshold 0.43");
+    /// let close = drogue_pipeline::NoDrogue::BelowThreshold { score: 0.4331, threshold: 0.4335 };
+    /// assert_eq!(close.to_string(), "the detector's best score 0.4331 is below its threshold 0.4335");
     /// ```
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            NoDrogue::BelowThreshold { score, threshold } => write!(
-                f,
-                "the detector's best score {score:.2} is below its threshold {threshold:.2}"
-            ),
+            NoDrogue::BelowThreshold { score, threshold } => {
+                let mut digits = 2;
+                while digits < 6 && format!("{score:.digits$}") == format!("{threshold:.digits$}") {
+                    digits += 1;
+                }
+                write!(
+                    f,
+                    "the detector's best score {score:.digits$} is below its threshold {threshold:.digits$}"
+                )
+            }
             NoDrogue::NotADrogue { score, why } => {
                 write!(
                     f,
@@ -403,7 +413,11 @@ impl Pipeline {
     /// # let net = drogue_nn::Network::new(drogue_nn::NetConfig::preset(drogue_nn::Arch::Mpdcnn)).unwrap();
     /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
     /// // No refiner: the landmark network refines, and there is neither a fine stage nor a polish.
-    /// assert_eq!(p.describe_refinement(Default::default()), "1 landmark-network pass, rim snap, washed-out canopies");
+    /// assert_eq!(
+    ///     p.describe_refinement(Default::default()),
+    ///     "1 landmark-network pass, rim snap, washed-out canopies, \
+    ///      a second try from the detector's box above score 0.6"
+    /// );
     /// ```
     pub fn describe_refinement(&self, refinement: Refinement) -> String {
         let passes =
