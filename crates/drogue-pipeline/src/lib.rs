@@ -441,8 +441,8 @@ pub fn hub_contrast(image: &GrayImage, hub: &Ellipse, rim: &Ellipse) -> Option<f
     let y0 = area.y.floor().max(0.0) as u32;
     let x1 = ((area.x + area.width).ceil().max(0.0) as u32).min(image.width());
     let y1 = ((area.y + area.height).ceil().max(0.0) as u32).min(image.height());
-    // At most about 96 × 96 samples: medians need no more, and a near drogue's box can
-    // hold a million pixels.
+    // Every `stride`-th pixel, 96 to 192 samples a side on boxes over 96 pixels: medians
+    // need no more, and a near drogue's box can hold a million pixels.
     let stride = ((area.width.max(area.height) / 96.0).floor() as usize).max(1);
     // Grey levels are bytes: the medians from counts, not from sorting the samples.
     let (mut inside, mut ring) = ([0u32; 256], [0u32; 256]);
