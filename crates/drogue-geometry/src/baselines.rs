@@ -5,12 +5,12 @@
 //! detail, so this is exactly what is computed here, on the same fitted ellipses the main
 //! method uses (in normalised coordinates, so `fx ≠ fy` and distortion are handled alike):
 //!
-//! * **Martinez et al. [3]**: the rim ellipse's circumscribed axis-aligned rectangle, of
+//! * **Martinez et al. \[3\]**: the rim ellipse's circumscribed axis-aligned rectangle, of
 //!   half-sides `hw`, `hh`. Under the assumption it is a square of half-side `r2/Z`, so
 //!   `Z_rim = 2·r2 / (hw + hh)`; X and Y back-project the rectangle's centre at that depth.
 //!   The drogue position (the hub) lies `d` behind the rim along the assumed axis:
 //!   `O = (X, Y, Z_rim + d)`.
-//! * **Yin [37]**: the hub ellipse's size and centre. Under the assumption its radius is
+//! * **Yin \[37\]**: the hub ellipse's size and centre. Under the assumption its radius is
 //!   `r1/Z`; the fitted ellipse's equal-area radius `√(a·b)` is taken for it, so
 //!   `Z = r1 / √(a·b)`, and X, Y back-project the ellipse centre.
 

@@ -8,7 +8,7 @@
 //!     ──coaxial pair, eq. 9──► 1O, 1O' ──fusion, eq. 10–14──► DrogueMeasurement
 //! ```
 //!
-//! [`measure`] runs the whole chain. The pieces are public so that each can be used and
+//! [`measure()`] runs the whole chain. The pieces are public so that each can be used and
 //! tested alone: [`Camera`] (pinhole + OpenCV distortion), [`fit_ellipse`] and
 //! [`fit_ellipse_ransac`], [`LandmarkScheme`] and [`auto_label`], [`chen_huang`] and the
 //! independent [`closed_form`], the baselines [`martinez`] and [`yin`], and the metrics.

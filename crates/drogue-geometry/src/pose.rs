@@ -10,7 +10,7 @@
 //! quadric of all rays from the optical centre G through the ellipse, in normalised camera
 //! coordinates. Each candidate is a centre in metres and a unit normal that faces the camera
 //! (`n·c < 0`). The true one of the two is chosen elsewhere (two coaxial circles, see
-//! [`crate::measure`]).
+//! [`crate::measure()`]).
 
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 

@@ -124,15 +124,15 @@ pub struct Refinement {
     /// had already made as good: worth it without refinement.
     pub closer_look: Option<CloserLook>,
     /// Last, the rim ellipse of the last pass snapped to the image's edge, and the box
-    /// made its tight box ([`snap_rim`](crate::snap_rim); `None`: no snap). The networks
+    /// made its tight box ([`snap_rim`]; `None`: no snap). The networks
     /// place the rim where the box says it is, so a box that settles a few per cent too
     /// large or small (scene-dependent) gives a depth as many per cent off; the image's
     /// edge does not share that error.
     pub snap: Option<RimSnap>,
     /// Try the refined box as the hub of a drogue whose canopy is washed out
-    /// ([`washed_out_hub`](crate::washed_out_hub)) before measuring it, and, when the
+    /// ([`washed_out_hub`]) before measuring it, and, when the
     /// no-drogue check rejects it, its middle (a track's rim-sized box): a hub found
-    /// becomes the rim drawn from it ([`rim_from_hub`](crate::rim_from_hub)), measured
+    /// becomes the rim drawn from it ([`rim_from_hub`]), measured
     /// without the rim-edge check (`None`: no such try). Against the sun the canopy clips
     /// to the sky's white and the networks box the hub alone.
     pub washed_canopy: Option<WashedCanopy>,
