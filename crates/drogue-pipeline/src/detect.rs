@@ -124,17 +124,17 @@ pub struct Refinement {
     /// had already made as good: worth it without refinement.
     pub closer_look: Option<CloserLook>,
     /// Last, the rim ellipse of the last pass snapped to the image's edge, and the box
-    /// made its tight box ([`snap_rim`]; `None`: no snap). The networks
-    /// place the rim where the box says it is, so a box that settles a few per cent too
-    /// large or small (scene-dependent) gives a depth as many per cent off; the image's
-    /// edge does not share that error.
+    /// made its tight box ([`snap_rim`]; `None`: no snap). The networks place the rim
+    /// where the box says it is, so a box that settles a few per cent too large or small
+    /// (scene-dependent) gives a depth as many per cent off; the image's edge does not
+    /// share that error.
     pub snap: Option<RimSnap>,
     /// Try the refined box as the hub of a drogue whose canopy is washed out
-    /// ([`washed_out_hub`]) before measuring it, and, when the
-    /// no-drogue check rejects it, its middle (a track's rim-sized box): a hub found
-    /// becomes the rim drawn from it ([`rim_from_hub`]), measured
-    /// without the rim-edge check (`None`: no such try). Against the sun the canopy clips
-    /// to the sky's white and the networks box the hub alone.
+    /// ([`washed_out_hub`]) before measuring it, and, when the no-drogue check rejects it,
+    /// its middle (a track's rim-sized box): a hub found becomes the rim drawn from it
+    /// ([`rim_from_hub`]), measured without the rim-edge check (`None`: no such try).
+    /// Against the sun the canopy clips to the sky's white and the networks box the hub
+    /// alone.
     pub washed_canopy: Option<WashedCanopy>,
     /// When the no-drogue check rejects the refined box of a confident detection, refine
     /// the detector's box again with the chain's precise end alone (its finer passes,
@@ -680,14 +680,16 @@ impl Pipeline {
         let refined = self.refine_box(image, &coarse.bbox, refinement, workspace);
         let washed = refinement.washed_canopy.as_ref();
         let found = self.measure_refined(image, &refined, washed, &mut workspace.network);
+        let precise = Refinement {
+            passes: 0,
+            fine_passes: 0,
+            ..refinement
+        };
+        // A chain without loose passes would only repeat itself.
         if let (Err(PipelineError::NoDrogue(_)), Some(retry)) = (&found, refinement.coarse_retry)
             && coarse.score >= retry.min_score
+            && precise != refinement
         {
-            let precise = Refinement {
-                passes: 0,
-                fine_passes: 0,
-                ..refinement
-            };
             let again = self.refine_box(image, &coarse.bbox, precise, workspace);
             if let Ok(m) = self.measure_refined(image, &again, washed, &mut workspace.network) {
                 return (refined, Ok(m));
