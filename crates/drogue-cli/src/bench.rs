@@ -193,6 +193,7 @@ fn detector_timings(
             snap: None,
             washed_canopy: None,
             coarse_retry: None,
+            verification: None,
         };
         time(runs, || {
             std::hint::black_box(finder.refine_box(frame, bbox, refinement, &mut fws));

@@ -7,8 +7,8 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use drogue_geometry::BoundingBox;
 use drogue_nn::{
-    DetectionScores, Detector, DetectorConfig, DetectorFrame, DetectorTrainConfig, Split,
-    load_detector_frames, train_detector,
+    DetectionScores, Detector, DetectorConfig, DetectorFrame, DetectorTrainConfig, RegionConfig,
+    RegionSampling, Split, load_detector_frames, load_region_frames, train_detector,
 };
 use drogue_pipeline::{
     CloserLook, FinderWorkspace, Finding, NoDrogue, Pipeline, Refinement, RimSnap,
@@ -57,6 +57,15 @@ pub struct RefinerArgs {
     /// models/refiner-finer or $DROGUE_FINER_REFINER; none if that is missing].
     #[arg(long, value_name = "DIR")]
     pub finer_refiner: Option<PathBuf>,
+
+    /// The verifier that checks each detection's refined box on the region around it
+    /// [default: models/verifier or $DROGUE_VERIFIER; none if that is missing].
+    #[arg(long, value_name = "DIR", conflicts_with = "no_verifier")]
+    pub verifier: Option<PathBuf>,
+
+    /// No verifier: the detector's threshold and the no-drogue check decide alone.
+    #[arg(long)]
+    pub no_verifier: bool,
 }
 
 /// A shipped model folder, or the environment variable's.
@@ -79,6 +88,11 @@ pub fn default_fine_refiner() -> PathBuf {
 /// The shipped finer box refiner, or `$DROGUE_FINER_REFINER`.
 pub fn default_finer_refiner() -> PathBuf {
     shipped("DROGUE_FINER_REFINER", "models/refiner-finer")
+}
+
+/// The shipped verifier, or `$DROGUE_VERIFIER`.
+pub fn default_verifier() -> PathBuf {
+    shipped("DROGUE_VERIFIER", "models/verifier")
 }
 
 /// The pipeline that finds and measures drogues: the landmark model and the refiners of
@@ -126,10 +140,30 @@ pub fn add_refiner(pipeline: Pipeline, refiners: &RefinerArgs) -> Result<Pipelin
         "--fine-tune models/refiner-fine --jitter 0.08",
         "boxes are refined without that stage",
     )?;
+    let verifier = if refiners.no_verifier {
+        None
+    } else {
+        let dir = refiners.verifier.clone().unwrap_or_else(default_verifier);
+        if refiners.verifier.is_none() && !dir.join(drogue_nn::REGION_FILE).is_file() {
+            eprintln!(
+                "note: no verifier at {}: the detector's threshold and the no-drogue check decide alone",
+                dir.display()
+            );
+            None
+        } else {
+            Some(drogue_nn::Verifier::load(&dir).with_context(|| {
+                format!(
+                    "loading the verifier {} (train one with `drogue train-detector --regions models/detector`)",
+                    dir.display()
+                )
+            })?)
+        }
+    };
     Ok(pipeline
         .with_refiner(refiner)?
         .with_fine_refiner(fine)?
-        .with_finer_refiner(finer)?)
+        .with_finer_refiner(finer)?
+        .with_verifier(verifier))
 }
 
 /// The refiner (`what`) in `given`, else in `default` if that folder has a model; `None`
@@ -218,6 +252,16 @@ pub struct DetectArgs {
     /// alone (see docs/DETECTION.md).
     #[arg(long)]
     no_coarse_retry: bool,
+
+    /// With a verifier: the least detector score whose detections it looks at (instead
+    /// of the detector's threshold).
+    #[arg(long, value_name = "SCORE", default_value_t = drogue_pipeline::Verification::default().min_detector_score, value_parser = unit_interval)]
+    verify_from: f32,
+
+    /// With a verifier: the least verifier score for which its own box is refined and
+    /// measured when it disagrees with the refined one (above 1: never).
+    #[arg(long, value_name = "SCORE", default_value_t = drogue_pipeline::Verification::default().retry_min_score)]
+    verify_retry: f32,
 
     /// Look again, closer, at drogues whose first box is under this many pixels (0: never;
     /// 64 makes the detector's boxes better, worth it with little or no refinement: see
@@ -349,6 +393,8 @@ struct Hit {
     refined: BoundingBox,
     /// The detector's score.
     score: f32,
+    /// The verifier's score, with a verifier.
+    verifier_score: Option<f32>,
     /// The rim was drawn from the hub of a washed-out canopy.
     washed: bool,
 }
@@ -414,11 +460,91 @@ fn calibrate(
         .collect())
 }
 
+/// [`calibrate`] for the verifier's threshold (the frames found at the detector's
+/// --verify-from and the verifier's threshold 0).
+fn calibrate_verifier(
+    args: &DetectArgs,
+    verifier: &mut drogue_nn::Verifier,
+    items: &[Item],
+    outcomes: Vec<Outcome>,
+    max_false_alarms: f32,
+) -> Result<Vec<Outcome>> {
+    let gate = args.verify_from;
+    let outcomes: Vec<Outcome> = outcomes
+        .into_iter()
+        .map(|o| match o {
+            Ok(Ok(Hit { score, .. }) | Err(NoDrogue::NotADrogue { score, .. })) if score < gate => {
+                Ok(Err(NoDrogue::BelowThreshold {
+                    score,
+                    threshold: gate,
+                }))
+            }
+            other => other,
+        })
+        .collect();
+    let empty: Vec<&Outcome> = items
+        .iter()
+        .zip(&outcomes)
+        .filter(|(item, _)| matches!(item.truth, Some(None)))
+        .map(|(_, o)| o)
+        .collect();
+    if empty.is_empty() {
+        bail!(
+            "--calibrate needs drogue-free frames (images without an annotation in a --data folder, e.g. `drogue synth --full-frame --no-drogue`)"
+        );
+    }
+    let passing: Vec<f32> = empty
+        .iter()
+        .filter_map(|o| match o {
+            Ok(Ok(hit)) => Some(hit.verifier_score.unwrap_or(0.0)),
+            _ => None,
+        })
+        .collect();
+    let threshold = calibrated_threshold(passing, empty.len(), max_false_alarms);
+    verifier.detector_mut().set_score_threshold(threshold)?;
+    eprintln!(
+        "calibrated verifier threshold {threshold:.4} (detections from score {gate}): at most {:.1} % false alarms on {} drogue-free frame(s)",
+        100.0 * max_false_alarms,
+        empty.len()
+    );
+    if args.save_threshold {
+        let dir = args
+            .refiners
+            .verifier
+            .clone()
+            .unwrap_or_else(default_verifier);
+        verifier
+            .detector()
+            .save(&dir)
+            .with_context(|| format!("saving the threshold into {}", dir.display()))?;
+        eprintln!(
+            "wrote the verifier's threshold into {}",
+            dir.join(drogue_nn::DETECTOR_FILE).display()
+        );
+    }
+    Ok(outcomes
+        .into_iter()
+        .map(|o| match o {
+            Ok(Ok(Hit {
+                score,
+                verifier_score,
+                ..
+            })) if verifier_score.unwrap_or(0.0) < threshold => Ok(Err(NoDrogue::NotVerified {
+                score,
+                verifier_score: verifier_score.unwrap_or(0.0),
+                threshold,
+            })),
+            other => other,
+        })
+        .collect())
+}
+
 /// The name of a miss's kind in the summary and the JSON records.
 fn miss_kind(why: &NoDrogue) -> &'static str {
     match why {
         NoDrogue::BelowThreshold { .. } => "below_threshold",
         NoDrogue::NotADrogue { .. } => "not_a_drogue",
+        NoDrogue::NotVerified { .. } => "not_verified",
     }
 }
 
@@ -436,7 +562,14 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
     if args.calibrate.is_some() {
         detector.set_score_threshold(0.0)?;
     }
-    let pipeline = finding_pipeline(args.model.as_deref(), &args.refiners)?;
+    let mut pipeline = finding_pipeline(args.model.as_deref(), &args.refiners)?;
+    // With a verifier, --calibrate sets its threshold instead of the detector's (whose
+    // place --verify-from takes).
+    let mut verifier = pipeline.verifier().cloned();
+    if let (Some(v), Some(_)) = (&mut verifier, args.calibrate) {
+        v.detector_mut().set_score_threshold(0.0)?;
+        pipeline = pipeline.with_verifier(Some(v.clone()));
+    }
     let items = items(args)?;
     let refinement = Refinement {
         passes: args.refine as usize,
@@ -451,6 +584,11 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
         snap: (!args.no_snap).then(RimSnap::default),
         washed_canopy: (!args.no_washed).then(drogue_pipeline::WashedCanopy::default),
         coarse_retry: (!args.no_coarse_retry).then(drogue_pipeline::CoarseRetry::default),
+        verification: Some(drogue_pipeline::Verification {
+            min_detector_score: args.verify_from,
+            retry_min_score: args.verify_retry,
+            ..Default::default()
+        }),
     };
     let outcomes: Vec<Outcome> = items
         .par_iter()
@@ -466,6 +604,7 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
                     coarse: f.coarse.bbox,
                     refined: f.bbox,
                     score: f.score,
+                    verifier_score: f.verifier_score,
                     washed: f.measurement.as_ref().is_ok_and(|m| m.washed_hub.is_some()),
                 }),
                 Finding::NoDrogue(why) => Err(why),
@@ -473,7 +612,10 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
         })
         .collect();
     let outcomes = match args.calibrate {
-        Some(max) => calibrate(args, &detector_dir, &mut detector, &items, outcomes, max)?,
+        Some(max) => match &mut verifier {
+            None => calibrate(args, &detector_dir, &mut detector, &items, outcomes, max)?,
+            Some(v) => calibrate_verifier(args, v, &items, outcomes, max)?,
+        },
         None => outcomes,
     };
     let mut failures = 0;
@@ -537,6 +679,9 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
                     }
                     if found.is_some_and(|f| f.washed) {
                         record["washed_canopy"] = json!(true);
+                    }
+                    if let Some(v) = found.and_then(|f| f.verifier_score) {
+                        record["verifier_score"] = json!(v);
                     }
                     if let Some(truth) = &item.truth {
                         record["truth_box"] = truth.map(|t| box_json(&t)).into();
@@ -662,9 +807,26 @@ pub struct TrainDetectorArgs {
     channels: [usize; 4],
 
     /// Downscaled pixels of edge padding on each side of a frame, so that drogues at the
-    /// frame's edges are covered by cells (0: none, as detectors before it).
-    #[arg(long, value_name = "PX", default_value_t = 32, value_parser = clap::value_parser!(u32).range(0..=256))]
-    pad: u32,
+    /// frame's edges are covered by cells (0: none, as detectors before it) [default: 32;
+    /// with --regions, 0 and nothing else].
+    #[arg(long, value_name = "PX", value_parser = clap::value_parser!(u32).range(0..=256))]
+    pad: Option<u32>,
+
+    /// Train a verifier instead: a detector on square regions around candidate boxes (the
+    /// true rim box, the hub's, and this whole-frame detector's best box, whose false
+    /// alarms on drogue-free frames are the negatives that matter), resampled to
+    /// --region-input pixels. `drogue detect --verifier OUT` then checks every detection
+    /// with it.
+    #[arg(long, value_name = "DETECTOR_DIR")]
+    regions: Option<PathBuf>,
+
+    /// With --regions: the region's side as a multiple of the candidate box's longer side.
+    #[arg(long, value_name = "FACTOR", default_value_t = drogue_nn::RegionConfig::default().context, requires = "regions")]
+    context: f64,
+
+    /// With --regions: the side of the verifier's input, pixels (even, at least 76).
+    #[arg(long, value_name = "PX", default_value_t = drogue_nn::RegionConfig::default().input, requires = "regions")]
+    region_input: usize,
 
     /// Start from this trained detector's weights (same channels) instead of random ones.
     #[arg(long, value_name = "DIR")]
@@ -713,10 +875,34 @@ pub fn train(args: &TrainDetectorArgs) -> Result<ExitCode> {
             args.max_false_alarms
         );
     }
+    let sampling = match &args.regions {
+        None => None,
+        Some(_) => {
+            if args.pad.is_some_and(|p| p != 0) {
+                bail!("--regions: a verifier looks at its region as it is (--pad 0)");
+            }
+            let sampling = RegionSampling {
+                region: RegionConfig {
+                    context: args.context,
+                    input: args.region_input,
+                },
+                ..Default::default()
+            };
+            sampling.validate().context("--context / --region-input")?;
+            Some(sampling)
+        }
+    };
     let detector = DetectorConfig {
         seed: args.seed,
         channels: args.channels,
-        pad: args.pad,
+        pad: match sampling {
+            Some(_) => 0,
+            None => args.pad.unwrap_or(32),
+        },
+        downscale: match sampling {
+            Some(_) => 1,
+            None => DetectorConfig::default().downscale,
+        },
         ..Default::default()
     };
     // A resumed run keeps the schedule it started with (the decay at four fifths of its
@@ -743,14 +929,30 @@ pub fn train(args: &TrainDetectorArgs) -> Result<ExitCode> {
         checkpoint_every: args.validate_every,
         seed: args.seed,
         init: args.init.clone(),
+        window: match sampling {
+            Some(s) => [s.region.input, s.region.input],
+            None => DetectorTrainConfig::default().window,
+        },
         ..Default::default()
     };
     config.validate()?;
+    let mining = match &args.regions {
+        Some(dir) => Some(Detector::load(dir).with_context(|| {
+            format!(
+                "--regions {}: the whole-frame detector whose boxes the regions are drawn around",
+                dir.display()
+            )
+        })?),
+        None => None,
+    };
     let mut train_frames: Vec<DetectorFrame> = Vec::new();
     let mut validation: Vec<DetectorFrame> = Vec::new();
     for dir in &args.data {
-        let (frames, skipped) = load_detector_frames(dir, detector.downscale)
-            .with_context(|| format!("reading {}", dir.display()))?;
+        let loaded = match (&mining, &sampling) {
+            (Some(det), Some(s)) => load_region_frames(dir, det, s, args.seed),
+            _ => load_detector_frames(dir, detector.downscale),
+        };
+        let (frames, skipped) = loaded.with_context(|| format!("reading {}", dir.display()))?;
         for s in &skipped {
             eprintln!("warning: {}: skipped {s}", dir.display());
         }
@@ -764,12 +966,23 @@ pub fn train(args: &TrainDetectorArgs) -> Result<ExitCode> {
     }
     let empty = |v: &[DetectorFrame]| v.iter().filter(|f| f.bbox.is_none()).count();
     eprintln!(
-        "{} training frames ({} drogue-free), {} validation frames ({} drogue-free)",
+        "{} training {what} ({} drogue-free), {} validation {what} ({} drogue-free)",
         train_frames.len(),
         empty(&train_frames),
         validation.len(),
-        empty(&validation)
+        empty(&validation),
+        what = if sampling.is_some() {
+            "regions"
+        } else {
+            "frames"
+        }
     );
+    if let Some(s) = &sampling {
+        // Beside the weights from the start, so that a checkpoint is a usable verifier.
+        std::fs::create_dir_all(&args.out)
+            .with_context(|| format!("creating {}", args.out.display()))?;
+        drogue_data::write_json_atomic(&args.out.join(drogue_nn::REGION_FILE), &s.region)?;
+    }
     let bar = ProgressBar::new(args.iterations);
     bar.set_style(
         ProgressStyle::with_template(

@@ -476,6 +476,7 @@ const SNAP_GIVEN: drogue_pipeline::Refinement = drogue_pipeline::Refinement {
     snap: Some(drogue_pipeline::RimSnap::DEFAULT),
     washed_canopy: None,
     coarse_retry: None,
+    verification: None,
 };
 
 fn measure_image(

@@ -210,6 +210,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
             snap: (!args.no_snap).then(drogue_pipeline::RimSnap::default),
             washed_canopy: (!args.no_washed).then(drogue_pipeline::WashedCanopy::default),
             coarse_retry: None,
+            verification: None,
         },
         look_every: args.look_every,
         region_input: args.region_input,

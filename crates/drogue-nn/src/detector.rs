@@ -1177,6 +1177,7 @@ fn heat_target(target: Option<&BoundingBox>, gh: usize, gw: usize) -> HeatTarget
     }
 }
 
+pub mod regions;
 pub mod training;
 
 #[cfg(test)]

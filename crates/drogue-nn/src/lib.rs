@@ -18,6 +18,9 @@ pub use checkpoint::{CONFIG_FILE, WEIGHTS_FILE, load_config, load_model, save_mo
 pub use data::{
     Augmentation, LabelledDrogue, Prepared, Split, box_input, denormalise, load_labelled, prepare,
 };
+pub use detector::regions::{
+    REGION_FILE, Region, RegionConfig, RegionSampling, Verifier, load_region_frames,
+};
 pub use detector::training::{
     DEFAULT_FALSE_ALARMS, DetectionScores, DetectorFrame, DetectorProgress, DetectorTrainConfig,
     DetectorTrainState, best_detections, choose_threshold, detector_training_files,

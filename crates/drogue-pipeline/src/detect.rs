@@ -5,7 +5,7 @@
 use drogue_geometry::nalgebra::Point2;
 use drogue_geometry::{BoundingBox, INNER_LANDMARKS, fit_ellipse};
 use drogue_nn::{
-    Detection, Detector, DetectorWorkspace, Network, Workspace, box_input, denormalise,
+    Detection, Detector, DetectorWorkspace, Network, Verifier, Workspace, box_input, denormalise,
 };
 use image::GrayImage;
 
@@ -23,6 +23,9 @@ pub struct Found {
     pub bbox: BoundingBox,
     /// The detector's score, 0–1.
     pub score: f32,
+    /// The verifier's score for the box ([`Pipeline::with_verifier`]; 0 when its drogue is
+    /// elsewhere), or `None` without a verifier.
+    pub verifier_score: Option<f32>,
     /// The measurement in the refined box, or why there is none (the geometry failed).
     pub measurement: std::result::Result<FrameMeasurement, String>,
 }
@@ -53,6 +56,16 @@ pub enum NoDrogue {
         /// What the check found.
         why: String,
     },
+    /// The verifier's score for the refined box is below its threshold
+    /// ([`Pipeline::with_verifier`]).
+    NotVerified {
+        /// The detector's score.
+        score: f32,
+        /// The verifier's score (0 when its drogue was elsewhere than the box).
+        verifier_score: f32,
+        /// The verifier's threshold.
+        threshold: f32,
+    },
 }
 
 impl std::fmt::Display for NoDrogue {
@@ -80,6 +93,23 @@ impl std::fmt::Display for NoDrogue {
                 write!(
                     f,
                     "the detector's box (score {score:.2}) shows no drogue: {why}"
+                )
+            }
+            NoDrogue::NotVerified {
+                score,
+                verifier_score,
+                threshold,
+            } => {
+                let mut digits = 2;
+                while digits < 6
+                    && format!("{verifier_score:.digits$}") == format!("{threshold:.digits$}")
+                {
+                    digits += 1;
+                }
+                write!(
+                    f,
+                    "the detector's box (score {score:.2}) is not verified: the verifier's score \
+                     {verifier_score:.digits$} is below its threshold {threshold:.digits$}"
                 )
             }
         }
@@ -143,6 +173,42 @@ pub struct Refinement {
     /// or dark canopy (onto the hose, the probe, a wing edge), and the check then rejects
     /// a drogue the detector had found.
     pub coarse_retry: Option<CoarseRetry>,
+    /// How a pipeline with a verifier ([`Pipeline::with_verifier`]) uses it (`None`: it
+    /// does not). Used by [`Pipeline::find`].
+    pub verification: Option<Verification>,
+}
+
+/// How [`Pipeline::find`] uses a verifier: detections from `min_detector_score` (instead
+/// of the detector's threshold) are refined and measured, and the verifier looks at the
+/// region around the box measured. Its best cell's score, when its box overlaps the
+/// measured one by at least `min_iou`, is the verifier's score of the detection, and a
+/// detection whose score reaches the verifier's threshold is the drogue. When the
+/// verifier's drogue is elsewhere (or the no-drogue check rejected the box) and its score
+/// is at least `retry_min_score`, its box is refined by the chain's precise end, measured
+/// and verified in turn: the refiners sometimes box the hub of a faint canopy, which
+/// the verifier sees around it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Verification {
+    /// The least detector score looked at.
+    pub min_detector_score: f32,
+    /// The least overlap (IoU) of the verifier's box with the measured one for its score
+    /// to count.
+    pub min_iou: f64,
+    /// The least verifier score for which its own box is refined and measured when it
+    /// disagrees with the measured one.
+    pub retry_min_score: f32,
+}
+
+impl Default for Verification {
+    /// Detections from score 0.2; overlap 0.5; a second try from the verifier's box from
+    /// its score 0.5.
+    fn default() -> Self {
+        Self {
+            min_detector_score: 0.2,
+            min_iou: 0.5,
+            retry_min_score: 0.5,
+        }
+    }
 }
 
 /// The second try of [`Refinement::coarse_retry`].
@@ -290,6 +356,7 @@ impl Default for Refinement {
             snap: Some(RimSnap::default()),
             washed_canopy: Some(WashedCanopy::default()),
             coarse_retry: Some(CoarseRetry::default()),
+            verification: Some(Verification::default()),
         }
     }
 }
@@ -384,6 +451,34 @@ impl Pipeline {
         })
     }
 
+    /// A copy that checks every detection with `verifier` ([`Verification`]; `None`: no
+    /// verifier), a detector trained on regions around candidate boxes (`drogue
+    /// train-detector --regions`).
+    ///
+    /// ```
+    /// # let net = drogue_nn::Network::new(drogue_nn::NetConfig::preset(drogue_nn::Arch::Mpdcnn)).unwrap();
+    /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
+    /// let det = drogue_nn::Detector::new(drogue_nn::DetectorConfig { downscale: 1, ..Default::default() }).unwrap();
+    /// let v = drogue_nn::Verifier::new(det, Default::default()).unwrap();
+    /// assert!(p.with_verifier(Some(v)).has_verifier());
+    /// ```
+    pub fn with_verifier(&self, verifier: Option<Verifier>) -> Self {
+        Self {
+            verifier: verifier.map(std::sync::Arc::new),
+            ..self.clone()
+        }
+    }
+
+    /// Whether detections are checked by a verifier ([`Pipeline::with_verifier`]).
+    pub fn has_verifier(&self) -> bool {
+        self.verifier.is_some()
+    }
+
+    /// The verifier ([`Pipeline::with_verifier`]).
+    pub fn verifier(&self) -> Option<&Verifier> {
+        self.verifier.as_deref()
+    }
+
     /// Whether box refinement has a finer stage ([`Pipeline::with_finer_refiner`]).
     ///
     /// ```
@@ -447,6 +542,12 @@ impl Pipeline {
             parts.push(format!(
                 "a second try from the detector's box above score {}",
                 retry.min_score
+            ));
+        }
+        if let (Some(v), Some(_)) = (refinement.verification, &self.verifier) {
+            parts.push(format!(
+                "verified (detections from score {})",
+                v.min_detector_score
             ));
         }
         parts.join(", ")
@@ -631,7 +732,11 @@ impl Pipeline {
         workspace: &mut FinderWorkspace,
     ) -> Result<Finding> {
         let input = detector.input(image, detector.config().downscale);
-        let threshold = detector.config().score_threshold;
+        let verifier = self.verifier.as_deref().zip(refinement.verification);
+        let threshold = match verifier {
+            Some((_, v)) => v.min_detector_score.min(detector.config().score_threshold),
+            None => detector.config().score_threshold,
+        };
         let first = detector.detect_input(&input, &mut workspace.detector)?;
         let closer = match (&refinement.closer_look, &first) {
             (Some(look), Some(f)) => {
@@ -649,6 +754,24 @@ impl Pipeline {
             }
         };
         let (refined, found) = self.measure_detection(image, &coarse, refinement, workspace);
+        let (found, verifier_score) = match verifier {
+            None => (found, None),
+            Some((v, settings)) => {
+                let (found, s) =
+                    self.verify(v, settings, image, refined, found, refinement, workspace)?;
+                // A box the check rejected stays a `NotADrogue`.
+                if !matches!(found, Err(PipelineError::NoDrogue(_)))
+                    && s < v.detector().config().score_threshold
+                {
+                    return Ok(Finding::NoDrogue(NoDrogue::NotVerified {
+                        score: coarse.score,
+                        verifier_score: s,
+                        threshold: v.detector().config().score_threshold,
+                    }));
+                }
+                (found, Some(s))
+            }
+        };
         let (bbox, measurement) = match found {
             Ok((b, m)) => (b, Ok(m)),
             Err(PipelineError::NoDrogue(why)) => {
@@ -663,8 +786,52 @@ impl Pipeline {
             coarse,
             bbox,
             score: coarse.score,
+            verifier_score,
             measurement,
         })))
+    }
+
+    /// The verifier's look at a measured detection ([`Verification`]): the measurement
+    /// to report (perhaps from the verifier's own box) and its verifier score. A box the
+    /// check rejected keeps its error unless the verifier's box gives a measurement.
+    #[allow(clippy::too_many_arguments)]
+    fn verify(
+        &self,
+        verifier: &Verifier,
+        settings: Verification,
+        image: &GrayImage,
+        refined: BoundingBox,
+        found: Result<(BoundingBox, FrameMeasurement)>,
+        refinement: Refinement,
+        workspace: &mut FinderWorkspace,
+    ) -> Result<(Result<(BoundingBox, FrameMeasurement)>, f32)> {
+        let looked = match &found {
+            Ok((b, _)) => *b,
+            Err(_) => refined,
+        };
+        let look = verifier.look(image, &looked, &mut workspace.detector)?;
+        let agrees = |l: &Detection, b: &BoundingBox| l.bbox.iou(b) >= settings.min_iou;
+        if let (Ok(_), Some(l)) = (&found, &look)
+            && agrees(l, &looked)
+        {
+            return Ok((found, l.score));
+        }
+        if let Some(l) = look.filter(|l| l.score >= settings.retry_min_score) {
+            let precise = Refinement {
+                passes: 0,
+                fine_passes: 0,
+                ..refinement
+            };
+            let again = self.refine_box(image, &l.bbox, precise, workspace);
+            let washed = refinement.washed_canopy.as_ref();
+            if let Ok((b, m)) = self.measure_refined(image, &again, washed, &mut workspace.network)
+            {
+                let second = verifier.look(image, &b, &mut workspace.detector)?;
+                let s = second.filter(|l| agrees(l, &b)).map_or(0.0, |l| l.score);
+                return Ok((Ok((b, m)), s));
+            }
+        }
+        Ok((found, 0.0))
     }
 
     /// The detector's box refined and measured ([`Pipeline::find`] after the threshold),
@@ -794,6 +961,7 @@ mod tests {
             snap: Some(RimSnap::default()),
             washed_canopy: None,
             coarse_retry: None,
+            verification: None,
         };
         let b = p.refine_box(&image, &start, refinement, &mut Default::default());
         // Every pass keeps the centre.
@@ -887,6 +1055,7 @@ mod tests {
             snap: None,
             washed_canopy: None,
             coarse_retry: Some(CoarseRetry { min_score: 0.6 }),
+            verification: None,
         };
         let mut ws = FinderWorkspace::default();
         let mut measure = |score: f32, refinement: Refinement| {
@@ -911,6 +1080,73 @@ mod tests {
                 other => panic!("score {score}: {:?}", other.map(|(b, _)| b)),
             }
         }
+    }
+
+    #[test]
+    fn an_unconvinced_verifier_scores_a_measured_drogue_zero_and_keeps_its_measurement() {
+        let image = GrayImage::from_fn(640, 480, |x, y| {
+            let r = (f64::from(x) - 320.0).hypot(f64::from(y) - 240.0);
+            image::Luma([if r < 24.0 {
+                20
+            } else if r < 60.0 {
+                230
+            } else {
+                128
+            }])
+        });
+        let pipeline = Pipeline::new(
+            circles(Arch::Mpdcnn, 0.5),
+            drogue_geometry::Camera::platform_default(),
+            Default::default(),
+            Default::default(),
+        )
+        .unwrap_or_else(|e| panic!("{e}"));
+        let exact = BoundingBox::new(260.0, 180.0, 120.0, 120.0).unwrap_or_else(|e| panic!("{e}"));
+        let refinement = Refinement {
+            passes: 0,
+            snap: None,
+            washed_canopy: None,
+            coarse_retry: None,
+            ..Default::default()
+        };
+        let mut ws = FinderWorkspace::default();
+        let coarse = Detection {
+            bbox: exact,
+            score: 0.9,
+        };
+        let (refined, found) = pipeline.measure_detection(&image, &coarse, refinement, &mut ws);
+        assert!(found.is_ok());
+        // An untrained detector scores about 0.01 everywhere: below the retry's score, and
+        // its box is not the drogue's.
+        let untrained = Detector::new(drogue_nn::DetectorConfig {
+            downscale: 1,
+            ..Default::default()
+        })
+        .and_then(|d| Verifier::new(d, Default::default()))
+        .unwrap_or_else(|e| panic!("{e}"));
+        let (kept, score) = pipeline
+            .verify(
+                &untrained,
+                Verification::default(),
+                &image,
+                refined,
+                found,
+                refinement,
+                &mut ws,
+            )
+            .unwrap_or_else(|e| panic!("{e}"));
+        let (b, _) = kept.unwrap_or_else(|e| panic!("the measurement was dropped: {e}"));
+        assert!(b.iou(&exact) > 0.95, "{b:?}");
+        assert!(score < 0.05, "{score}");
+        let why = NoDrogue::NotVerified {
+            score: 0.9,
+            verifier_score: score,
+            threshold: 0.5,
+        };
+        assert!(
+            why.to_string().contains("below its threshold 0.50"),
+            "{why}"
+        );
     }
 
     #[test]

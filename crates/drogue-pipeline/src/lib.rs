@@ -16,7 +16,9 @@ mod snap;
 mod track;
 mod washed;
 
-pub use detect::{CloserLook, CoarseRetry, FinderWorkspace, Finding, Found, NoDrogue, Refinement};
+pub use detect::{
+    CloserLook, CoarseRetry, FinderWorkspace, Finding, Found, NoDrogue, Refinement, Verification,
+};
 pub use snap::{RimSnap, snap_rim};
 pub use track::{
     FilterConfig, FilterOutcome, PositionFilter, TrackFrame, TrackStatus, Tracker, TrackerConfig,
@@ -86,6 +88,9 @@ pub struct Pipeline {
     /// The network for a box closer still (a yet smaller jitter), after the fine refiner's
     /// passes; `None`: no such stage.
     finer_refiner: Option<std::sync::Arc<Network>>,
+    /// The detector trained on regions around candidate boxes that checks the refined box
+    /// of every detection ([`Pipeline::with_verifier`]); `None`: no such check.
+    verifier: Option<std::sync::Arc<drogue_nn::Verifier>>,
 }
 
 /// The image evidence a box must show to count as a drogue. The network draws a drogue in
@@ -184,6 +189,7 @@ impl Pipeline {
             refiner: None,
             fine_refiner: None,
             finer_refiner: None,
+            verifier: None,
         })
     }
 

@@ -418,6 +418,7 @@ impl Default for TrackerConfig {
                 snap: Some(crate::RimSnap::default()),
                 washed_canopy: Some(crate::WashedCanopy::default()),
                 coarse_retry: None,
+                verification: None,
             },
             look_every: 1,
             region_input: 128.0,
