@@ -258,6 +258,10 @@ pub struct DetectArgs {
     #[arg(long, value_name = "SCORE", default_value_t = drogue_pipeline::Verification::default().min_detector_score, value_parser = unit_interval)]
     verify_from: f32,
 
+    /// With a verifier: its score threshold [default: the verifier's, set by --calibrate].
+    #[arg(long, value_name = "SCORE", value_parser = unit_interval, conflicts_with = "calibrate")]
+    verifier_threshold: Option<f32>,
+
     /// With a verifier: the least verifier score for which its own box is refined and
     /// measured when it disagrees with the refined one (above 1: never).
     #[arg(long, value_name = "SCORE", default_value_t = drogue_pipeline::Verification::default().retry_min_score)]
@@ -566,9 +570,15 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
     // With a verifier, --calibrate sets its threshold instead of the detector's (whose
     // place --verify-from takes).
     let mut verifier = pipeline.verifier().cloned();
-    if let (Some(v), Some(_)) = (&mut verifier, args.calibrate) {
-        v.detector_mut().set_score_threshold(0.0)?;
-        pipeline = pipeline.with_verifier(Some(v.clone()));
+    if let Some(v) = &mut verifier {
+        let threshold = match (args.calibrate, args.verifier_threshold) {
+            (Some(_), _) => Some(0.0),
+            (None, t) => t,
+        };
+        if let Some(t) = threshold {
+            v.detector_mut().set_score_threshold(t)?;
+            pipeline = pipeline.with_verifier(Some(v.clone()));
+        }
     }
     let items = items(args)?;
     let refinement = Refinement {
@@ -724,21 +734,28 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
     if !coarse_results.is_empty() {
         let coarse = DetectionScores::from_results(&coarse_results);
         let refined = DetectionScores::from_results(&refined_results);
+        let verifier_threshold = verifier
+            .as_ref()
+            .map(|v| v.detector().config().score_threshold);
         if args.json {
             println!(
                 "{}",
                 json!({"summary": {"refined": refined, "coarse": coarse, "failed": failures,
                     "hidden_drogue_frames": hidden, "misses": misses,
                     "threshold": detector.config().score_threshold,
+                    "verifier_threshold": verifier_threshold,
                     "refinement": pipeline.describe_refinement(refinement)}})
             );
         } else {
             println!();
             println!(
-                "{} frames with a drogue, {} without (threshold {:.3}; refinement: {})",
+                "{} frames with a drogue, {} without (threshold {:.3}{}; refinement: {})",
                 refined.drogue_frames,
                 refined.empty_frames,
                 detector.config().score_threshold,
+                verifier_threshold
+                    .map(|t| format!(", verified score {t:.3}"))
+                    .unwrap_or_default(),
                 pipeline.describe_refinement(refinement)
             );
             if hidden > 0 {

@@ -108,7 +108,8 @@ fn detect_finds_rendered_drogues_and_reports_what_it_cannot_read() {
         records[4]["summary"]["refinement"]
             .as_str()
             .is_some_and(|r| r.ends_with(
-                "rim snap, washed-out canopies, a second try from the detector's box above score 0.6"
+                "rim snap, washed-out canopies, a second try from the detector's box above score 0.6, \
+                 verified (detections from score 0.2)"
             )),
         "{}",
         records[4]
@@ -277,6 +278,7 @@ fn calibrate_chooses_a_threshold_for_the_false_alarms_and_saves_it_only_when_ask
                     "--data",
                     e,
                     "--json",
+                    "--no-verifier",
                 ],
                 extra,
             ]
@@ -304,6 +306,67 @@ fn calibrate_chooses_a_threshold_for_the_false_alarms_and_saves_it_only_when_ask
     let out = run(&["--calibrate", "0", "--save-threshold"]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     assert!((threshold(&det) - chosen).abs() < 1e-6);
+    // With a verifier (a copy of the shipped one) the verifier's threshold is calibrated
+    // and saved into its folder; the detector's stays.
+    let ver = dir.path().join("verifier");
+    std::fs::create_dir_all(&ver).unwrap_or_else(|e| panic!("{e}"));
+    for f in ["detector.json", "model.safetensors", "region.json"] {
+        let from = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../models/verifier")
+            .join(f);
+        std::fs::copy(&from, ver.join(f)).unwrap_or_else(|e| panic!("{}: {e}", from.display()));
+    }
+    let ver_before = threshold(&ver);
+    let with_verifier = |extra: &[&str]| {
+        drogue(
+            &[
+                &[
+                    "detect",
+                    "--detector",
+                    det_s,
+                    "--verifier",
+                    ver.to_str().unwrap_or_default(),
+                    "--data",
+                    d,
+                    "--data",
+                    e,
+                    "--json",
+                    "--calibrate",
+                    "0",
+                ][..],
+                extra,
+            ]
+            .concat(),
+        )
+    };
+    let out = with_verifier(&[]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("calibrated verifier threshold"),
+        "{}",
+        text(&out.stderr)
+    );
+    let records = json_lines(&out.stdout);
+    let summary = &records[records.len() - 1]["summary"];
+    assert_eq!(
+        summary["refined"]["false_alarms"].as_f64(),
+        Some(0.0),
+        "{summary}"
+    );
+    let verified = summary["verifier_threshold"].as_f64().unwrap_or(f64::NAN);
+    assert!((0.0..1.0).contains(&verified), "{summary}");
+    assert_eq!(
+        threshold(&ver),
+        ver_before,
+        "not saved without --save-threshold"
+    );
+    let out = with_verifier(&["--save-threshold"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!((threshold(&ver) - verified).abs() < 1e-6);
+    assert!(
+        (threshold(&det) - chosen).abs() < 1e-6,
+        "the detector's threshold stays"
+    );
     // Without drogue-free frames there is nothing to calibrate on.
     let out = drogue(&[
         "detect",
@@ -379,6 +442,89 @@ fn train_detector_trains_refuses_to_overwrite_and_resumes() {
     assert!(!out.status.success());
     assert!(
         text(&out.stderr).contains("train.json"),
+        "{}",
+        text(&out.stderr)
+    );
+
+    // A verifier: trained on regions around the shipped detector's boxes, saved with its
+    // region, and used by `detect --verifier`.
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/detector");
+    let verifier = dir.path().join("verifier");
+    let v = verifier.to_str().unwrap_or_default();
+    let regions = |extra: &[&str]| {
+        drogue(
+            &[
+                &[
+                    "train-detector",
+                    "--regions",
+                    shipped.to_str().unwrap_or_default(),
+                    "--data",
+                    d,
+                    "--out",
+                    v,
+                    "--batch",
+                    "2",
+                    "--iterations",
+                    "2",
+                ][..],
+                extra,
+            ]
+            .concat(),
+        )
+    };
+    let out = regions(&["--pad", "8"]);
+    assert!(!out.status.success(), "a verifier has no padding");
+    assert!(
+        text(&out.stderr).contains("--pad 0"),
+        "{}",
+        text(&out.stderr)
+    );
+    let out = regions(&[]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("training regions"),
+        "{}",
+        text(&out.stderr)
+    );
+    let region: Value = serde_json::from_str(
+        &std::fs::read_to_string(verifier.join("region.json")).unwrap_or_default(),
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(region["input"], 128, "{region}");
+    let out = drogue(&[
+        "detect",
+        "--data",
+        d,
+        "--verifier",
+        v,
+        "--verifier-threshold",
+        "0",
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let records = json_lines(&out.stdout);
+    let summary = &records[records.len() - 1]["summary"];
+    assert_eq!(
+        summary["verifier_threshold"].as_f64(),
+        Some(0.0),
+        "{summary}"
+    );
+    // At threshold 0 every detection the check passes is kept, with its verified score.
+    let verified = records[..records.len() - 1]
+        .iter()
+        .filter(|r| r["box"].is_array())
+        .map(|r| r["verifier_score"].as_f64().unwrap_or(f64::NAN))
+        .collect::<Vec<_>>();
+    assert!(!verified.is_empty(), "{records:?}");
+    assert!(
+        verified.iter().all(|s| (0.0..=1.0).contains(s)),
+        "{verified:?}"
+    );
+    // A folder without region.json is not a verifier.
+    let out = drogue(&["detect", "--data", d, "--verifier", o]);
+    assert!(!out.status.success());
+    assert!(
+        text(&out.stderr).contains("region.json"),
         "{}",
         text(&out.stderr)
     );

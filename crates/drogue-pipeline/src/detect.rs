@@ -23,8 +23,9 @@ pub struct Found {
     pub bbox: BoundingBox,
     /// The detector's score, 0–1.
     pub score: f32,
-    /// The verifier's score for the box ([`Pipeline::with_verifier`]; 0 when its drogue is
-    /// elsewhere), or `None` without a verifier.
+    /// The verified score ([`Pipeline::with_verifier`], [`verified_score`]: the detector's
+    /// and the verifier's odds multiplied; 0 when the verifier's drogue is elsewhere), or
+    /// `None` without a verifier.
     pub verifier_score: Option<f32>,
     /// The measurement in the refined box, or why there is none (the geometry failed).
     pub measurement: std::result::Result<FrameMeasurement, String>,
@@ -56,12 +57,12 @@ pub enum NoDrogue {
         /// What the check found.
         why: String,
     },
-    /// The verifier's score for the refined box is below its threshold
-    /// ([`Pipeline::with_verifier`]).
+    /// The verified score of the refined box ([`verified_score`]) is below the verifier's
+    /// threshold ([`Pipeline::with_verifier`]).
     NotVerified {
         /// The detector's score.
         score: f32,
-        /// The verifier's score (0 when its drogue was elsewhere than the box).
+        /// The verified score (0 when the verifier's drogue was elsewhere than the box).
         verifier_score: f32,
         /// The verifier's threshold.
         threshold: f32,
@@ -108,8 +109,8 @@ impl std::fmt::Display for NoDrogue {
                 }
                 write!(
                     f,
-                    "the detector's box (score {score:.2}) is not verified: the verifier's score \
-                     {verifier_score:.digits$} is below its threshold {threshold:.digits$}"
+                    "the detector's box (score {score:.2}) is not verified: its verified score \
+                     {verifier_score:.digits$} is below the verifier's threshold {threshold:.digits$}"
                 )
             }
         }
@@ -178,11 +179,34 @@ pub struct Refinement {
     pub verification: Option<Verification>,
 }
 
+/// The verified score of a detection: the detector's score `detector` and the verifier's
+/// `verifier` combined as independent evidence, their odds multiplied (logits added).
+/// Either alone can carry a detection the other is unsure of, and neither at 0.5 moves the
+/// other.
+///
+/// ```
+/// use drogue_pipeline::verified_score;
+/// assert!((verified_score(0.5, 0.8) - 0.8).abs() < 1e-6);
+/// assert!((verified_score(0.8, 0.8) - 16.0 / 17.0).abs() < 1e-6);
+/// assert_eq!(verified_score(0.9, 0.0), 0.0);
+/// ```
+pub fn verified_score(detector: f32, verifier: f32) -> f32 {
+    let (d, v) = (detector.clamp(0.0, 1.0), verifier.clamp(0.0, 1.0));
+    let odds = d * v;
+    let against = (1.0 - d) * (1.0 - v);
+    if odds + against <= 0.0 {
+        // One certain each way: undecided.
+        return 0.5;
+    }
+    odds / (odds + against)
+}
+
 /// How [`Pipeline::find`] uses a verifier: detections from `min_detector_score` (instead
 /// of the detector's threshold) are refined and measured, and the verifier looks at the
 /// region around the box measured. Its best cell's score, when its box overlaps the
-/// measured one by at least `min_iou`, is the verifier's score of the detection, and a
-/// detection whose score reaches the verifier's threshold is the drogue. When the
+/// measured one by at least `min_iou`, combined with the detector's ([`verified_score`]),
+/// is the detection's verified score, and a detection whose verified score reaches the
+/// verifier's threshold is the drogue. When the
 /// verifier's drogue is elsewhere (or the no-drogue check rejected the box) and its score
 /// is at least `retry_min_score`, its box is refined by the chain's precise end, measured
 /// and verified in turn: the refiners sometimes box the hub of a faint canopy, which
@@ -201,12 +225,12 @@ pub struct Verification {
 
 impl Default for Verification {
     /// Detections from score 0.2; overlap 0.5; a second try from the verifier's box from
-    /// its score 0.5.
+    /// its score 0.3 (chosen on the calibration frames: docs/DETECTION.md).
     fn default() -> Self {
         Self {
             min_detector_score: 0.2,
             min_iou: 0.5,
-            retry_min_score: 0.5,
+            retry_min_score: 0.3,
         }
     }
 }
@@ -757,8 +781,16 @@ impl Pipeline {
         let (found, verifier_score) = match verifier {
             None => (found, None),
             Some((v, settings)) => {
-                let (found, s) =
-                    self.verify(v, settings, image, refined, found, refinement, workspace)?;
+                let (found, s) = self.verify(
+                    v,
+                    settings,
+                    coarse.score,
+                    image,
+                    refined,
+                    found,
+                    refinement,
+                    workspace,
+                )?;
                 // A box the check rejected stays a `NotADrogue`.
                 if !matches!(found, Err(PipelineError::NoDrogue(_)))
                     && s < v.detector().config().score_threshold
@@ -799,6 +831,7 @@ impl Pipeline {
         &self,
         verifier: &Verifier,
         settings: Verification,
+        detector_score: f32,
         image: &GrayImage,
         refined: BoundingBox,
         found: Result<(BoundingBox, FrameMeasurement)>,
@@ -814,7 +847,7 @@ impl Pipeline {
         if let (Ok(_), Some(l)) = (&found, &look)
             && agrees(l, &looked)
         {
-            return Ok((found, l.score));
+            return Ok((found, verified_score(detector_score, l.score)));
         }
         if let Some(l) = look.filter(|l| l.score >= settings.retry_min_score) {
             let precise = Refinement {
@@ -827,7 +860,9 @@ impl Pipeline {
             if let Ok((b, m)) = self.measure_refined(image, &again, washed, &mut workspace.network)
             {
                 let second = verifier.look(image, &b, &mut workspace.detector)?;
-                let s = second.filter(|l| agrees(l, &b)).map_or(0.0, |l| l.score);
+                let s = second
+                    .filter(|l| agrees(l, &b))
+                    .map_or(0.0, |l| verified_score(detector_score, l.score));
                 return Ok((Ok((b, m)), s));
             }
         }
@@ -1128,6 +1163,7 @@ mod tests {
             .verify(
                 &untrained,
                 Verification::default(),
+                0.9,
                 &image,
                 refined,
                 found,

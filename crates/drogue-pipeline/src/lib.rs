@@ -18,6 +18,7 @@ mod washed;
 
 pub use detect::{
     CloserLook, CoarseRetry, FinderWorkspace, Finding, Found, NoDrogue, Refinement, Verification,
+    verified_score,
 };
 pub use snap::{RimSnap, snap_rim};
 pub use track::{
