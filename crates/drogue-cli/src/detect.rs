@@ -258,6 +258,11 @@ pub struct DetectArgs {
     #[arg(long, value_name = "SCORE", default_value_t = drogue_pipeline::Verification::default().min_detector_score, value_parser = unit_interval)]
     verify_from: f32,
 
+    /// With a verifier: keep the no-drogue check's image evidence (hub contrast, rim edge)
+    /// for detections too, instead of the verifier deciding alone.
+    #[arg(long)]
+    verify_and_check: bool,
+
     /// With a verifier: its score threshold [default: the verifier's, set by --calibrate].
     #[arg(long, value_name = "SCORE", value_parser = unit_interval, conflicts_with = "calibrate")]
     verifier_threshold: Option<f32>,
@@ -597,6 +602,7 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
         verification: Some(drogue_pipeline::Verification {
             min_detector_score: args.verify_from,
             retry_min_score: args.verify_retry,
+            replaces_check: !args.verify_and_check,
             ..Default::default()
         }),
     };

@@ -10,8 +10,8 @@ use drogue_nn::{
 use image::GrayImage;
 
 use crate::{
-    FrameMeasurement, Pipeline, PipelineError, Result, RimSnap, WashedCanopy, rim_from_hub,
-    snap_rim, washed_out_hub,
+    Evidence, FrameMeasurement, Pipeline, PipelineError, Result, RimSnap, WashedCanopy,
+    rim_from_hub, snap_rim, washed_out_hub,
 };
 
 /// A drogue found in a frame.
@@ -221,16 +221,23 @@ pub struct Verification {
     /// The least verifier score for which its own box is refined and measured when it
     /// disagrees with the measured one.
     pub retry_min_score: f32,
+    /// The verifier decides alone: the no-drogue check's image evidence (hub contrast, rim
+    /// edge; [`crate::DrogueCheck`]) is not asked of detections (the measurement's own
+    /// checks, a rim that fills the box around the hub, stay). The check rejects faint,
+    /// glared and dark drogues that the verifier, seeing the region around them, passes.
+    pub replaces_check: bool,
 }
 
 impl Default for Verification {
     /// Detections from score 0.2; overlap 0.5; a second try from the verifier's box from
-    /// its score 0.3 (chosen on the calibration frames: docs/DETECTION.md).
+    /// its score 0.3; the verifier in place of the no-drogue check (chosen on the
+    /// calibration frames: docs/DETECTION.md).
     fn default() -> Self {
         Self {
             min_detector_score: 0.2,
             min_iou: 0.5,
             retry_min_score: 0.3,
+            replaces_check: true,
         }
     }
 }
@@ -680,6 +687,18 @@ impl Pipeline {
         washed: Option<&WashedCanopy>,
         workspace: &mut Workspace,
     ) -> Result<(BoundingBox, FrameMeasurement)> {
+        self.measure_refined_with(image, bbox, washed, Evidence::Full, workspace)
+    }
+
+    /// [`Pipeline::measure_refined`] with the check's image evidence as `evidence` says.
+    fn measure_refined_with(
+        &self,
+        image: &GrayImage,
+        bbox: &BoundingBox,
+        washed: Option<&WashedCanopy>,
+        evidence: Evidence,
+        workspace: &mut Workspace,
+    ) -> Result<(BoundingBox, FrameMeasurement)> {
         // A lone hub on clipped white can pass the check as a small whole drogue (its
         // edge taken for the rim's): look for one first.
         if let Some(m) = washed
@@ -688,7 +707,7 @@ impl Pipeline {
         {
             return Ok(m);
         }
-        let why = match self.measure(image, bbox, workspace) {
+        let why = match self.measure_checking(image, bbox, workspace, evidence) {
             Err(PipelineError::NoDrogue(why)) => why,
             other => return other.map(|m| (*bbox, m)),
         };
@@ -728,7 +747,7 @@ impl Pipeline {
         let rim = rim_from_hub(&self.camera, &self.geometry, hub).ok()?;
         let rim_box = BoundingBox::around_ellipse(&rim);
         let mut m = self
-            .measure_checking(image, &rim_box, workspace, false)
+            .measure_checking(image, &rim_box, workspace, Evidence::NoRimEdge)
             .ok()?;
         m.notes.push(format!(
             "the canopy is washed out (clipped white around a hub of {:.1} px): the rim is drawn from the hub",
@@ -777,7 +796,12 @@ impl Pipeline {
                 }));
             }
         };
-        let (refined, found) = self.measure_detection(image, &coarse, refinement, workspace);
+        let evidence = match verifier {
+            Some((_, v)) if v.replaces_check => Evidence::Off,
+            _ => Evidence::Full,
+        };
+        let (refined, found) =
+            self.measure_detection(image, &coarse, refinement, evidence, workspace);
         let (found, verifier_score) = match verifier {
             None => (found, None),
             Some((v, settings)) => {
@@ -857,7 +881,13 @@ impl Pipeline {
             };
             let again = self.refine_box(image, &l.bbox, precise, workspace);
             let washed = refinement.washed_canopy.as_ref();
-            if let Ok((b, m)) = self.measure_refined(image, &again, washed, &mut workspace.network)
+            let evidence = if settings.replaces_check {
+                Evidence::Off
+            } else {
+                Evidence::Full
+            };
+            if let Ok((b, m)) =
+                self.measure_refined_with(image, &again, washed, evidence, &mut workspace.network)
             {
                 let second = verifier.look(image, &b, &mut workspace.detector)?;
                 let s = second
@@ -877,11 +907,13 @@ impl Pipeline {
         image: &GrayImage,
         coarse: &Detection,
         refinement: Refinement,
+        evidence: Evidence,
         workspace: &mut FinderWorkspace,
     ) -> (BoundingBox, Result<(BoundingBox, FrameMeasurement)>) {
         let refined = self.refine_box(image, &coarse.bbox, refinement, workspace);
         let washed = refinement.washed_canopy.as_ref();
-        let found = self.measure_refined(image, &refined, washed, &mut workspace.network);
+        let found =
+            self.measure_refined_with(image, &refined, washed, evidence, &mut workspace.network);
         let precise = Refinement {
             passes: 0,
             fine_passes: 0,
@@ -893,7 +925,9 @@ impl Pipeline {
             && precise != refinement
         {
             let again = self.refine_box(image, &coarse.bbox, precise, workspace);
-            if let Ok(m) = self.measure_refined(image, &again, washed, &mut workspace.network) {
+            if let Ok(m) =
+                self.measure_refined_with(image, &again, washed, evidence, &mut workspace.network)
+            {
                 return (refined, Ok(m));
             }
         }
@@ -1095,7 +1129,7 @@ mod tests {
         let mut ws = FinderWorkspace::default();
         let mut measure = |score: f32, refinement: Refinement| {
             let coarse = Detection { bbox: exact, score };
-            pipeline.measure_detection(&image, &coarse, refinement, &mut ws)
+            pipeline.measure_detection(&image, &coarse, refinement, Evidence::Full, &mut ws)
         };
         let (refined, found) = measure(0.8, refinement);
         assert!(
@@ -1149,7 +1183,8 @@ mod tests {
             bbox: exact,
             score: 0.9,
         };
-        let (refined, found) = pipeline.measure_detection(&image, &coarse, refinement, &mut ws);
+        let (refined, found) =
+            pipeline.measure_detection(&image, &coarse, refinement, Evidence::Full, &mut ws);
         assert!(found.is_ok());
         // An untrained detector scores about 0.01 everywhere: below the retry's score, and
         // its box is not the drogue's.

@@ -361,17 +361,16 @@ impl Pipeline {
         bbox: &BoundingBox,
         workspace: &mut Workspace,
     ) -> Result<FrameMeasurement> {
-        self.measure_checking(image, bbox, workspace, true)
+        self.measure_checking(image, bbox, workspace, Evidence::Full)
     }
 
-    /// [`Pipeline::measure`], with the check's rim edge left out when `rim_edge_check` is
-    /// false (a rim drawn from a washed-out canopy's hub has no edge to show).
-    fn measure_checking(
+    /// [`Pipeline::measure`] with the no-drogue check's image evidence as `evidence` says.
+    pub(crate) fn measure_checking(
         &self,
         image: &GrayImage,
         bbox: &BoundingBox,
         workspace: &mut Workspace,
-        rim_edge_check: bool,
+        evidence: Evidence,
     ) -> Result<FrameMeasurement> {
         let notes = Self::check_box(image, bbox)?;
         let landmarks = self.landmarks(image, bbox, workspace)?;
@@ -392,9 +391,9 @@ impl Pipeline {
                     ));
                 }
             }
-            if let Some(check) = &self.drogue_check {
+            if let Some(check) = self.drogue_check.filter(|_| evidence != Evidence::Off) {
                 let edge = rim_edge(image, &outer.fit.ellipse).unwrap_or(0.0);
-                if rim_edge_check && edge < check.min_rim_edge {
+                if evidence == Evidence::Full && edge < check.min_rim_edge {
                     return Err(PipelineError::NoDrogue(format!(
                         "no edge along the predicted rim (rim edge {edge:.3} < {})",
                         check.min_rim_edge
@@ -421,6 +420,18 @@ impl Pipeline {
             washed_hub: None,
         })
     }
+}
+
+/// Which of the no-drogue check's image evidence a measurement asks for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Evidence {
+    /// The hub's contrast and the rim's edge.
+    Full,
+    /// The hub's contrast alone (a rim drawn from a washed-out canopy's hub has no edge to
+    /// show).
+    NoRimEdge,
+    /// None: a verifier decides instead ([`Verification::replaces_check`]).
+    Off,
 }
 
 /// How much darker the hub is than the canopy around it, from the fitted ellipses:
