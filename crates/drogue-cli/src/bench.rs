@@ -101,6 +101,8 @@ struct FindingTimings {
     /// The washed-out canopy test on the frame's box (a visible canopy: the cheap ring
     /// test says no), which runs on every refined box before it is measured.
     washed_test: [f64; 3],
+    /// The verifier's look at the region around the frame's box (when shipped).
+    verifier_look: Option<[f64; 3]>,
     /// Tracking along a `flight` approach: frames far, midway and near.
     approach: Vec<ApproachTiming>,
 }
@@ -214,6 +216,11 @@ fn detector_timings(
         std::hint::black_box(drogue_pipeline::washed_out_hub(frame, bbox, &washed));
     });
     let mut dws = drogue_nn::DetectorWorkspace::default();
+    let verifier_look = finder.verifier().map(|v| {
+        time(runs, || {
+            std::hint::black_box(v.look(frame, bbox, &mut dws).ok());
+        })
+    });
     let detector_t = time(runs, || {
         std::hint::black_box(detector.detect(frame, &mut dws).ok());
     });
@@ -241,6 +248,7 @@ fn detector_timings(
         finer_pass,
         rim_snap,
         washed_test,
+        verifier_look,
         approach: approach_timings(&finder, &detector, scheme, runs)?,
     })
 }
@@ -437,6 +445,7 @@ pub fn run(args: &BenchArgs) -> Result<ExitCode> {
                     "finer_pass": f.finer_pass.map(|t| stage("one finer-refiner pass", t)),
                     "rim_snap": stage("rim snap", f.rim_snap),
                     "washed_test": stage("washed-out canopy test", f.washed_test),
+                    "verifier_look": f.verifier_look.map(|t| stage("the verifier's look at the box's region", t)),
                     "filter_update": stage("position filter update", f.filter),
                     "approach": f.approach.iter().map(|a| json!({
                         "distance_m": a.distance_m,
@@ -506,6 +515,9 @@ pub fn run(args: &BenchArgs) -> Result<ExitCode> {
             }
             row(&mut out, "  (rim snap)", f.rim_snap)?;
             row(&mut out, "  (washed-out canopy test)", f.washed_test)?;
+            if let Some(t) = f.verifier_look {
+                row(&mut out, "  (verifier's look)", t)?;
+            }
             row(&mut out, "  (position filter update)", f.filter)?;
             writeln!(
                 out,

@@ -1215,7 +1215,8 @@ mod tests {
             threshold: 0.5,
         };
         assert!(
-            why.to_string().contains("below the verifier's threshold 0.50"),
+            why.to_string()
+                .contains("below the verifier's threshold 0.50"),
             "{why}"
         );
     }
