@@ -403,7 +403,7 @@ struct Hit {
     /// The detector's score.
     score: f32,
     /// The verifier's score, with a verifier.
-    verifier_score: Option<f32>,
+    verified_score: Option<f32>,
     /// The rim was drawn from the hub of a washed-out canopy.
     washed: bool,
 }
@@ -505,7 +505,7 @@ fn calibrate_verifier(
     let passing: Vec<f32> = empty
         .iter()
         .filter_map(|o| match o {
-            Ok(Ok(hit)) => Some(hit.verifier_score.unwrap_or(0.0)),
+            Ok(Ok(hit)) => Some(hit.verified_score.unwrap_or(0.0)),
             _ => None,
         })
         .collect();
@@ -536,11 +536,11 @@ fn calibrate_verifier(
         .map(|o| match o {
             Ok(Ok(Hit {
                 score,
-                verifier_score,
+                verified_score,
                 ..
-            })) if verifier_score.unwrap_or(0.0) < threshold => Ok(Err(NoDrogue::NotVerified {
+            })) if verified_score.unwrap_or(0.0) < threshold => Ok(Err(NoDrogue::NotVerified {
                 score,
-                verifier_score: verifier_score.unwrap_or(0.0),
+                verified_score: verified_score.unwrap_or(0.0),
                 threshold,
             })),
             other => other,
@@ -620,7 +620,7 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
                     coarse: f.coarse.bbox,
                     refined: f.bbox,
                     score: f.score,
-                    verifier_score: f.verifier_score,
+                    verified_score: f.verified_score,
                     washed: f.measurement.as_ref().is_ok_and(|m| m.washed_hub.is_some()),
                 }),
                 Finding::NoDrogue(why) => Err(why),
@@ -696,8 +696,8 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
                     if found.is_some_and(|f| f.washed) {
                         record["washed_canopy"] = json!(true);
                     }
-                    if let Some(v) = found.and_then(|f| f.verifier_score) {
-                        record["verifier_score"] = json!(v);
+                    if let Some(v) = found.and_then(|f| f.verified_score) {
+                        record["verified_score"] = json!(v);
                     }
                     if let Some(truth) = &item.truth {
                         record["truth_box"] = truth.map(|t| box_json(&t)).into();

@@ -513,7 +513,7 @@ fn train_detector_trains_refuses_to_overwrite_and_resumes() {
     let verified = records[..records.len() - 1]
         .iter()
         .filter(|r| r["box"].is_array())
-        .map(|r| r["verifier_score"].as_f64().unwrap_or(f64::NAN))
+        .map(|r| r["verified_score"].as_f64().unwrap_or(f64::NAN))
         .collect::<Vec<_>>();
     assert!(!verified.is_empty(), "{records:?}");
     assert!(

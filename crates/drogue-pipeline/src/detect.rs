@@ -26,7 +26,7 @@ pub struct Found {
     /// The verified score ([`Pipeline::with_verifier`], [`verified_score`]: the detector's
     /// and the verifier's odds multiplied; 0 when the verifier's drogue is elsewhere), or
     /// `None` without a verifier.
-    pub verifier_score: Option<f32>,
+    pub verified_score: Option<f32>,
     /// The measurement in the refined box, or why there is none (the geometry failed).
     pub measurement: std::result::Result<FrameMeasurement, String>,
 }
@@ -63,7 +63,7 @@ pub enum NoDrogue {
         /// The detector's score.
         score: f32,
         /// The verified score (0 when the verifier's drogue was elsewhere than the box).
-        verifier_score: f32,
+        verified_score: f32,
         /// The verifier's threshold.
         threshold: f32,
     },
@@ -98,19 +98,19 @@ impl std::fmt::Display for NoDrogue {
             }
             NoDrogue::NotVerified {
                 score,
-                verifier_score,
+                verified_score,
                 threshold,
             } => {
                 let mut digits = 2;
                 while digits < 6
-                    && format!("{verifier_score:.digits$}") == format!("{threshold:.digits$}")
+                    && format!("{verified_score:.digits$}") == format!("{threshold:.digits$}")
                 {
                     digits += 1;
                 }
                 write!(
                     f,
                     "the detector's box (score {score:.2}) is not verified: its verified score \
-                     {verifier_score:.digits$} is below the verifier's threshold {threshold:.digits$}"
+                     {verified_score:.digits$} is below the verifier's threshold {threshold:.digits$}"
                 )
             }
         }
@@ -373,6 +373,29 @@ impl SquareRegion {
     }
 }
 
+impl Refinement {
+    /// The chain's precise end alone: no refiner or fine passes (the second tries from
+    /// another box).
+    fn precise_end(self) -> Refinement {
+        Refinement {
+            passes: 0,
+            fine_passes: 0,
+            ..self
+        }
+    }
+}
+
+impl Verification {
+    /// The no-drogue check's image evidence asked of detections.
+    fn evidence(&self) -> Evidence {
+        if self.replaces_check {
+            Evidence::Off
+        } else {
+            Evidence::Full
+        }
+    }
+}
+
 impl Default for Refinement {
     /// One refiner pass, two fine passes, two finer passes, a polish and the rim snap, no
     /// closer look, the washed-out canopy's hub and the second try from the detector's box
@@ -406,6 +429,8 @@ pub struct FinderWorkspace {
     pub finer_refiner: Workspace,
     /// The detector's.
     pub detector: DetectorWorkspace,
+    /// The verifier's (its input is a region's, not a frame's).
+    pub verifier: DetectorWorkspace,
 }
 
 /// `network` as an `Arc`, if it predicts the rim's landmarks (a box refiner must).
@@ -796,13 +821,10 @@ impl Pipeline {
                 }));
             }
         };
-        let evidence = match verifier {
-            Some((_, v)) if v.replaces_check => Evidence::Off,
-            _ => Evidence::Full,
-        };
+        let evidence = verifier.map_or(Evidence::Full, |(_, v)| v.evidence());
         let (refined, found) =
             self.measure_detection(image, &coarse, refinement, evidence, workspace);
-        let (found, verifier_score) = match verifier {
+        let (found, verified) = match verifier {
             None => (found, None),
             Some((v, settings)) => {
                 let (found, s) = self.verify(
@@ -821,7 +843,7 @@ impl Pipeline {
                 {
                     return Ok(Finding::NoDrogue(NoDrogue::NotVerified {
                         score: coarse.score,
-                        verifier_score: s,
+                        verified_score: s,
                         threshold: v.detector().config().score_threshold,
                     }));
                 }
@@ -842,7 +864,7 @@ impl Pipeline {
             coarse,
             bbox,
             score: coarse.score,
-            verifier_score,
+            verified_score: verified,
             measurement,
         })))
     }
@@ -866,7 +888,7 @@ impl Pipeline {
             Ok((b, _)) => *b,
             Err(_) => refined,
         };
-        let look = verifier.look(image, &looked, &mut workspace.detector)?;
+        let look = verifier.look(image, &looked, &mut workspace.verifier)?;
         let agrees = |l: &Detection, b: &BoundingBox| l.bbox.iou(b) >= settings.min_iou;
         if let (Ok(_), Some(l)) = (&found, &look)
             && agrees(l, &looked)
@@ -874,22 +896,16 @@ impl Pipeline {
             return Ok((found, verified_score(detector_score, l.score)));
         }
         if let Some(l) = look.filter(|l| l.score >= settings.retry_min_score) {
-            let precise = Refinement {
-                passes: 0,
-                fine_passes: 0,
-                ..refinement
-            };
-            let again = self.refine_box(image, &l.bbox, precise, workspace);
+            let again = self.refine_box(image, &l.bbox, refinement.precise_end(), workspace);
             let washed = refinement.washed_canopy.as_ref();
-            let evidence = if settings.replaces_check {
-                Evidence::Off
-            } else {
-                Evidence::Full
-            };
-            if let Ok((b, m)) =
-                self.measure_refined_with(image, &again, washed, evidence, &mut workspace.network)
-            {
-                let second = verifier.look(image, &b, &mut workspace.detector)?;
+            if let Ok((b, m)) = self.measure_refined_with(
+                image,
+                &again,
+                washed,
+                settings.evidence(),
+                &mut workspace.network,
+            ) {
+                let second = verifier.look(image, &b, &mut workspace.verifier)?;
                 let s = second
                     .filter(|l| agrees(l, &b))
                     .map_or(0.0, |l| verified_score(detector_score, l.score));
@@ -914,11 +930,7 @@ impl Pipeline {
         let washed = refinement.washed_canopy.as_ref();
         let found =
             self.measure_refined_with(image, &refined, washed, evidence, &mut workspace.network);
-        let precise = Refinement {
-            passes: 0,
-            fine_passes: 0,
-            ..refinement
-        };
+        let precise = refinement.precise_end();
         // A chain without loose passes would only repeat itself.
         if let (Err(PipelineError::NoDrogue(_)), Some(retry)) = (&found, refinement.coarse_retry)
             && coarse.score >= retry.min_score
@@ -1211,7 +1223,7 @@ mod tests {
         assert!(score < 0.05, "{score}");
         let why = NoDrogue::NotVerified {
             score: 0.9,
-            verifier_score: score,
+            verified_score: score,
             threshold: 0.5,
         };
         assert!(
