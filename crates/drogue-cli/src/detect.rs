@@ -286,19 +286,23 @@ pub struct DetectArgs {
     #[arg(long, value_name = "PX", default_value_t = CloserLook::default().region_input, value_parser = clap::value_parser!(u32).range(16..))]
     closer_region: u32,
 
-    /// Score threshold [default: the detector's, chosen on its validation frames].
+    /// Score threshold [default: the detector's, chosen on its validation frames]. With a
+    /// verifier, detections from the lower of this and --verify-from are looked at.
     #[arg(long, value_parser = unit_interval)]
     threshold: Option<f32>,
 
     /// Choose the score threshold on these frames: the lowest that keeps the false alarms
     /// on their drogue-free frames, after refinement and the no-drogue check, at most this
     /// share (the frames are run once at threshold 0; a frame's best cell does not depend
-    /// on the threshold). Prints the threshold; results are given at it.
+    /// on the threshold). With a verifier, its threshold on the verified score (the
+    /// detector's threshold is then not used). Prints the threshold; results are given at
+    /// it.
     #[arg(long, value_name = "SHARE", value_parser = unit_interval, conflicts_with = "threshold")]
     calibrate: Option<f32>,
 
     /// With --calibrate: write the chosen threshold into the detector folder's
-    /// detector.json (the weights are rewritten unchanged).
+    /// detector.json, or the verifier folder's with a verifier (the weights are rewritten
+    /// unchanged).
     #[arg(long, requires = "calibrate")]
     save_threshold: bool,
 

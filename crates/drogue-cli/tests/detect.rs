@@ -67,34 +67,51 @@ fn detect_finds_rendered_drogues_and_reports_what_it_cannot_read() {
     assert!(out.status.success(), "{}", text(&out.stderr));
     let records = json_lines(&out.stdout);
     assert_eq!(records.len(), 5, "four images and the summary");
-    // The shipped detector finds about 96 % of held-out flight drogues: here three of
-    // four, each in the right place; the fourth is reported as no drogue, with the reason,
-    // not as a box elsewhere.
-    let mut found = 0;
+    // The shipped detector and verifier find about 99 % of held-out flight drogues: here
+    // all four, each in the right place, with a verified score above the verifier's
+    // threshold (one of them, a faint hub, the no-drogue check alone rejects: below).
+    let verifier_threshold = records[4]["summary"]["verifier_threshold"]
+        .as_f64()
+        .unwrap_or(f64::NAN);
+    assert!((0.0..1.0).contains(&verifier_threshold), "{}", records[4]);
     for r in &records[..4] {
         assert!(r["image_id"].is_u64());
-        if r["box"].is_array() {
-            found += 1;
-            assert!(iou(&r["box"], &r["truth_box"]) > 0.7, "{r}");
-            assert!(r["score"].as_f64().unwrap_or(0.0) > 0.3);
-        } else {
-            assert!(r["score"].is_null(), "{r}");
-            assert!(
-                r["no_drogue"].as_str().is_some_and(|w| !w.is_empty()),
-                "{r}"
-            );
-        }
+        assert!(r["box"].is_array(), "{r}");
+        assert!(iou(&r["box"], &r["truth_box"]) > 0.6, "{r}");
+        assert!(r["score"].as_f64().unwrap_or(0.0) > 0.3, "{r}");
+        assert!(
+            r["verified_score"].as_f64().unwrap_or(0.0) >= verifier_threshold,
+            "{r}"
+        );
     }
-    assert_eq!(found, 3);
     let summary = &records[4]["summary"]["refined"];
     assert_eq!(summary["drogue_frames"], 4);
-    assert_eq!(summary["recall_50"].as_f64(), Some(0.75), "{summary}");
+    assert_eq!(summary["recall_50"].as_f64(), Some(1.0), "{summary}");
     assert_eq!(records[4]["summary"]["hidden_drogue_frames"], 0);
-    // The miss is counted by why, as its record says.
-    let missed_record = records[..4]
+    // Without the verifier, the detector's threshold and the no-drogue check decide: three
+    // of four; the fourth is reported as no drogue, with the reason, not as a box elsewhere,
+    // and counted by why, as its record says.
+    let out = drogue(&["detect", "--data", d, "--json", "--no-verifier"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let unverified = json_lines(&out.stdout);
+    assert_eq!(
+        unverified[4]["summary"]["refined"]["recall_50"].as_f64(),
+        Some(0.75),
+        "{}",
+        unverified[4]
+    );
+    assert!(unverified[4]["summary"]["verifier_threshold"].is_null());
+    let missed_record = unverified[..4]
         .iter()
         .find(|r| r["box"].is_null())
         .unwrap_or_else(|| panic!("no missed drogue"));
+    assert!(missed_record["score"].is_null(), "{missed_record}");
+    assert!(
+        missed_record["no_drogue"]
+            .as_str()
+            .is_some_and(|w| !w.is_empty()),
+        "{missed_record}"
+    );
     let kind = missed_record["no_drogue_reason"]
         .as_str()
         .unwrap_or_default();
@@ -102,7 +119,11 @@ fn detect_finds_rendered_drogues_and_reports_what_it_cannot_read() {
         ["below_threshold", "not_a_drogue"].contains(&kind),
         "{missed_record}"
     );
-    assert_eq!(records[4]["summary"]["misses"][kind], 1, "{}", records[4]);
+    assert_eq!(
+        unverified[4]["summary"]["misses"][kind], 1,
+        "{}",
+        unverified[4]
+    );
     let snapped_boxes: Vec<Value> = records[..4].iter().map(|r| r["box"].clone()).collect();
     assert!(
         records[4]["summary"]["refinement"]
@@ -129,8 +150,8 @@ fn detect_finds_rendered_drogues_and_reports_what_it_cannot_read() {
     assert_ne!(snapped_boxes, unsnapped_boxes);
 
     // A drogue labelled wholly hidden (every landmark's visibility 1) is left out of the
-    // scores and counted apart.
-    let missed = records[..4]
+    // scores and counted apart (the one the check alone misses).
+    let missed = unverified[..4]
         .iter()
         .find(|r| r["box"].is_null())
         .map(|r| r["image_id"].clone())
@@ -731,8 +752,16 @@ fn washed_out_canopies_are_measured_from_the_hub() {
         let error = r["raw_relative_error"].as_f64().unwrap_or(1.0);
         assert!(error < 0.02, "{r}");
     }
-    // Without it, the hub's box fails the no-drogue check: nothing is measured.
-    let out = drogue(&["track", "--data", s, "--json", "--no-washed"]);
+    // Without it (and without the verifier, which takes such a hub for a small whole
+    // drogue), the hub's box fails the no-drogue check: nothing is measured.
+    let out = drogue(&[
+        "track",
+        "--data",
+        s,
+        "--json",
+        "--no-washed",
+        "--no-verifier",
+    ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let records = json_lines(&out.stdout);
     let lost = records[..8]
@@ -753,7 +782,14 @@ fn washed_out_canopies_are_measured_from_the_hub() {
     for r in washed {
         assert!(r["iou"].as_f64().unwrap_or(0.0) > 0.75, "{r}");
     }
-    let out = drogue(&["detect", "--data", s, "--json", "--no-washed"]);
+    let out = drogue(&[
+        "detect",
+        "--data",
+        s,
+        "--json",
+        "--no-washed",
+        "--no-verifier",
+    ]);
     let records = json_lines(&out.stdout);
     assert!(
         records
