@@ -415,6 +415,34 @@ struct Hit {
 /// Per image: an error, the drogue found, or why there is no drogue.
 type Outcome = std::result::Result<std::result::Result<Hit, NoDrogue>, String>;
 
+/// The scores (`score` of each hit) of the drogue-free frames that gave a drogue, and how
+/// many drogue-free frames there are; an error when there are none.
+fn drogue_free_scores(
+    items: &[Item],
+    outcomes: &[Outcome],
+    score: impl Fn(&Hit) -> f32,
+) -> Result<(Vec<f32>, usize)> {
+    let empty: Vec<&Outcome> = items
+        .iter()
+        .zip(outcomes)
+        .filter(|(item, _)| matches!(item.truth, Some(None)))
+        .map(|(_, o)| o)
+        .collect();
+    if empty.is_empty() {
+        bail!(
+            "--calibrate needs drogue-free frames (images without an annotation in a --data folder, e.g. `drogue synth --full-frame --no-drogue`)"
+        );
+    }
+    let passing = empty
+        .iter()
+        .filter_map(|o| match o {
+            Ok(Ok(hit)) => Some(score(hit)),
+            _ => None,
+        })
+        .collect();
+    Ok((passing, empty.len()))
+}
+
 /// Choose the threshold on `outcomes` (found at threshold 0), set it (and save it with
 /// --save-threshold), and return the outcomes at it.
 fn calibrate(
@@ -425,30 +453,13 @@ fn calibrate(
     outcomes: Vec<Outcome>,
     max_false_alarms: f32,
 ) -> Result<Vec<Outcome>> {
-    let empty: Vec<&Outcome> = items
-        .iter()
-        .zip(&outcomes)
-        .filter(|(item, _)| matches!(item.truth, Some(None)))
-        .map(|(_, o)| o)
-        .collect();
-    if empty.is_empty() {
-        bail!(
-            "--calibrate needs drogue-free frames (images without an annotation in a --data folder, e.g. `drogue synth --full-frame --no-drogue`)"
-        );
-    }
-    let passing: Vec<f32> = empty
-        .iter()
-        .filter_map(|o| match o {
-            Ok(Ok(hit)) => Some(hit.score),
-            _ => None,
-        })
-        .collect();
-    let threshold = calibrated_threshold(passing, empty.len(), max_false_alarms);
+    let (passing, empty) = drogue_free_scores(items, &outcomes, |hit| hit.score)?;
+    let threshold = calibrated_threshold(passing, empty, max_false_alarms);
     detector.set_score_threshold(threshold)?;
     eprintln!(
         "calibrated threshold {threshold:.4}: at most {:.1} % false alarms on {} drogue-free frame(s)",
         100.0 * max_false_alarms,
-        empty.len()
+        empty
     );
     if args.save_threshold {
         detector
@@ -495,30 +506,14 @@ fn calibrate_verifier(
             other => other,
         })
         .collect();
-    let empty: Vec<&Outcome> = items
-        .iter()
-        .zip(&outcomes)
-        .filter(|(item, _)| matches!(item.truth, Some(None)))
-        .map(|(_, o)| o)
-        .collect();
-    if empty.is_empty() {
-        bail!(
-            "--calibrate needs drogue-free frames (images without an annotation in a --data folder, e.g. `drogue synth --full-frame --no-drogue`)"
-        );
-    }
-    let passing: Vec<f32> = empty
-        .iter()
-        .filter_map(|o| match o {
-            Ok(Ok(hit)) => Some(hit.verified_score.unwrap_or(0.0)),
-            _ => None,
-        })
-        .collect();
-    let threshold = calibrated_threshold(passing, empty.len(), max_false_alarms);
+    let (passing, empty) =
+        drogue_free_scores(items, &outcomes, |hit| hit.verified_score.unwrap_or(0.0))?;
+    let threshold = calibrated_threshold(passing, empty, max_false_alarms);
     verifier.detector_mut().set_score_threshold(threshold)?;
     eprintln!(
         "calibrated verifier threshold {threshold:.4} (detections from score {gate}): at most {:.1} % false alarms on {} drogue-free frame(s)",
         100.0 * max_false_alarms,
-        empty.len()
+        empty
     );
     if args.save_threshold {
         let dir = args

@@ -29,6 +29,20 @@ fn full_frames(preset: &str, count: u32, seed: u32, out: &str) {
     ]);
 }
 
+/// A copy of the shipped model folder `models/NAME` (its `files`) in `into/NAME`.
+fn shipped_copy(name: &str, files: &[&str], into: &Path) -> std::path::PathBuf {
+    let to = into.join(name);
+    std::fs::create_dir_all(&to).unwrap_or_else(|e| panic!("{e}"));
+    for f in files {
+        let from = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../models")
+            .join(name)
+            .join(f);
+        std::fs::copy(&from, to.join(f)).unwrap_or_else(|e| panic!("{}: {e}", from.display()));
+    }
+    to
+}
+
 /// Rewrite every annotation of the dataset in `data` with `edit`.
 fn edit_annotations(data: &Path, mut edit: impl FnMut(&mut Value)) {
     let annotations = data.join("annotations.json");
@@ -272,21 +286,17 @@ fn calibrate_chooses_a_threshold_for_the_false_alarms_and_saves_it_only_when_ask
         e,
     ]);
     // A copy of the shipped detector, so that saving touches nothing of the repository's.
-    let det = dir.path().join("detector");
-    std::fs::create_dir_all(&det).unwrap_or_else(|e| panic!("{e}"));
-    for f in ["detector.json", "model.safetensors"] {
-        let from = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../models/detector")
-            .join(f);
-        std::fs::copy(&from, det.join(f)).unwrap_or_else(|e| panic!("{}: {e}", from.display()));
-    }
+    let det = shipped_copy(
+        "detector",
+        &["detector.json", "model.safetensors"],
+        dir.path(),
+    );
     let det_s = det.to_str().unwrap_or_default();
     let threshold = |path: &Path| -> f64 {
         let text = std::fs::read_to_string(path.join("detector.json")).unwrap_or_default();
         let v: Value = serde_json::from_str(&text).unwrap_or_else(|e| panic!("{e}"));
         v["score_threshold"].as_f64().unwrap_or(f64::NAN)
     };
-    let before = threshold(&det);
     let run = |extra: &[&str]| {
         drogue(
             &[
@@ -299,94 +309,66 @@ fn calibrate_chooses_a_threshold_for_the_false_alarms_and_saves_it_only_when_ask
                     "--data",
                     e,
                     "--json",
-                    "--no-verifier",
                 ],
                 extra,
             ]
             .concat(),
         )
     };
-    let out = run(&["--calibrate", "0"]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    assert!(text(&out.stderr).contains("calibrated threshold"));
-    let records = json_lines(&out.stdout);
-    let summary = &records[records.len() - 1]["summary"];
-    // No false alarm allowed: none at the chosen threshold.
-    assert_eq!(
-        summary["refined"]["false_alarms"].as_f64(),
-        Some(0.0),
-        "{summary}"
+    // Without a verifier the detector's threshold is calibrated; with one (a copy of the
+    // shipped one) the verifier's, saved into its folder, and the detector's stays.
+    let ver = shipped_copy(
+        "verifier",
+        &["detector.json", "model.safetensors", "region.json"],
+        dir.path(),
     );
-    let chosen = summary["threshold"].as_f64().unwrap_or(f64::NAN);
-    assert!((0.0..1.0).contains(&chosen));
-    assert_eq!(
-        threshold(&det),
-        before,
-        "not saved without --save-threshold"
-    );
-    let out = run(&["--calibrate", "0", "--save-threshold"]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    assert!((threshold(&det) - chosen).abs() < 1e-6);
-    // With a verifier (a copy of the shipped one) the verifier's threshold is calibrated
-    // and saved into its folder; the detector's stays.
-    let ver = dir.path().join("verifier");
-    std::fs::create_dir_all(&ver).unwrap_or_else(|e| panic!("{e}"));
-    for f in ["detector.json", "model.safetensors", "region.json"] {
-        let from = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../models/verifier")
-            .join(f);
-        std::fs::copy(&from, ver.join(f)).unwrap_or_else(|e| panic!("{}: {e}", from.display()));
+    let v = ver.to_str().unwrap_or_default();
+    let cases = [
+        (
+            ["--no-verifier", ""],
+            "calibrated threshold",
+            "threshold",
+            &det,
+        ),
+        (
+            ["--verifier", v],
+            "calibrated verifier threshold",
+            "verifier_threshold",
+            &ver,
+        ),
+    ];
+    let mut chosen_for_detector = f64::NAN;
+    for (options, says, key, folder) in cases {
+        let options: Vec<&str> = options.into_iter().filter(|o| !o.is_empty()).collect();
+        let before = threshold(folder);
+        let out = run(&[&options[..], &["--calibrate", "0"]].concat());
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        assert!(text(&out.stderr).contains(says), "{}", text(&out.stderr));
+        let records = json_lines(&out.stdout);
+        let summary = &records[records.len() - 1]["summary"];
+        // No false alarm allowed: none at the chosen threshold.
+        assert_eq!(
+            summary["refined"]["false_alarms"].as_f64(),
+            Some(0.0),
+            "{summary}"
+        );
+        let chosen = summary[key].as_f64().unwrap_or(f64::NAN);
+        assert!((0.0..1.0).contains(&chosen), "{summary}");
+        assert_eq!(
+            threshold(folder),
+            before,
+            "not saved without --save-threshold"
+        );
+        let out = run(&[&options[..], &["--calibrate", "0", "--save-threshold"]].concat());
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        assert!((threshold(folder) - chosen).abs() < 1e-6);
+        if key == "threshold" {
+            chosen_for_detector = chosen;
+        }
     }
-    let ver_before = threshold(&ver);
-    let with_verifier = |extra: &[&str]| {
-        drogue(
-            &[
-                &[
-                    "detect",
-                    "--detector",
-                    det_s,
-                    "--verifier",
-                    ver.to_str().unwrap_or_default(),
-                    "--data",
-                    d,
-                    "--data",
-                    e,
-                    "--json",
-                    "--calibrate",
-                    "0",
-                ][..],
-                extra,
-            ]
-            .concat(),
-        )
-    };
-    let out = with_verifier(&[]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
     assert!(
-        text(&out.stderr).contains("calibrated verifier threshold"),
-        "{}",
-        text(&out.stderr)
-    );
-    let records = json_lines(&out.stdout);
-    let summary = &records[records.len() - 1]["summary"];
-    assert_eq!(
-        summary["refined"]["false_alarms"].as_f64(),
-        Some(0.0),
-        "{summary}"
-    );
-    let verified = summary["verifier_threshold"].as_f64().unwrap_or(f64::NAN);
-    assert!((0.0..1.0).contains(&verified), "{summary}");
-    assert_eq!(
-        threshold(&ver),
-        ver_before,
-        "not saved without --save-threshold"
-    );
-    let out = with_verifier(&["--save-threshold"]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    assert!((threshold(&ver) - verified).abs() < 1e-6);
-    assert!(
-        (threshold(&det) - chosen).abs() < 1e-6,
-        "the detector's threshold stays"
+        (threshold(&det) - chosen_for_detector).abs() < 1e-6,
+        "the verifier's calibration leaves the detector's threshold"
     );
     // Without drogue-free frames there is nothing to calibrate on.
     let out = drogue(&[

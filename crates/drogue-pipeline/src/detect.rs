@@ -1030,6 +1030,31 @@ mod tests {
             .unwrap_or_else(|e| panic!("{e}"))
     }
 
+    /// A pipeline whose landmark network draws the rim filling its box ([`circles`]).
+    fn circles_pipeline() -> Result<Pipeline> {
+        Pipeline::new(
+            circles(Arch::Mpdcnn, 0.5),
+            drogue_geometry::Camera::platform_default(),
+            Default::default(),
+            Default::default(),
+        )
+    }
+
+    /// A 640 × 480 frame of a drogue-like disc on grey: a black hub (radius 24) in a white
+    /// canopy (radius 60) at the centre.
+    fn disc_drogue() -> GrayImage {
+        GrayImage::from_fn(640, 480, |x, y| {
+            let r = (f64::from(x) - 320.0).hypot(f64::from(y) - 240.0);
+            image::Luma([if r < 24.0 {
+                20
+            } else if r < 60.0 {
+                230
+            } else {
+                128
+            }])
+        })
+    }
+
     fn refined_side(p: &Pipeline, passes: [usize; 3], polish: bool) -> f64 {
         let image = GrayImage::from_pixel(640, 480, image::Luma([128]));
         let start = BoundingBox::new(220.0, 140.0, 200.0, 200.0).unwrap_or_else(|e| panic!("{e}"));
@@ -1107,25 +1132,11 @@ mod tests {
     /// detections only.
     #[test]
     fn a_rejected_refinement_is_tried_again_from_a_confident_detectors_box() {
-        let image = GrayImage::from_fn(640, 480, |x, y| {
-            let r = (f64::from(x) - 320.0).hypot(f64::from(y) - 240.0);
-            image::Luma([if r < 24.0 {
-                20
-            } else if r < 60.0 {
-                230
-            } else {
-                128
-            }])
-        });
-        let pipeline = Pipeline::new(
-            circles(Arch::Mpdcnn, 0.5),
-            drogue_geometry::Camera::platform_default(),
-            Default::default(),
-            Default::default(),
-        )
-        .and_then(|p| p.with_refiner(Some(circles(Arch::Sc2, 0.25))))
-        .and_then(|p| p.with_finer_refiner(Some(circles(Arch::Sc2, 0.5))))
-        .unwrap_or_else(|e| panic!("{e}"));
+        let image = disc_drogue();
+        let pipeline = circles_pipeline()
+            .and_then(|p| p.with_refiner(Some(circles(Arch::Sc2, 0.25))))
+            .and_then(|p| p.with_finer_refiner(Some(circles(Arch::Sc2, 0.5))))
+            .unwrap_or_else(|e| panic!("{e}"));
         let exact = BoundingBox::new(260.0, 180.0, 120.0, 120.0).unwrap_or_else(|e| panic!("{e}"));
         let refinement = Refinement {
             passes: 1,
@@ -1165,23 +1176,8 @@ mod tests {
 
     #[test]
     fn an_unconvinced_verifier_scores_a_measured_drogue_zero_and_keeps_its_measurement() {
-        let image = GrayImage::from_fn(640, 480, |x, y| {
-            let r = (f64::from(x) - 320.0).hypot(f64::from(y) - 240.0);
-            image::Luma([if r < 24.0 {
-                20
-            } else if r < 60.0 {
-                230
-            } else {
-                128
-            }])
-        });
-        let pipeline = Pipeline::new(
-            circles(Arch::Mpdcnn, 0.5),
-            drogue_geometry::Camera::platform_default(),
-            Default::default(),
-            Default::default(),
-        )
-        .unwrap_or_else(|e| panic!("{e}"));
+        let image = disc_drogue();
+        let pipeline = circles_pipeline().unwrap_or_else(|e| panic!("{e}"));
         let exact = BoundingBox::new(260.0, 180.0, 120.0, 120.0).unwrap_or_else(|e| panic!("{e}"));
         let refinement = Refinement {
             passes: 0,

@@ -10,13 +10,11 @@ use std::path::Path;
 
 use image::GrayImage;
 use rand::{RngExt, SeedableRng};
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use drogue_data::Dataset;
 use drogue_geometry::BoundingBox;
 
-use super::training::DetectorFrame;
+use super::training::{DetectorFrame, frames_of_dataset};
 use super::{Detector, DetectorWorkspace};
 use crate::data::box_input;
 use crate::error::{NnError, Result};
@@ -313,74 +311,36 @@ pub fn load_region_frames(
     seed: u64,
 ) -> Result<(Vec<DetectorFrame>, Vec<String>)> {
     sampling.validate()?;
-    let dataset = Dataset::open(dir)?;
-    let by_image = dataset.coco.annotations_by_image();
     let n = sampling.region.input;
-    let loaded: Vec<std::result::Result<Vec<DetectorFrame>, String>> = dataset
-        .coco
-        .images
-        .par_iter()
-        .map_init(DetectorWorkspace::default, |ws, image| {
-            let path = dataset.image_path(image);
-            let source = path.display().to_string();
-            let frame = image::open(&path)
-                .map_err(|e| format!("{source}: cannot read the image: {e}"))?
-                .to_luma8();
-            let truth = match by_image.get(&image.id).map(|a| a.as_slice()) {
-                None | Some([]) => None,
-                Some([a]) => Some(
-                    a.bounding_box()
-                        .map_err(|e| format!("annotation {} (image {}): {e}", a.id, image.id))?,
-                ),
-                Some(_) => {
-                    return Err(format!(
-                        "{source}: more than one drogue annotated (the verifier checks one)"
-                    ));
-                }
-            };
-            let input = detector.input(&frame, detector.config().downscale);
-            let detected = detector
-                .detect_input(&input, ws)
-                .map_err(|e| format!("{source}: {e}"))?
-                .map(|d| d.bbox);
-            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(
-                seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ image.id,
-            );
-            Ok(sampling
-                .draw(&frame, truth.as_ref(), detected.as_ref(), &mut rng)
-                .into_iter()
-                .enumerate()
-                .map(|(k, (region, label))| DetectorFrame {
-                    source: format!("{source}#{k}"),
-                    image_id: image.id,
-                    pixels: region.pixels(&frame),
-                    width: n,
-                    height: n,
-                    bbox: label,
-                    frame_bbox: label,
-                })
-                .collect())
-        })
-        .collect();
-    let mut frames = Vec::new();
-    let mut skipped = Vec::new();
-    for f in loaded {
-        match f {
-            Ok(f) => frames.extend(f),
-            Err(e) => skipped.push(e),
-        }
-    }
-    if frames.is_empty() {
-        return Err(NnError::Config(format!(
-            "{}: no usable frame{}",
-            dir.display(),
-            skipped
-                .first()
-                .map(|s| format!(" (first problem: {s})"))
-                .unwrap_or_default()
-        )));
-    }
-    Ok((frames, skipped))
+    frames_of_dataset(dir, |image, ws| {
+        let input = detector.input(image.frame, detector.config().downscale);
+        let detected = detector
+            .detect_input(&input, ws)
+            .map_err(|e| format!("{}: {e}", image.source))?
+            .map(|d| d.bbox);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(
+            seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ image.id,
+        );
+        Ok(sampling
+            .draw(
+                image.frame,
+                image.bbox.as_ref(),
+                detected.as_ref(),
+                &mut rng,
+            )
+            .into_iter()
+            .enumerate()
+            .map(|(k, (region, label))| DetectorFrame {
+                source: format!("{}#{k}", image.source),
+                image_id: image.id,
+                pixels: region.pixels(image.frame),
+                width: n,
+                height: n,
+                bbox: label,
+                frame_bbox: label,
+            })
+            .collect())
+    })
 }
 
 /// The file beside a verifier's weights that says its region.

@@ -5,6 +5,7 @@
 
 use std::path::Path;
 
+use image::GrayImage;
 use rand::{RngExt, SeedableRng};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -51,19 +52,65 @@ pub fn load_detector_frames(
     dir: &Path,
     downscale: u32,
 ) -> Result<(Vec<DetectorFrame>, Vec<String>)> {
+    frames_of_dataset(dir, |image, _ws| {
+        let (pixels, width, height) = downscale_frame(image.frame, downscale);
+        if Shape::of_input(height / 2, width / 2).is_none() {
+            return Err(format!(
+                "{}: {}×{} is too small for the detector",
+                image.source,
+                image.frame.width(),
+                image.frame.height()
+            ));
+        }
+        Ok(vec![DetectorFrame {
+            source: image.source.to_string(),
+            image_id: image.id,
+            pixels,
+            width,
+            height,
+            bbox: image.bbox.map(|b| box_to_downscaled(&b, downscale)),
+            frame_bbox: image.bbox,
+        }])
+    })
+}
+
+/// One image of a full-frame dataset, read.
+pub(crate) struct DatasetImage<'a> {
+    /// Its path, for messages.
+    pub source: &'a str,
+    /// The dataset's image id.
+    pub id: u64,
+    /// The grey frame.
+    pub frame: &'a GrayImage,
+    /// Its drogue's rim box; `None`: a drogue-free frame.
+    pub bbox: Option<BoundingBox>,
+}
+
+/// Every image of a full-frame dataset read as grey with its drogue's rim box, made into
+/// frames by `make` (given a detector workspace of its thread), on all cores. An image that
+/// cannot be read, whose annotation cannot be used or that `make` refuses is reported in
+/// the second list and skipped; no usable frame at all is an error naming the folder.
+pub(crate) fn frames_of_dataset<F>(dir: &Path, make: F) -> Result<(Vec<DetectorFrame>, Vec<String>)>
+where
+    F: Fn(
+            &DatasetImage<'_>,
+            &mut DetectorWorkspace,
+        ) -> std::result::Result<Vec<DetectorFrame>, String>
+        + Sync,
+{
     let dataset = Dataset::open(dir)?;
     let by_image = dataset.coco.annotations_by_image();
-    let loaded: Vec<std::result::Result<DetectorFrame, String>> = dataset
+    let loaded: Vec<std::result::Result<Vec<DetectorFrame>, String>> = dataset
         .coco
         .images
         .par_iter()
-        .map(|image| {
+        .map_init(DetectorWorkspace::default, |ws, image| {
             let path = dataset.image_path(image);
             let source = path.display().to_string();
             let frame = image::open(&path)
                 .map_err(|e| format!("{source}: cannot read the image: {e}"))?
                 .to_luma8();
-            let frame_bbox = match by_image.get(&image.id).map(|a| a.as_slice()) {
+            let bbox = match by_image.get(&image.id).map(|a| a.as_slice()) {
                 None | Some([]) => None,
                 Some([a]) => Some(
                     a.bounding_box()
@@ -75,30 +122,20 @@ pub fn load_detector_frames(
                     ));
                 }
             };
-            let (pixels, width, height) = downscale_frame(&frame, downscale);
-            if Shape::of_input(height / 2, width / 2).is_none() {
-                return Err(format!(
-                    "{source}: {}×{} is too small for the detector",
-                    frame.width(),
-                    frame.height()
-                ));
-            }
-            Ok(DetectorFrame {
-                source,
-                image_id: image.id,
-                pixels,
-                width,
-                height,
-                bbox: frame_bbox.map(|b| box_to_downscaled(&b, downscale)),
-                frame_bbox,
-            })
+            let read = DatasetImage {
+                source: &source,
+                id: image.id,
+                frame: &frame,
+                bbox,
+            };
+            make(&read, ws)
         })
         .collect();
     let mut frames = Vec::new();
     let mut skipped = Vec::new();
     for f in loaded {
         match f {
-            Ok(f) => frames.push(f),
+            Ok(f) => frames.extend(f),
             Err(e) => skipped.push(e),
         }
     }
