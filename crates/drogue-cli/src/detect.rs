@@ -406,7 +406,7 @@ struct Hit {
     refined: BoundingBox,
     /// The detector's score.
     score: f32,
-    /// The verifier's score, with a verifier.
+    /// The verified score (the detector's and the verifier's), with a verifier.
     verified_score: Option<f32>,
     /// The rim was drawn from the hub of a washed-out canopy.
     washed: bool,
@@ -462,13 +462,7 @@ fn calibrate(
         empty
     );
     if args.save_threshold {
-        detector
-            .save(dir)
-            .with_context(|| format!("saving the threshold into {}", dir.display()))?;
-        eprintln!(
-            "wrote the threshold into {}",
-            dir.join(drogue_nn::DETECTOR_FILE).display()
-        );
+        save_threshold(detector, dir, "threshold")?;
     }
     Ok(outcomes
         .into_iter()
@@ -482,6 +476,18 @@ fn calibrate(
             other => other,
         })
         .collect())
+}
+
+/// Write `detector` (its new threshold; the weights unchanged) into `dir`, and say so.
+fn save_threshold(detector: &Detector, dir: &Path, what: &str) -> Result<()> {
+    detector
+        .save(dir)
+        .with_context(|| format!("saving the threshold into {}", dir.display()))?;
+    eprintln!(
+        "wrote the {what} into {}",
+        dir.join(drogue_nn::DETECTOR_FILE).display()
+    );
+    Ok(())
 }
 
 /// [`calibrate`] for the verifier's threshold (the frames found at the detector's
@@ -521,14 +527,7 @@ fn calibrate_verifier(
             .verifier
             .clone()
             .unwrap_or_else(default_verifier);
-        verifier
-            .detector()
-            .save(&dir)
-            .with_context(|| format!("saving the threshold into {}", dir.display()))?;
-        eprintln!(
-            "wrote the verifier's threshold into {}",
-            dir.join(drogue_nn::DETECTOR_FILE).display()
-        );
+        save_threshold(verifier.detector(), &dir, "verifier's threshold")?;
     }
     Ok(outcomes
         .into_iter()
@@ -897,9 +896,11 @@ pub fn train(args: &TrainDetectorArgs) -> Result<ExitCode> {
             args.max_false_alarms
         );
     }
-    let sampling = match &args.regions {
+    // With --regions: how the regions are drawn, and the detector whose boxes they are
+    // drawn around.
+    let regions = match &args.regions {
         None => None,
-        Some(_) => {
+        Some(dir) => {
             if args.pad.is_some_and(|p| p != 0) {
                 bail!("--regions: a verifier looks at its region as it is (--pad 0)");
             }
@@ -911,9 +912,16 @@ pub fn train(args: &TrainDetectorArgs) -> Result<ExitCode> {
                 ..Default::default()
             };
             sampling.validate().context("--context / --region-input")?;
-            Some(sampling)
+            let mining = Detector::load(dir).with_context(|| {
+                format!(
+                    "--regions {}: the whole-frame detector whose boxes the regions are drawn around",
+                    dir.display()
+                )
+            })?;
+            Some((sampling, mining))
         }
     };
+    let sampling = regions.as_ref().map(|r| r.0);
     let detector = DetectorConfig {
         seed: args.seed,
         channels: args.channels,
@@ -958,21 +966,12 @@ pub fn train(args: &TrainDetectorArgs) -> Result<ExitCode> {
         ..Default::default()
     };
     config.validate()?;
-    let mining = match &args.regions {
-        Some(dir) => Some(Detector::load(dir).with_context(|| {
-            format!(
-                "--regions {}: the whole-frame detector whose boxes the regions are drawn around",
-                dir.display()
-            )
-        })?),
-        None => None,
-    };
     let mut train_frames: Vec<DetectorFrame> = Vec::new();
     let mut validation: Vec<DetectorFrame> = Vec::new();
     for dir in &args.data {
-        let loaded = match (&mining, &sampling) {
-            (Some(det), Some(s)) => load_region_frames(dir, det, s, args.seed),
-            _ => load_detector_frames(dir, detector.downscale),
+        let loaded = match &regions {
+            Some((s, det)) => load_region_frames(dir, det, s, args.seed),
+            None => load_detector_frames(dir, detector.downscale),
         };
         let (frames, skipped) = loaded.with_context(|| format!("reading {}", dir.display()))?;
         for s in &skipped {
