@@ -272,6 +272,12 @@ pub struct DetectArgs {
     #[arg(long, value_name = "SCORE", default_value_t = drogue_pipeline::Verification::default().retry_min_score)]
     verify_retry: f32,
 
+    /// With a verifier: below this overlap (IoU) of the verifier's box with the measured
+    /// one, its box is refined and measured too and the more verified of the two kept
+    /// (0.5 or less: never; above 1: always).
+    #[arg(long, value_name = "IOU", default_value_t = drogue_pipeline::Verification::default().second_opinion_below, value_parser = crate::measure::non_negative)]
+    second_opinion_below: f64,
+
     /// Look again, closer, at drogues whose first box is under this many pixels (0: never;
     /// 64 makes the detector's boxes better, worth it with little or no refinement: see
     /// docs/DETECTION.md).
@@ -601,6 +607,7 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
             min_detector_score: args.verify_from,
             retry_min_score: args.verify_retry,
             replaces_check: !args.verify_and_check,
+            second_opinion_below: args.second_opinion_below,
             ..Default::default()
         }),
     };

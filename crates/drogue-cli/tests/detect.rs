@@ -228,6 +228,43 @@ fn detect_finds_rendered_drogues_and_reports_what_it_cannot_read() {
 }
 
 #[test]
+fn the_verifiers_second_opinion_mends_a_roughly_agreed_box() {
+    // Frame 10 of `hard` seed 804 (a calibration seed): a faint, glared drogue whose
+    // refined box the verifier's overlaps by more than half but not closely; refined from
+    // the verifier's box it is measured closely (IoU 0.92 against 0.64 without).
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let data = dir.path().join("frames");
+    let d = data.to_str().unwrap_or_default();
+    full_frames("hard", 10, 804, d);
+    let ious = |extra: &[&str]| -> Vec<f64> {
+        let out = drogue(&[&["detect", "--data", d, "--json"], extra].concat());
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        let records = json_lines(&out.stdout);
+        assert_eq!(records.len(), 11, "ten frames and the summary");
+        records[..10]
+            .iter()
+            .map(|r| r["iou"].as_f64().unwrap_or(0.0))
+            .collect()
+    };
+    let with = ious(&[]);
+    let without = ious(&["--second-opinion-below", "0.5"]);
+    assert!(
+        with[9] > 0.85 && without[9] < 0.75,
+        "{with:?} against {without:?}"
+    );
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    assert!(mean(&with) > mean(&without), "{with:?} against {without:?}");
+    // The setting is an overlap: a negative one is refused, naming the option.
+    let out = drogue(&["detect", "--data", d, "--second-opinion-below=-1"]);
+    assert!(!out.status.success());
+    let err = text(&out.stderr);
+    assert!(
+        err.contains("--second-opinion-below") && err.contains("≥ 0"),
+        "{err}"
+    );
+}
+
+#[test]
 fn a_missing_detector_is_named_with_how_to_get_one() {
     let out = drogue(&[
         "detect",

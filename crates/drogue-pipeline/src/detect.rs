@@ -210,7 +210,9 @@ pub fn verified_score(detector: f32, verifier: f32) -> f32 {
 /// verifier's drogue is elsewhere (or the no-drogue check rejected the box) and its score
 /// is at least `retry_min_score`, its box is refined by the chain's precise end, measured
 /// and verified in turn: the refiners sometimes box the hub of a faint canopy, which
-/// the verifier sees around it.
+/// the verifier sees around it. When it agrees only roughly (overlap below
+/// `second_opinion_below`), its box is refined and measured too, and the more verified of
+/// the two measurements is kept.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Verification {
     /// The least detector score looked at.
@@ -226,18 +228,24 @@ pub struct Verification {
     /// checks, a rim that fills the box around the hub, stay). The check rejects faint,
     /// glared and dark drogues that the verifier, seeing the region around them, passes.
     pub replaces_check: bool,
+    /// Below this overlap (IoU) of an agreeing verifier's box with the measured one, the
+    /// verifier's box is refined and measured as well (a second opinion), and of the two
+    /// the one with the higher verified score is kept (`min_iou` or less: never; above 1:
+    /// always).
+    pub second_opinion_below: f64,
 }
 
 impl Default for Verification {
     /// Detections from score 0.2; overlap 0.5; a second try from the verifier's box from
-    /// its score 0.3; the verifier in place of the no-drogue check (chosen on the
-    /// calibration frames: docs/DETECTION.md).
+    /// its score 0.3; the verifier in place of the no-drogue check; a second opinion below
+    /// an overlap of 0.9 (chosen on the calibration frames: docs/DETECTION.md).
     fn default() -> Self {
         Self {
             min_detector_score: 0.2,
             min_iou: 0.5,
             retry_min_score: 0.3,
             replaces_check: true,
+            second_opinion_below: 0.9,
         }
     }
 }
@@ -890,10 +898,15 @@ impl Pipeline {
         };
         let look = verifier.look(image, &looked, &mut workspace.verifier)?;
         let agrees = |l: &Detection, b: &BoundingBox| l.bbox.iou(b) >= settings.min_iou;
-        if let (Ok(_), Some(l)) = (&found, &look)
-            && agrees(l, &looked)
+        // The measured box's verified score, where the verifier agrees with it.
+        let first = match (&found, &look) {
+            (Ok(_), Some(l)) if agrees(l, &looked) => Some(verified_score(detector_score, l.score)),
+            _ => None,
+        };
+        if let (Some(s), Some(l)) = (first, &look)
+            && l.bbox.iou(&looked) >= settings.second_opinion_below
         {
-            return Ok((found, verified_score(detector_score, l.score)));
+            return Ok((found, s));
         }
         if let Some(l) = look.filter(|l| l.score >= settings.retry_min_score) {
             let again = self.refine_box(image, &l.bbox, refinement.precise_end(), workspace);
@@ -909,10 +922,12 @@ impl Pipeline {
                 let s = second
                     .filter(|l| agrees(l, &b))
                     .map_or(0.0, |l| verified_score(detector_score, l.score));
-                return Ok((Ok((b, m)), s));
+                if first.is_none_or(|f| s > f) {
+                    return Ok((Ok((b, m)), s));
+                }
             }
         }
-        Ok((found, 0.0))
+        Ok((found, first.unwrap_or(0.0)))
     }
 
     /// The detector's box refined and measured ([`Pipeline::find`] after the threshold),
