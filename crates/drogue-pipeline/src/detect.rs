@@ -903,8 +903,10 @@ impl Pipeline {
             (Ok(_), Some(l)) if agrees(l, &looked) => Some(verified_score(detector_score, l.score)),
             _ => None,
         };
+        // A rim drawn from a washed-out canopy's hub is not the refiners' to mend.
+        let drawn = matches!(&found, Ok((_, m)) if m.washed_hub.is_some());
         if let (Some(s), Some(l)) = (first, &look)
-            && l.bbox.iou(&looked) >= settings.second_opinion_below
+            && (drawn || l.bbox.iou(&looked) >= settings.second_opinion_below)
         {
             return Ok((found, s));
         }
