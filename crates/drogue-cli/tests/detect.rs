@@ -29,6 +29,15 @@ fn full_frames(preset: &str, count: u32, seed: u32, out: &str) {
     ]);
 }
 
+/// `count` full frames of `preset` rendered with `seed` into `frames` in a new temporary
+/// folder: the folder (removed when dropped) and the frames' folder.
+fn rendered(preset: &str, count: u32, seed: u32) -> (tempfile::TempDir, std::path::PathBuf) {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let data = dir.path().join("frames");
+    full_frames(preset, count, seed, data.to_str().unwrap_or_default());
+    (dir, data)
+}
+
 /// A copy of the shipped model folder `models/NAME` (its `files`) in `into/NAME`.
 fn shipped_copy(name: &str, files: &[&str], into: &Path) -> std::path::PathBuf {
     let to = into.join(name);
@@ -73,10 +82,8 @@ fn iou(a: &Value, b: &Value) -> f64 {
 
 #[test]
 fn detect_finds_rendered_drogues_and_reports_what_it_cannot_read() {
-    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
-    let data = dir.path().join("frames");
+    let (dir, data) = rendered("flight", 4, 77);
     let d = data.to_str().unwrap_or_default();
-    full_frames("flight", 4, 77, d);
     let out = drogue(&["detect", "--data", d, "--json"]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let records = json_lines(&out.stdout);
@@ -232,10 +239,8 @@ fn the_verifiers_second_opinion_mends_a_roughly_agreed_box() {
     // Frame 10 of `hard` seed 804 (a calibration seed): a faint, glared drogue whose
     // refined box the verifier's overlaps by more than half but not closely; refined from
     // the verifier's box it is measured closely (IoU 0.92 against 0.64 without).
-    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
-    let data = dir.path().join("frames");
+    let (_dir, data) = rendered("hard", 10, 804);
     let d = data.to_str().unwrap_or_default();
-    full_frames("hard", 10, 804, d);
     let ious = |extra: &[&str]| -> Vec<f64> {
         let out = drogue(&[&["detect", "--data", d, "--json"], extra].concat());
         assert!(out.status.success(), "{}", text(&out.stderr));
@@ -427,10 +432,8 @@ fn calibrate_chooses_a_threshold_for_the_false_alarms_and_saves_it_only_when_ask
 
 #[test]
 fn train_detector_trains_refuses_to_overwrite_and_resumes() {
-    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
-    let data = dir.path().join("frames");
+    let (dir, data) = rendered("platform", 6, 5);
     let d = data.to_str().unwrap_or_default();
-    full_frames("platform", 6, 5, d);
     let out_dir = dir.path().join("det");
     let o = out_dir.to_str().unwrap_or_default();
     let run = |extra: &[&str]| {
@@ -646,10 +649,8 @@ fn track_follows_a_sequence_and_states_a_broken_frame() {
 
 #[test]
 fn measure_without_a_box_uses_the_detector() {
-    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
-    let data = dir.path().join("frames");
+    let (_dir, data) = rendered("flight", 2, 78);
     let d = data.to_str().unwrap_or_default();
-    full_frames("flight", 2, 78, d);
     let out = drogue(&[
         "measure",
         "--data",
@@ -677,10 +678,8 @@ fn measure_without_a_box_uses_the_detector() {
 /// `--snap` measures in the box snapped to the rim instead.
 #[test]
 fn measure_snap_takes_a_loose_box_to_the_rim() {
-    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
-    let data = dir.path().join("frames");
+    let (_dir, data) = rendered("flight", 3, 79);
     let d = data.to_str().unwrap_or_default();
-    full_frames("flight", 3, 79, d);
     edit_annotations(&data, |a| {
         let b: Vec<f64> = a["bbox"]
             .as_array()

@@ -897,16 +897,18 @@ impl Pipeline {
             Err(_) => refined,
         };
         let look = verifier.look(image, &looked, &mut workspace.verifier)?;
-        let agrees = |l: &Detection, b: &BoundingBox| l.bbox.iou(b) >= settings.min_iou;
-        // The measured box's verified score, where the verifier agrees with it.
-        let first = match (&found, &look) {
-            (Ok(_), Some(l)) if agrees(l, &looked) => Some(verified_score(detector_score, l.score)),
-            _ => None,
+        // The verified score of the box `b` the verifier looked around, where its box
+        // agrees with `b`.
+        let verified_at = |look: Option<Detection>, b: &BoundingBox| {
+            look.filter(|l| l.bbox.iou(b) >= settings.min_iou)
+                .map(|l| verified_score(detector_score, l.score))
         };
+        let first = found.is_ok().then(|| verified_at(look, &looked)).flatten();
         // A rim drawn from a washed-out canopy's hub is not the refiners' to mend.
         let drawn = matches!(&found, Ok((_, m)) if m.washed_hub.is_some());
-        if let (Some(s), Some(l)) = (first, &look)
-            && (drawn || l.bbox.iou(&looked) >= settings.second_opinion_below)
+        let close = look.is_some_and(|l| l.bbox.iou(&looked) >= settings.second_opinion_below);
+        if let Some(s) = first
+            && (drawn || close)
         {
             return Ok((found, s));
         }
@@ -921,9 +923,7 @@ impl Pipeline {
                 &mut workspace.network,
             ) {
                 let second = verifier.look(image, &b, &mut workspace.verifier)?;
-                let s = second
-                    .filter(|l| agrees(l, &b))
-                    .map_or(0.0, |l| verified_score(detector_score, l.score));
+                let s = verified_at(second, &b).unwrap_or(0.0);
                 if first.is_none_or(|f| s > f) {
                     return Ok((Ok((b, m)), s));
                 }
