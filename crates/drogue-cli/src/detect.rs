@@ -269,7 +269,7 @@ pub struct DetectArgs {
 
     /// With a verifier: the least verifier score for which its own box is refined and
     /// measured when it disagrees with the refined one (above 1: never).
-    #[arg(long, value_name = "SCORE", default_value_t = drogue_pipeline::Verification::default().retry_min_score)]
+    #[arg(long, value_name = "SCORE", default_value_t = drogue_pipeline::Verification::default().retry_min_score, value_parser = non_negative_score)]
     verify_retry: f32,
 
     /// With a verifier: below this overlap (IoU) of the verifier's box with the measured
@@ -277,6 +277,16 @@ pub struct DetectArgs {
     /// (0.5 or less: never; above 1: always).
     #[arg(long, value_name = "IOU", default_value_t = drogue_pipeline::Verification::default().second_opinion_below, value_parser = crate::measure::non_negative)]
     second_opinion_below: f64,
+
+    /// With a verifier: how many of the detector's peaks may be refined and verified, the
+    /// most verified kept (1: the best cell only).
+    #[arg(long, value_name = "N", default_value_t = drogue_pipeline::Verification::default().peaks as u8, value_parser = clap::value_parser!(u8).range(1..=16))]
+    peaks: u8,
+
+    /// With a verifier: the next peaks are looked at when the best cell's verified score
+    /// is below this (0: never; above 1: always).
+    #[arg(long, value_name = "SCORE", default_value_t = drogue_pipeline::Verification::default().other_peaks_below, value_parser = non_negative_score)]
+    other_peaks_below: f32,
 
     /// Look again, closer, at drogues whose first box is under this many pixels (0: never;
     /// 64 makes the detector's boxes better, worth it with little or no refinement: see
@@ -337,6 +347,11 @@ fn unit_interval(s: &str) -> std::result::Result<f32, String> {
     } else {
         Err(format!("must be within [0, 1), got {v}"))
     }
+}
+
+/// A score setting that may be above 1 (meaning "always" or "never"), not negative.
+fn non_negative_score(s: &str) -> std::result::Result<f32, String> {
+    crate::measure::non_negative(s).map(|v| v as f32)
 }
 
 /// One image to detect in: its id, file and the truth if known.
@@ -608,6 +623,8 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
             retry_min_score: args.verify_retry,
             replaces_check: !args.verify_and_check,
             second_opinion_below: args.second_opinion_below,
+            peaks: usize::from(args.peaks),
+            other_peaks_below: args.other_peaks_below,
             ..Default::default()
         }),
     };

@@ -270,6 +270,34 @@ fn the_verifiers_second_opinion_mends_a_roughly_agreed_box() {
 }
 
 #[test]
+fn the_detectors_next_peak_is_looked_at_when_the_best_is_not_verified() {
+    // Frame 175 of `hard` seed 804 (a calibration seed): the detector's best cell, refined,
+    // is not verified (0.10); its next peak is the drogue, found closely.
+    let (_dir, data) = rendered("hard", 176, 804);
+    let d = data.to_str().unwrap_or_default();
+    let last = |extra: &[&str]| {
+        let out = drogue(&[&["detect", "--data", d, "--json"], extra].concat());
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        let records = json_lines(&out.stdout);
+        assert_eq!(records.len(), 177, "176 frames and the summary");
+        records[175].clone()
+    };
+    let with = last(&[]);
+    let without = last(&["--peaks", "1"]);
+    assert!(with["iou"].as_f64().unwrap_or(0.0) > 0.9, "{with}");
+    assert_eq!(without["no_drogue_reason"], "not_verified", "{without}");
+    // Never looking further gives the same as one peak.
+    assert_eq!(last(&["--other-peaks-below", "0"])["box"], without["box"]);
+    let out = drogue(&["detect", "--data", d, "--peaks", "0"]);
+    assert!(!out.status.success());
+    assert!(
+        text(&out.stderr).contains("--peaks"),
+        "{}",
+        text(&out.stderr)
+    );
+}
+
+#[test]
 fn a_missing_detector_is_named_with_how_to_get_one() {
     let out = drogue(&[
         "detect",

@@ -755,6 +755,19 @@ impl Detector {
         kernels: Kernels,
         ws: &mut DetectorWorkspace,
     ) -> Result<(f32, BoundingBox)> {
+        let mut all = self.peaks(input, kernels, ws, 1, f32::NEG_INFINITY)?;
+        all.pop().ok_or_else(|| NnError::Shape("no cell".into()))?
+    }
+
+    /// The boxes of [`peak_cells`] (at most `max`, from score `min_score`), best first.
+    fn peaks(
+        &self,
+        input: &DetectorInput,
+        kernels: Kernels,
+        ws: &mut DetectorWorkspace,
+        max: usize,
+        min_score: f32,
+    ) -> Result<Vec<Result<(f32, BoundingBox)>>> {
         let shape = Shape::of_input(input.rows, input.columns).ok_or_else(|| {
             NnError::Shape(format!(
                 "a {}×{} detector input is too small (at least {MIN_INPUT}×{MIN_INPUT})",
@@ -773,28 +786,60 @@ impl Detector {
         let (gh, gw) = shape.grid;
         let cells = gh * gw;
         let logits = &ws.head[..cells];
-        let mut best = 0;
-        for (i, &v) in logits.iter().enumerate() {
-            if v > logits[best] {
-                best = i;
+        let order = peak_cells(logits, gw, max, logit(min_score));
+        let head = &ws.head;
+        let box_of = |cell: usize| -> Result<(f32, BoundingBox)> {
+            let value = |channel: usize| f64::from(head[channel * cells + cell]);
+            let (row, col) = ((cell / gw) as f64, (cell % gw) as f64);
+            let pad = f64::from(input.pad);
+            let cx = CELL * (col + value(1)) + CELL_ORIGIN - pad;
+            let cy = CELL * (row + value(2)) + CELL_ORIGIN - pad;
+            let w = CELL * value(3).clamp(-6.0, 6.0).exp();
+            let h = CELL * value(4).clamp(-6.0, 6.0).exp();
+            let f = input.downscale;
+            let (fw, fh) = (w * f64::from(f), h * f64::from(f));
+            let bbox = BoundingBox::new(
+                to_frame(cx, f) - fw / 2.0,
+                to_frame(cy, f) - fh / 2.0,
+                fw,
+                fh,
+            )?;
+            Ok((sigmoid(head[cell]), bbox))
+        };
+        Ok(order.into_iter().map(box_of).collect())
+    }
+
+    /// The best cell's detection ([`Detector::detect_input`]) and after it the heat map's
+    /// other peaks (cells above their eight neighbours) from `min_score`, best first, at
+    /// most `max` in all: where the best cell is something else (a glint on the sky, the
+    /// hose's end), the drogue is often the next peak.
+    ///
+    /// ```
+    /// let d = drogue_nn::Detector::new(Default::default()).unwrap();
+    /// let input = drogue_nn::DetectorInput::of_downscaled(&vec![0.5; 320 * 240], 320, 240, 4);
+    /// let mut ws = Default::default();
+    /// let all = d.detect_candidates(&input, 3, 0.0, &mut ws).unwrap();
+    /// let best = d.detect_input(&input, &mut ws).unwrap().unwrap();
+    /// assert!(!all.is_empty() && all.len() <= 3);
+    /// assert_eq!(all[0].score, best.score);
+    /// assert!(all.windows(2).all(|p| p[0].score >= p[1].score));
+    /// ```
+    pub fn detect_candidates(
+        &self,
+        input: &DetectorInput,
+        max: usize,
+        min_score: f32,
+        ws: &mut DetectorWorkspace,
+    ) -> Result<Vec<Detection>> {
+        let mut out = Vec::new();
+        for p in self.peaks(input, Kernels::detect(), ws, max.max(1), min_score)? {
+            match p {
+                Ok((score, bbox)) => out.push(Detection { bbox, score }),
+                Err(NnError::Geometry(_)) => {}
+                Err(e) => return Err(e),
             }
         }
-        let value = |channel: usize| f64::from(ws.head[channel * cells + best]);
-        let (row, col) = ((best / gw) as f64, (best % gw) as f64);
-        let pad = f64::from(input.pad);
-        let cx = CELL * (col + value(1)) + CELL_ORIGIN - pad;
-        let cy = CELL * (row + value(2)) + CELL_ORIGIN - pad;
-        let w = CELL * value(3).clamp(-6.0, 6.0).exp();
-        let h = CELL * value(4).clamp(-6.0, 6.0).exp();
-        let f = input.downscale;
-        let (fw, fh) = (w * f64::from(f), h * f64::from(f));
-        let bbox = BoundingBox::new(
-            to_frame(cx, f) - fw / 2.0,
-            to_frame(cy, f) - fh / 2.0,
-            fw,
-            fh,
-        )?;
-        Ok((sigmoid(logits[best]), bbox))
+        Ok(out)
     }
 
     /// Find the drogue in a grey frame: the best cell's box if its score reaches the
@@ -1084,6 +1129,46 @@ impl Detector {
         })?;
         detector.fill_from(&bytes, &weights)?;
         Ok(detector)
+    }
+}
+
+/// Cells of a `width`-wide logit map to decode, best first: the best cell, then the other
+/// cells above all their eight neighbours (a tie goes to the earlier cell) whose logit is
+/// at least `min_logit`; at most `max` (at least 1) in all.
+fn peak_cells(logits: &[f32], width: usize, max: usize, min_logit: f32) -> Vec<usize> {
+    let mut best = 0;
+    for (i, &v) in logits.iter().enumerate() {
+        if v > logits[best] {
+            best = i;
+        }
+    }
+    let mut cells = vec![best];
+    if max <= 1 || width == 0 {
+        return cells;
+    }
+    let height = logits.len() / width;
+    let is_peak = |i: usize| {
+        let (r, c) = (i / width, i % width);
+        let rows = r.saturating_sub(1)..(r + 2).min(height);
+        rows.flat_map(|rr| (c.saturating_sub(1)..(c + 2).min(width)).map(move |cc| rr * width + cc))
+            .all(|j| j == i || logits[j] < logits[i] || (logits[j] == logits[i] && j > i))
+    };
+    let mut others: Vec<usize> = (0..logits.len())
+        .filter(|&i| i != best && logits[i] >= min_logit && is_peak(i))
+        .collect();
+    others.sort_by(|&a, &b| logits[b].total_cmp(&logits[a]).then(a.cmp(&b)));
+    cells.extend(others.into_iter().take(max - 1));
+    cells
+}
+
+/// The logit of a probability (±∞ at and beyond 0 and 1).
+fn logit(p: f32) -> f32 {
+    if p <= 0.0 {
+        f32::NEG_INFINITY
+    } else if p >= 1.0 {
+        f32::INFINITY
+    } else {
+        (p / (1.0 - p)).ln()
     }
 }
 
@@ -1631,6 +1716,31 @@ mod tests {
             .unwrap_or_else(|e| panic!("{e}"));
         let err = Detector::load(dir.path()).unwrap_err().to_string();
         assert!(err.contains("detector.json"), "{err}");
+    }
+
+    #[test]
+    fn peak_cells_are_the_best_then_local_maxima_in_order() {
+        // A 5-wide, 4-high map: the best cell 7 (logit 3), its shoulder 8 (2.5, not a
+        // peak), a peak at 17 (2), cell 4 (1: beside 8, so not a peak), two equal cells
+        // 0 and 1 (1 is also beside 7; of a tie only the earlier counts), the rest -2.
+        let mut logits = vec![-2.0f32; 20];
+        logits[7] = 3.0;
+        logits[8] = 2.5;
+        logits[17] = 2.0;
+        logits[4] = 1.0;
+        logits[0] = 0.5;
+        logits[1] = 0.5;
+        assert_eq!(
+            peak_cells(&logits, 5, 10, f32::NEG_INFINITY),
+            vec![7, 17, 0]
+        );
+        assert_eq!(peak_cells(&logits, 5, 2, f32::NEG_INFINITY), vec![7, 17]);
+        assert_eq!(peak_cells(&logits, 5, 1, f32::NEG_INFINITY), vec![7]);
+        // The least logit leaves out the lower peaks, never the best.
+        assert_eq!(peak_cells(&logits, 5, 10, 1.0), vec![7, 17]);
+        assert_eq!(peak_cells(&logits, 5, 10, 5.0), vec![7]);
+        assert!((logit(sigmoid(0.7)) - 0.7).abs() < 1e-5);
+        assert_eq!(logit(0.0), f32::NEG_INFINITY);
     }
 
     #[test]

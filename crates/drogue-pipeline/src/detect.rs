@@ -212,7 +212,10 @@ pub fn verified_score(detector: f32, verifier: f32) -> f32 {
 /// and verified in turn: the refiners sometimes box the hub of a faint canopy, which
 /// the verifier sees around it. When it agrees only roughly (overlap below
 /// `second_opinion_below`), its box is refined and measured too, and the more verified of
-/// the two measurements is kept.
+/// the two measurements is kept. When the best cell's detection is verified below
+/// `other_peaks_below`, the detector's next peaks (up to `peaks` in all) are refined,
+/// measured and verified too, and the most verified detection is kept: the best cell is
+/// sometimes a glint on the sky or the hose's end while the drogue is the next peak.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Verification {
     /// The least detector score looked at.
@@ -233,12 +236,19 @@ pub struct Verification {
     /// the one with the higher verified score is kept (`min_iou` or less: never; above 1:
     /// always).
     pub second_opinion_below: f64,
+    /// How many of the detector's peaks may be refined and verified (the best cell and
+    /// the next ones from `min_detector_score`; 1: the best cell only).
+    pub peaks: usize,
+    /// Below this verified score of the best cell's detection (or when it gives no
+    /// measurement), the next peaks are looked at.
+    pub other_peaks_below: f32,
 }
 
 impl Default for Verification {
     /// Detections from score 0.2; overlap 0.5; a second try from the verifier's box from
     /// its score 0.3; the verifier in place of the no-drogue check; a second opinion below
-    /// an overlap of 0.9 (chosen on the calibration frames: docs/DETECTION.md).
+    /// an overlap of 0.9; the detector's second peak looked at below a verified score of
+    /// 0.9 (chosen on the calibration frames: docs/DETECTION.md).
     fn default() -> Self {
         Self {
             min_detector_score: 0.2,
@@ -246,6 +256,8 @@ impl Default for Verification {
             retry_min_score: 0.3,
             replaces_check: true,
             second_opinion_below: 0.9,
+            peaks: 2,
+            other_peaks_below: 0.9,
         }
     }
 }
@@ -793,6 +805,8 @@ impl Pipeline {
     /// Find the drogue in a grey frame: the detector's best cell if it reaches the
     /// detector's threshold, refined, then measured in the refined box; a box whose image
     /// is not a drogue (the pipeline's no-drogue check, unless turned off) is no drogue.
+    /// With a verifier, the verified score decides, and a best cell verified poorly
+    /// brings the detector's next peaks in ([`Verification`]).
     ///
     /// ```no_run
     /// # let (p, det, frame): (drogue_pipeline::Pipeline, drogue_nn::Detector, image::GrayImage) = todo!();
@@ -813,7 +827,11 @@ impl Pipeline {
             Some((_, v)) => v.min_detector_score.min(detector.config().score_threshold),
             None => detector.config().score_threshold,
         };
-        let first = detector.detect_input(&input, &mut workspace.detector)?;
+        let peaks = verifier.map_or(1, |(_, v)| v.peaks.max(1));
+        let mut candidates = detector
+            .detect_candidates(&input, peaks, threshold, &mut workspace.detector)?
+            .into_iter();
+        let first = candidates.next();
         let closer = match (&refinement.closer_look, &first) {
             (Some(look), Some(f)) => {
                 look.look(detector, image, &f.bbox, &mut workspace.detector)?
@@ -830,12 +848,13 @@ impl Pipeline {
             }
         };
         let evidence = verifier.map_or(Evidence::Full, |(_, v)| v.evidence());
-        let (refined, found) =
+        let (mut refined, found) =
             self.measure_detection(image, &coarse, refinement, evidence, workspace);
+        let mut coarse = coarse;
         let (found, verified) = match verifier {
             None => (found, None),
             Some((v, settings)) => {
-                let (found, s) = self.verify(
+                let (mut found, mut s) = self.verify(
                     v,
                     settings,
                     coarse.score,
@@ -845,6 +864,26 @@ impl Pipeline {
                     refinement,
                     workspace,
                 )?;
+                // The best cell may be a glint or the hose's end: the next peaks too.
+                if found.is_err() || s < settings.other_peaks_below {
+                    for other in candidates {
+                        let (r, f) =
+                            self.measure_detection(image, &other, refinement, evidence, workspace);
+                        let (f, t) = self.verify(
+                            v,
+                            settings,
+                            other.score,
+                            image,
+                            r,
+                            f,
+                            refinement,
+                            workspace,
+                        )?;
+                        if f.is_ok() && (found.is_err() || t > s) {
+                            (found, s, refined, coarse) = (f, t, r, other);
+                        }
+                    }
+                }
                 // A box the check rejected stays a `NotADrogue`.
                 if !matches!(found, Err(PipelineError::NoDrogue(_)))
                     && s < v.detector().config().score_threshold
