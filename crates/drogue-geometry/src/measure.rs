@@ -150,6 +150,25 @@ impl BoundingBox {
         })
     }
 
+    /// A box of the given size centred on `centre`; as [`BoundingBox::new`], the size must
+    /// be positive and every value finite.
+    ///
+    /// ```
+    /// use drogue_geometry::{BoundingBox, nalgebra::Point2};
+    /// let b = BoundingBox::centred(Point2::new(60.0, 45.0), 100.0, 50.0).unwrap();
+    /// assert_eq!((b.x, b.y), (10.0, 20.0));
+    /// assert_eq!(b.centre(), Point2::new(60.0, 45.0));
+    /// assert!(BoundingBox::centred(Point2::new(0.0, 0.0), -1.0, 10.0).is_err());
+    /// ```
+    pub fn centred(centre: Point2<f64>, width: f64, height: f64) -> Result<Self> {
+        Self::new(
+            centre.x - width / 2.0,
+            centre.y - height / 2.0,
+            width,
+            height,
+        )
+    }
+
     /// The box centre `Ob` of equation 10.
     ///
     /// ```

@@ -319,9 +319,8 @@ pub fn prepare<R: Rng>(
             bbox.x + 0.5 * bbox.width + dx,
             bbox.y + 0.5 * bbox.height + dy,
         );
-        BoundingBox::new(
-            cx - 0.5 * bbox.width * sw,
-            cy - 0.5 * bbox.height * sh,
+        BoundingBox::centred(
+            drogue_geometry::nalgebra::Point2::new(cx, cy),
             bbox.width * sw,
             bbox.height * sh,
         )?

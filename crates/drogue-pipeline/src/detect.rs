@@ -776,7 +776,7 @@ impl Pipeline {
         let ratio = self.geometry.outer_radius() / self.geometry.inner_radius();
         let c = rim_box.centre();
         let (w, h) = (rim_box.width / ratio, rim_box.height / ratio);
-        let inner = BoundingBox::new(c.x - w / 2.0, c.y - h / 2.0, w, h).ok()?;
+        let inner = BoundingBox::centred(c, w, h).ok()?;
         let hub = washed_out_hub(image, &inner, washed)?;
         self.measure_from_hub(image, &hub, workspace)
     }

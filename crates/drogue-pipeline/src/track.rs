@@ -529,13 +529,7 @@ impl Tracker {
         let scale = (now.z / at.z).clamp(0.5, 2.0);
         let c = last.centre();
         let (w, h) = (last.width * scale, last.height * scale);
-        BoundingBox::new(
-            c.x + (b.x - a.x) - w / 2.0,
-            c.y + (b.y - a.y) - h / 2.0,
-            w,
-            h,
-        )
-        .ok()
+        BoundingBox::centred(c + (b - a), w, h).ok()
     }
 
     /// Record a frame at time `t` that could not be read: the track predicts through it
