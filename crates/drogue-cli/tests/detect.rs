@@ -5,7 +5,7 @@ mod common;
 
 use std::path::Path;
 
-use common::{drogue, text};
+use common::{drogue, refused, text};
 use serde_json::Value;
 
 fn synth(args: &[&str]) {
@@ -261,12 +261,7 @@ fn the_verifiers_second_opinion_mends_a_roughly_agreed_box() {
     assert!(mean(&with) > mean(&without), "{with:?} against {without:?}");
     // The setting is an overlap: a negative one is refused, naming the option.
     let out = drogue(&["detect", "--data", d, "--second-opinion-below=-1"]);
-    assert!(!out.status.success());
-    let err = text(&out.stderr);
-    assert!(
-        err.contains("--second-opinion-below") && err.contains("≥ 0"),
-        "{err}"
-    );
+    refused(&out, &["--second-opinion-below", "≥ 0"]);
 }
 
 #[test]
@@ -289,12 +284,7 @@ fn the_detectors_next_peak_is_looked_at_when_the_best_is_not_verified() {
     // Never looking further gives the same as one peak.
     assert_eq!(last(&["--other-peaks-below", "0"])["box"], without["box"]);
     let out = drogue(&["detect", "--data", d, "--peaks", "0"]);
-    assert!(!out.status.success());
-    assert!(
-        text(&out.stderr).contains("--peaks"),
-        "{}",
-        text(&out.stderr)
-    );
+    refused(&out, &["--peaks"]);
 }
 
 #[test]
@@ -306,12 +296,7 @@ fn a_missing_detector_is_named_with_how_to_get_one() {
         "--detector",
         "/no/such/detector",
     ]);
-    assert!(!out.status.success());
-    let err = text(&out.stderr);
-    assert!(
-        err.contains("/no/such/detector") && err.contains("train-detector"),
-        "{err}"
-    );
+    refused(&out, &["/no/such/detector", "train-detector"]);
     // So is a missing box refiner of any stage, with the command that trains it.
     for (flag, how) in [
         ("--refiner", "--jitter 0.3"),
@@ -325,12 +310,7 @@ fn a_missing_detector_is_named_with_how_to_get_one() {
             flag,
             "/no/such/refiner",
         ]);
-        assert!(!out.status.success());
-        let err = text(&out.stderr);
-        assert!(
-            err.contains("/no/such/refiner") && err.contains(how),
-            "{flag}: {err}"
-        );
+        refused(&out, &["/no/such/refiner", how]);
     }
 }
 
@@ -450,12 +430,7 @@ fn calibrate_chooses_a_threshold_for_the_false_alarms_and_saves_it_only_when_ask
         "--calibrate",
         "0.01",
     ]);
-    assert!(!out.status.success());
-    assert!(
-        text(&out.stderr).contains("drogue-free"),
-        "{}",
-        text(&out.stderr)
-    );
+    refused(&out, &["drogue-free"]);
 }
 
 #[test]
@@ -495,12 +470,7 @@ fn train_detector_trains_refuses_to_overwrite_and_resumes() {
         assert!(out_dir.join(f).is_file(), "{f} missing");
     }
     let out = run(&["--iterations", "2"]);
-    assert!(!out.status.success());
-    assert!(
-        text(&out.stderr).contains("--resume"),
-        "{}",
-        text(&out.stderr)
-    );
+    refused(&out, &["--resume"]);
     let out = run(&["--iterations", "4", "--resume"]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let state: Value = serde_json::from_str(
@@ -510,12 +480,7 @@ fn train_detector_trains_refuses_to_overwrite_and_resumes() {
     assert_eq!(state[0], 4);
     // Other settings than --iterations on resume are refused, naming the file.
     let out = run(&["--iterations", "6", "--resume", "--lr", "0.5"]);
-    assert!(!out.status.success());
-    assert!(
-        text(&out.stderr).contains("train.json"),
-        "{}",
-        text(&out.stderr)
-    );
+    refused(&out, &["train.json"]);
 
     // A verifier: trained on regions around the shipped detector's boxes, saved with its
     // region, and used by `detect --verifier`.
@@ -593,12 +558,7 @@ fn train_detector_trains_refuses_to_overwrite_and_resumes() {
     );
     // A folder without region.json is not a verifier.
     let out = drogue(&["detect", "--data", d, "--verifier", o]);
-    assert!(!out.status.success());
-    assert!(
-        text(&out.stderr).contains("region.json"),
-        "{}",
-        text(&out.stderr)
-    );
+    refused(&out, &["region.json"]);
 }
 
 #[test]
@@ -660,12 +620,7 @@ fn track_follows_a_sequence_and_states_a_broken_frame() {
     );
     // A filter noise that is not positive is refused, naming the option.
     let out = drogue(&["track", "--data", s, "--depth-noise", "0"]);
-    assert!(!out.status.success());
-    assert!(
-        text(&out.stderr).contains("--depth-noise"),
-        "{}",
-        text(&out.stderr)
-    );
+    refused(&out, &["--depth-noise"]);
 
     // An empty folder is an error naming it.
     let empty = dir.path().join("empty");
@@ -742,12 +697,7 @@ fn measure_snap_takes_a_loose_box_to_the_rim() {
     }
     // The detector's boxes are snapped already: --snap with --detect is refused.
     let out = drogue(&["measure", "--data", d, "--detect", "--snap"]);
-    assert!(!out.status.success());
-    assert!(
-        text(&out.stderr).contains("--snap"),
-        "{}",
-        text(&out.stderr)
-    );
+    refused(&out, &["--snap"]);
 }
 
 /// The flight camera as a camera file (the dataset's images carry it too).

@@ -15,3 +15,15 @@ pub fn drogue(args: &[&str]) -> Output {
 pub fn text(bytes: &[u8]) -> String {
     String::from_utf8_lossy(bytes).into_owned()
 }
+
+/// Assert that a run failed and that its error output names every one of `needles`;
+/// gives that output.
+#[track_caller]
+pub fn refused(out: &Output, needles: &[&str]) -> String {
+    let err = text(&out.stderr);
+    assert!(!out.status.success(), "the run succeeded: {err}");
+    for n in needles {
+        assert!(err.contains(n), "no `{n}` in: {err}");
+    }
+    err
+}
