@@ -240,7 +240,7 @@ pub struct Verification {
     /// the next ones from `min_detector_score`; 1: the best cell only).
     pub peaks: usize,
     /// Below this verified score of the best cell's detection (or when it gives no
-    /// measurement), the next peaks are looked at.
+    /// measurement), the next peaks are looked at (0 or less: never; above 1: always).
     pub other_peaks_below: f32,
 }
 
@@ -865,7 +865,9 @@ impl Pipeline {
                     workspace,
                 )?;
                 // The best cell may be a glint or the hose's end: the next peaks too.
-                if found.is_err() || s < settings.other_peaks_below {
+                if settings.other_peaks_below > 0.0
+                    && (found.is_err() || s < settings.other_peaks_below)
+                {
                     for other in candidates {
                         let (r, f) =
                             self.measure_detection(image, &other, refinement, evidence, workspace);
