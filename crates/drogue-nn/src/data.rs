@@ -315,12 +315,8 @@ pub fn prepare<R: Rng>(
             1.0 + rng.random_range(-j..=j),
             1.0 + rng.random_range(-j..=j),
         );
-        let (cx, cy) = (
-            bbox.x + 0.5 * bbox.width + dx,
-            bbox.y + 0.5 * bbox.height + dy,
-        );
         BoundingBox::centred(
-            drogue_geometry::nalgebra::Point2::new(cx, cy),
+            bbox.centre() + Vector2::new(dx, dy),
             bbox.width * sw,
             bbox.height * sh,
         )?

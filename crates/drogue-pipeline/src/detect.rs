@@ -201,6 +201,9 @@ pub fn verified_score(detector: f32, verifier: f32) -> f32 {
     odds / (odds + against)
 }
 
+/// The box a detection was measured in and its measurement, or why there is none.
+type Measured = Result<(BoundingBox, FrameMeasurement)>;
+
 /// How [`Pipeline::find`] uses a verifier: detections from `min_detector_score` (instead
 /// of the detector's threshold) are refined and measured, and the verifier looks at the
 /// region around the box measured. Its best cell's score, when its box overlaps the
@@ -838,7 +841,7 @@ impl Pipeline {
             }
             _ => None,
         };
-        let coarse = match closer.or(first) {
+        let mut coarse = match closer.or(first) {
             Some(c) if c.score >= threshold => c,
             best => {
                 return Ok(Finding::NoDrogue(NoDrogue::BelowThreshold {
@@ -847,42 +850,25 @@ impl Pipeline {
                 }));
             }
         };
-        let evidence = verifier.map_or(Evidence::Full, |(_, v)| v.evidence());
-        let (mut refined, found) =
-            self.measure_detection(image, &coarse, refinement, evidence, workspace);
-        let mut coarse = coarse;
-        let (found, verified) = match verifier {
-            None => (found, None),
+        let (refined, found, verified) = match verifier {
+            None => {
+                let (refined, found) =
+                    self.measure_detection(image, &coarse, refinement, Evidence::Full, workspace);
+                (refined, found, None)
+            }
             Some((v, settings)) => {
-                let (mut found, mut s) = self.verify(
-                    v,
-                    settings,
-                    coarse.score,
-                    image,
-                    refined,
-                    found,
-                    refinement,
-                    workspace,
-                )?;
+                let (mut refined, mut found, mut s) =
+                    self.measure_and_verify(v, settings, image, &coarse, refinement, workspace)?;
                 // The best cell may be a glint or the hose's end: the next peaks too.
                 if settings.other_peaks_below > 0.0
                     && (found.is_err() || s < settings.other_peaks_below)
                 {
                     for other in candidates {
-                        let (r, f) =
-                            self.measure_detection(image, &other, refinement, evidence, workspace);
-                        let (f, t) = self.verify(
-                            v,
-                            settings,
-                            other.score,
-                            image,
-                            r,
-                            f,
-                            refinement,
-                            workspace,
+                        let (r, f, t) = self.measure_and_verify(
+                            v, settings, image, &other, refinement, workspace,
                         )?;
                         if f.is_ok() && (found.is_err() || t > s) {
-                            (found, s, refined, coarse) = (f, t, r, other);
+                            (refined, found, s, coarse) = (r, f, t, other);
                         }
                     }
                 }
@@ -896,7 +882,7 @@ impl Pipeline {
                         threshold: v.detector().config().score_threshold,
                     }));
                 }
-                (found, Some(s))
+                (refined, found, Some(s))
             }
         };
         let (bbox, measurement) = match found {
@@ -918,6 +904,34 @@ impl Pipeline {
         })))
     }
 
+    /// A detection refined and measured ([`Pipeline::measure_detection`]) and then
+    /// verified ([`Pipeline::verify`]): the refined box, the measurement and its verified
+    /// score.
+    fn measure_and_verify(
+        &self,
+        verifier: &Verifier,
+        settings: Verification,
+        image: &GrayImage,
+        coarse: &Detection,
+        refinement: Refinement,
+        workspace: &mut FinderWorkspace,
+    ) -> Result<(BoundingBox, Measured, f32)> {
+        let evidence = settings.evidence();
+        let (refined, found) =
+            self.measure_detection(image, coarse, refinement, evidence, workspace);
+        let (found, s) = self.verify(
+            verifier,
+            settings,
+            coarse.score,
+            image,
+            refined,
+            found,
+            refinement,
+            workspace,
+        )?;
+        Ok((refined, found, s))
+    }
+
     /// The verifier's look at a measured detection ([`Verification`]): the measurement
     /// to report (perhaps from the verifier's own box) and its verifier score. A box the
     /// check rejected keeps its error unless the verifier's box gives a measurement.
@@ -929,10 +943,10 @@ impl Pipeline {
         detector_score: f32,
         image: &GrayImage,
         refined: BoundingBox,
-        found: Result<(BoundingBox, FrameMeasurement)>,
+        found: Measured,
         refinement: Refinement,
         workspace: &mut FinderWorkspace,
-    ) -> Result<(Result<(BoundingBox, FrameMeasurement)>, f32)> {
+    ) -> Result<(Measured, f32)> {
         let looked = match &found {
             Ok((b, _)) => *b,
             Err(_) => refined,
@@ -983,7 +997,7 @@ impl Pipeline {
         refinement: Refinement,
         evidence: Evidence,
         workspace: &mut FinderWorkspace,
-    ) -> (BoundingBox, Result<(BoundingBox, FrameMeasurement)>) {
+    ) -> (BoundingBox, Measured) {
         let refined = self.refine_box(image, &coarse.bbox, refinement, workspace);
         let washed = refinement.washed_canopy.as_ref();
         let found =
