@@ -196,7 +196,8 @@ fn load_refiner(
 /// the dataset has ground truth, the summary gives median IoU with the rim box, recall at
 /// IoU 0.5 and 0.75, and false alarms on the drogue-free frames (images without an
 /// annotation), for the detector's coarse box and the refined one. A drogue wholly hidden
-/// (every landmark labelled hidden, e.g. behind the tanker) is left out of the scores and
+/// (every landmark labelled hidden, e.g. behind the tanker), or blank in the image (its box
+/// one even grey, e.g. clipped white against the sun), is left out of the scores and
 /// counted apart: no detector can see it, and no box there is a false alarm either.
 #[derive(Debug, Args)]
 pub struct DetectArgs {
@@ -354,6 +355,35 @@ fn non_negative_score(s: &str) -> std::result::Result<f32, String> {
     crate::measure::non_negative(s).map(|v| v as f32)
 }
 
+/// The most grey levels that the pixels of a drogue's true box may span for the drogue
+/// to count as blank ([`blank_drogue`]). On the calibration frames the blank drogues' boxes
+/// span 0–6 levels (clipped white: hub and canopy both washed out) and the next ones more
+/// than 24.
+const BLANK_GREY_RANGE: u8 = 8;
+
+/// Whether the drogue whose true box is `truth` left no trace in `frame`: every pixel of
+/// its box (clamped to the frame) within [`BLANK_GREY_RANGE`] grey levels. A box wholly
+/// outside the frame is not blank (its drogue is hidden, not washed out).
+fn blank_drogue(frame: &image::GrayImage, truth: &BoundingBox) -> bool {
+    let (w, h) = (f64::from(frame.width()), f64::from(frame.height()));
+    let (x0, y0) = (truth.x.max(0.0).floor(), truth.y.max(0.0).floor());
+    let (x1, y1) = (
+        (truth.x + truth.width).min(w).ceil(),
+        (truth.y + truth.height).min(h).ceil(),
+    );
+    if !(x0 < x1 && y0 < y1) {
+        return false;
+    }
+    let (mut low, mut high) = (u8::MAX, u8::MIN);
+    for y in y0 as u32..y1 as u32 {
+        for x in x0 as u32..x1 as u32 {
+            let v = frame.get_pixel(x, y).0[0];
+            (low, high) = (low.min(v), high.max(v));
+        }
+    }
+    high - low <= BLANK_GREY_RANGE
+}
+
 /// One image to detect in: its id, file and the truth if known.
 struct Item {
     image_id: u64,
@@ -435,6 +465,30 @@ struct Hit {
 
 /// Per image: an error, the drogue found, or why there is no drogue.
 type Outcome = std::result::Result<std::result::Result<Hit, NoDrogue>, String>;
+
+/// The pipeline's finding in `frame` (the image of `item`) as an outcome.
+fn find_in(
+    pipeline: &Pipeline,
+    detector: &Detector,
+    frame: &image::GrayImage,
+    refinement: Refinement,
+    workspace: &mut FinderWorkspace,
+    item: &Item,
+) -> Outcome {
+    let finding = pipeline
+        .find(detector, frame, refinement, workspace)
+        .map_err(|e| format!("{}: {e}", item.file.display()))?;
+    Ok(match finding {
+        Finding::Found(f) => Ok(Hit {
+            coarse: f.coarse.bbox,
+            refined: f.bbox,
+            score: f.score,
+            verified_score: f.verified_score,
+            washed: f.measurement.as_ref().is_ok_and(|m| m.washed_hub.is_some()),
+        }),
+        Finding::NoDrogue(why) => Err(why),
+    })
+}
 
 /// The scores (`score` of each hit) of the drogue-free frames that gave a drogue, and how
 /// many drogue-free frames there are; an error when there are none.
@@ -628,27 +682,24 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
             ..Default::default()
         }),
     };
-    let outcomes: Vec<Outcome> = items
+    // Per image the outcome, and whether its drogue is blank in the frame.
+    let (outcomes, blank): (Vec<Outcome>, Vec<bool>) = items
         .par_iter()
         .map_init(FinderWorkspace::default, |ws, item| {
-            let frame = image::open(&item.file)
-                .map_err(|e| format!("{}: cannot read the image: {e}", item.file.display()))?
-                .to_luma8();
-            let finding = pipeline
-                .find(&detector, &frame, refinement, ws)
-                .map_err(|e| format!("{}: {e}", item.file.display()))?;
-            Ok(match finding {
-                Finding::Found(f) => Ok(Hit {
-                    coarse: f.coarse.bbox,
-                    refined: f.bbox,
-                    score: f.score,
-                    verified_score: f.verified_score,
-                    washed: f.measurement.as_ref().is_ok_and(|m| m.washed_hub.is_some()),
-                }),
-                Finding::NoDrogue(why) => Err(why),
-            })
+            let frame = match image::open(&item.file) {
+                Ok(f) => f.to_luma8(),
+                Err(e) => {
+                    let why = format!("{}: cannot read the image: {e}", item.file.display());
+                    return (Err(why), false);
+                }
+            };
+            let blank = matches!(item.truth, Some(Some(t)) if blank_drogue(&frame, &t));
+            (
+                find_in(&pipeline, &detector, &frame, refinement, ws, item),
+                blank,
+            )
         })
-        .collect();
+        .unzip();
     let outcomes = match args.calibrate {
         Some(max) => match &mut verifier {
             None => calibrate(args, &detector_dir, &mut detector, &items, outcomes, max)?,
@@ -657,7 +708,7 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
         None => outcomes,
     };
     let mut failures = 0;
-    let mut hidden = 0usize;
+    let (mut hidden, mut blank_frames) = (0usize, 0usize);
     // Drogues not found at IoU 0.5, by why.
     let mut misses = std::collections::BTreeMap::<&str, usize>::new();
     let mut coarse_results = Vec::new();
@@ -668,7 +719,7 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
             "image", "file", "score"
         );
     }
-    for (item, outcome) in items.iter().zip(&outcomes) {
+    for ((item, outcome), &blank) in items.iter().zip(&outcomes).zip(&blank) {
         let name = item.file.display().to_string();
         match outcome {
             Err(e) => {
@@ -683,6 +734,7 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
                 let found = finding.as_ref().ok();
                 match &item.truth {
                     Some(_) if item.hidden => hidden += 1,
+                    Some(_) if blank => blank_frames += 1,
                     Some(truth) => {
                         let iou = |b: &BoundingBox| truth.map(|t| b.iou(&t)).unwrap_or(0.0);
                         coarse_results.push((found.map(|f| iou(&f.coarse)), truth.is_some()));
@@ -714,6 +766,8 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
                     }
                     if item.hidden {
                         record["hidden"] = json!(true);
+                    } else if blank {
+                        record["blank"] = json!(true);
                     }
                     if found.is_some_and(|f| f.washed) {
                         record["washed_canopy"] = json!(true);
@@ -769,7 +823,8 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
             println!(
                 "{}",
                 json!({"summary": {"refined": refined, "coarse": coarse, "failed": failures,
-                    "hidden_drogue_frames": hidden, "misses": misses,
+                    "hidden_drogue_frames": hidden, "blank_drogue_frames": blank_frames,
+                    "misses": misses,
                     "threshold": detector.config().score_threshold,
                     "verifier_threshold": verifier_threshold,
                     "refinement": pipeline.describe_refinement(refinement)}})
@@ -788,6 +843,11 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
             );
             if hidden > 0 {
                 println!("{hidden} frame(s) whose drogue is wholly hidden left out of the scores");
+            }
+            if blank_frames > 0 {
+                println!(
+                    "{blank_frames} frame(s) whose drogue is blank in the image (its box one even grey) left out of the scores"
+                );
             }
             if !misses.is_empty() {
                 let parts: Vec<String> = misses.iter().map(|(k, n)| format!("{n} {k}")).collect();
@@ -1126,5 +1186,22 @@ mod tests {
         assert!(passing.iter().all(|s| *s < t));
         // As many allowed as pass: no threshold is needed.
         assert_eq!(calibrated_threshold(passing, 100, 0.05), 0.0);
+    }
+
+    #[test]
+    fn a_drogue_is_blank_only_when_its_whole_box_is_one_even_grey() {
+        // Clipped white with a faint step of 8 levels: blank; 9 levels: a trace.
+        let mut frame = image::GrayImage::from_pixel(100, 80, image::Luma([255]));
+        frame.put_pixel(30, 30, image::Luma([247]));
+        let b = |x, y, w, h| BoundingBox::new(x, y, w, h).unwrap_or_else(|e| panic!("{e}"));
+        assert!(blank_drogue(&frame, &b(20.5, 20.5, 20.0, 20.0)));
+        frame.put_pixel(39, 39, image::Luma([246]));
+        assert!(!blank_drogue(&frame, &b(20.5, 20.5, 20.0, 20.0)));
+        // The pixel at the box's far corner, partly covered, counts; one outside does not.
+        assert!(!blank_drogue(&frame, &b(20.5, 20.5, 18.6, 18.6)));
+        assert!(blank_drogue(&frame, &b(20.5, 20.5, 18.0, 18.0)));
+        // Clamped to the frame; wholly outside it, not blank.
+        assert!(blank_drogue(&frame, &b(90.0, -10.0, 30.0, 15.0)));
+        assert!(!blank_drogue(&frame, &b(120.0, 10.0, 20.0, 20.0)));
     }
 }

@@ -222,15 +222,47 @@ fn detect_finds_rendered_drogues_and_reports_what_it_cannot_read() {
         "--json",
     ]);
     assert!(!out.status.success());
-    let records = json_lines(&out.stdout);
-    assert!(records[0]["box"].is_array(), "{}", records[0]);
+    let listed = json_lines(&out.stdout);
+    assert!(listed[0]["box"].is_array(), "{}", listed[0]);
     assert!(
-        records[1]["error"]
+        listed[1]["error"]
             .as_str()
             .unwrap_or_default()
             .contains("bad.png"),
         "{}",
-        records[1]
+        listed[1]
+    );
+
+    // A drogue blank in its image (its box painted clipped white, as against the sun) is
+    // also left out and counted apart, whatever the detector makes of the frame.
+    let washed = records[..4]
+        .iter()
+        .find(|r| r["image_id"] != missed)
+        .unwrap_or_else(|| panic!("no other frame"));
+    let file = Path::new(washed["file"].as_str().unwrap_or_default());
+    let mut frame = image::open(file)
+        .unwrap_or_else(|e| panic!("{}: {e}", file.display()))
+        .to_luma8();
+    let t = |i: usize| washed["truth_box"][i].as_f64().unwrap_or(f64::NAN);
+    for (x, y, p) in frame.enumerate_pixels_mut() {
+        let (x, y) = (f64::from(x), f64::from(y));
+        if x + 1.0 > t(0) && x < t(0) + t(2) && y + 1.0 > t(1) && y < t(1) + t(3) {
+            p.0 = [255];
+        }
+    }
+    frame.save(file).unwrap_or_else(|e| panic!("{e}"));
+    let out = drogue(&["detect", "--data", d, "--json"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let records = json_lines(&out.stdout);
+    let summary = &records[4]["summary"];
+    assert_eq!(summary["blank_drogue_frames"], 1, "{summary}");
+    assert_eq!(summary["hidden_drogue_frames"], 1, "{summary}");
+    assert_eq!(summary["refined"]["drogue_frames"], 2, "{summary}");
+    assert!(
+        records
+            .iter()
+            .any(|r| r["image_id"] == washed["image_id"] && r["blank"] == true),
+        "{records:?}"
     );
 }
 
