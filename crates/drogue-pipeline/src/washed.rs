@@ -16,9 +16,10 @@ use crate::{RimSnap, snap_rim};
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct WashedCanopy {
     /// How the disc's edge is found from the box's ellipse ([`snap_rim`]). Default: the
-    /// rim snap's settings with a band of 0.3 (the refiners' box of a lone hub is up to
-    /// a quarter off its size) and at least 60 % of the rays on the edge (a hub is a
-    /// whole disc; the hose and the probe cross a few rays).
+    /// rim snap's settings with a band of 0.4 (the refiners' box of a lone hub is up to
+    /// a quarter off its size, and its centre up to a third of the hub's radius off the
+    /// hub's) and at least 60 % of the rays on the edge (a hub is a whole disc; the hose
+    /// and the probe cross a few rays).
     pub snap: RimSnap,
     /// The disc's edge is looked for from the box's ellipse scaled by each of these in
     /// turn. Default [1.0, 0.7]: the refiners' box of a near hub takes in the hub's light
@@ -48,7 +49,7 @@ impl Default for WashedCanopy {
     fn default() -> Self {
         Self {
             snap: RimSnap {
-                band: 0.3,
+                band: 0.4,
                 min_share: 0.6,
                 ..RimSnap::DEFAULT
             },
@@ -307,6 +308,24 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn a_lone_hub_is_found_from_a_box_of_its_collar_off_its_centre() {
+        // As on `flight` calibration frame 81 of seed 801: a 36-pixel hub in a faint collar
+        // on clipped white, boxed at 1.35 of the hub, the box's centre 0.4 of the hub's
+        // radius off the hub's (a band of 0.3 found no edge from there).
+        let (r, cx, cy) = (36.0, 150.2, 149.6);
+        let img = frame(
+            300,
+            255,
+            &[(cx, cy, 1.3 * r, 1.3 * r, 245), (cx, cy, r, 0.96 * r, 100)],
+        );
+        let b = square(cx + 0.24 * r, cy + 0.32 * r, 1.35 * r);
+        let hub =
+            washed_out_hub(&img, &b, &WashedCanopy::default()).unwrap_or_else(|| panic!("no hub"));
+        assert!((hub.semi_major() / r - 1.0).abs() < 0.05, "{hub:?}");
+        assert!((hub.centre() - Point2::new(cx, cy)).norm() < 1.0, "{hub:?}");
     }
 
     #[test]
