@@ -235,15 +235,15 @@ fn detect_finds_rendered_drogues_and_reports_what_it_cannot_read() {
 
     // A drogue blank in its image (its box painted clipped white, as against the sun) is
     // also left out and counted apart, whatever the detector makes of the frame.
-    let washed = records[..4]
+    let blanked = records[..4]
         .iter()
         .find(|r| r["image_id"] != missed)
         .unwrap_or_else(|| panic!("no other frame"));
-    let file = Path::new(washed["file"].as_str().unwrap_or_default());
+    let file = Path::new(blanked["file"].as_str().unwrap_or_default());
     let mut frame = image::open(file)
         .unwrap_or_else(|e| panic!("{}: {e}", file.display()))
         .to_luma8();
-    let t = |i: usize| washed["truth_box"][i].as_f64().unwrap_or(f64::NAN);
+    let t = |i: usize| blanked["truth_box"][i].as_f64().unwrap_or(f64::NAN);
     for (x, y, p) in frame.enumerate_pixels_mut() {
         let (x, y) = (f64::from(x), f64::from(y));
         if x + 1.0 > t(0) && x < t(0) + t(2) && y + 1.0 > t(1) && y < t(1) + t(3) {
@@ -261,7 +261,7 @@ fn detect_finds_rendered_drogues_and_reports_what_it_cannot_read() {
     assert!(
         records
             .iter()
-            .any(|r| r["image_id"] == washed["image_id"] && r["blank"] == true),
+            .any(|r| r["image_id"] == blanked["image_id"] && r["blank"] == true),
         "{records:?}"
     );
 }

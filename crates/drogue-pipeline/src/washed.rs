@@ -17,7 +17,7 @@ use crate::{RimSnap, snap_rim};
 pub struct WashedCanopy {
     /// How the disc's edge is found from the box's ellipse ([`snap_rim`]). Default: the
     /// rim snap's settings with a band of 0.4 (the refiners' box of a lone hub is up to
-    /// a quarter off its size, and its centre up to a third of the hub's radius off the
+    /// a quarter off its size, and its centre up to 0.4 of the hub's radius off the
     /// hub's) and at least 60 % of the rays on the edge (a hub is a whole disc; the hose
     /// and the probe cross a few rays).
     pub snap: RimSnap,
@@ -312,8 +312,8 @@ mod tests {
 
     #[test]
     fn a_lone_hub_is_found_from_a_box_of_its_collar_off_its_centre() {
-        // As on `flight` calibration frame 81 of seed 801: a 36-pixel hub in a faint collar
-        // on clipped white, boxed at 1.35 of the hub, the box's centre 0.4 of the hub's
+        // As on `flight` calibration frame 81 of seed 801: a hub of radius 36 pixels in a
+        // faint collar on clipped white, boxed at 1.35 of the hub, the box's centre 0.4 of the hub's
         // radius off the hub's (a band of 0.3 found no edge from there).
         let (r, cx, cy) = (36.0, 150.2, 149.6);
         let img = frame(
