@@ -313,8 +313,8 @@ mod tests {
     #[test]
     fn a_lone_hub_is_found_from_a_box_of_its_collar_off_its_centre() {
         // As on `flight` calibration frame 81 of seed 801: a hub of radius 36 pixels in a
-        // faint collar on clipped white, boxed at 1.35 of the hub, the box's centre 0.4 of the hub's
-        // radius off the hub's (a band of 0.3 found no edge from there).
+        // faint collar on clipped white, boxed at 1.35 of the hub, the box's centre 0.4 of
+        // the hub's radius off the hub's (a band of 0.3 found no edge from there).
         let (r, cx, cy) = (36.0, 150.2, 149.6);
         let img = frame(
             300,
