@@ -10,7 +10,7 @@
 use std::path::Path;
 
 use divan::Bencher;
-use drogue_nn::{Inference, Network, Workspace, load_model};
+use drogue_landmarks::{Inference, Network, Workspace, load_model};
 use tract_onnx::prelude::*;
 
 fn main() {

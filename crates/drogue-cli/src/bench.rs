@@ -9,7 +9,8 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use drogue_geometry::{Camera, DrogueGeometry, MeasureConfig};
-use drogue_nn::{Inference, Kernels, Network, Workspace, box_input};
+use drogue_landmarks::{Inference, Network, Workspace};
+use drogue_nn::{Kernels, box_input};
 use drogue_pipeline::Pipeline;
 use drogue_synth::{Framing, SampleOptions, Scenario, make_sample};
 use rayon::prelude::*;
@@ -125,7 +126,7 @@ const APPROACH_FRAMES: [u64; 3] = [0, 200, 270];
 /// timed call tracks), and the pipeline on the same frame's exact box.
 fn approach_timings(
     finder: &Pipeline,
-    detector: &drogue_nn::Detector,
+    detector: &drogue_detect::Detector,
     scheme: drogue_geometry::LandmarkScheme,
     runs: u32,
 ) -> std::result::Result<Vec<ApproachTiming>, String> {
@@ -215,7 +216,7 @@ fn detector_timings(
     let washed_test = time(runs, || {
         std::hint::black_box(drogue_pipeline::washed_out_hub(frame, bbox, &washed));
     });
-    let mut dws = drogue_nn::DetectorWorkspace::default();
+    let mut dws = drogue_detect::DetectorWorkspace::default();
     let verifier_look = finder.verifier().map(|v| {
         time(runs, || {
             std::hint::black_box(v.look(frame, bbox, &mut dws).ok());
@@ -289,7 +290,10 @@ fn tract_timing(_: &Network, _: u32) -> Result<std::result::Result<[f64; 3], Str
 
 /// onnxruntime through the bundled script, when Python and the package are there.
 fn onnxruntime_timing(network: &Network, runs: u32) -> std::result::Result<f64, String> {
-    let script = crate::experiment::repo().join("benches/onnxruntime_bench.py");
+    let Some(repo) = crate::models::source_tree() else {
+        return Err("the onnxruntime script is in the source tree, which is not here".into());
+    };
+    let script = repo.join("benches/onnxruntime_bench.py");
     let dir = tempfile::tempdir().map_err(|e| e.to_string())?;
     let onnx = dir.path().join("model.onnx");
     std::fs::write(&onnx, network.to_onnx()).map_err(|e| e.to_string())?;

@@ -5,11 +5,12 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use drogue_geometry::BoundingBox;
-use drogue_nn::{
+use drogue_detect::{
     DetectionScores, Detector, DetectorConfig, DetectorFrame, DetectorTrainConfig, RegionConfig,
-    RegionSampling, Split, load_detector_frames, load_region_frames, train_detector,
+    RegionSampling, load_detector_frames, load_region_frames, train_detector,
 };
+use drogue_geometry::BoundingBox;
+use drogue_landmarks::Split;
 use drogue_pipeline::{
     CloserLook, FinderWorkspace, Finding, NoDrogue, Pipeline, Refinement, RimSnap,
 };
@@ -17,11 +18,11 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde_json::json;
 
-/// The shipped detector, or `$DROGUE_DETECTOR`.
+use crate::models::{Shipped, searched, shipped};
+
+/// The shipped detector, or `$DROGUE_DETECTOR` ([`crate::models`]).
 pub fn default_detector() -> PathBuf {
-    std::env::var_os("DROGUE_DETECTOR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| crate::experiment::repo().join("models/detector"))
+    shipped(Shipped::Detector)
 }
 
 /// Load the detector of `--detector` (the shipped one, or `$DROGUE_DETECTOR`, by default).
@@ -33,8 +34,9 @@ pub fn load_detector_arg(dir: Option<&Path>) -> Result<Detector> {
 pub fn load_detector(dir: &Path) -> Result<Detector> {
     Detector::load(dir).with_context(|| {
         format!(
-            "loading the detector {} (train one with `drogue train-detector`, or pass --detector)",
-            dir.display()
+            "loading the detector {} (train one with `drogue train-detector`, or pass --detector; {})",
+            dir.display(),
+            searched(Shipped::Detector)
         )
     })
 }
@@ -69,30 +71,24 @@ pub struct RefinerArgs {
 }
 
 /// A shipped model folder, or the environment variable's.
-fn shipped(variable: &str, folder: &str) -> PathBuf {
-    std::env::var_os(variable)
-        .map(PathBuf::from)
-        .unwrap_or_else(|| crate::experiment::repo().join(folder))
-}
-
 /// The shipped box refiner, or `$DROGUE_REFINER`.
 pub fn default_refiner() -> PathBuf {
-    shipped("DROGUE_REFINER", "models/refiner")
+    shipped(Shipped::Refiner)
 }
 
 /// The shipped fine box refiner, or `$DROGUE_FINE_REFINER`.
 pub fn default_fine_refiner() -> PathBuf {
-    shipped("DROGUE_FINE_REFINER", "models/refiner-fine")
+    shipped(Shipped::FineRefiner)
 }
 
 /// The shipped finer box refiner, or `$DROGUE_FINER_REFINER`.
 pub fn default_finer_refiner() -> PathBuf {
-    shipped("DROGUE_FINER_REFINER", "models/refiner-finer")
+    shipped(Shipped::FinerRefiner)
 }
 
 /// The shipped verifier, or `$DROGUE_VERIFIER`.
 pub fn default_verifier() -> PathBuf {
-    shipped("DROGUE_VERIFIER", "models/verifier")
+    shipped(Shipped::Verifier)
 }
 
 /// The pipeline that finds and measures drogues: the landmark model and the refiners of
@@ -144,14 +140,14 @@ pub fn add_refiner(pipeline: Pipeline, refiners: &RefinerArgs) -> Result<Pipelin
         None
     } else {
         let dir = refiners.verifier.clone().unwrap_or_else(default_verifier);
-        if refiners.verifier.is_none() && !dir.join(drogue_nn::REGION_FILE).is_file() {
+        if refiners.verifier.is_none() && !dir.join(drogue_detect::REGION_FILE).is_file() {
             eprintln!(
                 "note: no verifier at {}: the detector's threshold and the no-drogue check decide alone",
                 dir.display()
             );
             None
         } else {
-            Some(drogue_nn::Verifier::load(&dir).with_context(|| {
+            Some(drogue_detect::Verifier::load(&dir).with_context(|| {
                 format!(
                     "loading the verifier {} (train one with `drogue train-detector --regions models/detector`)",
                     dir.display()
@@ -174,13 +170,13 @@ fn load_refiner(
     what: &str,
     how: &str,
     without: &str,
-) -> Result<Option<drogue_nn::Network>> {
+) -> Result<Option<drogue_landmarks::Network>> {
     let dir = given.map(Path::to_path_buf).unwrap_or(default);
-    if given.is_none() && !dir.join(drogue_nn::CONFIG_FILE).is_file() {
+    if given.is_none() && !dir.join(drogue_landmarks::CONFIG_FILE).is_file() {
         eprintln!("note: no {what} at {}: {without}", dir.display());
         return Ok(None);
     }
-    let network = drogue_nn::load_model(&dir).with_context(|| {
+    let network = drogue_landmarks::load_model(&dir).with_context(|| {
         format!(
             "loading the box refiner {} (train one with `drogue train --arch sc2 {how}`)",
             dir.display()
@@ -560,7 +556,7 @@ fn save_threshold(detector: &Detector, dir: &Path, what: &str) -> Result<()> {
         .with_context(|| format!("saving the threshold into {}", dir.display()))?;
     eprintln!(
         "wrote the {what} into {}",
-        dir.join(drogue_nn::DETECTOR_FILE).display()
+        dir.join(drogue_detect::DETECTOR_FILE).display()
     );
     Ok(())
 }
@@ -569,7 +565,7 @@ fn save_threshold(detector: &Detector, dir: &Path, what: &str) -> Result<()> {
 /// --verify-from and the verifier's threshold 0).
 fn calibrate_verifier(
     args: &DetectArgs,
-    verifier: &mut drogue_nn::Verifier,
+    verifier: &mut drogue_detect::Verifier,
     items: &[Item],
     outcomes: Vec<Outcome>,
     max_false_alarms: f32,
@@ -926,11 +922,11 @@ pub struct TrainDetectorArgs {
     regions: Option<PathBuf>,
 
     /// With --regions: the region's side as a multiple of the candidate box's longer side.
-    #[arg(long, value_name = "FACTOR", default_value_t = drogue_nn::RegionConfig::default().context, requires = "regions")]
+    #[arg(long, value_name = "FACTOR", default_value_t = drogue_detect::RegionConfig::default().context, requires = "regions")]
     context: f64,
 
     /// With --regions: the side of the verifier's input, pixels (even, at least 76).
-    #[arg(long, value_name = "PX", default_value_t = drogue_nn::RegionConfig::default().input, requires = "regions")]
+    #[arg(long, value_name = "PX", default_value_t = drogue_detect::RegionConfig::default().input, requires = "regions")]
     region_input: usize,
 
     /// Start from this trained detector's weights (same channels) instead of random ones.
@@ -939,7 +935,7 @@ pub struct TrainDetectorArgs {
 
     /// Most false alarms allowed on the validation split's drogue-free frames when the
     /// score threshold is set (a share).
-    #[arg(long, default_value_t = drogue_nn::DEFAULT_FALSE_ALARMS)]
+    #[arg(long, default_value_t = drogue_detect::DEFAULT_FALSE_ALARMS)]
     max_false_alarms: f64,
 
     /// Validate and checkpoint every this many steps.
@@ -1086,7 +1082,7 @@ pub fn train(args: &TrainDetectorArgs) -> Result<ExitCode> {
         // Beside the weights from the start, so that a checkpoint is a usable verifier.
         std::fs::create_dir_all(&args.out)
             .with_context(|| format!("creating {}", args.out.display()))?;
-        drogue_data::write_json_atomic(&args.out.join(drogue_nn::REGION_FILE), &s.region)?;
+        drogue_data::write_json_atomic(&args.out.join(drogue_detect::REGION_FILE), &s.region)?;
     }
     let bar = ProgressBar::new(args.iterations);
     bar.set_style(
@@ -1126,9 +1122,9 @@ pub fn train(args: &TrainDetectorArgs) -> Result<ExitCode> {
     // The threshold for the requested false-alarm budget (train_detector uses the default).
     let mut trained = Detector::load(&args.out)?;
     if !validation.is_empty() {
-        let best = drogue_nn::best_detections(&trained, &validation)?;
+        let best = drogue_detect::best_detections(&trained, &validation)?;
         let truth: Vec<_> = validation.iter().map(|f| f.frame_bbox).collect();
-        if let Some(t) = drogue_nn::choose_threshold(&best, &truth, args.max_false_alarms) {
+        if let Some(t) = drogue_detect::choose_threshold(&best, &truth, args.max_false_alarms) {
             trained.set_score_threshold(t)?;
             trained.save(&args.out)?;
         }

@@ -6,7 +6,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
-use drogue_nn::{Evaluation, LabelledDrogue, Split, evaluate, load_labelled, load_model};
+use drogue_landmarks::{Evaluation, LabelledDrogue, Split, evaluate, load_labelled, load_model};
 
 /// Which images of the datasets to evaluate on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -53,21 +53,18 @@ pub struct EvalArgs {
     json: bool,
 }
 
-/// The shipped model's folder.
+/// The shipped landmark model's folder, or `$DROGUE_MODEL` ([`crate::models`]).
 pub fn default_model() -> PathBuf {
-    std::env::var_os("DROGUE_MODEL")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/mpdcnn"))
-        })
+    crate::models::shipped(crate::models::Shipped::Landmarks)
 }
 
 /// Load a landmark model folder, with an error that names it and says what to do.
-pub fn load_network(dir: &Path) -> Result<drogue_nn::Network> {
+pub fn load_network(dir: &Path) -> Result<drogue_landmarks::Network> {
     load_model(dir).with_context(|| {
         format!(
-            "loading the landmark model {} (train one with `drogue train`, or pass --model)",
-            dir.display()
+            "loading the landmark model {} (train one with `drogue train`, or pass --model; {})",
+            dir.display(),
+            crate::models::searched(crate::models::Shipped::Landmarks)
         )
     })
 }

@@ -62,20 +62,14 @@ pub struct PlatformArgs {
     pub json: bool,
 }
 
-/// The repository's folder (for the shipped model and the default outputs).
-pub(crate) fn repo() -> PathBuf {
-    let dir = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../.."));
-    std::fs::canonicalize(&dir).unwrap_or(dir)
-}
-
-/// The shipped platform model.
+/// The shipped platform model ([`crate::models`]).
 pub fn default_platform_model() -> PathBuf {
-    repo().join("models/mpdcnn-platform")
+    crate::models::shipped(crate::models::Shipped::Platform)
 }
 
 /// The platform sequence of `seed`, made (once) under target/drogue.
 fn sequence_dataset(seed: u64) -> Result<PathBuf> {
-    let dir = repo().join(format!("target/drogue/platform-sequence-{seed}"));
+    let dir = crate::models::work_dir().join(format!("platform-sequence-{seed}"));
     let spec = DatasetSpec {
         scenario: Scenario::preset("platform")?,
         count: 67,
@@ -587,7 +581,7 @@ pub fn platform(args: &PlatformArgs, main_job: bool) -> Result<ExitCode> {
     let report = args
         .report
         .clone()
-        .or_else(|| main_job.then(|| repo().join("target/drogue/report")));
+        .or_else(|| main_job.then(|| crate::models::work_dir().join("report")));
     let sweep = report
         .as_ref()
         .map(|_| landmarks.threshold_sweep(&pipeline, &thresholds()));

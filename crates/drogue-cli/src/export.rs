@@ -1,5 +1,6 @@
 //! `drogue export`: the landmark network in a standard format for other engines.
 
+use drogue_nn::ParamSet;
 use std::path::PathBuf;
 use std::process::ExitCode;
 

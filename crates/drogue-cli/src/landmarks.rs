@@ -8,7 +8,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::Args;
-use drogue_nn::{Evaluation, LabelledDrogue, predict_all};
+use drogue_landmarks::{Evaluation, LabelledDrogue, predict_all};
 use drogue_report::{Figure, Page, Panel, Series, Table, write_figure, write_table};
 use drogue_synth::{DatasetSpec, Framing, SampleOptions, Scenario};
 
@@ -71,7 +71,7 @@ fn held_out_sets(count: u64, scheme: drogue_geometry::LandmarkScheme) -> Result<
             platform: None,
             drogue_free: false,
         };
-        let dir = crate::experiment::repo().join(format!("target/drogue/held-out-{preset}-{seed}"));
+        let dir = crate::models::work_dir().join(format!("held-out-{preset}-{seed}"));
         crate::experiment::generated(
             &spec,
             &dir,

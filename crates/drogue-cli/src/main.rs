@@ -8,6 +8,7 @@ mod export;
 mod label;
 mod landmarks;
 mod measure;
+mod models;
 mod show;
 mod synth;
 mod track;

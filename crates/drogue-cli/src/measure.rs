@@ -441,7 +441,7 @@ pub(crate) fn image_camera(
 /// Find the drogue with the detector, then measure it.
 fn detect_and_measure(
     pipeline: &drogue_pipeline::Pipeline,
-    detector: &drogue_nn::Detector,
+    detector: &drogue_detect::Detector,
     path: &Path,
     ws: &mut drogue_pipeline::FinderWorkspace,
 ) -> std::result::Result<Measured, String> {

@@ -5,7 +5,9 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use drogue_nn::{Arch, LabelledDrogue, NetConfig, Split, Start, TrainConfig, load_labelled, train};
+use drogue_landmarks::{
+    Arch, LabelledDrogue, NetConfig, Split, Start, TrainConfig, load_labelled, train,
+};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
@@ -161,7 +163,7 @@ fn run_one(
         ..TrainConfig::paper(network_config(arch, args.input, args.seed, scheme))
     };
     let config = TrainConfig {
-        augmentation: drogue_nn::Augmentation {
+        augmentation: drogue_landmarks::Augmentation {
             jitter: args.jitter,
             ..config.augmentation
         },
@@ -240,7 +242,7 @@ fn in_one_scheme(
 ) -> Result<(Vec<LabelledDrogue>, Vec<LabelledDrogue>)> {
     let scheme = match fine_tune {
         Some(dir) => {
-            drogue_nn::load_config(dir)
+            drogue_landmarks::load_config(dir)
                 .with_context(|| format!("reading the model to fine-tune, {}", dir.display()))?
                 .scheme
         }
@@ -282,6 +284,19 @@ pub fn refuse_non_empty(out: &Path, resume: bool, force: bool) -> Result<()> {
     Ok(())
 }
 
+/// Whether `dir` holds a training state (a run begun there).
+fn has_state(dir: &Path) -> bool {
+    dir.join(drogue_nn::STATE_FILE).is_file()
+}
+
+/// The steps a training folder's state says were done.
+fn steps_done(dir: &Path) -> Option<u64> {
+    let text = std::fs::read_to_string(dir.join(drogue_nn::STATE_FILE)).ok()?;
+    serde_json::from_str::<(u64, serde_json::Value)>(&text)
+        .ok()
+        .map(|s| s.0)
+}
+
 /// Run `drogue train`.
 pub fn run(args: &TrainArgs) -> Result<ExitCode> {
     refuse_non_empty(&args.out, args.resume, args.force)?;
@@ -316,30 +331,31 @@ pub fn run(args: &TrainArgs) -> Result<ExitCode> {
         let single = (args.iterations / 2).max(1);
         let sc1 = steps.join("sc1");
         let sc2 = steps.join("sc2");
-        let resume = Start {
-            resume: args.resume,
-            ..Default::default()
-        };
-        run_one(
-            args,
-            Arch::Sc1,
-            single,
-            &sc1,
-            &resume,
-            &train_set,
-            &validation,
-        )?;
-        run_one(
-            args,
-            Arch::Sc2,
-            single,
-            &sc2,
-            &resume,
-            &train_set,
-            &validation,
-        )?;
+        if args.resume && ![&sc1, &sc2, &args.out].iter().any(|d| has_state(d)) {
+            bail!(
+                "{}: --resume: nothing to resume (no training state in it or in its steps/):                  train without --resume",
+                args.out.display()
+            );
+        }
+        // On --resume, a finished step is kept as it is, an interrupted one continued, one
+        // not yet begun started.
+        for (arch, dir) in [(Arch::Sc1, &sc1), (Arch::Sc2, &sc2)] {
+            if args.resume && steps_done(dir).is_some_and(|s| s >= single) {
+                eprintln!(
+                    "{}: finished earlier, kept → {}",
+                    arch.name(),
+                    dir.display()
+                );
+                continue;
+            }
+            let start = Start {
+                resume: args.resume && has_state(dir),
+                ..Default::default()
+            };
+            run_one(args, arch, single, dir, &start, &train_set, &validation)?;
+        }
         let start = Start {
-            resume: args.resume,
+            resume: args.resume && has_state(&args.out),
             fine_tune: None,
             branches: vec![("inner".into(), sc1), ("outer".into(), sc2)],
             transfer_heads: args.transfer_heads,

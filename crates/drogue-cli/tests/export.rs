@@ -6,7 +6,7 @@ mod common;
 use std::path::Path;
 
 use common::{drogue, text};
-use drogue_nn::{Arch, NetConfig, Network, Workspace, load_model, save_model};
+use drogue_landmarks::{Arch, NetConfig, Network, Workspace, load_model, save_model};
 use tract_onnx::prelude::*;
 
 fn run_tract(onnx: &Path, images: &[f32], count: usize, side: usize) -> Vec<f32> {

@@ -373,8 +373,11 @@ fn bench_reports_every_stage_and_says_which_engines_it_skipped() {
     }
     // A model that does not predict all 48 landmarks is refused clearly.
     let dir = tempfile::tempdir().unwrap();
-    let sc1 = drogue_nn::Network::new(drogue_nn::NetConfig::preset(drogue_nn::Arch::Sc1)).unwrap();
-    drogue_nn::save_model(&sc1, dir.path()).unwrap();
+    let sc1 = drogue_landmarks::Network::new(drogue_landmarks::NetConfig::preset(
+        drogue_landmarks::Arch::Sc1,
+    ))
+    .unwrap();
+    drogue_landmarks::save_model(&sc1, dir.path()).unwrap();
     let out = drogue(&["bench", "--runs", "5", "--model", s(dir.path())]);
     assert_eq!(out.status.code(), Some(1));
     assert!(

@@ -1,8 +1,9 @@
-//! Adam with L2 weight decay (PyTorch's `Adam(weight_decay=…)`, Caffe's "Adam" solver).
+//! Adam with L2 weight decay (PyTorch's `Adam(weight_decay=…)`, Caffe's "Adam" solver),
+//! over any [`ParamSet`]: one optimiser for the landmark networks and the detector.
 
 use serde::{Deserialize, Serialize};
 
-use crate::net::Network;
+use crate::params::ParamSet;
 
 /// Optimiser settings (section VI-A: β1 = 0.9, weight decay 5e-4).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -30,56 +31,65 @@ impl Default for AdamConfig {
     }
 }
 
-/// Adam's state: the step count and both moment estimates, shaped like the network.
+/// Adam's state: the step count and both moment estimates, shaped like the model.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Adam {
+pub struct Adam<P> {
     /// Settings.
     pub config: AdamConfig,
     /// Updates done.
     pub step: u64,
     /// First moments.
-    pub m: Network,
+    pub m: P,
     /// Second moments.
-    pub v: Network,
+    pub v: P,
 }
 
-impl Adam {
-    /// Fresh state for `network`.
+impl<P: ParamSet + Clone> Adam<P> {
+    /// Fresh state for `params`.
     ///
     /// ```
-    /// use drogue_nn::{Adam, AdamConfig, Arch, NetConfig, Network};
-    /// let net = Network::new(NetConfig::preset(Arch::Sc1)).unwrap();
-    /// assert_eq!(Adam::new(&net, AdamConfig::default()).step, 0);
+    /// use drogue_nn::{Adam, AdamConfig, ParamSet, Tensor};
+    /// # #[derive(Clone)] struct W(Vec<f32>);
+    /// # impl ParamSet for W {
+    /// #     fn tensors(&self) -> Vec<Tensor<'_>> { vec![Tensor { name: "w".into(), shape: vec![self.0.len()], values: &self.0 }] }
+    /// #     fn tensors_mut(&mut self) -> Vec<&mut [f32]> { vec![&mut self.0] }
+    /// # }
+    /// let adam = Adam::new(&W(vec![1.0; 4]), AdamConfig::default());
+    /// assert_eq!(adam.step, 0);
+    /// assert_eq!(adam.m.0, vec![0.0; 4]);
     /// ```
-    pub fn new(network: &Network, config: AdamConfig) -> Self {
+    pub fn new(params: &P, config: AdamConfig) -> Self {
         Self {
             config,
             step: 0,
-            m: network.zeros_like(),
-            v: network.zeros_like(),
+            m: params.zeros_like(),
+            v: params.zeros_like(),
         }
     }
 
-    /// One update of `network` with `grads` at learning rate `lr`.
+    /// One update of `params` with `grads` (the same shapes) at learning rate `lr`.
     ///
     /// ```
-    /// use drogue_nn::{Adam, AdamConfig, Arch, NetConfig, Network};
-    /// let mut net = Network::new(NetConfig::preset(Arch::Sc1)).unwrap();
-    /// let before = net.parameters()[0].1[0];
-    /// let mut grads = net.zeros_like();
-    /// grads.visit_mut(|_, p| p.fill(1.0));
-    /// let mut adam = Adam::new(&net, AdamConfig { weight_decay: 0.0, ..Default::default() });
-    /// adam.update(&mut net, &grads, 1e-3);
+    /// use drogue_nn::{Adam, AdamConfig, ParamSet, Tensor};
+    /// # #[derive(Clone)] struct W(Vec<f32>);
+    /// # impl ParamSet for W {
+    /// #     fn tensors(&self) -> Vec<Tensor<'_>> { vec![Tensor { name: "w".into(), shape: vec![self.0.len()], values: &self.0 }] }
+    /// #     fn tensors_mut(&mut self) -> Vec<&mut [f32]> { vec![&mut self.0] }
+    /// # }
+    /// let mut w = W(vec![1.0; 3]);
+    /// let grads = W(vec![1.0; 3]);
+    /// let mut adam = Adam::new(&w, AdamConfig { weight_decay: 0.0, ..Default::default() });
+    /// adam.update(&mut w, &grads, 1e-3);
     /// // The first Adam step moves every weight by the learning rate against the gradient.
-    /// assert!((net.parameters()[0].1[0] - (before - 1e-3)).abs() < 1e-6);
+    /// assert!((w.0[0] - (1.0 - 1e-3)).abs() < 1e-6);
     /// ```
-    pub fn update(&mut self, network: &mut Network, grads: &Network, lr: f32) {
+    pub fn update(&mut self, params: &mut P, grads: &P, lr: f32) {
         self.step += 1;
         let c = self.config;
         let t = self.step.min(i32::MAX as u64) as i32;
         let (bias1, bias2) = (1.0 - c.beta1.powi(t), 1.0 - c.beta2.powi(t));
         let gradients = grads.parameters();
-        let tensors = network
+        let tensors = params
             .tensors_mut()
             .into_iter()
             .zip(self.m.tensors_mut())

@@ -1,241 +1,176 @@
-//! Model folders: `config.json` (the [`NetConfig`]) beside `model.safetensors` (weights,
-//! keyed by layer name), so the configuration saved with the weights rebuilds the network.
-//! Training adds `optimizer.safetensors` (Adam's moments) and `state.json`.
+//! Training checkpoints, resumption and the learning-rate schedule, shared by every model.
+//!
+//! A training folder holds the model's files (written by the model's own `save`), then
+//! `optimizer.safetensors.m` and `.v` (Adam's moments), `train.json` (the run's settings)
+//! and `state.json` (`[adam step, the run's state]`). Each file is written atomically and
+//! the state last, so a state file always names weights and moments that exist; an
+//! interrupted run resumes from its last checkpoint.
 
-use std::collections::HashMap;
 use std::path::Path;
 
-use safetensors::{Dtype, SafeTensors, tensor::TensorView};
+use serde::Serialize;
+use serde::de::DeserializeOwned;
 
+use crate::adam::Adam;
 use crate::error::{NnError, Result};
-use crate::net::{NetConfig, Network};
+use crate::params::ParamSet;
+use crate::store::{load_tensors, to_safetensors};
 
-/// The weights file of a model folder.
-pub const WEIGHTS_FILE: &str = "model.safetensors";
-/// The network configuration file of a model folder.
-pub const CONFIG_FILE: &str = "config.json";
+/// A training folder's settings file.
+pub const TRAIN_FILE: &str = "train.json";
+/// A training folder's state file (`[adam step, state]`), written last.
+pub const STATE_FILE: &str = "state.json";
+/// The prefix of Adam's moment files (`.m`, `.v`).
+pub const OPTIMIZER_FILE: &str = "optimizer.safetensors";
 
-fn model_error(path: &Path, message: impl Into<String>) -> NnError {
-    NnError::Model {
-        path: path.to_path_buf(),
-        message: message.into(),
-    }
-}
-
-/// Serialise a network's tensors (safetensors, f32 little-endian).
-pub(crate) fn to_safetensors(
-    network: &Network,
-    metadata: Option<HashMap<String, String>>,
-) -> Result<Vec<u8>> {
-    serialize_tensors(network.parameters(), network.parameter_shapes(), metadata)
-}
-
-/// Serialise named f32 tensors of the given shapes (safetensors, little-endian).
-pub(crate) fn serialize_tensors(
-    tensors: Vec<(String, &[f32])>,
-    shapes: Vec<Vec<usize>>,
-    metadata: Option<HashMap<String, String>>,
-) -> Result<Vec<u8>> {
-    let bytes: Vec<(String, Vec<u8>, Vec<usize>)> = tensors
-        .into_iter()
-        .zip(shapes)
-        .map(|((name, values), shape)| {
-            (
-                name,
-                values.iter().flat_map(|v| v.to_le_bytes()).collect(),
-                shape,
-            )
-        })
-        .collect();
-    let views: Vec<(String, TensorView<'_>)> = bytes
-        .iter()
-        .map(|(name, data, shape)| {
-            TensorView::new(Dtype::F32, shape.clone(), data)
-                .map(|v| (name.clone(), v))
-                .map_err(|e| NnError::Shape(format!("{name}: {e}")))
-        })
-        .collect::<Result<_>>()?;
-    safetensors::serialize(views, metadata).map_err(|e| NnError::Shape(format!("serialising: {e}")))
-}
-
-/// Fill `network`'s tensors from safetensors bytes; every tensor must be present with the
-/// right shape and type.
-pub(crate) fn from_safetensors(network: &mut Network, bytes: &[u8], path: &Path) -> Result<()> {
-    let file = SafeTensors::deserialize(bytes)
-        .map_err(|e| model_error(path, format!("not a valid safetensors file ({e})")))?;
-    let shapes = network.parameter_shapes();
-    let mut k = 0;
-    let mut failure: Option<NnError> = None;
-    network.visit_mut(|name, values| {
-        if failure.is_some() {
-            return;
-        }
-        let expected = &shapes[k];
-        k += 1;
-        let tensor = match file.tensor(name) {
-            Ok(t) => t,
-            Err(_) => {
-                failure = Some(model_error(
-                    path,
-                    format!("tensor `{name}` is missing (does the file match config.json?)"),
-                ));
-                return;
-            }
-        };
-        if tensor.dtype() != Dtype::F32 {
-            failure = Some(model_error(
-                path,
-                format!("tensor `{name}` is {:?}, expected F32", tensor.dtype()),
-            ));
-            return;
-        }
-        if tensor.shape() != expected.as_slice() {
-            failure = Some(model_error(
-                path,
-                format!(
-                    "tensor `{name}` has shape {:?}, the config needs {expected:?}",
-                    tensor.shape()
-                ),
-            ));
-            return;
-        }
-        for (v, chunk) in values.iter_mut().zip(tensor.data().chunks_exact(4)) {
-            *v = f32::from_le_bytes([chunk[0], chunk[1], chunk[2], chunk[3]]);
-        }
-        if values.iter().any(|v| !v.is_finite()) {
-            failure = Some(model_error(
-                path,
-                format!("tensor `{name}` has non-finite values"),
-            ));
-        }
-    });
-    if let Some(e) = failure {
-        return Err(e);
-    }
-    let expected = network.parameters().len();
-    if file.names().len() != expected {
-        return Err(model_error(
-            path,
-            format!(
-                "{} tensors in the file, the config's network has {expected}",
-                file.names().len()
-            ),
-        ));
-    }
-    Ok(())
-}
-
-/// Write a model folder: `config.json` and `model.safetensors`, each atomically.
+/// Caffe's "step" learning-rate policy: `rate · gamma^min(⌊step / every⌋, max_drops)`.
 ///
 /// ```
-/// use drogue_nn::{Arch, NetConfig, Network};
-/// let dir = tempfile::tempdir().unwrap();
-/// let net = Network::new(NetConfig::preset(Arch::Sc1)).unwrap();
-/// drogue_nn::save_model(&net, dir.path()).unwrap();
-/// let back = drogue_nn::load_model(dir.path()).unwrap();
-/// assert_eq!(back, net);
+/// let s = drogue_nn::StepDecay { rate: 1e-3, gamma: 0.1, every: 100, max_drops: 1 };
+/// assert_eq!(s.rate_at(99), 1e-3);
+/// assert!((s.rate_at(100) - 1e-4).abs() < 1e-12);
+/// assert!((s.rate_at(1000) - 1e-4).abs() < 1e-12); // one drop at most
 /// ```
-pub fn save_model(network: &Network, dir: &Path) -> Result<()> {
-    std::fs::create_dir_all(dir).map_err(|source| NnError::Io {
-        path: dir.to_path_buf(),
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepDecay {
+    /// The initial rate.
+    pub rate: f32,
+    /// The factor of each drop.
+    pub gamma: f32,
+    /// Steps between drops (at least 1).
+    pub every: u64,
+    /// Drops at most (`u32::MAX`: no limit).
+    pub max_drops: u32,
+}
+
+impl StepDecay {
+    /// The rate at `step` (counted from 0).
+    pub fn rate_at(&self, step: u64) -> f32 {
+        let drops = (step / self.every.max(1))
+            .min(u64::from(self.max_drops))
+            .min(i32::MAX as u64) as i32;
+        self.rate * self.gamma.powi(drops)
+    }
+}
+
+fn io(path: &Path) -> impl Fn(std::io::Error) -> NnError + '_ {
+    move |source| NnError::Io {
+        path: path.to_path_buf(),
         source,
-    })?;
-    let metadata = HashMap::from([
-        ("arch".to_string(), network.config().arch.name().to_string()),
-        ("format".to_string(), "drogue-nn 1".to_string()),
-    ]);
+    }
+}
+
+fn read_json<T: DeserializeOwned>(path: &Path) -> Result<T> {
+    let text = std::fs::read_to_string(path).map_err(io(path))?;
+    serde_json::from_str(text.strip_prefix('\u{feff}').unwrap_or(&text)).map_err(|e| {
+        NnError::Model {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        }
+    })
+}
+
+/// Write the training half of a checkpoint into `dir`, after the model's own files:
+/// Adam's moments, the settings, then the state.
+///
+/// ```
+/// # use drogue_nn::{Adam, AdamConfig, ParamSet, Tensor};
+/// # #[derive(Clone, Debug, PartialEq)] struct W(Vec<f32>);
+/// # impl ParamSet for W {
+/// #     fn tensors(&self) -> Vec<Tensor<'_>> { vec![Tensor { name: "w".into(), shape: vec![self.0.len()], values: &self.0 }] }
+/// #     fn tensors_mut(&mut self) -> Vec<&mut [f32]> { vec![&mut self.0] }
+/// # }
+/// let dir = tempfile::tempdir().unwrap();
+/// let w = W(vec![1.0; 2]);
+/// let mut adam = Adam::new(&w, AdamConfig::default());
+/// adam.step = 7;
+/// drogue_nn::save_training(dir.path(), &adam, &"settings", &"state").unwrap();
+/// let mut back = Adam::new(&w, AdamConfig::default());
+/// let state: String = drogue_nn::load_training(dir.path(), &mut back, "config.json").unwrap();
+/// assert_eq!((back.step, state.as_str()), (7, "state"));
+/// ```
+pub fn save_training<P: ParamSet, C: Serialize, S: Serialize>(
+    dir: &Path,
+    adam: &Adam<P>,
+    config: &C,
+    state: &S,
+) -> Result<()> {
     drogue_data::write_bytes_atomic(
-        &dir.join(WEIGHTS_FILE),
-        &to_safetensors(network, Some(metadata))?,
+        &dir.join(format!("{OPTIMIZER_FILE}.m")),
+        &to_safetensors(&adam.m, None)?,
     )?;
-    drogue_data::write_json_atomic(&dir.join(CONFIG_FILE), network.config())?;
+    drogue_data::write_bytes_atomic(
+        &dir.join(format!("{OPTIMIZER_FILE}.v")),
+        &to_safetensors(&adam.v, None)?,
+    )?;
+    drogue_data::write_json_atomic(&dir.join(TRAIN_FILE), config)?;
+    drogue_data::write_json_atomic(&dir.join(STATE_FILE), &(adam.step, state))?;
     Ok(())
 }
 
-/// Read only a model folder's configuration (`config.json`): the architecture, landmark
-/// scheme and input size, without the weights.
-///
-/// ```
-/// use drogue_nn::{Arch, NetConfig, Network};
-/// let dir = tempfile::tempdir().unwrap();
-/// let net = Network::new(NetConfig::preset(Arch::Sc1)).unwrap();
-/// drogue_nn::save_model(&net, dir.path()).unwrap();
-/// assert_eq!(&drogue_nn::load_config(dir.path()).unwrap(), net.config());
-/// ```
-pub fn load_config(dir: &Path) -> Result<NetConfig> {
-    read_config(&dir.join(CONFIG_FILE), "network")
-}
-
-/// A model folder's JSON configuration file, `what` naming the kind in the error.
-pub(crate) fn read_config<T: serde::de::DeserializeOwned>(path: &Path, what: &str) -> Result<T> {
-    let text = std::fs::read_to_string(path).map_err(|source| NnError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    serde_json::from_str(&text)
-        .map_err(|e| model_error(path, format!("not a {what} configuration: {e}")))
-}
-
-/// Read a model folder written by [`save_model`] (or by training): the configuration
-/// rebuilds the network, the weights fill it. Missing, truncated or corrupt files and
-/// shapes that do not match the configuration are errors naming the file.
+/// Whether `dir` holds a run that `--resume` may continue with `config`, for
+/// `iterations` steps in all: its state file present, its settings equal to `config`
+/// once both are passed through `comparable` (which clears what may change, such as the
+/// step count), and fewer than `iterations` steps done. Anything else is a refusal that
+/// says what was found.
 ///
 /// ```
 /// let dir = tempfile::tempdir().unwrap();
-/// let e = drogue_nn::load_model(dir.path()).unwrap_err().to_string();
-/// assert!(e.contains("config.json"));
+/// let e = drogue_nn::check_resume(dir.path(), &1u32, |c: &u32| *c, 10).unwrap_err();
+/// assert!(e.to_string().contains("nothing to resume"), "{e}");
 /// ```
-pub fn load_model(dir: &Path) -> Result<Network> {
-    let config_path = dir.join(CONFIG_FILE);
-    let config = load_config(dir)?;
-    let mut network = Network::new(config).map_err(|e| model_error(&config_path, e.to_string()))?;
-    let weights_path = dir.join(WEIGHTS_FILE);
-    let bytes = std::fs::read(&weights_path).map_err(|source| NnError::Io {
-        path: weights_path.clone(),
-        source,
-    })?;
-    from_safetensors(&mut network, &bytes, &weights_path)?;
-    Ok(network)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::net::Arch;
-
-    #[test]
-    fn broken_model_files_are_explained() {
-        let dir = tempfile::tempdir().unwrap();
-        let net = Network::new(NetConfig::preset(Arch::Mpdcnn)).unwrap();
-        save_model(&net, dir.path()).unwrap();
-        let weights = dir.path().join(WEIGHTS_FILE);
-        let bytes = std::fs::read(&weights).unwrap();
-        // Truncated.
-        std::fs::write(&weights, &bytes[..bytes.len() / 2]).unwrap();
-        let e = load_model(dir.path()).unwrap_err().to_string();
-        assert!(
-            e.contains("model.safetensors") && e.contains("not a valid safetensors"),
-            "{e}"
-        );
-        // Garbage.
-        std::fs::write(&weights, b"hello").unwrap();
-        assert!(load_model(dir.path()).is_err());
-        // Weights of another architecture than the config says.
-        std::fs::write(&weights, &bytes).unwrap();
-        let other = Network::new(NetConfig::preset(Arch::Sc1)).unwrap();
-        std::fs::write(&weights, to_safetensors(&other, None).unwrap()).unwrap();
-        let e = load_model(dir.path()).unwrap_err().to_string();
-        assert!(e.contains("missing") || e.contains("shape"), "{e}");
-        // A config whose sizes differ from the weights'.
-        std::fs::write(&weights, &bytes).unwrap();
-        let mut config = NetConfig::preset(Arch::Mpdcnn);
-        config.hidden = 100;
-        drogue_data::write_json_atomic(&dir.path().join(CONFIG_FILE), &config).unwrap();
-        let e = load_model(dir.path()).unwrap_err().to_string();
-        assert!(e.contains("shape") && e.contains("fc1"), "{e}");
-        // An invalid config.
-        std::fs::write(dir.path().join(CONFIG_FILE), b"{\"arch\": \"resnet\"}").unwrap();
-        let e = load_model(dir.path()).unwrap_err().to_string();
-        assert!(e.contains("config.json"), "{e}");
+pub fn check_resume<C: DeserializeOwned + PartialEq>(
+    dir: &Path,
+    config: &C,
+    comparable: impl Fn(&C) -> C,
+    iterations: u64,
+) -> Result<()> {
+    let state_path = dir.join(STATE_FILE);
+    if !state_path.is_file() {
+        return Err(NnError::Model {
+            path: state_path,
+            message: "--resume: nothing to resume (no training state here: this folder holds no \
+                      interrupted run; train without --resume into a new --out folder)"
+                .into(),
+        });
     }
+    let path = dir.join(TRAIN_FILE);
+    let saved: C = read_json(&path)?;
+    if comparable(&saved) != comparable(config) {
+        return Err(NnError::Model {
+            path,
+            message: "--resume: the settings differ from the interrupted run's (only --iterations may change)".into(),
+        });
+    }
+    let (step, _): (u64, serde_json::Value) = read_json(&state_path)?;
+    if step >= iterations {
+        return Err(NnError::Model {
+            path: state_path,
+            message: format!(
+                "--resume: the run is finished ({step} steps done, {iterations} asked): \
+                 give more --iterations to train on"
+            ),
+        });
+    }
+    Ok(())
+}
+
+/// Read the training half of a checkpoint into `adam` (made for the checkpoint's weights):
+/// the moments and the step; returns the run's state. `config_file` names the model's
+/// configuration for messages.
+pub fn load_training<P: ParamSet, S: DeserializeOwned>(
+    dir: &Path,
+    adam: &mut Adam<P>,
+    config_file: &str,
+) -> Result<S> {
+    for (moments, suffix) in [(&mut adam.m, "m"), (&mut adam.v, "v")] {
+        load_tensors(
+            moments,
+            &dir.join(format!("{OPTIMIZER_FILE}.{suffix}")),
+            config_file,
+        )?;
+    }
+    let (step, state): (u64, S) = read_json(&dir.join(STATE_FILE))?;
+    adam.step = step;
+    Ok(state)
 }

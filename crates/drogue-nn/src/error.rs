@@ -1,4 +1,4 @@
-//! The crate's one error type.
+//! The one error type of the network crates (drogue-nn, drogue-landmarks, drogue-detect).
 
 use std::path::PathBuf;
 

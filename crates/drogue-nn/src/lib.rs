@@ -1,42 +1,32 @@
-//! The MPDCNN landmark network (section IV) and its baselines, with a purpose-built forward
-//! and backward pass on the gemm crate: one model definition for training and inference.
+//! The small neural-network core the project's models are built on: element-wise and
+//! layer operations and a matrix product for training ([`ops`], on the gemm crate), direct
+//! batch-1 convolution kernels per instruction set ([`kernels`]), a parameter-set trait
+//! ([`ParamSet`]) with one optimiser ([`Adam`]), one safetensors store, one training
+//! checkpoint format with resumption and the learning-rate schedule, and a box of an image
+//! as a network's input.
+//!
+//! The landmark networks live in `drogue-landmarks`, the drogue detector and its verifier
+//! in `drogue-detect`; both build on this crate only.
 
 mod adam;
 mod checkpoint;
-mod data;
-mod detector;
 mod error;
-mod eval;
-mod infer;
-mod matmul;
-mod net;
-mod ops;
-mod train;
+mod input;
+pub mod kernels;
+pub mod matmul;
+pub mod ops;
+mod params;
+mod store;
 
 pub use adam::{Adam, AdamConfig};
-pub use checkpoint::{CONFIG_FILE, WEIGHTS_FILE, load_config, load_model, save_model};
-pub use data::{
-    Augmentation, LabelledDrogue, Prepared, Split, box_input, denormalise, load_labelled, prepare,
-};
-pub use detector::regions::{
-    REGION_FILE, Region, RegionConfig, RegionSampling, Verifier, load_region_frames,
-};
-pub use detector::training::{
-    DEFAULT_FALSE_ALARMS, DetectionScores, DetectorFrame, DetectorProgress, DetectorTrainConfig,
-    DetectorTrainState, best_detections, choose_threshold, detector_training_files,
-    load_detector_frames, score_detections, train_detector,
-};
-pub use detector::{
-    CELL, CELL_ORIGIN, DETECTOR_FILE, Detection, Detector, DetectorConfig, DetectorInput,
-    DetectorWorkspace, box_to_downscaled, downscale_frame, downscale_region, pad_edges,
+pub use checkpoint::{
+    OPTIMIZER_FILE, STATE_FILE, StepDecay, TRAIN_FILE, check_resume, load_training, save_training,
 };
 pub use error::{NnError, Result};
-pub use eval::{Evaluation, GroupErrors, evaluate};
-pub use infer::{Inference, Kernels};
-pub use net::{
-    Arch, Conv, ConvSpec, Dense, Landmarks, NetConfig, Network, Workspace, loss_and_gradients,
-};
-pub use train::{
-    Progress, Start, TrainConfig, TrainState, landmark_error, per_landmark_errors, predict_all,
-    train,
+pub use input::box_input;
+pub use kernels::{FastCache, Kernels};
+pub use params::{ParamSet, Tensor};
+pub use store::{
+    WEIGHTS_FILE, fill_from_safetensors, load_tensors, load_weights, read_config, save_weights,
+    to_safetensors,
 };

@@ -2,9 +2,12 @@
 
 /// A read-only matrix view: element (i, j) is `data[i·row_stride + j·col_stride]`.
 #[derive(Clone, Copy)]
-pub(crate) struct View<'a> {
+pub struct View<'a> {
+    /// The values.
     pub data: &'a [f32],
+    /// Step between rows.
     pub row_stride: usize,
+    /// Step between columns.
     pub col_stride: usize,
 }
 
@@ -37,7 +40,7 @@ impl<'a> View<'a> {
 /// `C = A·B` (or `C += A·B` with `accumulate`), C row-major `m × n`, A `m × k`, B `k × n`.
 ///
 /// Panics only on a shape mismatch, a bug of this crate's own layers (never user input).
-pub(crate) fn matmul(
+pub fn matmul(
     c: &mut [f32],
     m: usize,
     n: usize,

@@ -10,7 +10,7 @@ use crate::matmul::{View, matmul};
 /// ulp in f32 and written so that the compiler vectorises loops over it.
 #[inline]
 #[allow(clippy::excessive_precision)] // the published coefficients, as printed
-pub(crate) fn tanh(x: f32) -> f32 {
+pub fn tanh(x: f32) -> f32 {
     let x = x.clamp(-TANH_CLAMP, TANH_CLAMP);
     let x2 = x * x;
     let mut p = TANH_P[0];
@@ -25,12 +25,12 @@ pub(crate) fn tanh(x: f32) -> f32 {
 }
 
 /// [`tanh`] is `x·P(x²) / Q(x²)` for |x| ≤ this (and ±1 beyond, to f32).
-pub(crate) const TANH_CLAMP: f32 = 7.905_311;
+pub const TANH_CLAMP: f32 = 7.905_311;
 
 /// The coefficients of [`tanh`]'s P, highest power first (Horner's order; the inference
 /// kernels' vector versions read them too).
 #[allow(clippy::excessive_precision)] // the published coefficients, as printed
-pub(crate) const TANH_P: [f32; 7] = [
+pub const TANH_P: [f32; 7] = [
     -2.760_768_5e-16,
     2.000_187_9e-13,
     -8.604_671_5e-11,
@@ -42,12 +42,12 @@ pub(crate) const TANH_P: [f32; 7] = [
 
 /// The coefficients of [`tanh`]'s Q, highest power first.
 #[allow(clippy::excessive_precision)]
-pub(crate) const TANH_Q: [f32; 4] = [1.198_258_4e-6, 1.185_347_1e-4, 2.268_434_6e-3, 4.893_525e-3];
+pub const TANH_Q: [f32; 4] = [1.198_258_4e-6, 1.185_347_1e-4, 2.268_434_6e-3, 4.893_525e-3];
 
 /// Apply [`tanh`] in place (compiled for AVX-512, AVX2+FMA and the baseline, chosen at run
 /// time).
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2+fma"))]
-pub(crate) fn tanh_in_place(values: &mut [f32]) {
+pub fn tanh_in_place(values: &mut [f32]) {
     for v in values {
         *v = tanh(*v);
     }
@@ -74,15 +74,7 @@ fn copy_short(dst: &mut [f32], src: &[f32]) {
 
 /// Lower a `[C][N][H][W]` activation to the `[C·k·k][N·Ho·Wo]` matrix of a valid, stride-1
 /// `k × k` convolution (`Ho = H − k + 1`).
-pub(crate) fn im2col(
-    x: &[f32],
-    c: usize,
-    n: usize,
-    h: usize,
-    w: usize,
-    k: usize,
-    cols: &mut Vec<f32>,
-) {
+pub fn im2col(x: &[f32], c: usize, n: usize, h: usize, w: usize, k: usize, cols: &mut Vec<f32>) {
     let (ho, wo) = (h + 1 - k, w + 1 - k);
     let plane = n * ho * wo;
     cols.resize(c * k * k * plane, 0.0);
@@ -106,15 +98,7 @@ pub(crate) fn im2col(
 
 /// The adjoint of [`im2col`]: accumulate `[C·k·k][N·Ho·Wo]` back into `[C][N][H][W]`.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2+fma"))]
-pub(crate) fn col2im(
-    cols: &[f32],
-    c: usize,
-    n: usize,
-    h: usize,
-    w: usize,
-    k: usize,
-    x: &mut [f32],
-) {
+pub fn col2im(cols: &[f32], c: usize, n: usize, h: usize, w: usize, k: usize, x: &mut [f32]) {
     let (ho, wo) = (h + 1 - k, w + 1 - k);
     let plane = n * ho * wo;
     x[..c * n * h * w].fill(0.0);
@@ -142,7 +126,7 @@ pub(crate) fn col2im(
 /// place of `z`), `|t|`, then 2 × 2 max pooling with stride 2 (a trailing odd row or column
 /// is dropped). `argmax` records the winner of each window (0–3).
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2+fma"))]
-pub(crate) fn tanh_abs_pool(
+pub fn tanh_abs_pool(
     z: &mut [f32],
     planes: usize,
     h: usize,
@@ -179,7 +163,7 @@ pub(crate) fn tanh_abs_pool(
 /// Backward of [`tanh_abs_pool`]: from the pooled gradient to the gradient of `z`, given the
 /// kept `t = tanh(z)`.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2+fma"))]
-pub(crate) fn tanh_abs_pool_backward(
+pub fn tanh_abs_pool_backward(
     d_pooled: &[f32],
     t: &[f32],
     argmax: &[u8],
@@ -208,7 +192,7 @@ pub(crate) fn tanh_abs_pool_backward(
 
 /// `d *= 1 − t²`: through tanh, given its output `t`.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2+fma"))]
-pub(crate) fn through_tanh(d: &mut [f32], t: &[f32]) {
+pub fn through_tanh(d: &mut [f32], t: &[f32]) {
     for (d, t) in d.iter_mut().zip(t) {
         *d *= 1.0 - t * t;
     }
@@ -216,7 +200,7 @@ pub(crate) fn through_tanh(d: &mut [f32], t: &[f32]) {
 
 /// Add `bias[r]` to every value of row `r` of a row-major matrix with rows of `width`.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2+fma"))]
-pub(crate) fn add_row_bias(values: &mut [f32], width: usize, bias: &[f32]) {
+pub fn add_row_bias(values: &mut [f32], width: usize, bias: &[f32]) {
     for (row, b) in values.chunks_exact_mut(width).zip(bias) {
         for v in row {
             *v += b;
@@ -229,7 +213,7 @@ pub(crate) fn add_row_bias(values: &mut [f32], width: usize, bias: &[f32]) {
 /// the forward pass's `cols`) and, with `d_input`, write the gradient on the layer's input
 /// `x` (`[inputs][n][h][w]`; `d_cols` is scratch).
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn conv_layer_backward(
+pub fn conv_layer_backward(
     dz: &[f32],
     inputs: usize,
     n: usize,
@@ -280,7 +264,7 @@ pub(crate) fn conv_layer_backward(
 /// `pool`'s buffers (the pooled values and the argmax the backward pass needs) or, without
 /// `pool`, tanh in place. The detector's and the landmark networks' layers share it.
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn conv_layer_forward(
+pub fn conv_layer_forward(
     x: &[f32],
     inputs: usize,
     n: usize,
@@ -315,7 +299,7 @@ pub(crate) fn conv_layer_forward(
 
 /// Add `bias[c]` to column `c` of every row (rows of `bias.len()` values).
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2+fma"))]
-pub(crate) fn add_column_bias(values: &mut [f32], bias: &[f32]) {
+pub fn add_column_bias(values: &mut [f32], bias: &[f32]) {
     for row in values.chunks_exact_mut(bias.len()) {
         for (v, b) in row.iter_mut().zip(bias) {
             *v += b;
@@ -325,7 +309,7 @@ pub(crate) fn add_column_bias(values: &mut [f32], bias: &[f32]) {
 
 /// `[C][N][S]` → `[N][C·S]` (per-sample feature vectors, channel-major within a sample),
 /// written into columns `offset..offset + C·S` of rows of width `row`.
-pub(crate) fn to_rows(
+pub fn to_rows(
     x: &[f32],
     c: usize,
     n: usize,
@@ -345,7 +329,7 @@ pub(crate) fn to_rows(
 
 /// The adjoint of [`to_rows`]: add columns `offset..offset + C·S` of `rows` into `[C][N][S]`.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2+fma"))]
-pub(crate) fn from_rows_add(
+pub fn from_rows_add(
     rows: &[f32],
     row: usize,
     offset: usize,

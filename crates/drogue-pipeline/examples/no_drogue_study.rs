@@ -36,11 +36,11 @@ fn quantiles(mut v: Vec<f64>) -> String {
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let model = PathBuf::from(&args[0]);
-    let network = drogue_nn::load_model(&model).unwrap();
+    let network = drogue_landmarks::load_model(&model).unwrap();
     let mut drogue = Vec::new();
     let mut empty = Vec::new();
     let (mut drogue_rejected, mut empty_rejected, mut empty_total) = (0, 0, 0);
-    let mut workspace = drogue_nn::Workspace::default();
+    let mut workspace = drogue_landmarks::Workspace::default();
     for dir in &args[1..] {
         let dataset = drogue_data::Dataset::open(std::path::Path::new(dir)).unwrap();
         let by_image = dataset.coco.annotations_by_image();

@@ -2,11 +2,11 @@
 //! closer look with the landmark network (the tight box of the rim ellipse fitted to its
 //! 32 rim landmarks), then measured with that box.
 
+use drogue_detect::{Detection, Detector, DetectorWorkspace, Verifier};
 use drogue_geometry::nalgebra::Point2;
 use drogue_geometry::{BoundingBox, INNER_LANDMARKS, fit_ellipse};
-use drogue_nn::{
-    Detection, Detector, DetectorWorkspace, Network, Verifier, Workspace, box_input, denormalise,
-};
+use drogue_landmarks::{Network, Workspace, denormalise};
+use drogue_nn::box_input;
 use image::GrayImage;
 
 use crate::{
@@ -314,7 +314,7 @@ impl CloserLook {
     ///
     /// ```
     /// use drogue_pipeline::CloserLook;
-    /// let det = drogue_nn::Detector::new(Default::default()).unwrap();
+    /// let det = drogue_detect::Detector::new(Default::default()).unwrap();
     /// let frame = image::GrayImage::from_pixel(640, 480, image::Luma([128]));
     /// let small = drogue_geometry::BoundingBox::new(300.0, 200.0, 30.0, 30.0).unwrap();
     /// let look = CloserLook::default();
@@ -475,7 +475,7 @@ impl Pipeline {
     /// --jitter 0.3`), or with the landmark network itself (`None`).
     ///
     /// ```
-    /// use drogue_nn::{Arch, NetConfig, Network};
+    /// use drogue_landmarks::{Arch, NetConfig, Network};
     /// # let net = Network::new(NetConfig::preset(Arch::Mpdcnn)).unwrap();
     /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
     /// let sc2 = Network::new(NetConfig::preset(Arch::Sc2)).unwrap();
@@ -495,7 +495,7 @@ impl Pipeline {
     /// from the refiner with `--jitter 0.15`); `None` removes the stage.
     ///
     /// ```
-    /// use drogue_nn::{Arch, NetConfig, Network};
+    /// use drogue_landmarks::{Arch, NetConfig, Network};
     /// # let net = Network::new(NetConfig::preset(Arch::Mpdcnn)).unwrap();
     /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
     /// let sc2 = Network::new(NetConfig::preset(Arch::Sc2)).unwrap();
@@ -515,7 +515,7 @@ impl Pipeline {
     /// from the fine refiner with `--jitter 0.08`); `None` removes the stage.
     ///
     /// ```
-    /// use drogue_nn::{Arch, NetConfig, Network};
+    /// use drogue_landmarks::{Arch, NetConfig, Network};
     /// # let net = Network::new(NetConfig::preset(Arch::Mpdcnn)).unwrap();
     /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
     /// let sc2 = Network::new(NetConfig::preset(Arch::Sc2)).unwrap();
@@ -535,10 +535,10 @@ impl Pipeline {
     /// train-detector --regions`).
     ///
     /// ```
-    /// # let net = drogue_nn::Network::new(drogue_nn::NetConfig::preset(drogue_nn::Arch::Mpdcnn)).unwrap();
+    /// # let net = drogue_landmarks::Network::new(drogue_landmarks::NetConfig::preset(drogue_landmarks::Arch::Mpdcnn)).unwrap();
     /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
-    /// let det = drogue_nn::Detector::new(drogue_nn::DetectorConfig { downscale: 1, ..Default::default() }).unwrap();
-    /// let v = drogue_nn::Verifier::new(det, Default::default()).unwrap();
+    /// let det = drogue_detect::Detector::new(drogue_detect::DetectorConfig { downscale: 1, ..Default::default() }).unwrap();
+    /// let v = drogue_detect::Verifier::new(det, Default::default()).unwrap();
     /// assert!(p.with_verifier(Some(v)).has_verifier());
     /// ```
     pub fn with_verifier(&self, verifier: Option<Verifier>) -> Self {
@@ -561,7 +561,7 @@ impl Pipeline {
     /// Whether box refinement has a finer stage ([`Pipeline::with_finer_refiner`]).
     ///
     /// ```
-    /// # let net = drogue_nn::Network::new(drogue_nn::NetConfig::preset(drogue_nn::Arch::Mpdcnn)).unwrap();
+    /// # let net = drogue_landmarks::Network::new(drogue_landmarks::NetConfig::preset(drogue_landmarks::Arch::Mpdcnn)).unwrap();
     /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
     /// assert!(!p.has_finer_refiner());
     /// ```
@@ -572,7 +572,7 @@ impl Pipeline {
     /// Whether box refinement has a fine stage ([`Pipeline::with_fine_refiner`]).
     ///
     /// ```
-    /// # let net = drogue_nn::Network::new(drogue_nn::NetConfig::preset(drogue_nn::Arch::Mpdcnn)).unwrap();
+    /// # let net = drogue_landmarks::Network::new(drogue_landmarks::NetConfig::preset(drogue_landmarks::Arch::Mpdcnn)).unwrap();
     /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
     /// assert!(!p.has_fine_refiner());
     /// ```
@@ -584,7 +584,7 @@ impl Pipeline {
     /// pass, 3 fine passes, polish, rim snap").
     ///
     /// ```
-    /// # let net = drogue_nn::Network::new(drogue_nn::NetConfig::preset(drogue_nn::Arch::Mpdcnn)).unwrap();
+    /// # let net = drogue_landmarks::Network::new(drogue_landmarks::NetConfig::preset(drogue_landmarks::Arch::Mpdcnn)).unwrap();
     /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
     /// // No refiner: the landmark network refines, and there is neither a fine stage nor a polish.
     /// assert_eq!(
@@ -812,7 +812,7 @@ impl Pipeline {
     /// brings the detector's next peaks in ([`Verification`]).
     ///
     /// ```no_run
-    /// # let (p, det, frame): (drogue_pipeline::Pipeline, drogue_nn::Detector, image::GrayImage) = todo!();
+    /// # let (p, det, frame): (drogue_pipeline::Pipeline, drogue_detect::Detector, image::GrayImage) = todo!();
     /// if let Some(found) = p.find(&det, &frame, Default::default(), &mut Default::default()).unwrap().found() {
     ///     println!("drogue at {:?}, score {:.2}", found.bbox, found.score);
     /// }
@@ -1022,7 +1022,7 @@ impl Pipeline {
     /// feeds equation 10. `Err(NoDrogue)` when the detector finds none.
     ///
     /// ```no_run
-    /// # let (p, det, frame): (drogue_pipeline::Pipeline, drogue_nn::Detector, image::GrayImage) = todo!();
+    /// # let (p, det, frame): (drogue_pipeline::Pipeline, drogue_detect::Detector, image::GrayImage) = todo!();
     /// let (found, m) = p.find_and_measure(&det, &frame, Default::default(), &mut Default::default()).unwrap();
     /// println!("{:?} m", m.measurement.position);
     /// ```
@@ -1055,13 +1055,15 @@ impl Pipeline {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use drogue_nn::{Arch, NetConfig};
+    use drogue_landmarks::{Arch, NetConfig};
+    use drogue_nn::ParamSet;
 
     /// A network that ignores its image and draws circles centred in the box: the rim of
     /// radius `rim` (a share of the box side), the hub of half that.
     fn circles(arch: Arch, rim: f32) -> Network {
         let mut net = Network::new(NetConfig::preset(arch)).unwrap_or_else(|e| panic!("{e}"));
-        net.visit_mut(|name, values| {
+        let names: Vec<String> = net.parameters().into_iter().map(|(n, _)| n).collect();
+        for (name, values) in names.iter().zip(net.tensors_mut()) {
             if name.ends_with("fc2.bias") {
                 let radius = if values.len() == 2 * INNER_LANDMARKS {
                     rim / 2.0
@@ -1077,7 +1079,7 @@ mod tests {
             } else if name.ends_with("fc2.weight") {
                 values.fill(0.0);
             }
-        });
+        }
         net
     }
 
@@ -1149,7 +1151,7 @@ mod tests {
 
     #[test]
     fn the_closer_look_boxes_in_frame_pixels_inside_its_region() {
-        let det = Detector::new(drogue_nn::DetectorConfig {
+        let det = Detector::new(drogue_detect::DetectorConfig {
             pad: 8,
             ..Default::default()
         })
@@ -1268,7 +1270,7 @@ mod tests {
         assert!(found.is_ok());
         // An untrained detector scores about 0.01 everywhere: below the retry's score, and
         // its box is not the drogue's.
-        let untrained = Detector::new(drogue_nn::DetectorConfig {
+        let untrained = Detector::new(drogue_detect::DetectorConfig {
             downscale: 1,
             ..Default::default()
         })

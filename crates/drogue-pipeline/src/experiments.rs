@@ -7,7 +7,7 @@ use std::path::Path;
 use drogue_data::Dataset;
 use drogue_geometry::nalgebra::Vector3;
 use drogue_geometry::{DrogueLandmarks, MeasureConfig, PositionError, baselines, measure};
-use drogue_nn::Workspace;
+use drogue_landmarks::Workspace;
 use serde::{Deserialize, Serialize};
 
 use crate::{Pipeline, PipelineError, Result};

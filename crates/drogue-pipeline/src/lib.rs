@@ -6,7 +6,8 @@ use drogue_geometry::{
     Baselines, BoundingBox, Camera, DrogueGeometry, DrogueLandmarks, DrogueMeasurement, Ellipse,
     INNER_LANDMARKS, MeasureConfig, baselines, measure,
 };
-use drogue_nn::{Network, Workspace, box_input, denormalise};
+use drogue_landmarks::{Network, Workspace, denormalise};
+use drogue_nn::box_input;
 use image::GrayImage;
 use thiserror::Error;
 
@@ -72,10 +73,11 @@ pub type Result<T> = std::result::Result<T, PipelineError>;
 pub const MIN_BOX_PX: f64 = 8.0;
 
 /// Everything needed to measure frames: the landmark network, the camera, the drogue's
-/// geometry and the measurement settings.
+/// geometry and the measurement settings. The networks are shared (`Arc`): a copy with
+/// another camera, geometry or setting copies no weights.
 #[derive(Debug, Clone)]
 pub struct Pipeline {
-    network: Network,
+    network: std::sync::Arc<Network>,
     camera: Camera,
     geometry: DrogueGeometry,
     config: MeasureConfig,
@@ -91,7 +93,7 @@ pub struct Pipeline {
     finer_refiner: Option<std::sync::Arc<Network>>,
     /// The detector trained on regions around candidate boxes that checks the refined box
     /// of every detection ([`Pipeline::with_verifier`]); `None`: no such check.
-    verifier: Option<std::sync::Arc<drogue_nn::Verifier>>,
+    verifier: Option<std::sync::Arc<drogue_detect::Verifier>>,
 }
 
 /// The image evidence a box must show to count as a drogue. The network draws a drogue in
@@ -160,10 +162,10 @@ pub struct FrameMeasurement {
 }
 
 impl Pipeline {
-    /// A pipeline; the network must predict all 48 landmarks.
+    /// A pipeline; the network (owned or already shared) must predict all 48 landmarks.
     ///
     /// ```
-    /// use drogue_nn::{Arch, NetConfig, Network};
+    /// use drogue_landmarks::{Arch, NetConfig, Network};
     /// let net = Network::new(NetConfig::preset(Arch::Mpdcnn)).unwrap();
     /// let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default());
     /// assert!(p.is_ok());
@@ -171,11 +173,12 @@ impl Pipeline {
     /// assert!(drogue_pipeline::Pipeline::new(sc1, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).is_err());
     /// ```
     pub fn new(
-        network: Network,
+        network: impl Into<std::sync::Arc<Network>>,
         camera: Camera,
         geometry: DrogueGeometry,
         config: MeasureConfig,
     ) -> Result<Self> {
+        let network = network.into();
         let arch = network.config().arch;
         if !(arch.predicts_inner() && arch.predicts_outer()) {
             return Err(PipelineError::IncompleteModel(arch.name().to_string()));
@@ -198,7 +201,7 @@ impl Pipeline {
     /// hold a drogue).
     ///
     /// ```
-    /// # let net = drogue_nn::Network::new(drogue_nn::NetConfig::preset(drogue_nn::Arch::Mpdcnn)).unwrap();
+    /// # let net = drogue_landmarks::Network::new(drogue_landmarks::NetConfig::preset(drogue_landmarks::Arch::Mpdcnn)).unwrap();
     /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
     /// assert!(p.drogue_check().is_some());
     /// assert!(p.with_drogue_check(None).drogue_check().is_none());
@@ -218,7 +221,7 @@ impl Pipeline {
     /// The camera.
     ///
     /// ```
-    /// # let net = drogue_nn::Network::new(drogue_nn::NetConfig::preset(drogue_nn::Arch::Mpdcnn)).unwrap();
+    /// # let net = drogue_landmarks::Network::new(drogue_landmarks::NetConfig::preset(drogue_landmarks::Arch::Mpdcnn)).unwrap();
     /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
     /// assert_eq!(p.camera().intrinsics().cx, 639.5);
     /// ```
@@ -229,7 +232,7 @@ impl Pipeline {
     /// The drogue geometry.
     ///
     /// ```
-    /// # let net = drogue_nn::Network::new(drogue_nn::NetConfig::preset(drogue_nn::Arch::Mpdcnn)).unwrap();
+    /// # let net = drogue_landmarks::Network::new(drogue_landmarks::NetConfig::preset(drogue_landmarks::Arch::Mpdcnn)).unwrap();
     /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
     /// assert_eq!(p.geometry().depth(), 0.25);
     /// ```
@@ -240,7 +243,7 @@ impl Pipeline {
     /// A copy measuring with other settings (e.g. another fusion threshold).
     ///
     /// ```
-    /// # let net = drogue_nn::Network::new(drogue_nn::NetConfig::preset(drogue_nn::Arch::Mpdcnn)).unwrap();
+    /// # let net = drogue_landmarks::Network::new(drogue_landmarks::NetConfig::preset(drogue_landmarks::Arch::Mpdcnn)).unwrap();
     /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
     /// let q = p.with_config(drogue_geometry::MeasureConfig { threshold_px: 3.0, ..Default::default() }).unwrap();
     /// assert_eq!(q.config().threshold_px, 3.0);
@@ -256,7 +259,7 @@ impl Pipeline {
     /// A copy for another camera (a dataset's images each carry their own).
     ///
     /// ```
-    /// # let net = drogue_nn::Network::new(drogue_nn::NetConfig::preset(drogue_nn::Arch::Mpdcnn)).unwrap();
+    /// # let net = drogue_landmarks::Network::new(drogue_landmarks::NetConfig::preset(drogue_landmarks::Arch::Mpdcnn)).unwrap();
     /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
     /// let cam = drogue_geometry::Camera::new(drogue_geometry::Intrinsics { fx: 500.0, fy: 500.0, cx: 47.5, cy: 47.5 }, None).unwrap();
     /// assert_eq!(p.with_camera(cam).camera().intrinsics().fx, 500.0);
@@ -271,7 +274,7 @@ impl Pipeline {
     /// A copy for another drogue geometry.
     ///
     /// ```
-    /// # let net = drogue_nn::Network::new(drogue_nn::NetConfig::preset(drogue_nn::Arch::Mpdcnn)).unwrap();
+    /// # let net = drogue_landmarks::Network::new(drogue_landmarks::NetConfig::preset(drogue_landmarks::Arch::Mpdcnn)).unwrap();
     /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
     /// let g = drogue_geometry::DrogueGeometry::new(0.04, 0.1, 0.08).unwrap();
     /// assert_eq!(p.with_geometry(g).geometry(), &g);
@@ -352,7 +355,7 @@ impl Pipeline {
     ///
     /// ```no_run
     /// # let (p, frame, bbox): (drogue_pipeline::Pipeline, image::GrayImage, drogue_geometry::BoundingBox) = todo!();
-    /// let m = p.measure(&frame, &bbox, &mut drogue_nn::Workspace::default()).unwrap();
+    /// let m = p.measure(&frame, &bbox, &mut drogue_landmarks::Workspace::default()).unwrap();
     /// println!("drogue at {:?} m", m.measurement.position);
     /// ```
     pub fn measure(

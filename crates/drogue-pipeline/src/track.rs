@@ -2,9 +2,9 @@
 //! where the drogue is predicted to be, re-detect when that look fails, and smooth the 3-D
 //! position with a constant-velocity Kalman filter that rejects outlying measurements.
 
+use drogue_detect::Detector;
 use drogue_geometry::nalgebra::{Matrix3, Matrix3x6, Matrix6, Vector3, Vector6};
 use drogue_geometry::{BoundingBox, Camera};
-use drogue_nn::Detector;
 use image::GrayImage;
 
 use crate::detect::{FinderWorkspace, Finding, Refinement, SquareRegion};
@@ -561,7 +561,7 @@ impl Tracker {
     /// Track one frame taken at time `t` (seconds; frames must come in time order).
     ///
     /// ```no_run
-    /// # let (p, det, frames): (drogue_pipeline::Pipeline, drogue_nn::Detector, Vec<(f64, image::GrayImage)>) = todo!();
+    /// # let (p, det, frames): (drogue_pipeline::Pipeline, drogue_detect::Detector, Vec<(f64, image::GrayImage)>) = todo!();
     /// let mut tracker = drogue_pipeline::Tracker::new(Default::default());
     /// let mut ws = drogue_pipeline::FinderWorkspace::default();
     /// for (t, frame) in &frames {
@@ -723,7 +723,7 @@ fn look_around(
     // cell's centre; a drogue further in needs none (the cells over it see no padding, so
     // its box is the same), and padding would only add cost: a 96-pixel input padded is
     // 160 pixels, 2.8 times the work.
-    let reach = drogue_nn::CELL_ORIGIN * f64::from(factor);
+    let reach = drogue_detect::CELL_ORIGIN * f64::from(factor);
     let near_edge = (c.x - x0)
         .min(x0 + side - c.x)
         .min(c.y - y0)

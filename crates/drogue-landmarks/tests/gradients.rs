@@ -1,7 +1,8 @@
 //! The backward pass against finite differences, for every architecture, every layer.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use drogue_nn::{Arch, ConvSpec, NetConfig, Network, Workspace, loss_and_gradients};
+use drogue_landmarks::{Arch, ConvSpec, NetConfig, Network, Workspace, loss_and_gradients};
+use drogue_nn::ParamSet;
 
 fn tiny(arch: Arch) -> NetConfig {
     NetConfig {
@@ -68,13 +69,7 @@ fn gradients_match_finite_differences() {
                 // straddle a max-pool or |·| kink, so the best of three steps is compared.
                 let shifted = |delta: f32| {
                     let mut p = net.clone();
-                    let mut k = 0;
-                    p.visit_mut(|_, v| {
-                        if k == t {
-                            v[j] += delta;
-                        }
-                        k += 1;
-                    });
+                    p.tensors_mut()[t][j] += delta;
                     loss(&p, &images, &targets, n)
                 };
                 let a = f64::from(values[j]);
@@ -152,11 +147,12 @@ fn gradients_match_autograd() {
         ..NetConfig::preset(Arch::Mpdcnn)
     };
     let mut net = Network::new(config).unwrap();
-    net.visit_mut(|name, p| {
-        let values = floats(&doc["parameters"][name]);
+    let names: Vec<String> = net.parameters().into_iter().map(|(n, _)| n).collect();
+    for (name, p) in names.iter().zip(net.tensors_mut()) {
+        let values = floats(&doc["parameters"][name.as_str()]);
         assert_eq!(values.len(), p.len(), "{name}");
         p.copy_from_slice(&values);
-    });
+    }
     let (images, targets) = (floats(&doc["images"]), floats(&doc["targets"]));
     let n = targets.len() / 96;
     let mut ws = vec![Workspace::default(), Workspace::default()];

@@ -13,12 +13,14 @@ use serde::{Deserialize, Serialize};
 use drogue_data::Dataset;
 use drogue_geometry::BoundingBox;
 
-use super::{
-    DETECTOR_FILE, Detector, DetectorConfig, DetectorInput, DetectorTarget, DetectorWorkspace,
-    Shape, box_to_downscaled, downscale_frame,
+use drogue_nn::{
+    Adam, AdamConfig, NnError, ParamSet, Result, STATE_FILE, StepDecay, TRAIN_FILE, WEIGHTS_FILE,
+    check_resume, load_training, save_training,
 };
-use crate::adam::AdamConfig;
-use crate::error::{NnError, Result};
+
+use crate::config::{DETECTOR_FILE, DetectorConfig, MIN_INPUT, Shape};
+use crate::detector::{Batch, Detector, DetectorTarget, DetectorWorkspace};
+use crate::input::{DetectorInput, box_to_downscaled, downscale_frame, pad_edges};
 
 /// A frame prepared for the detector: downscaled, with its drogue's rim box (downscaled
 /// pixels) if it shows one.
@@ -45,7 +47,7 @@ pub struct DetectorFrame {
 /// cannot be used is reported in the second list and skipped.
 ///
 /// ```no_run
-/// let (frames, skipped) = drogue_nn::load_detector_frames("data/full_flight".as_ref(), 4).unwrap();
+/// let (frames, skipped) = drogue_detect::load_detector_frames("data/full_flight".as_ref(), 4).unwrap();
 /// println!("{} frames, {} skipped", frames.len(), skipped.len());
 /// ```
 pub fn load_detector_frames(
@@ -219,7 +221,7 @@ impl DetectorTrainConfig {
     /// Check the values.
     ///
     /// ```
-    /// let mut c = drogue_nn::DetectorTrainConfig::default();
+    /// let mut c = drogue_detect::DetectorTrainConfig::default();
     /// assert!(c.validate().is_ok());
     /// c.window = [225, 160];
     /// assert!(c.validate().is_err());
@@ -240,7 +242,7 @@ impl DetectorTrainConfig {
         if w % 2 != 0 || h % 2 != 0 || Shape::of_input(h / 2, w / 2).is_none() {
             return bad(format!(
                 "window {w}×{h}: both sides must be even and at least {}",
-                2 * super::MIN_INPUT
+                2 * MIN_INPUT
             ));
         }
         if !(0.0..=1.0).contains(&self.positive_fraction) {
@@ -262,11 +264,13 @@ impl DetectorTrainConfig {
     }
 
     fn rate_at(&self, step: u64) -> f32 {
-        if step >= self.decay_step {
-            self.learning_rate * 0.1
-        } else {
-            self.learning_rate
+        StepDecay {
+            rate: self.learning_rate,
+            gamma: 0.1,
+            every: self.decay_step,
+            max_drops: 1,
         }
+        .rate_at(step)
     }
 }
 
@@ -292,7 +296,7 @@ impl DetectionScores {
     /// reported, frame has a drogue)`.
     ///
     /// ```
-    /// let s = drogue_nn::DetectionScores::from_results(&[(Some(0.9), true), (None, true), (Some(0.0), false), (None, false)]);
+    /// let s = drogue_detect::DetectionScores::from_results(&[(Some(0.9), true), (None, true), (Some(0.0), false), (None, false)]);
     /// assert_eq!((s.recall_50, s.false_alarms), (0.5, 0.5));
     /// ```
     pub fn from_results(results: &[(Option<f64>, bool)]) -> Self {
@@ -330,8 +334,8 @@ impl DetectionScores {
 /// box), in frame order, on all cores.
 ///
 /// ```no_run
-/// # let (det, frames): (drogue_nn::Detector, Vec<drogue_nn::DetectorFrame>) = todo!();
-/// let best = drogue_nn::best_detections(&det, &frames).unwrap();
+/// # let (det, frames): (drogue_detect::Detector, Vec<drogue_detect::DetectorFrame>) = todo!();
+/// let best = drogue_detect::best_detections(&det, &frames).unwrap();
 /// ```
 pub fn best_detections(
     detector: &Detector,
@@ -359,7 +363,7 @@ pub fn best_detections(
 /// ```
 /// use drogue_geometry::BoundingBox;
 /// let b = BoundingBox::new(0.0, 0.0, 10.0, 10.0).unwrap();
-/// let s = drogue_nn::score_detections(&[Some((0.9, b))], &[Some(b)], 0.5);
+/// let s = drogue_detect::score_detections(&[Some((0.9, b))], &[Some(b)], 0.5);
 /// assert_eq!(s.median_iou, 1.0);
 /// ```
 pub fn score_detections(
@@ -391,7 +395,7 @@ pub fn score_detections(
 /// use drogue_geometry::BoundingBox;
 /// let b = BoundingBox::new(0.0, 0.0, 10.0, 10.0).unwrap();
 /// let best = [Some((0.2, b)), Some((0.9, b)), Some((0.95, b))];
-/// let t = drogue_nn::choose_threshold(&best, &[None, Some(b), Some(b)], 0.0).unwrap();
+/// let t = drogue_detect::choose_threshold(&best, &[None, Some(b), Some(b)], 0.0).unwrap();
 /// assert!(t > 0.2 && t < 0.9);
 /// ```
 pub fn choose_threshold(
@@ -452,49 +456,6 @@ pub struct DetectorProgress {
     pub loss: f64,
     /// The latest validation scores.
     pub validation: Option<DetectionScores>,
-}
-
-const TRAIN_FILE: &str = "train.json";
-const STATE_FILE: &str = "state.json";
-const MOMENTS_FILE: &str = "optimizer.safetensors";
-
-fn io(path: &Path) -> impl Fn(std::io::Error) -> NnError + '_ {
-    move |source| NnError::Io {
-        path: path.to_path_buf(),
-        source,
-    }
-}
-
-/// Adam over the detector's tensors.
-struct DetectorAdam {
-    config: AdamConfig,
-    step: u64,
-    m: Detector,
-    v: Detector,
-}
-
-impl DetectorAdam {
-    fn update(&mut self, det: &mut Detector, grads: &Detector, lr: f32) {
-        self.step += 1;
-        let c = self.config;
-        let t = self.step.min(i32::MAX as u64) as i32;
-        let (bias1, bias2) = (1.0 - c.beta1.powi(t), 1.0 - c.beta2.powi(t));
-        let g: Vec<&[f32]> = grads.parameters().into_iter().map(|(_, p)| p).collect();
-        for (((theta, m), v), g) in det
-            .tensors_mut()
-            .into_iter()
-            .zip(self.m.tensors_mut())
-            .zip(self.v.tensors_mut())
-            .zip(g)
-        {
-            for i in 0..theta.len() {
-                let grad = g[i] + c.weight_decay * theta[i];
-                m[i] = c.beta1 * m[i] + (1.0 - c.beta1) * grad;
-                v[i] = c.beta2 * v[i] + (1.0 - c.beta2) * grad * grad;
-                theta[i] -= lr * (m[i] / bias1) / ((v[i] / bias2).sqrt() + c.epsilon);
-            }
-        }
-    }
 }
 
 /// One training window: `[4][rows][cols]` input and its target.
@@ -592,71 +553,39 @@ fn draw_window(
     (input.planes, target)
 }
 
-fn save_checkpoint(
-    dir: &Path,
-    det: &Detector,
-    adam: &DetectorAdam,
-    config: &DetectorTrainConfig,
-    state: &DetectorTrainState,
-) -> Result<()> {
-    det.save(dir)?;
-    drogue_data::write_bytes_atomic(
-        &dir.join(format!("{MOMENTS_FILE}.m")),
-        &adam.m.to_safetensors()?,
-    )?;
-    drogue_data::write_bytes_atomic(
-        &dir.join(format!("{MOMENTS_FILE}.v")),
-        &adam.v.to_safetensors()?,
-    )?;
-    drogue_data::write_json_atomic(&dir.join(TRAIN_FILE), config)?;
-    drogue_data::write_json_atomic(&dir.join(STATE_FILE), &(adam.step, state))?;
-    Ok(())
-}
-
-fn load_checkpoint(
-    dir: &Path,
-    config: &DetectorTrainConfig,
-) -> Result<(Detector, DetectorAdam, DetectorTrainState)> {
-    let path = dir.join(TRAIN_FILE);
-    let text = std::fs::read_to_string(&path).map_err(io(&path))?;
-    let saved: DetectorTrainConfig = serde_json::from_str(&text).map_err(|e| NnError::Model {
-        path: path.clone(),
-        message: e.to_string(),
-    })?;
-    let comparable = |c: &DetectorTrainConfig| DetectorTrainConfig {
+/// The settings `--resume` compares: all but the step count and the threshold (set after
+/// training).
+fn comparable(c: &DetectorTrainConfig) -> DetectorTrainConfig {
+    DetectorTrainConfig {
         iterations: 0,
         detector: DetectorConfig {
             score_threshold: 0.5,
             ..c.detector.clone()
         },
         ..c.clone()
-    };
-    if comparable(&saved) != comparable(config) {
-        return Err(NnError::Model {
-            path,
-            message: "--resume: the settings differ from the interrupted run's (only --iterations may change)".into(),
-        });
     }
+}
+
+fn save_checkpoint(
+    dir: &Path,
+    det: &Detector,
+    adam: &Adam<Detector>,
+    config: &DetectorTrainConfig,
+    state: &DetectorTrainState,
+) -> Result<()> {
+    // Weights first, the state last: a state file always names weights that exist.
+    det.save(dir)?;
+    save_training(dir, adam, config, state)
+}
+
+fn load_checkpoint(
+    dir: &Path,
+    config: &DetectorTrainConfig,
+) -> Result<(Detector, Adam<Detector>, DetectorTrainState)> {
+    check_resume(dir, config, comparable, config.iterations)?;
     let det = Detector::load(dir)?;
-    let mut adam = DetectorAdam {
-        config: config.adam,
-        step: 0,
-        m: det.zeros_like(),
-        v: det.zeros_like(),
-    };
-    for (moments, suffix) in [(&mut adam.m, "m"), (&mut adam.v, "v")] {
-        let p = dir.join(format!("{MOMENTS_FILE}.{suffix}"));
-        let bytes = std::fs::read(&p).map_err(io(&p))?;
-        moments.fill_from(&bytes, &p)?;
-    }
-    let p = dir.join(STATE_FILE);
-    let text = std::fs::read_to_string(&p).map_err(io(&p))?;
-    let (step, state): (u64, DetectorTrainState) =
-        serde_json::from_str(&text).map_err(|e| NnError::Model {
-            path: p.clone(),
-            message: e.to_string(),
-        })?;
-    adam.step = step;
+    let mut adam = Adam::new(&det, config.adam);
+    let state = load_training(dir, &mut adam, DETECTOR_FILE)?;
     Ok((det, adam, state))
 }
 
@@ -675,14 +604,16 @@ fn initial_weights(dir: &Path, config: &DetectorConfig) -> Result<Detector> {
         )));
     }
     let mut det = Detector::new(config.clone())?;
-    det.copy_weights_from(&from);
+    det.copy_values_from(&from).map_err(|e| NnError::Model {
+        path: dir.to_path_buf(),
+        message: e.to_string(),
+    })?;
     Ok(det)
 }
 
 /// `frame` with `pad` pixels of its edges repeated on each side, its box moved with it.
 fn pad_frame(frame: &DetectorFrame, pad: u32) -> DetectorFrame {
-    let (pixels, width, height) =
-        crate::detector::pad_edges(&frame.pixels, frame.width, frame.height, pad as usize);
+    let (pixels, width, height) = pad_edges(&frame.pixels, frame.width, frame.height, pad as usize);
     let p = f64::from(pad);
     DetectorFrame {
         pixels,
@@ -704,9 +635,9 @@ fn pad_frame(frame: &DetectorFrame, pad: u32) -> DetectorFrame {
 /// ones, if there are any) and saved with the weights.
 ///
 /// ```no_run
-/// # let (train, val): (Vec<drogue_nn::DetectorFrame>, Vec<drogue_nn::DetectorFrame>) = todo!();
-/// let config = drogue_nn::DetectorTrainConfig::default();
-/// let state = drogue_nn::train_detector(&config, &train, &val, "runs/detector".as_ref(), false, |_| {}).unwrap();
+/// # let (train, val): (Vec<drogue_detect::DetectorFrame>, Vec<drogue_detect::DetectorFrame>) = todo!();
+/// let config = drogue_detect::DetectorTrainConfig::default();
+/// let state = drogue_detect::train_detector(&config, &train, &val, "runs/detector".as_ref(), false, |_| {}).unwrap();
 /// ```
 pub fn train_detector(
     config: &DetectorTrainConfig,
@@ -738,20 +669,18 @@ pub fn train_detector(
             &padded[..]
         }
     };
-    std::fs::create_dir_all(out).map_err(io(out))?;
-    let (mut det, mut adam, mut state) = if resume && out.join(STATE_FILE).is_file() {
+    std::fs::create_dir_all(out).map_err(|source| NnError::Io {
+        path: out.to_path_buf(),
+        source,
+    })?;
+    let (mut det, mut adam, mut state) = if resume {
         load_checkpoint(out, config)?
     } else {
         let det = match &config.init {
             None => Detector::new(config.detector.clone())?,
             Some(dir) => initial_weights(dir, &config.detector)?,
         };
-        let adam = DetectorAdam {
-            config: config.adam,
-            step: 0,
-            m: det.zeros_like(),
-            v: det.zeros_like(),
-        };
+        let adam = Adam::new(&det, config.adam);
         let state = DetectorTrainState {
             training_frames: train.len(),
             validation_frames: validation.len(),
@@ -805,7 +734,7 @@ pub fn train_detector(
                 }
                 let targets: Vec<DetectorTarget> = part.iter().map(|m| m.1).collect();
                 let loss = det.loss_and_gradients(
-                    &super::Batch {
+                    &Batch {
                         input: &input,
                         count,
                         shape: &shape,
@@ -876,12 +805,12 @@ pub fn train_detector(
 /// The files a detector training folder holds (for refusing to overwrite one).
 ///
 /// ```
-/// assert!(drogue_nn::detector_training_files().contains(&"detector.json"));
+/// assert!(drogue_detect::detector_training_files().contains(&"detector.json"));
 /// ```
 pub fn detector_training_files() -> [&'static str; 6] {
     [
         DETECTOR_FILE,
-        crate::checkpoint::WEIGHTS_FILE,
+        WEIGHTS_FILE,
         TRAIN_FILE,
         STATE_FILE,
         "optimizer.safetensors.m",
@@ -924,8 +853,8 @@ mod tests {
             bbox: Some(b),
             // The detector's downscale is 4: the frame box is four times larger.
             frame_bbox: Some(BoundingBox {
-                x: super::super::to_frame(b.x, 4),
-                y: super::super::to_frame(b.y, 4),
+                x: crate::input::to_frame(b.x, 4),
+                y: crate::input::to_frame(b.y, 4),
                 width: 4.0 * b.width,
                 height: 4.0 * b.height,
             }),

@@ -5,11 +5,12 @@
 //! (16/32/64/64), and both together (what `Detector::detect` does).
 //!
 //! ```text
-//! cargo bench -p drogue-nn --bench detector
+//! cargo bench -p drogue-detect --bench detector
 //! ```
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use drogue_nn::{Detector, DetectorConfig, DetectorInput, DetectorWorkspace, Kernels};
+use drogue_detect::{Detector, DetectorConfig, DetectorInput, DetectorWorkspace};
+use drogue_nn::Kernels;
 
 fn main() {
     rayon::ThreadPoolBuilder::new()

@@ -14,185 +14,25 @@
 //! holds `detector.json` (the [`DetectorConfig`]) and `model.safetensors`.
 
 use std::path::Path;
+use std::sync::Arc;
 
 use image::GrayImage;
 use rand::{RngExt, SeedableRng};
-use safetensors::{Dtype, SafeTensors};
-use serde::{Deserialize, Serialize};
 
 use drogue_geometry::BoundingBox;
+use drogue_nn::matmul::{View, matmul};
+use drogue_nn::{
+    FastCache, Kernels, NnError, ParamSet, Result, Tensor, load_weights, ops, read_config,
+    save_weights,
+};
 
-use crate::error::{NnError, Result};
-use crate::infer::{ConvWeights, DetectorBuffers, DetectorPacked, FastCache, Kernels};
-use crate::matmul::{View, matmul};
-use crate::ops;
-
-/// The configuration file of a detector folder.
-pub const DETECTOR_FILE: &str = "detector.json";
-
-/// Outputs per cell: logit, offset x, offset y, log width, log height.
-const HEAD_OUTPUTS: usize = 5;
-
-/// The detector's sizes (saved as `detector.json` beside the weights).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct DetectorConfig {
-    /// Area-averaging factor from the frame to the network's input (an integer: each input
-    /// pixel is the mean of `downscale × downscale` frame pixels; leftover rows and columns
-    /// at the right and bottom are dropped).
-    pub downscale: u32,
-    /// Channels of the four 3 × 3 convolutions.
-    pub channels: [usize; 4],
-    /// Cells whose drogue probability is below this are "no drogue" (set after training,
-    /// from the validation frames).
-    pub score_threshold: f32,
-    /// Seed of the initial weights.
-    pub seed: u64,
-    /// Downscaled pixels added on each side of the frame before the network, repeating its
-    /// edge pixels: without them the first cell's centre lies `CELL_ORIGIN` pixels inside
-    /// the frame, and drogues nearer its edge are found badly (measured:
-    /// docs/DETECTION.md). Training draws its windows from frames padded the same way.
-    /// Missing in a file: 0 (detectors trained before it existed).
-    #[serde(default)]
-    pub pad: u32,
-}
-
-impl Default for DetectorConfig {
-    /// Factor 4, channels 12 / 24 / 32 / 32 (about 27 M multiply–adds for a 1280 × 960
-    /// frame), threshold 0.5.
-    fn default() -> Self {
-        Self {
-            downscale: 4,
-            channels: [12, 24, 32, 32],
-            score_threshold: 0.5,
-            seed: 1,
-            pad: 0,
-        }
-    }
-}
-
-impl DetectorConfig {
-    /// Check the values.
-    ///
-    /// ```
-    /// let mut c = drogue_nn::DetectorConfig::default();
-    /// assert!(c.validate().is_ok());
-    /// c.downscale = 0;
-    /// assert!(c.validate().is_err());
-    /// ```
-    pub fn validate(&self) -> Result<()> {
-        if !(1..=16).contains(&self.downscale) {
-            return Err(NnError::Config(format!(
-                "detector downscale {} must be within 1–16",
-                self.downscale
-            )));
-        }
-        if let Some(c) = self.channels.iter().find(|c| !(1..=512).contains(*c)) {
-            return Err(NnError::Config(format!(
-                "detector channels: {c} must be within 1–512"
-            )));
-        }
-        if self.pad > 256 {
-            return Err(NnError::Config(format!(
-                "detector pad {} must be at most 256",
-                self.pad
-            )));
-        }
-        if !(self.score_threshold.is_finite() && (0.0..1.0).contains(&self.score_threshold)) {
-            return Err(NnError::Config(format!(
-                "detector score_threshold {} must be within [0, 1)",
-                self.score_threshold
-            )));
-        }
-        Ok(())
-    }
-
-    /// Multiply–adds of one forward pass over a `width × height` frame.
-    ///
-    /// ```
-    /// let macs = drogue_nn::DetectorConfig::default().forward_macs(1280, 960).unwrap();
-    /// assert!(macs > 20_000_000 && macs < 35_000_000);
-    /// ```
-    pub fn forward_macs(&self, width: u32, height: u32) -> Result<u64> {
-        let shape = Shape::of(self, width, height)?;
-        let mut macs = 0u64;
-        let mut inputs = 4;
-        for (i, &c) in self.channels.iter().enumerate() {
-            let (h, w) = shape.conv_out[i];
-            macs += (h * w * c * inputs * 9) as u64;
-            inputs = c;
-        }
-        macs += (shape.grid.0 * shape.grid.1 * inputs * HEAD_OUTPUTS) as u64;
-        Ok(macs)
-    }
-}
-
-/// Sizes of every layer for one input.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Shape {
-    /// Space-to-depth input (rows, columns).
-    input: (usize, usize),
-    /// Input of each 3 × 3 convolution.
-    conv_in: [(usize, usize); 4],
-    /// Output of each 3 × 3 convolution (before pooling).
-    conv_out: [(usize, usize); 4],
-    /// Output cells (rows, columns).
-    grid: (usize, usize),
-}
-
-impl Shape {
-    /// For a frame of `width × height` pixels.
-    fn of(config: &DetectorConfig, width: u32, height: u32) -> Result<Self> {
-        let f = config.downscale.max(1);
-        let pad = 2 * config.pad as usize;
-        let (dw, dh) = ((width / f) as usize + pad, (height / f) as usize + pad);
-        Self::of_input(dh / 2, dw / 2).ok_or_else(|| {
-            NnError::Shape(format!(
-                "a {width}×{height} frame is too small for the detector (at least {}×{} pixels)",
-                MIN_INPUT * 2 * f as usize,
-                MIN_INPUT * 2 * f as usize
-            ))
-        })
-    }
-
-    /// For a space-to-depth input of `h × w`.
-    fn of_input(h: usize, w: usize) -> Option<Self> {
-        if h < MIN_INPUT || w < MIN_INPUT {
-            return None;
-        }
-        let mut conv_in = [(0, 0); 4];
-        let mut conv_out = [(0, 0); 4];
-        let (mut ch, mut cw) = (h, w);
-        for i in 0..4 {
-            conv_in[i] = (ch, cw);
-            conv_out[i] = (ch - 2, cw - 2);
-            (ch, cw) = if i < 3 {
-                ((ch - 2) / 2, (cw - 2) / 2)
-            } else {
-                (ch - 2, cw - 2)
-            };
-            if ch == 0 || cw == 0 {
-                return None;
-            }
-        }
-        Some(Self {
-            input: (h, w),
-            conv_in,
-            conv_out,
-            grid: (ch, cw),
-        })
-    }
-}
-
-/// The smallest space-to-depth input side with at least one output cell.
-const MIN_INPUT: usize = 38;
-
-/// Output cell `c` (row or column) covers downscaled pixels centred at
-/// `CELL * c + CELL_ORIGIN` (from the layer geometry: each valid 3 × 3 convolution shifts by
-/// one, each 2 × 2 pool doubles and shifts by a half, space to depth doubles).
-pub const CELL: f64 = 16.0;
-/// See [`CELL`].
-pub const CELL_ORIGIN: f64 = 37.5;
+use crate::config::{
+    CELL, CELL_ORIGIN, DETECTOR_FILE, DetectorConfig, HEAD_OUTPUTS, MIN_INPUT, Shape,
+};
+use crate::input::{DetectorInput, downscale_region, to_frame};
+use crate::loss::{focal, heat_target, logit, sigmoid, smooth_l1};
+use crate::packed::{ConvWeights, DetectorBuffers, DetectorPacked, run_detector};
+use crate::peaks::peak_cells;
 
 /// A detection, in the frame's pixels.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -201,281 +41,6 @@ pub struct Detection {
     pub bbox: BoundingBox,
     /// The drogue probability of the best cell, 0–1.
     pub score: f32,
-}
-
-/// The network input made from a frame: the area-averaged frame folded 2 × 2 into four
-/// channels, `[4][rows][columns]`, values in [0, 1].
-#[derive(Debug, Clone, PartialEq)]
-pub struct DetectorInput {
-    /// `[4][rows][columns]`: channel `2·dy + dx` holds downscaled pixel `(2x + dx, 2y + dy)`.
-    pub planes: Vec<f32>,
-    /// Rows of each plane.
-    pub rows: usize,
-    /// Columns of each plane.
-    pub columns: usize,
-    /// The factor from frame to downscaled pixels.
-    pub downscale: u32,
-    /// Downscaled pixels of padding on each side, included in the planes.
-    pub pad: u32,
-}
-
-/// Area-average a grey frame by `factor` (dropping leftover rows and columns) into values in
-/// [0, 1], row-major, with its size.
-///
-/// ```
-/// let frame = image::GrayImage::from_fn(8, 4, |x, _| image::Luma([if x < 4 { 0 } else { 255 }]));
-/// let (pixels, w, h) = drogue_nn::downscale_frame(&frame, 4);
-/// assert_eq!((w, h), (2, 1));
-/// assert_eq!(pixels, vec![0.0, 1.0]);
-/// ```
-pub fn downscale_frame(frame: &GrayImage, factor: u32) -> (Vec<f32>, usize, usize) {
-    downscale_region(frame, [0, 0, frame.width(), frame.height()], factor)
-}
-
-/// [`downscale_frame`] of the region `[x, y, width, height]` of `frame` (clipped to the
-/// frame), without copying it first.
-///
-/// ```
-/// let frame = image::GrayImage::from_fn(8, 8, |x, y| image::Luma([if x >= 4 && y >= 4 { 255 } else { 0 }]));
-/// let (pixels, w, h) = drogue_nn::downscale_region(&frame, [4, 4, 4, 4], 2);
-/// assert_eq!((w, h), (2, 2));
-/// assert_eq!(pixels, vec![1.0; 4]);
-/// ```
-pub fn downscale_region(
-    frame: &GrayImage,
-    region: [u32; 4],
-    factor: u32,
-) -> (Vec<f32>, usize, usize) {
-    let f = factor.max(1) as usize;
-    let stride = frame.width() as usize;
-    let x0 = (region[0] as usize).min(stride);
-    let y0 = (region[1] as usize).min(frame.height() as usize);
-    let fw = (region[2] as usize).min(stride - x0);
-    let fh = (region[3] as usize).min(frame.height() as usize - y0);
-    let (w, h) = (fw / f, fh / f);
-    let mut out = vec![0.0f32; w * h];
-    // Column sums of `f` rows fit 16 bits up to f = 257, and 16-bit lanes add twice as
-    // many pixels a step as 32-bit ones (a near drogue's region is a million pixels).
-    if f <= 257 {
-        area_means_u16(frame.as_raw(), [stride, x0, y0, fw], f, w, &mut out);
-    } else {
-        let rows = Rows {
-            raw: frame.as_raw(),
-            stride,
-            x0,
-            y0,
-            width: fw,
-        };
-        area_means::<u32>(&rows, f, w, &mut out);
-    }
-    (out, w, h)
-}
-
-/// [`area_means`] in 16-bit column sums, compiled for AVX2 (or AVX-512) where the CPU has
-/// it (the region `[stride, x0, y0, width]` of `raw`, as [`Rows`]).
-#[multiversion::multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2+fma"))]
-fn area_means_u16(
-    raw: &[u8],
-    [stride, x0, y0, width]: [usize; 4],
-    f: usize,
-    w: usize,
-    out: &mut [f32],
-) {
-    let rows = Rows {
-        raw,
-        stride,
-        x0,
-        y0,
-        width,
-    };
-    area_means::<u16>(&rows, f, w, out);
-}
-
-/// The rows of a region of a frame's raw pixels.
-struct Rows<'a> {
-    raw: &'a [u8],
-    stride: usize,
-    x0: usize,
-    y0: usize,
-    width: usize,
-}
-
-/// The means of `f × f` blocks of `rows` into `out` (`w` a row), in [0, 1], with column
-/// sums accumulated in `S` (wide enough for `f` pixels). The block sums of the detector's
-/// factors (2, 4, 8) are unrolled: the general loop's per-pixel slice sum was most of a
-/// frame's input time. Inlined into its callers, so that [`area_means_u16`]'s versions
-/// compile it for their instruction sets.
-#[inline(always)]
-fn area_means<S>(rows: &Rows<'_>, f: usize, w: usize, out: &mut [f32])
-where
-    S: Copy + Default + std::ops::AddAssign + From<u8> + Into<u32>,
-{
-    let scale = 1.0 / (255.0 * (f * f) as f32);
-    let mut sums = vec![S::default(); rows.width];
-    for (y, line_out) in out.chunks_exact_mut(w.max(1)).enumerate() {
-        sums.fill(S::default());
-        for r in 0..f {
-            let start = (rows.y0 + y * f + r) * rows.stride + rows.x0;
-            for (s, &v) in sums.iter_mut().zip(&rows.raw[start..start + rows.width]) {
-                *s += S::from(v);
-            }
-        }
-        match f {
-            2 => block_means::<S, 2>(&sums, scale, line_out),
-            4 => block_means::<S, 4>(&sums, scale, line_out),
-            8 => block_means::<S, 8>(&sums, scale, line_out),
-            _ => {
-                for (x, o) in line_out.iter_mut().enumerate() {
-                    let block: u32 = sums[x * f..(x + 1) * f].iter().map(|&v| v.into()).sum();
-                    *o = block as f32 * scale;
-                }
-            }
-        }
-    }
-}
-
-/// `out[x]` = the sum of `sums[F·x .. F·x + F]` × `scale`, for the small factors F whose
-/// block sums (at most 255 · F², F ≤ 8) fit 31 bits.
-#[inline(always)]
-fn block_means<S: Copy + Into<u32>, const F: usize>(sums: &[S], scale: f32, out: &mut [f32]) {
-    for (o, block) in out.iter_mut().zip(sums.chunks_exact(F)) {
-        let total: u32 = block.iter().map(|&v| v.into()).sum();
-        // Through i32: a signed conversion is one instruction, an unsigned one is not.
-        *o = (total as i32) as f32 * scale;
-    }
-}
-
-/// Fold a row-major `width × height` image into the detector's four channels (an odd last
-/// row or column is dropped).
-fn space_to_depth(pixels: &[f32], width: usize, height: usize) -> (Vec<f32>, usize, usize) {
-    let (w, h) = (width / 2, height / 2);
-    let mut planes = vec![0.0f32; 4 * w * h];
-    for dy in 0..2 {
-        for dx in 0..2 {
-            let plane = &mut planes[(2 * dy + dx) * w * h..(2 * dy + dx + 1) * w * h];
-            for y in 0..h {
-                let src = &pixels[(2 * y + dy) * width..(2 * y + dy + 1) * width];
-                for (x, o) in plane[y * w..(y + 1) * w].iter_mut().enumerate() {
-                    *o = src[2 * x + dx];
-                }
-            }
-        }
-    }
-    (planes, w, h)
-}
-
-impl DetectorInput {
-    /// The input of a frame.
-    ///
-    /// ```
-    /// let frame = image::GrayImage::new(1280, 960);
-    /// let input = drogue_nn::DetectorInput::of_frame(&frame, 4);
-    /// assert_eq!((input.rows, input.columns), (120, 160));
-    /// ```
-    pub fn of_frame(frame: &GrayImage, downscale: u32) -> Self {
-        let (pixels, w, h) = downscale_frame(frame, downscale);
-        Self::of_downscaled(&pixels, w, h, downscale)
-    }
-
-    /// The input of an already downscaled frame (row-major `width × height`, values in
-    /// [0, 1]).
-    ///
-    /// ```
-    /// let input = drogue_nn::DetectorInput::of_downscaled(&vec![0.5; 100 * 80], 100, 80, 4);
-    /// assert_eq!(input.planes.len(), 4 * 50 * 40);
-    /// ```
-    pub fn of_downscaled(pixels: &[f32], width: usize, height: usize, downscale: u32) -> Self {
-        let (planes, columns, rows) = space_to_depth(pixels, width, height);
-        Self {
-            planes,
-            rows,
-            columns,
-            downscale,
-            pad: 0,
-        }
-    }
-
-    /// The input of an already downscaled frame with `pad` pixels added on each side
-    /// (repeating the edge pixels; see [`DetectorConfig::pad`]).
-    ///
-    /// ```
-    /// let input = drogue_nn::DetectorInput::of_downscaled_padded(&vec![0.5; 100 * 80], 100, 80, 4, 10);
-    /// assert_eq!((input.columns, input.rows, input.pad), (60, 50, 10));
-    /// ```
-    pub fn of_downscaled_padded(
-        pixels: &[f32],
-        width: usize,
-        height: usize,
-        downscale: u32,
-        pad: u32,
-    ) -> Self {
-        if pad == 0 {
-            return Self::of_downscaled(pixels, width, height, downscale);
-        }
-        let (padded, w, h) = pad_edges(pixels, width, height, pad as usize);
-        Self {
-            pad,
-            ..Self::of_downscaled(&padded, w, h, downscale)
-        }
-    }
-}
-
-/// `pixels` (`width × height`, row-major) with `pad` pixels added on each side, each the
-/// nearest edge pixel; the padded image and its size.
-///
-/// ```
-/// let (p, w, h) = drogue_nn::pad_edges(&[1.0, 2.0, 3.0, 4.0], 2, 2, 1);
-/// assert_eq!((w, h), (4, 4));
-/// assert_eq!(&p[..4], &[1.0, 1.0, 2.0, 2.0]);
-/// assert_eq!(&p[12..], &[3.0, 3.0, 4.0, 4.0]);
-/// ```
-pub fn pad_edges(
-    pixels: &[f32],
-    width: usize,
-    height: usize,
-    pad: usize,
-) -> (Vec<f32>, usize, usize) {
-    let (w, h) = (width + 2 * pad, height + 2 * pad);
-    let mut out = Vec::with_capacity(w * h);
-    if width == 0 || height == 0 {
-        return (vec![0.0; w * h], w, h);
-    }
-    for y in 0..h {
-        let sy = y.saturating_sub(pad).min(height - 1);
-        let row = &pixels[sy * width..(sy + 1) * width];
-        out.extend(std::iter::repeat_n(row[0], pad));
-        out.extend_from_slice(row);
-        out.extend(std::iter::repeat_n(row[width - 1], pad));
-    }
-    (out, w, h)
-}
-
-/// Frame pixel coordinate of a downscaled-pixel coordinate (pixel centres at integers in
-/// both).
-fn to_frame(v: f64, factor: u32) -> f64 {
-    f64::from(factor) * (v + 0.5) - 0.5
-}
-
-/// Downscaled-pixel coordinate of a frame coordinate.
-fn to_downscaled(v: f64, factor: u32) -> f64 {
-    (v + 0.5) / f64::from(factor) - 0.5
-}
-
-/// A box in downscaled pixels from one in frame pixels.
-///
-/// ```
-/// use drogue_geometry::BoundingBox;
-/// let b = BoundingBox::new(99.5, 199.5, 40.0, 20.0).unwrap();
-/// let d = drogue_nn::box_to_downscaled(&b, 4);
-/// assert_eq!((d.x, d.y, d.width, d.height), (24.5, 49.5, 10.0, 5.0));
-/// ```
-pub fn box_to_downscaled(b: &BoundingBox, factor: u32) -> BoundingBox {
-    BoundingBox {
-        x: to_downscaled(b.x, factor),
-        y: to_downscaled(b.y, factor),
-        width: b.width / f64::from(factor),
-        height: b.height / f64::from(factor),
-    }
 }
 
 /// A convolution layer: `weight[O][C·k·k]`, `bias[O]`.
@@ -515,7 +80,7 @@ pub struct Detector {
     config: DetectorConfig,
     /// `conv1` … `conv4`, then `head`.
     layers: Vec<Layer>,
-    /// The weights packed for the batch-1 kernels (`crate::infer`), built on first use;
+    /// The weights packed for the batch-1 kernels ([`drogue_nn::kernels`]), built on first use;
     /// dropped by everything that can change a weight.
     fast: FastCache<DetectorPacked>,
 }
@@ -536,10 +101,10 @@ pub struct DetectorWorkspace {
 }
 
 /// A batch of same-size inputs, `[4][count][rows][columns]`, and their layer sizes.
-struct Batch<'a> {
-    input: &'a [f32],
-    count: usize,
-    shape: &'a Shape,
+pub(crate) struct Batch<'a> {
+    pub(crate) input: &'a [f32],
+    pub(crate) count: usize,
+    pub(crate) shape: &'a Shape,
 }
 
 /// What a frame's training target says: the rim box in downscaled pixels, or none.
@@ -552,7 +117,7 @@ impl Detector {
     /// A detector with fresh weights (seeded by `config.seed`).
     ///
     /// ```
-    /// let d = drogue_nn::Detector::new(drogue_nn::DetectorConfig::default()).unwrap();
+    /// let d = drogue_detect::Detector::new(drogue_detect::DetectorConfig::default()).unwrap();
     /// assert!(d.parameter_count() > 10_000);
     /// ```
     pub fn new(config: DetectorConfig) -> Result<Self> {
@@ -579,7 +144,7 @@ impl Detector {
     /// The configuration.
     ///
     /// ```
-    /// let d = drogue_nn::Detector::new(Default::default()).unwrap();
+    /// let d = drogue_detect::Detector::new(Default::default()).unwrap();
     /// assert_eq!(d.config().downscale, 4);
     /// ```
     pub fn config(&self) -> &DetectorConfig {
@@ -589,7 +154,7 @@ impl Detector {
     /// Set the score threshold (e.g. the one chosen on validation frames).
     ///
     /// ```
-    /// let mut d = drogue_nn::Detector::new(Default::default()).unwrap();
+    /// let mut d = drogue_detect::Detector::new(Default::default()).unwrap();
     /// d.set_score_threshold(0.3).unwrap();
     /// assert!(d.set_score_threshold(1.5).is_err());
     /// ```
@@ -599,74 +164,6 @@ impl Detector {
         c.validate()?;
         self.config = c;
         Ok(())
-    }
-
-    /// Number of weights and biases.
-    ///
-    /// ```
-    /// let d = drogue_nn::Detector::new(Default::default()).unwrap();
-    /// assert_eq!(d.parameter_count(), d.parameters().iter().map(|(_, p)| p.len()).sum::<usize>());
-    /// ```
-    pub fn parameter_count(&self) -> usize {
-        self.layers
-            .iter()
-            .map(|l| l.weight.len() + l.bias.len())
-            .sum()
-    }
-
-    /// Every tensor with its checkpoint key, in a fixed order.
-    ///
-    /// ```
-    /// let d = drogue_nn::Detector::new(Default::default()).unwrap();
-    /// assert_eq!(d.parameters()[0].0, "conv1.weight");
-    /// ```
-    pub fn parameters(&self) -> Vec<(String, &[f32])> {
-        self.layers
-            .iter()
-            .zip(LAYER_NAMES)
-            .flat_map(|(l, name)| {
-                [
-                    (format!("{name}.weight"), l.weight.as_slice()),
-                    (format!("{name}.bias"), l.bias.as_slice()),
-                ]
-            })
-            .collect()
-    }
-
-    fn shapes(&self) -> Vec<Vec<usize>> {
-        self.layers
-            .iter()
-            .flat_map(|l| {
-                [
-                    vec![l.outputs, l.inputs, l.kernel, l.kernel],
-                    vec![l.outputs],
-                ]
-            })
-            .collect()
-    }
-
-    fn tensors_mut(&mut self) -> Vec<&mut Vec<f32>> {
-        self.fast.reset();
-        self.layers
-            .iter_mut()
-            .flat_map(|l| [&mut l.weight, &mut l.bias])
-            .collect()
-    }
-
-    /// A detector of the same shape with every value zero (gradients, Adam's moments).
-    /// Take the weights of `other`, a detector of the same channels.
-    pub(crate) fn copy_weights_from(&mut self, other: &Detector) {
-        for (mine, theirs) in self.tensors_mut().into_iter().zip(other.parameters()) {
-            mine.copy_from_slice(theirs.1);
-        }
-    }
-
-    fn zeros_like(&self) -> Self {
-        let mut z = self.clone();
-        for t in z.tensors_mut() {
-            t.fill(0.0);
-        }
-        z
     }
 
     /// Forward pass over `count` inputs of the same size, `[4][count][rows][columns]`
@@ -705,7 +202,7 @@ impl Detector {
 
     /// The weights packed for the batch-1 `kernels` (`None`: portable, or they do not run
     /// here).
-    fn packed(&self, kernels: Kernels) -> Option<&std::sync::Arc<DetectorPacked>> {
+    fn packed(&self, kernels: Kernels) -> Option<&Arc<DetectorPacked>> {
         self.fast.get_or(kernels, || {
             fn view(l: &Layer) -> ConvWeights<'_> {
                 ConvWeights {
@@ -723,7 +220,7 @@ impl Detector {
     }
 
     /// Forward pass over one input into `ws.head` (`[5][cells]`), on `kernels`: the
-    /// direct AVX-512 or AVX2 convolutions (`crate::infer`) or the training path.
+    /// direct AVX-512 or AVX2 convolutions ([`drogue_nn::kernels`]) or the training path.
     fn forward_one(
         &self,
         planes: &[f32],
@@ -735,7 +232,7 @@ impl Detector {
             Kernels::Portable => self.forward_into(planes, 1, shape, ws),
             k => {
                 let packed = self.packed(k).ok_or_else(|| k.unavailable())?;
-                crate::infer::run_detector(
+                run_detector(
                     packed,
                     planes,
                     shape.conv_in,
@@ -815,8 +312,8 @@ impl Detector {
     /// hose's end), the drogue is often the next peak.
     ///
     /// ```
-    /// let d = drogue_nn::Detector::new(Default::default()).unwrap();
-    /// let input = drogue_nn::DetectorInput::of_downscaled(&vec![0.5; 320 * 240], 320, 240, 4);
+    /// let d = drogue_detect::Detector::new(Default::default()).unwrap();
+    /// let input = drogue_detect::DetectorInput::of_downscaled(&vec![0.5; 320 * 240], 320, 240, 4);
     /// let mut ws = Default::default();
     /// let all = d.detect_candidates(&input, 3, 0.0, &mut ws).unwrap();
     /// let best = d.detect_input(&input, &mut ws).unwrap().unwrap();
@@ -846,7 +343,7 @@ impl Detector {
     /// threshold, `None` ("no drogue") otherwise.
     ///
     /// ```
-    /// let d = drogue_nn::Detector::new(Default::default()).unwrap();
+    /// let d = drogue_detect::Detector::new(Default::default()).unwrap();
     /// let frame = image::GrayImage::from_pixel(640, 480, image::Luma([200]));
     /// let found = d.detect(&frame, &mut Default::default()).unwrap();
     /// assert!(found.is_none()); // an untrained detector scores about 0.01 everywhere
@@ -867,7 +364,7 @@ impl Detector {
     /// detector was trained ([`DetectorConfig::pad`]).
     ///
     /// ```
-    /// let d = drogue_nn::Detector::new(drogue_nn::DetectorConfig { pad: 8, ..Default::default() }).unwrap();
+    /// let d = drogue_detect::Detector::new(drogue_detect::DetectorConfig { pad: 8, ..Default::default() }).unwrap();
     /// let input = d.input(&image::GrayImage::new(1280, 960), 4);
     /// assert_eq!((input.columns, input.rows), (168, 128));
     /// ```
@@ -884,7 +381,7 @@ impl Detector {
     /// in the region's pixels), area-averaged by `downscale`, padded as trained when `pad`.
     ///
     /// ```
-    /// let d = drogue_nn::Detector::new(drogue_nn::DetectorConfig { pad: 8, ..Default::default() }).unwrap();
+    /// let d = drogue_detect::Detector::new(drogue_detect::DetectorConfig { pad: 8, ..Default::default() }).unwrap();
     /// let frame = image::GrayImage::new(1280, 960);
     /// let input = d.input_region(&frame, [100, 100, 400, 400], 4, false);
     /// assert_eq!((input.columns, input.rows, input.pad), (50, 50, 0));
@@ -905,8 +402,8 @@ impl Detector {
     /// only when the box is degenerate).
     ///
     /// ```
-    /// let d = drogue_nn::Detector::new(Default::default()).unwrap();
-    /// let input = drogue_nn::DetectorInput::of_downscaled(&vec![0.5; 320 * 240], 320, 240, 4);
+    /// let d = drogue_detect::Detector::new(Default::default()).unwrap();
+    /// let input = drogue_detect::DetectorInput::of_downscaled(&vec![0.5; 320 * 240], 320, 240, 4);
     /// let best = d.detect_input(&input, &mut Default::default()).unwrap().unwrap();
     /// assert!(best.score > 0.0 && best.score < 0.1);
     /// ```
@@ -924,7 +421,7 @@ impl Detector {
     /// training path); an error when this CPU does not run them.
     ///
     /// ```
-    /// use drogue_nn::{Detector, DetectorInput, Kernels};
+    /// use drogue_detect::{Detector, DetectorInput, Kernels};
     /// let d = Detector::new(Default::default()).unwrap();
     /// let input = DetectorInput::of_downscaled(&vec![0.5; 200 * 150], 200, 150, 4);
     /// let mut ws = Default::default();
@@ -947,7 +444,7 @@ impl Detector {
 
     /// Loss of a batch of same-size inputs and its gradients (added into `grads`).
     /// `targets[n]` is sample n's rim box in downscaled pixels of its input.
-    fn loss_and_gradients(
+    pub(crate) fn loss_and_gradients(
         &self,
         batch: &Batch<'_>,
         targets: &[DetectorTarget],
@@ -1046,64 +543,17 @@ impl Detector {
         loss / f64::from(normaliser)
     }
 
-    /// Serialise the weights (safetensors).
-    fn to_safetensors(&self) -> Result<Vec<u8>> {
-        crate::checkpoint::serialize_tensors(self.parameters(), self.shapes(), None)
-    }
-
-    /// Fill the weights from safetensors bytes (every tensor present, shapes equal).
-    fn fill_from(&mut self, bytes: &[u8], path: &Path) -> Result<()> {
-        let model_error = |message: String| NnError::Model {
-            path: path.to_path_buf(),
-            message,
-        };
-        let file = SafeTensors::deserialize(bytes)
-            .map_err(|e| model_error(format!("not a valid safetensors file ({e})")))?;
-        let names: Vec<String> = self.parameters().into_iter().map(|(n, _)| n).collect();
-        let shapes = self.shapes();
-        for ((name, shape), values) in names.iter().zip(shapes).zip(self.tensors_mut()) {
-            let tensor = file.tensor(name).map_err(|_| {
-                model_error(format!(
-                    "tensor `{name}` is missing (does the file match {DETECTOR_FILE}?)"
-                ))
-            })?;
-            if tensor.dtype() != Dtype::F32 || tensor.shape() != shape.as_slice() {
-                return Err(model_error(format!(
-                    "tensor `{name}` is {:?} {:?}, expected F32 {shape:?}",
-                    tensor.dtype(),
-                    tensor.shape()
-                )));
-            }
-            for (v, b) in values.iter_mut().zip(tensor.data().chunks_exact(4)) {
-                *v = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
-            }
-            if values.iter().any(|v| !v.is_finite()) {
-                return Err(model_error(format!(
-                    "tensor `{name}` has non-finite values"
-                )));
-            }
-        }
-        Ok(())
-    }
-
     /// Write the detector into `dir` (`detector.json`, `model.safetensors`), atomically
     /// file by file.
     ///
     /// ```
     /// let dir = tempfile::tempdir().unwrap();
-    /// let d = drogue_nn::Detector::new(Default::default()).unwrap();
+    /// let d = drogue_detect::Detector::new(Default::default()).unwrap();
     /// d.save(dir.path()).unwrap();
-    /// assert_eq!(drogue_nn::Detector::load(dir.path()).unwrap(), d);
+    /// assert_eq!(drogue_detect::Detector::load(dir.path()).unwrap(), d);
     /// ```
     pub fn save(&self, dir: &Path) -> Result<()> {
-        std::fs::create_dir_all(dir).map_err(|source| NnError::Io {
-            path: dir.to_path_buf(),
-            source,
-        })?;
-        drogue_data::write_bytes_atomic(
-            &dir.join(crate::checkpoint::WEIGHTS_FILE),
-            &self.to_safetensors()?,
-        )?;
+        save_weights(self, dir, None)?;
         drogue_data::write_json_atomic(&dir.join(DETECTOR_FILE), &self.config)?;
         Ok(())
     }
@@ -1111,163 +561,65 @@ impl Detector {
     /// Load a detector folder written by [`Detector::save`] (or by training).
     ///
     /// ```
-    /// let err = drogue_nn::Detector::load(std::path::Path::new("no/such/folder")).unwrap_err();
+    /// let err = drogue_detect::Detector::load(std::path::Path::new("no/such/folder")).unwrap_err();
     /// assert!(err.to_string().contains("detector.json"));
     /// ```
     pub fn load(dir: &Path) -> Result<Self> {
         let path = dir.join(DETECTOR_FILE);
-        let config: DetectorConfig = crate::checkpoint::read_config(&path, "detector")?;
+        let config: DetectorConfig = read_config(&path, "detector")?;
         config.validate().map_err(|e| NnError::Model {
             path: path.clone(),
             message: e.to_string(),
         })?;
         let mut detector = Self::new(config)?;
-        let weights = dir.join(crate::checkpoint::WEIGHTS_FILE);
-        let bytes = std::fs::read(&weights).map_err(|source| NnError::Io {
-            path: weights.clone(),
-            source,
-        })?;
-        detector.fill_from(&bytes, &weights)?;
+        load_weights(&mut detector, dir, DETECTOR_FILE)?;
         Ok(detector)
     }
 }
 
-/// Cells of a `width`-wide logit map to decode, best first: the best cell, then the other
-/// cells above all their eight neighbours (a tie goes to the earlier cell) whose logit is
-/// at least `min_logit`; at most `max` (at least 1) in all.
-fn peak_cells(logits: &[f32], width: usize, max: usize, min_logit: f32) -> Vec<usize> {
-    let mut best = 0;
-    for (i, &v) in logits.iter().enumerate() {
-        if v > logits[best] {
-            best = i;
-        }
+/// Layer names are the checkpoint keys: `conv1.weight`, `conv1.bias`, …, `head.bias`.
+///
+/// ```
+/// use drogue_nn::ParamSet;
+/// let d = drogue_detect::Detector::new(Default::default()).unwrap();
+/// assert_eq!(d.parameters()[0].0, "conv1.weight");
+/// assert!(d.parameter_count() > 10_000);
+/// ```
+impl ParamSet for Detector {
+    fn tensors(&self) -> Vec<Tensor<'_>> {
+        self.layers
+            .iter()
+            .zip(LAYER_NAMES)
+            .flat_map(|(l, name)| {
+                [
+                    Tensor {
+                        name: format!("{name}.weight"),
+                        shape: vec![l.outputs, l.inputs, l.kernel, l.kernel],
+                        values: &l.weight,
+                    },
+                    Tensor {
+                        name: format!("{name}.bias"),
+                        shape: vec![l.outputs],
+                        values: &l.bias,
+                    },
+                ]
+            })
+            .collect()
     }
-    let mut cells = vec![best];
-    if max <= 1 || width == 0 {
-        return cells;
-    }
-    let height = logits.len() / width;
-    let is_peak = |i: usize| {
-        let (r, c) = (i / width, i % width);
-        let rows = r.saturating_sub(1)..(r + 2).min(height);
-        rows.flat_map(|rr| (c.saturating_sub(1)..(c + 2).min(width)).map(move |cc| rr * width + cc))
-            .all(|j| j == i || logits[j] < logits[i] || (logits[j] == logits[i] && j > i))
-    };
-    let mut others: Vec<usize> = (0..logits.len())
-        .filter(|&i| i != best && logits[i] >= min_logit && is_peak(i))
-        .collect();
-    others.sort_by(|&a, &b| logits[b].total_cmp(&logits[a]).then(a.cmp(&b)));
-    cells.extend(others.into_iter().take(max - 1));
-    cells
-}
 
-/// The logit of a probability (±∞ at and beyond 0 and 1).
-fn logit(p: f32) -> f32 {
-    if p <= 0.0 {
-        f32::NEG_INFINITY
-    } else if p >= 1.0 {
-        f32::INFINITY
-    } else {
-        (p / (1.0 - p)).ln()
-    }
-}
-
-fn sigmoid(z: f32) -> f32 {
-    1.0 / (1.0 + (-z).exp())
-}
-
-/// `ln(1 + e^x)` without overflow.
-fn softplus(x: f32) -> f32 {
-    if x > 15.0 { x } else { x.exp().ln_1p() }
-}
-
-/// CenterNet's penalty-reduced focal loss (α = 2, β = 4) of one cell with logit `z` and
-/// target `y` (1 at the drogue's cell, a Gaussian bump around it), and its derivative by `z`.
-fn focal(z: f32, y: f32) -> (f32, f32) {
-    let p = sigmoid(z);
-    if y >= 1.0 {
-        let log_p = -softplus(-z);
-        let q = 1.0 - p;
-        (-q * q * log_p, q * q * (2.0 * p * log_p - q))
-    } else {
-        let log_q = -softplus(z);
-        let w = (1.0 - y).powi(4);
-        (
-            -w * p * p * log_q,
-            w * p * p * (p - 2.0 * (1.0 - p) * log_q),
-        )
+    fn tensors_mut(&mut self) -> Vec<&mut [f32]> {
+        self.fast.reset();
+        self.layers
+            .iter_mut()
+            .flat_map(|l| [l.weight.as_mut_slice(), l.bias.as_mut_slice()])
+            .collect()
     }
 }
-
-/// Smooth L1 (quadratic below 0.1) and its derivative.
-fn smooth_l1(e: f32) -> (f32, f32) {
-    const BETA: f32 = 0.1;
-    if e.abs() < BETA {
-        (0.5 * e * e / BETA, e / BETA)
-    } else {
-        (e.abs() - 0.5 * BETA, e.signum())
-    }
-}
-
-/// The regression target at the drogue's cell.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Peak {
-    cell: usize,
-    /// Offset x, offset y (cells), log width, log height (log of cells).
-    regression: [f32; 4],
-}
-
-#[derive(Debug, Clone, PartialEq)]
-struct HeatTarget {
-    values: Vec<f32>,
-    peak: Option<Peak>,
-}
-
-/// The heat map and regression targets of one input with `gh × gw` cells.
-fn heat_target(target: Option<&BoundingBox>, gh: usize, gw: usize) -> HeatTarget {
-    let mut values = vec![0.0f32; gh * gw];
-    let Some(b) = target else {
-        return HeatTarget { values, peak: None };
-    };
-    let c = b.centre();
-    let (u, v) = ((c.x - CELL_ORIGIN) / CELL, (c.y - CELL_ORIGIN) / CELL);
-    let col = u.round().clamp(0.0, (gw - 1) as f64) as usize;
-    let row = v.round().clamp(0.0, (gh - 1) as f64) as usize;
-    let sigma = (b.width.max(b.height) / CELL / 6.0).clamp(0.5, 2.0);
-    for r in 0..gh {
-        for q in 0..gw {
-            let d2 = (q as f64 - u).powi(2) + (r as f64 - v).powi(2);
-            values[r * gw + q] = (-d2 / (2.0 * sigma * sigma)).exp() as f32;
-        }
-    }
-    let cell = row * gw + col;
-    values[cell] = 1.0;
-    // Other cells never reach 1 (they are negatives, down-weighted near the peak).
-    for (i, v) in values.iter_mut().enumerate() {
-        if i != cell {
-            *v = v.min(0.999);
-        }
-    }
-    HeatTarget {
-        values,
-        peak: Some(Peak {
-            cell,
-            regression: [
-                (u - col as f64) as f32,
-                (v - row as f64) as f32,
-                (b.width / CELL).ln() as f32,
-                (b.height / CELL).ln() as f32,
-            ],
-        }),
-    }
-}
-
-pub mod regions;
-pub mod training;
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::input::*;
 
     #[test]
     fn area_means_are_the_block_means_for_every_factor() {
@@ -1705,7 +1057,7 @@ mod tests {
             Detector::load(dir.path()).unwrap_or_else(|e| panic!("{e}")),
             det
         );
-        let weights = dir.path().join(crate::checkpoint::WEIGHTS_FILE);
+        let weights = dir.path().join(drogue_nn::WEIGHTS_FILE);
         std::fs::write(&weights, b"garbage").unwrap_or_else(|e| panic!("{e}"));
         let err = Detector::load(dir.path()).unwrap_err().to_string();
         assert!(

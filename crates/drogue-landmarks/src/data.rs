@@ -18,7 +18,7 @@ use image::GrayImage;
 use rand::{Rng, RngExt};
 use serde::{Deserialize, Serialize};
 
-use crate::error::{NnError, Result};
+use drogue_nn::{NnError, Result};
 
 /// One labelled drogue.
 #[derive(Debug, Clone)]
@@ -47,7 +47,7 @@ impl LabelledDrogue {
     /// the fitted ellipses otherwise), so that datasets of both schemes train one network.
     ///
     /// ```no_run
-    /// # let drogue: drogue_nn::LabelledDrogue = todo!();
+    /// # let drogue: drogue_landmarks::LabelledDrogue = todo!();
     /// use drogue_geometry::LandmarkScheme;
     /// let d = drogue.in_scheme(LandmarkScheme::ImageAxis);
     /// assert_eq!(d.scheme, LandmarkScheme::ImageAxis);
@@ -86,7 +86,7 @@ impl Split {
     /// The split of an image id.
     ///
     /// ```
-    /// use drogue_nn::Split;
+    /// use drogue_landmarks::Split;
     /// let counts = (0..10_000u64).fold([0; 3], |mut c, id| {
     ///     c[Split::of(id) as usize] += 1;
     ///     c
@@ -110,7 +110,7 @@ impl Split {
 /// skipped; the others are returned.
 ///
 /// ```no_run
-/// let (drogues, skipped) = drogue_nn::load_labelled(std::path::Path::new("data/flight")).unwrap();
+/// let (drogues, skipped) = drogue_landmarks::load_labelled(std::path::Path::new("data/flight")).unwrap();
 /// assert!(skipped.is_empty());
 /// ```
 pub fn load_labelled(dir: &Path) -> Result<(Vec<LabelledDrogue>, Vec<String>)> {
@@ -266,9 +266,9 @@ fn sample(image: &GrayImage, x: f64, y: f64) -> f32 {
 /// (pass [`Augmentation::NONE`] for the plain box).
 ///
 /// ```no_run
-/// # let drogue: drogue_nn::LabelledDrogue = todo!();
+/// # let drogue: drogue_landmarks::LabelledDrogue = todo!();
 /// let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(1);
-/// let p = drogue_nn::prepare(&drogue, 64, &drogue_nn::Augmentation::default(), &mut rng).unwrap();
+/// let p = drogue_landmarks::prepare(&drogue, 64, &drogue_landmarks::Augmentation::default(), &mut rng).unwrap();
 /// assert_eq!((p.pixels.len(), p.targets.len()), (64 * 64, 96));
 /// ```
 pub fn prepare<R: Rng>(
@@ -377,81 +377,12 @@ fn box_pixels(
     pixels
 }
 
-/// The network input for a drogue box of a grey image: the box resampled to `size × size`
-/// values in [0, 1] (the mapping training uses; equations 5–6 invert it).
-///
-/// ```
-/// let image = image::GrayImage::from_pixel(100, 80, image::Luma([51]));
-/// let b = drogue_geometry::BoundingBox::new(10.0, 10.0, 40.0, 30.0).unwrap();
-/// let input = drogue_nn::box_input(&image, &b, 64);
-/// assert_eq!(input.len(), 64 * 64);
-/// assert!((input[0] - 0.2).abs() < 1e-6);
-/// ```
-pub fn box_input(image: &GrayImage, bbox: &BoundingBox, size: usize) -> Vec<f32> {
-    // The same samples as `box_pixels` with the identity transform, computed separably
-    // (bilinear interpolation with per-axis clamping is a product of two 1-D filters): a
-    // vertical pass over the columns the taps touch, contiguous along each source row so
-    // that it vectorises, then a horizontal one on only `size` rows. About 30× faster for
-    // a large box than the general resampler; equal to it up to float rounding (tested).
-    let (w, h) = (image.width() as usize, image.height() as usize);
-    if w == 0 || h == 0 || size == 0 {
-        return vec![0.0; size * size];
-    }
-    let (sx, sy) = (bbox.width / size as f64, bbox.height / size as f64);
-    let taps = sx.max(sy).ceil().clamp(1.0, 4.0) as usize;
-    let cols = axis_taps(bbox.x, sx, size, taps, w);
-    let rows = axis_taps(bbox.y, sy, size, taps, h);
-    let first = cols.iter().map(|t| t.0).min().unwrap_or(0);
-    let last = cols.iter().map(|t| t.0).max().unwrap_or(0);
-    let span = last + 1 - first;
-    // vertical[j][c − first]: the source columns filtered to output row j.
-    let raw = image.as_raw();
-    let mut vertical = vec![0.0f32; size * span];
-    for (j, taps) in rows.chunks_exact(2 * taps).enumerate() {
-        let out = &mut vertical[j * span..(j + 1) * span];
-        for &(r, wr) in taps {
-            let line = &raw[r * w + first..r * w + first + span];
-            for (o, &v) in out.iter_mut().zip(line) {
-                *o += wr * f32::from(v);
-            }
-        }
-    }
-    let mut pixels = vec![0.0f32; size * size];
-    for (j, out) in pixels.chunks_exact_mut(size).enumerate() {
-        let src = &vertical[j * span..(j + 1) * span];
-        for (o, taps) in out.iter_mut().zip(cols.chunks_exact(2 * taps)) {
-            *o = taps.iter().map(|&(c, wc)| wc * src[c - first]).sum::<f32>() / 255.0;
-        }
-    }
-    pixels
-}
-
-/// Along one axis: for each of `size` outputs, the `2 × taps` (input index, weight) pairs
-/// of its `taps` linearly interpolated samples (weights sum to 1), as `box_pixels` places
-/// them, output after output in one flat list.
-fn axis_taps(start: f64, step: f64, size: usize, taps: usize, len: usize) -> Vec<(usize, f32)> {
-    let mut out = Vec::with_capacity(size * 2 * taps);
-    let share = 1.0 / taps as f32;
-    for i in 0..size {
-        for t in 0..taps {
-            let u = (start + (i as f64 + (t as f64 + 0.5) / taps as f64) * step - 0.5)
-                .clamp(0.0, (len - 1) as f64);
-            let u0 = u as usize;
-            let u1 = (u0 + 1).min(len - 1);
-            let f = (u - u0 as f64) as f32;
-            out.push((u0, (1.0 - f) * share));
-            out.push((u1, f * share));
-        }
-    }
-    out
-}
-
 /// Landmarks in pixels of the drogue image from normalised network outputs (equations 5–6).
 ///
 /// ```
 /// use drogue_geometry::BoundingBox;
 /// let b = BoundingBox::new(10.0, 20.0, 100.0, 50.0).unwrap();
-/// let p = drogue_nn::denormalise(&[0.5, 0.5], &b);
+/// let p = drogue_landmarks::denormalise(&[0.5, 0.5], &b);
 /// assert_eq!((p[0].x, p[0].y), (60.0, 45.0));
 /// ```
 pub fn denormalise(values: &[f32], bbox: &BoundingBox) -> Vec<Point2<f64>> {
@@ -469,6 +400,7 @@ pub fn denormalise(values: &[f32], bbox: &BoundingBox) -> Vec<Point2<f64>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use drogue_nn::box_input;
     use rand::SeedableRng;
 
     #[test]

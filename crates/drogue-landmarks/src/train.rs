@@ -11,16 +11,20 @@ use std::path::{Path, PathBuf};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rayon::prelude::*;
-use safetensors::SafeTensors;
 use serde::{Deserialize, Serialize};
 
 use drogue_geometry::INNER_LANDMARKS;
 
-use crate::adam::{Adam, AdamConfig};
-use crate::checkpoint::{from_safetensors, load_model, save_model, to_safetensors};
+use drogue_nn::{
+    Adam, AdamConfig, NnError, ParamSet, Result, StepDecay, check_resume, load_training,
+    save_training,
+};
+
+use crate::backward::loss_and_gradients;
+use crate::config::NetConfig;
 use crate::data::{Augmentation, LabelledDrogue, denormalise, prepare};
-use crate::error::{NnError, Result};
-use crate::net::{NetConfig, Network, Workspace, loss_and_gradients};
+use crate::model::{CONFIG_FILE, load_model, save_model};
+use crate::net::{Network, Workspace};
 
 /// The training configuration (saved as `train.json`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -56,7 +60,7 @@ impl TrainConfig {
     /// learning rate 1e-4, ×0.1 every 10 000 of 30 000 steps.
     ///
     /// ```
-    /// let t = drogue_nn::TrainConfig::paper(drogue_nn::NetConfig::preset(drogue_nn::Arch::Mpdcnn));
+    /// let t = drogue_landmarks::TrainConfig::paper(drogue_landmarks::NetConfig::preset(drogue_landmarks::Arch::Mpdcnn));
     /// assert_eq!(t.batch, 128);
     /// assert!(t.validate().is_ok());
     /// ```
@@ -79,7 +83,7 @@ impl TrainConfig {
     /// Check every value.
     ///
     /// ```
-    /// let mut t = drogue_nn::TrainConfig::paper(drogue_nn::NetConfig::preset(drogue_nn::Arch::Sc1));
+    /// let mut t = drogue_landmarks::TrainConfig::paper(drogue_landmarks::NetConfig::preset(drogue_landmarks::Arch::Sc1));
     /// t.batch = 0;
     /// assert!(t.validate().is_err());
     /// ```
@@ -111,15 +115,18 @@ impl TrainConfig {
     /// The learning rate at `step` (0-based).
     ///
     /// ```
-    /// let t = drogue_nn::TrainConfig::paper(drogue_nn::NetConfig::preset(drogue_nn::Arch::Sc1));
+    /// let t = drogue_landmarks::TrainConfig::paper(drogue_landmarks::NetConfig::preset(drogue_landmarks::Arch::Sc1));
     /// assert_eq!(t.rate_at(9_999), 1e-4);
     /// assert!((t.rate_at(10_000) - 1e-5).abs() < 1e-12);
     /// ```
     pub fn rate_at(&self, step: u64) -> f32 {
-        self.learning_rate
-            * self
-                .gamma
-                .powi((step / self.step_every).min(i32::MAX as u64) as i32)
+        StepDecay {
+            rate: self.learning_rate,
+            gamma: self.gamma,
+            every: self.step_every,
+            max_drops: u32::MAX,
+        }
+        .rate_at(step)
     }
 }
 
@@ -151,17 +158,12 @@ pub struct Progress {
     pub validation: Option<f64>,
 }
 
-/// Files of a training folder.
-const TRAIN_FILE: &str = "train.json";
-const STATE_FILE: &str = "state.json";
-const OPTIMIZER_FILE: &str = "optimizer.safetensors";
-
 /// Landmark error e (equation 16) of `network` on `drogues` without augmentation: the mean
 /// over landmarks the architecture predicts of the distance to the label over the box width.
 ///
 /// ```no_run
-/// # let (net, drogues): (drogue_nn::Network, Vec<drogue_nn::LabelledDrogue>) = todo!();
-/// let e = drogue_nn::landmark_error(&net, &drogues).unwrap();
+/// # let (net, drogues): (drogue_landmarks::Network, Vec<drogue_landmarks::LabelledDrogue>) = todo!();
+/// let e = drogue_landmarks::landmark_error(&net, &drogues).unwrap();
 /// ```
 pub fn landmark_error(network: &Network, drogues: &[LabelledDrogue]) -> Result<f64> {
     let per = per_landmark_errors(network, drogues)?;
@@ -243,60 +245,34 @@ fn io(path: &Path) -> impl Fn(std::io::Error) -> NnError + '_ {
     }
 }
 
+/// The settings `--resume` compares: all but the step count.
+fn comparable(c: &TrainConfig) -> TrainConfig {
+    TrainConfig {
+        iterations: 0,
+        ..c.clone()
+    }
+}
+
 fn save_checkpoint(
     dir: &Path,
     network: &Network,
-    adam: &Adam,
+    adam: &Adam<Network>,
     config: &TrainConfig,
     state: &TrainState,
 ) -> Result<()> {
     // Weights first, the state last: a state file always names weights that exist.
     save_model(network, dir)?;
-    let mut moments = to_safetensors(&adam.m, None)?;
-    drogue_data::write_bytes_atomic(&dir.join(format!("{OPTIMIZER_FILE}.m")), &moments)?;
-    moments = to_safetensors(&adam.v, None)?;
-    drogue_data::write_bytes_atomic(&dir.join(format!("{OPTIMIZER_FILE}.v")), &moments)?;
-    drogue_data::write_json_atomic(&dir.join(TRAIN_FILE), config)?;
-    drogue_data::write_json_atomic(&dir.join(STATE_FILE), &(adam.step, state))?;
-    Ok(())
+    save_training(dir, adam, config, state)
 }
 
-fn load_checkpoint(dir: &Path, config: &TrainConfig) -> Result<(Network, Adam, TrainState)> {
-    let path = dir.join(TRAIN_FILE);
-    let text = std::fs::read_to_string(&path).map_err(io(&path))?;
-    let saved: TrainConfig = serde_json::from_str(&text).map_err(|e| NnError::Model {
-        path: path.clone(),
-        message: e.to_string(),
-    })?;
-    let comparable = |c: &TrainConfig| TrainConfig {
-        iterations: 0,
-        ..c.clone()
-    };
-    if comparable(&saved) != comparable(config) {
-        return Err(NnError::Model {
-            path,
-            message: "--resume: the settings differ from the interrupted run's (only --iterations may change)".into(),
-        });
-    }
+fn load_checkpoint(
+    dir: &Path,
+    config: &TrainConfig,
+) -> Result<(Network, Adam<Network>, TrainState)> {
+    check_resume(dir, config, comparable, config.iterations)?;
     let network = load_model(dir)?;
     let mut adam = Adam::new(&network, config.adam);
-    for (moments, suffix) in [(&mut adam.m, "m"), (&mut adam.v, "v")] {
-        let p = dir.join(format!("{OPTIMIZER_FILE}.{suffix}"));
-        let bytes = std::fs::read(&p).map_err(io(&p))?;
-        SafeTensors::deserialize(&bytes).map_err(|e| NnError::Model {
-            path: p.clone(),
-            message: e.to_string(),
-        })?;
-        from_safetensors(moments, &bytes, &p)?;
-    }
-    let p = dir.join(STATE_FILE);
-    let text = std::fs::read_to_string(&p).map_err(io(&p))?;
-    let (step, state): (u64, TrainState) =
-        serde_json::from_str(&text).map_err(|e| NnError::Model {
-            path: p.clone(),
-            message: e.to_string(),
-        })?;
-    adam.step = step;
+    let state = load_training(dir, &mut adam, CONFIG_FILE)?;
     Ok((network, adam, state))
 }
 
@@ -319,10 +295,10 @@ pub struct Start {
 /// Train `config.network` on `train`, validating on `validation`, writing into `out`.
 ///
 /// ```no_run
-/// # let (train, val): (Vec<drogue_nn::LabelledDrogue>, Vec<drogue_nn::LabelledDrogue>) = todo!();
-/// use drogue_nn::{Arch, NetConfig, Start, TrainConfig};
+/// # let (train, val): (Vec<drogue_landmarks::LabelledDrogue>, Vec<drogue_landmarks::LabelledDrogue>) = todo!();
+/// use drogue_landmarks::{Arch, NetConfig, Start, TrainConfig};
 /// let config = TrainConfig::paper(NetConfig::preset(Arch::Sc1));
-/// let state = drogue_nn::train(&config, &train, &val, "models/sc1".as_ref(), &Start::default(), |_| {}).unwrap();
+/// let state = drogue_landmarks::train(&config, &train, &val, "models/sc1".as_ref(), &Start::default(), |_| {}).unwrap();
 /// println!("validation error {:?}", state.validation.last());
 /// ```
 pub fn train(
@@ -338,7 +314,7 @@ pub fn train(
         return Err(NnError::Config("no training samples".into()));
     }
     std::fs::create_dir_all(out).map_err(io(out))?;
-    let (mut network, mut adam, mut state) = if start.resume && out.join(STATE_FILE).is_file() {
+    let (mut network, mut adam, mut state) = if start.resume {
         load_checkpoint(out, config)?
     } else {
         let mut network = Network::new(config.network.clone())?;
@@ -355,14 +331,12 @@ pub fn train(
                     });
                 }
             }
-            let values: Vec<Vec<f32>> = trained
-                .parameters()
-                .into_iter()
-                .map(|(_, p)| p.to_vec())
-                .collect();
-            for (t, v) in network.tensors_mut().into_iter().zip(values) {
-                t.copy_from_slice(&v);
-            }
+            network
+                .copy_values_from(&trained)
+                .map_err(|e| NnError::Model {
+                    path: dir.clone(),
+                    message: e.to_string(),
+                })?;
         }
         for (branch, dir) in &start.branches {
             let trained = load_model(dir)?;

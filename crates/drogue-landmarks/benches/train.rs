@@ -2,12 +2,14 @@
 //! for every architecture at the default 64×64 input.
 //!
 //! ```text
-//! cargo bench -p drogue-nn --bench train
+//! cargo bench -p drogue-landmarks --bench train
 //! ```
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use divan::Bencher;
-use drogue_nn::{Adam, AdamConfig, Arch, NetConfig, Network, Workspace, loss_and_gradients};
+use drogue_landmarks::{Arch, NetConfig, Network, Workspace, loss_and_gradients};
+use drogue_nn::ParamSet;
+use drogue_nn::{Adam, AdamConfig};
 
 fn main() {
     // Two worker threads, as on the project's 2-core machine.

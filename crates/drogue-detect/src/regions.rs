@@ -14,10 +14,12 @@ use serde::{Deserialize, Serialize};
 
 use drogue_geometry::BoundingBox;
 
-use super::training::{DetectorFrame, frames_of_dataset};
-use super::{Detector, DetectorWorkspace};
-use crate::data::box_input;
-use crate::error::{NnError, Result};
+use drogue_nn::{NnError, Result, box_input};
+
+use crate::config::{MIN_INPUT, Shape};
+use crate::detector::{Detection, Detector, DetectorWorkspace};
+use crate::input::DetectorInput;
+use crate::training::{DetectorFrame, frames_of_dataset};
 
 /// The region a verifier looks at around a candidate box (saved as `region.json` beside
 /// the verifier's weights).
@@ -46,7 +48,7 @@ impl RegionConfig {
     /// Check the values.
     ///
     /// ```
-    /// let mut c = drogue_nn::RegionConfig::default();
+    /// let mut c = drogue_detect::RegionConfig::default();
     /// assert!(c.validate().is_ok());
     /// c.input = 40;
     /// assert!(c.validate().is_err());
@@ -58,14 +60,14 @@ impl RegionConfig {
                 self.context
             )));
         }
-        if !(super::Shape::of_input(self.input / 2, self.input / 2).is_some()
+        if !(Shape::of_input(self.input / 2, self.input / 2).is_some()
             && self.input.is_multiple_of(2)
             && self.input <= 512)
         {
             return Err(NnError::Config(format!(
                 "region input {} must be even, at most 512 and at least {}",
                 self.input,
-                2 * super::MIN_INPUT
+                2 * MIN_INPUT
             )));
         }
         Ok(())
@@ -76,7 +78,7 @@ impl RegionConfig {
     ///
     /// ```
     /// let b = drogue_geometry::BoundingBox::new(100.0, 100.0, 40.0, 20.0).unwrap();
-    /// let r = drogue_nn::RegionConfig::default().region(&b);
+    /// let r = drogue_detect::RegionConfig::default().region(&b);
     /// assert_eq!((r.bbox.x, r.bbox.y, r.bbox.width), (40.0, 30.0, 160.0));
     /// ```
     pub fn region(&self, candidate: &BoundingBox) -> Region {
@@ -125,7 +127,7 @@ impl Region {
     ///
     /// ```
     /// use drogue_geometry::BoundingBox;
-    /// let r = drogue_nn::Region { bbox: BoundingBox::new(100.0, 50.0, 256.0, 256.0).unwrap(), input: 128 };
+    /// let r = drogue_detect::Region { bbox: BoundingBox::new(100.0, 50.0, 256.0, 256.0).unwrap(), input: 128 };
     /// let b = BoundingBox::new(150.0, 80.0, 40.0, 30.0).unwrap();
     /// let back = r.to_frame(&r.to_input(&b));
     /// assert!((back.x - b.x).abs() < 1e-9 && (back.height - b.height).abs() < 1e-9);
@@ -300,8 +302,8 @@ impl RegionSampling {
 /// An image that cannot be read or used is reported in the second list and skipped.
 ///
 /// ```no_run
-/// let det = drogue_nn::Detector::load("models/detector".as_ref()).unwrap();
-/// let (regions, skipped) = drogue_nn::load_region_frames(
+/// let det = drogue_detect::Detector::load("models/detector".as_ref()).unwrap();
+/// let (regions, skipped) = drogue_detect::load_region_frames(
 ///     "data/det/flight_401".as_ref(), &det, &Default::default(), 1).unwrap();
 /// ```
 pub fn load_region_frames(
@@ -358,8 +360,8 @@ impl Verifier {
     /// A verifier of `detector` (trained at downscale 1 on regions of `region`).
     ///
     /// ```
-    /// let det = drogue_nn::Detector::new(drogue_nn::DetectorConfig { downscale: 1, ..Default::default() }).unwrap();
-    /// assert!(drogue_nn::Verifier::new(det, Default::default()).is_ok());
+    /// let det = drogue_detect::Detector::new(drogue_detect::DetectorConfig { downscale: 1, ..Default::default() }).unwrap();
+    /// assert!(drogue_detect::Verifier::new(det, Default::default()).is_ok());
     /// ```
     pub fn new(detector: Detector, region: RegionConfig) -> Result<Self> {
         region.validate()?;
@@ -398,7 +400,7 @@ impl Verifier {
     /// Load a verifier folder; errors name the file.
     ///
     /// ```no_run
-    /// let v = drogue_nn::Verifier::load("models/verifier".as_ref()).unwrap();
+    /// let v = drogue_detect::Verifier::load("models/verifier".as_ref()).unwrap();
     /// ```
     pub fn load(dir: &Path) -> Result<Self> {
         let path = dir.join(REGION_FILE);
@@ -422,8 +424,8 @@ impl Verifier {
     /// box).
     ///
     /// ```
-    /// let det = drogue_nn::Detector::new(drogue_nn::DetectorConfig { downscale: 1, ..Default::default() }).unwrap();
-    /// let v = drogue_nn::Verifier::new(det, Default::default()).unwrap();
+    /// let det = drogue_detect::Detector::new(drogue_detect::DetectorConfig { downscale: 1, ..Default::default() }).unwrap();
+    /// let v = drogue_detect::Verifier::new(det, Default::default()).unwrap();
     /// let frame = image::GrayImage::from_pixel(640, 480, image::Luma([128]));
     /// let b = drogue_geometry::BoundingBox::new(300.0, 200.0, 30.0, 30.0).unwrap();
     /// let best = v.look(&frame, &b, &mut Default::default()).unwrap().unwrap();
@@ -434,14 +436,14 @@ impl Verifier {
         frame: &GrayImage,
         candidate: &BoundingBox,
         workspace: &mut DetectorWorkspace,
-    ) -> Result<Option<super::Detection>> {
+    ) -> Result<Option<Detection>> {
         let region = self.region.region(candidate);
         let n = self.region.input;
-        let input = super::DetectorInput::of_downscaled(&region.pixels(frame), n, n, 1);
+        let input = DetectorInput::of_downscaled(&region.pixels(frame), n, n, 1);
         Ok(self
             .detector
             .detect_input(&input, workspace)?
-            .map(|d| super::Detection {
+            .map(|d| Detection {
                 bbox: region.to_frame(&d.bbox),
                 score: d.score,
             }))

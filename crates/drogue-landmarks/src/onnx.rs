@@ -12,7 +12,10 @@
 //! The protobuf is written here directly (a few message types of `onnx.proto`), so the
 //! export needs no dependency.
 
-use super::{Network, Part};
+use drogue_nn::ParamSet;
+
+use crate::config::Part;
+use crate::net::Network;
 
 /// ONNX IR version 7 goes with opset 13.
 const IR_VERSION: i64 = 7;
@@ -123,7 +126,7 @@ impl Network {
     /// The network as an ONNX model (the bytes of a `.onnx` file); see the module docs.
     ///
     /// ```
-    /// use drogue_nn::{Arch, NetConfig, Network};
+    /// use drogue_landmarks::{Arch, NetConfig, Network};
     /// let net = Network::new(NetConfig::preset(Arch::Mpdcnn)).unwrap();
     /// let bytes = net.to_onnx();
     /// assert!(bytes.len() > 4 * net.parameter_count());

@@ -2,9 +2,10 @@
 //! same model, an interrupted run resumes to the same model, and models load back.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use drogue_nn::ParamSet;
 use std::path::Path;
 
-use drogue_nn::{
+use drogue_landmarks::{
     Arch, Augmentation, ConvSpec, NetConfig, Split, Start, TrainConfig, landmark_error,
     load_labelled, load_model, train,
 };
@@ -74,8 +75,11 @@ fn a_tiny_model_learns_and_runs_are_reproducible_and_resumable() {
         .into_iter()
         .partition(|d| Split::of(d.image_id) != Split::Validation);
     let c = config(Arch::Mpdcnn, 30);
-    let before =
-        landmark_error(&drogue_nn::Network::new(c.network.clone()).unwrap(), &val).unwrap();
+    let before = landmark_error(
+        &drogue_landmarks::Network::new(c.network.clone()).unwrap(),
+        &val,
+    )
+    .unwrap();
     let a = root.path().join("a");
     let state = train(&c, &train_set, &val, &a, &Start::default(), |_| {}).unwrap();
     assert_eq!(state.step, 30);
@@ -160,11 +164,11 @@ fn the_three_step_strategy_starts_mpdcnn_from_the_single_networks() {
     c.learning_rate = 1e-12;
     train(&c, &drogues, &[], &mp_dir, &start, |_| {}).unwrap();
     let (sc1, mp) = (load_model(&sc1_dir).unwrap(), load_model(&mp_dir).unwrap());
-    let first = |n: &drogue_nn::Network| n.parameters()[0].1.to_vec();
+    let first = |n: &drogue_landmarks::Network| n.parameters()[0].1.to_vec();
     for (a, b) in first(&sc1).iter().zip(first(&mp)) {
         assert!((a - b).abs() < 1e-6);
     }
-    let tensor = |n: &drogue_nn::Network, name: &str| -> Vec<f32> {
+    let tensor = |n: &drogue_landmarks::Network, name: &str| -> Vec<f32> {
         n.parameters()
             .into_iter()
             .find(|(k, _)| k == name)

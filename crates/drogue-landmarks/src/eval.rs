@@ -6,9 +6,9 @@ use serde::{Deserialize, Serialize};
 use drogue_geometry::INNER_LANDMARKS;
 
 use crate::data::LabelledDrogue;
-use crate::error::Result;
 use crate::net::Network;
 use crate::train::predict_all;
+use drogue_nn::Result;
 
 /// Errors of one group of images (fractions of the box width).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -113,8 +113,8 @@ fn groups(conditions: &serde_json::Value) -> Vec<(&'static str, String)> {
 /// Evaluate `network` on `drogues` (their annotated boxes, no augmentation).
 ///
 /// ```no_run
-/// # let (net, drogues): (drogue_nn::Network, Vec<drogue_nn::LabelledDrogue>) = todo!();
-/// let e = drogue_nn::evaluate(&net, &drogues).unwrap();
+/// # let (net, drogues): (drogue_landmarks::Network, Vec<drogue_landmarks::LabelledDrogue>) = todo!();
+/// let e = drogue_landmarks::evaluate(&net, &drogues).unwrap();
 /// println!("e = {:.2} %", 100.0 * e.landmark_error);
 /// ```
 pub fn evaluate(network: &Network, drogues: &[LabelledDrogue]) -> Result<Evaluation> {

@@ -3,12 +3,13 @@
 //! to the inference path) and at batch 8 (the training path).
 //!
 //! ```text
-//! cargo bench -p drogue-nn --bench infer
+//! cargo bench -p drogue-landmarks --bench infer
 //! ```
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use divan::Bencher;
-use drogue_nn::{Arch, Inference, Kernels, NetConfig, Network, Workspace};
+use drogue_landmarks::{Arch, Inference, NetConfig, Network, Workspace};
+use drogue_nn::Kernels;
 
 fn main() {
     // One thread: the figure the issue asks for is per core.

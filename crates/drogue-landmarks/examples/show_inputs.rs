@@ -2,7 +2,7 @@
 //! data pipeline by eye.
 //!
 //! ```text
-//! cargo run --release -p drogue-nn --example show_inputs -- DATASET OUT.png [COUNT]
+//! cargo run --release -p drogue-landmarks --example show_inputs -- DATASET OUT.png [COUNT]
 //! ```
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -10,7 +10,7 @@ use rand::SeedableRng;
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    let (drogues, _) = drogue_nn::load_labelled(std::path::Path::new(&args[1])).unwrap();
+    let (drogues, _) = drogue_landmarks::load_labelled(std::path::Path::new(&args[1])).unwrap();
     let count: usize = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(32);
     let size = 64u32;
     let columns = 8u32;
@@ -18,10 +18,10 @@ fn main() {
     let mut sheet = image::RgbImage::new(columns * size * 2, rows * size * 2);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     for (k, d) in drogues.iter().take(count).enumerate() {
-        let p = drogue_nn::prepare(
+        let p = drogue_landmarks::prepare(
             d,
             size as usize,
-            &drogue_nn::Augmentation::default(),
+            &drogue_landmarks::Augmentation::default(),
             &mut rng,
         )
         .unwrap();
