@@ -1,11 +1,11 @@
 //! `drogue export`: the landmark network in a standard format for other engines.
 
-use drogue_nn::ParamSet;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use drogue_nn::ParamSet;
 
 /// Export the landmark network as ONNX, for other inference engines.
 ///

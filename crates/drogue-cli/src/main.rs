@@ -9,6 +9,7 @@ mod label;
 mod landmarks;
 mod measure;
 mod models;
+mod output;
 mod show;
 mod synth;
 mod track;

@@ -266,16 +266,20 @@ pub fn run(args: &MeasureArgs) -> Result<ExitCode> {
     };
     config.validate()?;
     let items = collect_items(args, &camera, &geometry, &config)?;
-    if let Some(dir) = &args.annotate {
-        if dir.is_dir() && std::fs::read_dir(dir)?.next().is_some() && !args.force {
-            anyhow::bail!(
-                "{}: exists and is not empty (use --force to write into it)",
-                dir.display()
-            );
+    let mut annotate_dir = match &args.annotate {
+        Some(dir) => {
+            let mut o = crate::output::OutputDir::create(dir, args.force)?;
+            for f in &items {
+                if let Ok((measured, _)) = &f.result
+                    && let Some(image) = &measured.image
+                {
+                    o.protect(image);
+                }
+            }
+            Some(o)
         }
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("{}: cannot create", dir.display()))?;
-    }
+        None => None,
+    };
     let id_width = items
         .iter()
         .map(|f| display_id(&f.id).chars().count())
@@ -321,7 +325,7 @@ pub fn run(args: &MeasureArgs) -> Result<ExitCode> {
         let mut record = MeasurementRecord::new(frame.id.clone(), m, &base, frame.truth.as_ref());
         record.image_id = frame.image_id.map(Value::from);
         record.file_name = frame.file_name.clone();
-        if let (Some(dir), Some(image)) = (&args.annotate, &frame_result.image) {
+        if let (Some(dir), Some(image)) = (annotate_dir.as_mut(), &frame_result.image) {
             if let Err(e) = annotate(dir, image, &frame_result, &camera, &frame.id) {
                 eprintln!("warning: {}: {e:#}", image.display());
             }
@@ -722,9 +726,10 @@ fn read_boxes(
     Ok(out)
 }
 
-/// Draw a measured frame into `dir` (named after the image).
+/// Draw a measured frame into `dir` (named after the image; a name taken by an earlier
+/// image of the run gets a numbered suffix, with a note).
 fn annotate(
-    dir: &Path,
+    dir: &mut crate::output::OutputDir,
     image: &Path,
     measured: &Measured,
     camera: &Camera,
@@ -753,7 +758,15 @@ fn annotate(
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| display_id(id));
-    let out = dir.join(format!("{stem}_measured.png"));
+    let name = PathBuf::from(format!("{stem}_measured.png"));
+    let out = dir.path(&name)?;
+    if out.file_name() != name.file_name() {
+        eprintln!(
+            "note: {} drawn as {} (its name was taken by an earlier image)",
+            image.display(),
+            out.display()
+        );
+    }
     drawn
         .save(&out)
         .with_context(|| format!("{}: cannot write", out.display()))?;

@@ -1,6 +1,6 @@
 //! `drogue show`: a dataset's labels drawn over its images, and a contact sheet.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
@@ -54,11 +54,16 @@ pub struct ShowArgs {
 /// Run `drogue show`.
 pub fn run(args: &ShowArgs) -> Result<ExitCode> {
     let dataset = Dataset::open(&args.dataset)?;
-    if args.out.is_dir() && std::fs::read_dir(&args.out)?.next().is_some() && !args.force {
+    let mut out_dir = crate::output::OutputDir::create(&args.out, args.force)?;
+    let sheet_name = Path::new(&args.sheet);
+    if sheet_name.components().count() != 1 {
         bail!(
-            "{}: exists and is not empty (use --force to write into it)",
-            args.out.display()
+            "--sheet {}: a file name inside --out, not a path",
+            args.sheet
         );
+    }
+    for image in dataset.coco.images.iter().take(args.limit) {
+        out_dir.protect(&dataset.image_path(image));
     }
     let by_image = dataset.coco.annotations_by_image();
     let mut tiles = Vec::new();
@@ -105,19 +110,17 @@ pub fn run(args: &ShowArgs) -> Result<ExitCode> {
             1
         };
         let drawn = draw(&pixels, &overlay, zoom)?;
-        let out = args.out.join(&image.file_name);
-        if let Some(parent) = out.parent() {
-            std::fs::create_dir_all(parent)
-                .with_context(|| format!("{}: cannot create", parent.display()))?;
+        let name = crate::output::OutputDir::inside_name(Path::new(&image.file_name));
+        let out = out_dir.path(&name)?;
+        if out != args.out.join(&image.file_name) {
+            eprintln!("note: {} drawn as {}", image.file_name, out.display());
         }
         drawn
             .save(&out)
             .with_context(|| format!("{}: cannot write", out.display()))?;
         tiles.push(drawn);
     }
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("{}: cannot create", args.out.display()))?;
-    let sheet_path = args.out.join(&args.sheet);
+    let sheet_path = out_dir.path(sheet_name)?;
     contact_sheet(&tiles, args.columns, args.tile)
         .save(&sheet_path)
         .with_context(|| format!("{}: cannot write", sheet_path.display()))?;

@@ -326,7 +326,7 @@ pub fn run(args: &TrainArgs) -> Result<ExitCode> {
         args.data.len()
     );
     let (train_set, validation) = in_one_scheme(train_set, validation, args.fine_tune.as_deref())?;
-    if args.three_step {
+    let (arch, start) = if args.three_step {
         let steps = args.out.join("steps");
         let single = (args.iterations / 2).max(1);
         let sc1 = steps.join("sc1");
@@ -360,15 +360,7 @@ pub fn run(args: &TrainArgs) -> Result<ExitCode> {
             branches: vec![("inner".into(), sc1), ("outer".into(), sc2)],
             transfer_heads: args.transfer_heads,
         };
-        run_one(
-            args,
-            Arch::Mpdcnn,
-            args.iterations,
-            &args.out,
-            &start,
-            &train_set,
-            &validation,
-        )?;
+        (Arch::Mpdcnn, start)
     } else {
         let start = Start {
             resume: args.resume,
@@ -376,15 +368,16 @@ pub fn run(args: &TrainArgs) -> Result<ExitCode> {
             branches: Vec::new(),
             transfer_heads: false,
         };
-        run_one(
-            args,
-            args.arch,
-            args.iterations,
-            &args.out,
-            &start,
-            &train_set,
-            &validation,
-        )?;
-    }
+        (args.arch, start)
+    };
+    run_one(
+        args,
+        arch,
+        args.iterations,
+        &args.out,
+        &start,
+        &train_set,
+        &validation,
+    )?;
     Ok(ExitCode::SUCCESS)
 }

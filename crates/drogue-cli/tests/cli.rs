@@ -344,3 +344,55 @@ fn help_explains_every_flag() {
         "defaults are documented"
     );
 }
+
+/// A binary copied away from its build (as `cargo install` or a copy to an aircraft's
+/// computer leaves it), run from an empty folder, finds the shipped model beside it in
+/// `../share/drogue/models`, before the source tree; and where no model is found the error
+/// lists every place looked.
+#[test]
+fn an_installed_binary_finds_its_models_beside_it() {
+    let root = tempfile::tempdir().expect("a temporary folder");
+    let bin = root.path().join("bin");
+    let models = root.path().join("share/drogue/models/mpdcnn");
+    let work = root.path().join("work");
+    for d in [&bin, &models, &work] {
+        std::fs::create_dir_all(d).expect("a folder");
+    }
+    let exe = bin.join("drogue");
+    std::fs::copy(env!("CARGO_BIN_EXE_drogue"), &exe).expect("the binary copied");
+    let shipped = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/mpdcnn");
+    for f in ["config.json", "model.safetensors"] {
+        std::fs::copy(shipped.join(f), models.join(f)).expect("the model copied");
+    }
+    let run = |vars: &[(&str, &std::path::Path)]| {
+        let mut c = std::process::Command::new(&exe);
+        c.args(["export", "--onnx", "net.onnx", "--force"])
+            .current_dir(&work)
+            .env_remove("DROGUE_MODEL")
+            .env_remove("DROGUE_MODELS");
+        for (k, v) in vars {
+            c.env(k, v);
+        }
+        c.output().expect("the binary runs")
+    };
+    let out = run(&[]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(work.join("net.onnx").is_file());
+    // It is the copy beside the binary that was read: broken, it is named in the error.
+    std::fs::write(models.join("config.json"), "{").expect("written");
+    let out = run(&[]);
+    assert!(!out.status.success());
+    let err = text(&out.stderr);
+    assert!(err.contains("share/drogue/models/mpdcnn"), "{err}");
+    // No model anywhere: every place looked is listed.
+    let empty = root.path().join("empty");
+    let out = run(&[("DROGUE_MODELS", &empty)]);
+    assert!(!out.status.success());
+    let err = text(&out.stderr);
+    assert!(
+        err.contains("looked for in")
+            && err.contains("$DROGUE_MODEL")
+            && err.contains("empty/mpdcnn"),
+        "{err}"
+    );
+}

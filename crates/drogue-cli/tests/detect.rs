@@ -513,6 +513,9 @@ fn train_detector_trains_refuses_to_overwrite_and_resumes() {
     // Other settings than --iterations on resume are refused, naming the file.
     let out = run(&["--iterations", "6", "--resume", "--lr", "0.5"]);
     refused(&out, &["train.json"]);
+    // A finished run is not resumed.
+    let out = run(&["--iterations", "4", "--resume"]);
+    refused(&out, &["finished", "state.json"]);
 
     // A verifier: trained on regions around the shipped detector's boxes, saved with its
     // region, and used by `detect --verifier`.

@@ -142,6 +142,33 @@ fn train_resume_eval_and_the_landmarks_experiment_on_a_tiny_set() {
         serde_json::from_slice(&std::fs::read(model.join("training.json")).unwrap()).unwrap();
     assert_eq!(record["steps_this_run"], 2);
     assert_eq!(record["resumed_at_step"], 4);
+    // A finished run is not resumed (nothing retrained, nothing rewritten)...
+    let weights = std::fs::read(model.join("model.safetensors")).unwrap();
+    let out = train("6", &["--resume"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        text(&out.stderr).contains("finished"),
+        "{}",
+        text(&out.stderr)
+    );
+    assert_eq!(
+        std::fs::read(model.join("model.safetensors")).unwrap(),
+        weights
+    );
+    // ...and a model folder without a training state (a copy of a shipped model) has
+    // nothing to resume: refused, not retrained from scratch.
+    std::fs::remove_file(model.join("state.json")).unwrap();
+    let out = train("8", &["--resume"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        text(&out.stderr).contains("nothing to resume"),
+        "{}",
+        text(&out.stderr)
+    );
+    assert_eq!(
+        std::fs::read(model.join("model.safetensors")).unwrap(),
+        weights
+    );
 
     let out = drogue(&[
         "eval",
@@ -281,7 +308,17 @@ fn measure_images_reports_bad_ones_and_measures_the_rest() {
             serde_json::json!({"image": "images/000000.png", "bbox": b0}),
             serde_json::json!({"image": "images/missing.png", "bbox": b0}),
             serde_json::json!({"image": "images/000001.png", "bbox": empty}),
+        ) + &format!(
+            "{}\n",
+            serde_json::json!({"image": "other/000000.png", "bbox": b0})
         ),
+    )
+    .unwrap();
+    // The same file name in another folder: drawn beside the first, not over it.
+    std::fs::create_dir_all(data.join("other")).unwrap();
+    std::fs::copy(
+        data.join("images/000000.png"),
+        data.join("other/000000.png"),
     )
     .unwrap();
     let geometry = repo().join("samples/platform_drogue.json");
@@ -304,7 +341,7 @@ fn measure_images_reports_bad_ones_and_measures_the_rest() {
     assert_eq!(out.status.code(), Some(1), "{}", text(&out.stderr));
     assert!(!text(&out.stderr).contains("panicked"));
     let lines = json_lines(&out.stdout);
-    assert_eq!(lines.len(), 3);
+    assert_eq!(lines.len(), 4);
     let p: Vec<f64> = lines[0]["position"]
         .as_array()
         .unwrap()
@@ -320,6 +357,12 @@ fn measure_images_reports_bad_ones_and_measures_the_rest() {
         lines[2]
     );
     assert!(annotated.join("000000_measured.png").is_file());
+    assert!(annotated.join("000000_measured_2.png").is_file());
+    assert!(
+        text(&out.stderr).contains("name was taken"),
+        "{}",
+        text(&out.stderr)
+    );
     // The annotation folder is not written into again without --force.
     let out = measure(&["--annotate", s(&annotated)]);
     assert_eq!(out.status.code(), Some(1));

@@ -75,6 +75,40 @@ fn synth_then_show_makes_images_annotations_and_a_contact_sheet() {
         "--force",
     ]);
     assert!(out.status.success());
+    // An image named by an absolute path (as COCO exports often are) is drawn inside
+    // --out, never over the source image; a sheet name that leaves --out is refused.
+    let annotations = data.join("annotations.json");
+    let mut coco: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&annotations).unwrap()).unwrap();
+    let source = std::fs::canonicalize(data.join("images/000000.png")).unwrap();
+    coco["images"][0]["file_name"] = source.to_string_lossy().into_owned().into();
+    std::fs::write(&annotations, serde_json::to_vec(&coco).unwrap()).unwrap();
+    let before = std::fs::read(&source).unwrap();
+    let shown2 = root.path().join("shown2");
+    let out = drogue(&[
+        "show",
+        data.to_str().unwrap(),
+        "--out",
+        shown2.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(shown2.join("000000.png").is_file());
+    assert_eq!(std::fs::read(&source).unwrap(), before);
+    let out = drogue(&[
+        "show",
+        data.to_str().unwrap(),
+        "--out",
+        root.path().join("shown3").to_str().unwrap(),
+        "--sheet",
+        "../sheet.png",
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        text(&out.stderr).contains("--sheet"),
+        "{}",
+        text(&out.stderr)
+    );
+    assert!(!root.path().join("sheet.png").exists());
 }
 
 #[test]

@@ -117,6 +117,7 @@ impl Detector {
     /// A detector with fresh weights (seeded by `config.seed`).
     ///
     /// ```
+    /// # use drogue_nn::ParamSet;
     /// let d = drogue_detect::Detector::new(drogue_detect::DetectorConfig::default()).unwrap();
     /// assert!(d.parameter_count() > 10_000);
     /// ```
@@ -421,7 +422,8 @@ impl Detector {
     /// training path); an error when this CPU does not run them.
     ///
     /// ```
-    /// use drogue_detect::{Detector, DetectorInput, Kernels};
+    /// use drogue_detect::{Detector, DetectorInput};
+    /// use drogue_nn::Kernels;
     /// let d = Detector::new(Default::default()).unwrap();
     /// let input = DetectorInput::of_downscaled(&vec![0.5; 200 * 150], 200, 150, 4);
     /// let mut ws = Default::default();

@@ -148,16 +148,7 @@ mod tests {
             .collect()
     }
 
-    fn worst(a: &[f32], b: &[f32]) -> f32 {
-        assert_eq!(a.len(), b.len());
-        a.iter()
-            .zip(b)
-            .map(|(x, y)| {
-                assert_eq!(x.is_nan(), y.is_nan());
-                if x.is_nan() { 0.0 } else { (x - y).abs() }
-            })
-            .fold(0.0, f32::max)
-    }
+    use drogue_nn::ops::max_abs_difference as worst;
 
     fn check(net: &Network, kernels: Kernels) {
         let side = net.config().input;

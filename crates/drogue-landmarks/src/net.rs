@@ -91,6 +91,7 @@ impl Network {
     /// starts 2.4× wider and slows tanh networks down).
     ///
     /// ```
+    /// # use drogue_nn::ParamSet;
     /// let net = drogue_landmarks::Network::new(drogue_landmarks::NetConfig::preset(drogue_landmarks::Arch::Mpdcnn)).unwrap();
     /// assert_eq!(net.parameter_count(), 2 * (520 + 7240 + 21660 + 43280) + 2 * (6880 * 120 + 120) + 121 * 32 + 121 * 64);
     /// ```
@@ -177,6 +178,7 @@ impl Network {
     /// MPDCNN's branches start from SC1's and SC2's).
     ///
     /// ```
+    /// # use drogue_nn::ParamSet;
     /// use drogue_landmarks::{Arch, NetConfig, Network};
     /// let sc1 = Network::new(NetConfig { seed: 5, ..NetConfig::preset(Arch::Sc1) }).unwrap();
     /// let mut mpdcnn = Network::new(NetConfig::preset(Arch::Mpdcnn)).unwrap();

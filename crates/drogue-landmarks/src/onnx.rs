@@ -126,6 +126,7 @@ impl Network {
     /// The network as an ONNX model (the bytes of a `.onnx` file); see the module docs.
     ///
     /// ```
+    /// # use drogue_nn::ParamSet;
     /// use drogue_landmarks::{Arch, NetConfig, Network};
     /// let net = Network::new(NetConfig::preset(Arch::Mpdcnn)).unwrap();
     /// let bytes = net.to_onnx();

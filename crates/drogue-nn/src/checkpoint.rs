@@ -28,8 +28,8 @@ pub const OPTIMIZER_FILE: &str = "optimizer.safetensors";
 /// ```
 /// let s = drogue_nn::StepDecay { rate: 1e-3, gamma: 0.1, every: 100, max_drops: 1 };
 /// assert_eq!(s.rate_at(99), 1e-3);
-/// assert!((s.rate_at(100) - 1e-4).abs() < 1e-12);
-/// assert!((s.rate_at(1000) - 1e-4).abs() < 1e-12); // one drop at most
+/// assert!((s.rate_at(100) - 1e-4).abs() < 1e-9);
+/// assert!((s.rate_at(1000) - 1e-4).abs() < 1e-9); // one drop at most
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StepDecay {

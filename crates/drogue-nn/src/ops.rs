@@ -349,6 +349,29 @@ pub fn from_rows_add(
     }
 }
 
+/// The largest absolute difference between two outputs of one layout, a NaN (a part a
+/// network does not predict) matching a NaN; infinite where the lengths or the NaNs'
+/// places differ. How an inference path is checked against its reference.
+///
+/// ```
+/// use drogue_nn::ops::max_abs_difference;
+/// assert_eq!(max_abs_difference(&[1.0, f32::NAN], &[1.5, f32::NAN]), 0.5);
+/// assert!(max_abs_difference(&[1.0], &[f32::NAN]).is_infinite());
+/// ```
+pub fn max_abs_difference(a: &[f32], b: &[f32]) -> f32 {
+    if a.len() != b.len() {
+        return f32::INFINITY;
+    }
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| match (x.is_nan(), y.is_nan()) {
+            (true, true) => 0.0,
+            (false, false) => (x - y).abs(),
+            _ => f32::INFINITY,
+        })
+        .fold(0.0, f32::max)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

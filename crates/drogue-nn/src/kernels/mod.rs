@@ -577,16 +577,7 @@ mod tests {
     use super::*;
     use crate::ops;
 
-    fn worst(a: &[f32], b: &[f32]) -> f32 {
-        assert_eq!(a.len(), b.len());
-        a.iter()
-            .zip(b)
-            .map(|(x, y)| {
-                assert_eq!(x.is_nan(), y.is_nan());
-                if x.is_nan() { 0.0 } else { (x - y).abs() }
-            })
-            .fold(0.0, f32::max)
-    }
+    use crate::ops::max_abs_difference as worst;
 
     /// A valid `k × k` convolution, tanh, then |·| and the 2 × 2 max-pool (floor) where
     /// `pool`, in scalars: `[C][rows][cols]` in, `[O][..][..]` out.

@@ -1,0 +1,157 @@
+//! One guard for the files a command writes into its output folder: every name stays
+//! inside the folder, never lands on one of the run's inputs, never replaces a file that
+//! was there before without `--force`, and two outputs of one run never share a name (the
+//! second gets `_2`, the third `_3`, …).
+
+use std::collections::HashSet;
+use std::path::{Component, Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+
+/// A command's output folder and what the run has written into it.
+#[derive(Debug)]
+pub struct OutputDir {
+    root: PathBuf,
+    force: bool,
+    inputs: HashSet<PathBuf>,
+    taken: HashSet<PathBuf>,
+}
+
+/// `path` made absolute and free of `.` and `..` through its existing parent (the file
+/// itself need not exist).
+fn resolved(path: &Path) -> PathBuf {
+    if let Ok(p) = std::fs::canonicalize(path) {
+        return p;
+    }
+    match (path.parent(), path.file_name()) {
+        (Some(parent), Some(name)) if !parent.as_os_str().is_empty() => resolved(parent).join(name),
+        _ => std::env::current_dir()
+            .map(|d| d.join(path))
+            .unwrap_or_else(|_| path.to_path_buf()),
+    }
+}
+
+impl OutputDir {
+    /// Open `root` for writing: refused where it exists and is not empty, unless `force`;
+    /// created where missing.
+    pub fn create(root: &Path, force: bool) -> Result<Self> {
+        if root.is_file() {
+            bail!("{}: is a file, not a folder", root.display());
+        }
+        if root.is_dir() && std::fs::read_dir(root)?.next().is_some() && !force {
+            bail!(
+                "{}: exists and is not empty (use --force to write into it)",
+                root.display()
+            );
+        }
+        std::fs::create_dir_all(root)
+            .with_context(|| format!("{}: cannot create", root.display()))?;
+        Ok(Self {
+            root: root.to_path_buf(),
+            force,
+            inputs: HashSet::new(),
+            taken: HashSet::new(),
+        })
+    }
+
+    /// Never write onto `input` (a file the run reads).
+    pub fn protect(&mut self, input: &Path) {
+        self.inputs.insert(resolved(input));
+    }
+
+    /// A name relative to the folder for a file a dataset names: its own relative path
+    /// where that stays inside, else (absolute, or with `..`) its file name alone.
+    pub fn inside_name(name: &Path) -> PathBuf {
+        let plain = name
+            .components()
+            .all(|c| matches!(c, Component::Normal(_) | Component::CurDir));
+        if plain {
+            name.to_path_buf()
+        } else {
+            name.file_name().map(PathBuf::from).unwrap_or_default()
+        }
+    }
+
+    /// The path to write `name` (relative, inside the folder) to, its parent folders made.
+    /// Refused: a name that leaves the folder, an input of the run, an existing file
+    /// without `--force`. A name this run has written already gets a numbered suffix.
+    pub fn path(&mut self, name: &Path) -> Result<PathBuf> {
+        let plain = name
+            .components()
+            .all(|c| matches!(c, Component::Normal(_) | Component::CurDir));
+        if !plain || name.file_name().is_none() {
+            bail!(
+                "{}: an output name must be a relative path inside {} (no `..`, not absolute)",
+                name.display(),
+                self.root.display()
+            );
+        }
+        let mut candidate = self.root.join(name);
+        let mut k = 1;
+        while self.taken.contains(&resolved(&candidate)) {
+            k += 1;
+            let stem = name.file_stem().map(|s| s.to_string_lossy().into_owned());
+            let ext = name.extension().map(|e| e.to_string_lossy().into_owned());
+            let file = match ext {
+                Some(e) => format!("{}_{k}.{e}", stem.unwrap_or_default()),
+                None => format!("{}_{k}", stem.unwrap_or_default()),
+            };
+            candidate = self.root.join(name.with_file_name(file));
+        }
+        let full = resolved(&candidate);
+        if self.inputs.contains(&full) {
+            bail!(
+                "{}: is an input of this run; it is not written over (choose another output folder)",
+                candidate.display()
+            );
+        }
+        if candidate.exists() && !self.force {
+            bail!(
+                "{}: exists (use --force to replace it)",
+                candidate.display()
+            );
+        }
+        if let Some(parent) = candidate.parent() {
+            std::fs::create_dir_all(parent)
+                .with_context(|| format!("{}: cannot create", parent.display()))?;
+        }
+        self.taken.insert(full);
+        Ok(candidate)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_stay_inside_are_made_unique_and_inputs_are_never_written() {
+        let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+        let out = dir.path().join("out");
+        let mut o = OutputDir::create(&out, false).unwrap_or_else(|e| panic!("{e}"));
+        let a = o.path(Path::new("x.png")).unwrap_or_else(|e| panic!("{e}"));
+        let b = o.path(Path::new("x.png")).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(a, out.join("x.png"));
+        assert_eq!(b, out.join("x_2.png"));
+        for bad in ["../x.png", "/tmp/x.png", "a/../../x.png"] {
+            let e = o.path(Path::new(bad)).unwrap_err().to_string();
+            assert!(e.contains("relative path inside"), "{bad}: {e}");
+        }
+        assert_eq!(
+            OutputDir::inside_name(Path::new("/data/images/f.png")),
+            PathBuf::from("f.png")
+        );
+        assert_eq!(
+            OutputDir::inside_name(Path::new("images/f.png")),
+            PathBuf::from("images/f.png")
+        );
+        // An input inside the folder (written into with --force) is never replaced.
+        std::fs::write(out.join("source.png"), b"input").unwrap_or_else(|e| panic!("{e}"));
+        let mut o = OutputDir::create(&out, true).unwrap_or_else(|e| panic!("{e}"));
+        o.protect(&out.join("source.png"));
+        let e = o.path(Path::new("source.png")).unwrap_err().to_string();
+        assert!(e.contains("input of this run"), "{e}");
+        // Without --force an existing folder is refused, and so is an existing file.
+        assert!(OutputDir::create(&out, false).is_err());
+    }
+}
