@@ -11,9 +11,7 @@ use drogue_detect::{
 };
 use drogue_geometry::BoundingBox;
 use drogue_landmarks::Split;
-use drogue_pipeline::{
-    CloserLook, FinderWorkspace, Finding, NoDrogue, Pipeline, Refinement, RimSnap,
-};
+use drogue_pipeline::{FindConfig, FinderWorkspace, Finding, NoDrogue, Pipeline, Refinement};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde_json::json;
@@ -199,7 +197,7 @@ fn load_refiner(
 pub struct DetectArgs {
     /// Full-frame dataset folders (DIR/annotations.json, DIR/images/; repeat to pool them,
     /// e.g. frames with drogues and drogue-free frames).
-    #[arg(long, value_name = "DIR", required_unless_present = "images")]
+    #[arg(long, value_name = "DIR")]
     data: Vec<PathBuf>,
 
     /// Image files instead of a dataset (repeat).
@@ -217,92 +215,8 @@ pub struct DetectArgs {
     #[command(flatten)]
     refiners: RefinerArgs,
 
-    /// Refiner passes (0, --refine-fine 0, --refine-finer 0 and --no-polish: the detector's
-    /// coarse box).
-    #[arg(long, default_value_t = Refinement::default().passes as u64, value_parser = clap::value_parser!(u64).range(0..=4))]
-    refine: u64,
-
-    /// Fine-refiner passes after the refiner's (when there is a fine refiner).
-    #[arg(long, default_value_t = Refinement::default().fine_passes as u64, value_parser = clap::value_parser!(u64).range(0..=4))]
-    refine_fine: u64,
-
-    /// Finer-refiner passes after the fine refiner's (when there is a finer refiner).
-    #[arg(long, default_value_t = Refinement::default().finer_passes as u64, value_parser = clap::value_parser!(u64).range(0..=4))]
-    refine_finer: u64,
-
-    /// No last refinement pass with the landmark model.
-    #[arg(long)]
-    no_polish: bool,
-
-    /// Do not snap the refined rim to the image's edge (the box is then the last
-    /// network pass's; see docs/DETECTION.md).
-    #[arg(long)]
-    no_snap: bool,
-
-    /// Do not take a dark disc on clipped white for the hub of a drogue whose canopy is
-    /// washed out (the rim is then drawn from the hub; see docs/DETECTION.md).
-    #[arg(long)]
-    no_washed: bool,
-
-    /// When the no-drogue check rejects the refined box of a detection scoring at least
-    /// 0.6, do not refine the detector's box again with the finer passes, polish and snap
-    /// alone (see docs/DETECTION.md).
-    #[arg(long)]
-    no_coarse_retry: bool,
-
-    /// With a verifier: the least detector score whose detections it looks at (instead
-    /// of the detector's threshold).
-    #[arg(long, value_name = "SCORE", default_value_t = drogue_pipeline::Verification::default().min_detector_score, value_parser = unit_interval)]
-    verify_from: f32,
-
-    /// With a verifier: keep the no-drogue check's image evidence (hub contrast, rim edge)
-    /// for detections too, instead of the verifier deciding alone.
-    #[arg(long)]
-    verify_and_check: bool,
-
-    /// With a verifier: its score threshold [default: the verifier's, set by --calibrate].
-    #[arg(long, value_name = "SCORE", value_parser = unit_interval, conflicts_with = "calibrate")]
-    verifier_threshold: Option<f32>,
-
-    /// With a verifier: the least verifier score for which its own box is refined and
-    /// measured when it disagrees with the refined one (above 1: never).
-    #[arg(long, value_name = "SCORE", default_value_t = drogue_pipeline::Verification::default().retry_min_score, value_parser = non_negative_score)]
-    verify_retry: f32,
-
-    /// With a verifier: below this overlap (IoU) of the verifier's box with the measured
-    /// one, its box is refined and measured too and the more verified of the two kept
-    /// (0.5 or less: never; above 1: always).
-    #[arg(long, value_name = "IOU", default_value_t = drogue_pipeline::Verification::default().second_opinion_below, value_parser = crate::measure::non_negative)]
-    second_opinion_below: f64,
-
-    /// With a verifier: how many of the detector's peaks may be refined and verified, the
-    /// most verified kept (1: the best cell only).
-    #[arg(long, value_name = "N", default_value_t = drogue_pipeline::Verification::default().peaks as u8, value_parser = clap::value_parser!(u8).range(1..=16))]
-    peaks: u8,
-
-    /// With a verifier: the next peaks are looked at when the best cell's verified score
-    /// is below this (0: never; above 1: always).
-    #[arg(long, value_name = "SCORE", default_value_t = drogue_pipeline::Verification::default().other_peaks_below, value_parser = non_negative_score)]
-    other_peaks_below: f32,
-
-    /// Look again, closer, at drogues whose first box is under this many pixels (0: never;
-    /// 64 makes the detector's boxes better, worth it with little or no refinement: see
-    /// docs/DETECTION.md).
-    #[arg(long, value_name = "PX", default_value_t = 0.0, value_parser = crate::measure::non_negative)]
-    closer_below: f64,
-
-    /// The closer look's factor from frame to detector pixels.
-    #[arg(long, value_name = "FACTOR", default_value_t = CloserLook::default().downscale, value_parser = clap::value_parser!(u32).range(1..))]
-    closer_downscale: u32,
-
-    /// The closer look's region side, detector input pixels.
-    #[arg(long, value_name = "PX", default_value_t = CloserLook::default().region_input, value_parser = clap::value_parser!(u32).range(16..))]
-    closer_region: u32,
-
-    /// Score threshold [default: the detector's, chosen on its validation frames]. With a
-    /// verifier, detections from the lower of this and --verify-from are looked at.
-    #[arg(long, value_parser = unit_interval)]
-    threshold: Option<f32>,
+    #[command(flatten)]
+    settings: crate::config::ConfigArgs,
 
     /// Choose the score threshold on these frames: the lowest that keeps the false alarms
     /// on their drogue-free frames, after refinement and the no-drogue check, at most this
@@ -310,7 +224,7 @@ pub struct DetectArgs {
     /// on the threshold). With a verifier, its threshold on the verified score (the
     /// detector's threshold is then not used). Prints the threshold; results are given at
     /// it.
-    #[arg(long, value_name = "SHARE", value_parser = unit_interval, conflicts_with = "threshold")]
+    #[arg(long, value_name = "SHARE", value_parser = unit_interval)]
     calibrate: Option<f32>,
 
     /// With --calibrate: write the chosen threshold into the detector folder's
@@ -344,11 +258,6 @@ fn unit_interval(s: &str) -> std::result::Result<f32, String> {
     } else {
         Err(format!("must be within [0, 1), got {v}"))
     }
-}
-
-/// A score setting that may be above 1 (meaning "always" or "never"), not negative.
-fn non_negative_score(s: &str) -> std::result::Result<f32, String> {
-    crate::measure::non_negative(s).map(|v| v as f32)
 }
 
 /// The most grey levels that the pixels of a drogue's true box may span for the drogue
@@ -565,12 +474,13 @@ fn save_threshold(detector: &Detector, dir: &Path, what: &str) -> Result<()> {
 /// --verify-from and the verifier's threshold 0).
 fn calibrate_verifier(
     args: &DetectArgs,
+    find: &FindConfig,
     verifier: &mut drogue_detect::Verifier,
     items: &[Item],
     outcomes: Vec<Outcome>,
     max_false_alarms: f32,
 ) -> Result<Vec<Outcome>> {
-    let gate = args.verify_from;
+    let gate = gate_score(&find.refinement);
     let outcomes: Vec<Outcome> = outcomes
         .into_iter()
         .map(|o| match o {
@@ -630,11 +540,32 @@ fn box_json(b: &BoundingBox) -> serde_json::Value {
     json!([b.x, b.y, b.width, b.height])
 }
 
+/// The least detector score that a verifier looks at, under `refinement`.
+fn gate_score(refinement: &Refinement) -> f32 {
+    refinement
+        .verification
+        .unwrap_or_default()
+        .min_detector_score
+}
+
 /// Run `drogue detect`.
 pub fn run(args: &DetectArgs) -> Result<ExitCode> {
+    let find = args.settings.load()?;
+    if args.settings.print_config {
+        println!("{}", find.to_json());
+        return Ok(ExitCode::SUCCESS);
+    }
+    if args.data.is_empty() && args.images.is_empty() {
+        bail!("give frames to look at: --data DIR or --image IMG");
+    }
+    if args.calibrate.is_some() && (find.threshold.is_some() || find.verifier_threshold.is_some()) {
+        bail!(
+            "--calibrate chooses the threshold: leave `threshold` and `verifier_threshold` out of --config"
+        );
+    }
     let detector_dir = args.detector.clone().unwrap_or_else(default_detector);
     let mut detector = load_detector(&detector_dir)?;
-    if let Some(t) = args.threshold {
+    if let Some(t) = find.threshold {
         detector.set_score_threshold(t)?;
     }
     if args.calibrate.is_some() {
@@ -642,10 +573,10 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
     }
     let mut pipeline = finding_pipeline(args.model.as_deref(), &args.refiners)?;
     // With a verifier, --calibrate sets its threshold instead of the detector's (whose
-    // place --verify-from takes).
+    // place the verification's min_detector_score takes).
     let mut verifier = pipeline.verifier().cloned();
     if let Some(v) = &mut verifier {
-        let threshold = match (args.calibrate, args.verifier_threshold) {
+        let threshold = match (args.calibrate, find.verifier_threshold) {
             (Some(_), _) => Some(0.0),
             (None, t) => t,
         };
@@ -655,29 +586,7 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
         }
     }
     let items = items(args)?;
-    let refinement = Refinement {
-        passes: args.refine as usize,
-        fine_passes: args.refine_fine as usize,
-        finer_passes: args.refine_finer as usize,
-        polish: !args.no_polish,
-        closer_look: (args.closer_below > 0.0).then_some(CloserLook {
-            below_px: args.closer_below,
-            downscale: args.closer_downscale,
-            region_input: args.closer_region,
-        }),
-        snap: (!args.no_snap).then(RimSnap::default),
-        washed_canopy: (!args.no_washed).then(drogue_pipeline::WashedCanopy::default),
-        coarse_retry: (!args.no_coarse_retry).then(drogue_pipeline::CoarseRetry::default),
-        verification: Some(drogue_pipeline::Verification {
-            min_detector_score: args.verify_from,
-            retry_min_score: args.verify_retry,
-            replaces_check: !args.verify_and_check,
-            second_opinion_below: args.second_opinion_below,
-            peaks: usize::from(args.peaks),
-            other_peaks_below: args.other_peaks_below,
-            ..Default::default()
-        }),
-    };
+    let refinement = find.refinement;
     // Per image the outcome, and whether its drogue is blank in the frame.
     let (outcomes, blank): (Vec<Outcome>, Vec<bool>) = items
         .par_iter()
@@ -699,7 +608,7 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
     let outcomes = match args.calibrate {
         Some(max) => match &mut verifier {
             None => calibrate(args, &detector_dir, &mut detector, &items, outcomes, max)?,
-            Some(v) => calibrate_verifier(args, v, &items, outcomes, max)?,
+            Some(v) => calibrate_verifier(args, &find, v, &items, outcomes, max)?,
         },
         None => outcomes,
     };

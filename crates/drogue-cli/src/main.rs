@@ -1,6 +1,7 @@
 //! `drogue`: monocular drogue position measurement for probe-and-drogue aerial refuelling.
 
 mod bench;
+mod config;
 mod detect;
 mod eval;
 mod experiment;

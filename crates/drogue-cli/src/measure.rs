@@ -39,7 +39,7 @@ pub enum Fit {
 /// outside the image or of a few pixels, or a box with no drogue gives an error record for
 /// that image.
 #[derive(Debug, Args)]
-#[command(group(clap::ArgGroup::new("source").required(true).multiple(true)))]
+#[command(group(clap::ArgGroup::new("source").required(true).multiple(true).arg("print_config")))]
 pub struct MeasureArgs {
     /// The landmark file (JSON lines); `-` reads standard input.
     #[arg(long, value_name = "FILE", group = "source", conflicts_with_all = ["images", "data", "boxes", "bbox"])]
@@ -70,6 +70,10 @@ pub struct MeasureArgs {
     /// With the detector: the box refiners.
     #[command(flatten)]
     refiners: crate::detect::RefinerArgs,
+
+    /// With the detector: its expert settings.
+    #[command(flatten)]
+    settings: crate::config::ConfigArgs,
 
     /// Snap each given box to the drogue's rim before measuring: one landmark-network pass
     /// in the box, its rim ellipse snapped to the image's edge, and the measurement in the
@@ -241,6 +245,10 @@ fn display_id(id: &Value) -> String {
 
 /// Run `drogue measure`.
 pub fn run(args: &MeasureArgs) -> Result<ExitCode> {
+    if args.settings.print_config {
+        println!("{}", args.settings.load()?.to_json());
+        return Ok(ExitCode::SUCCESS);
+    }
     let camera = match &args.camera {
         Some(path) => load_camera(path)?,
         None => Camera::platform_default(),
@@ -446,6 +454,7 @@ pub(crate) fn image_camera(
 fn detect_and_measure(
     pipeline: &drogue_pipeline::Pipeline,
     detector: &drogue_detect::Detector,
+    refinement: drogue_pipeline::Refinement,
     path: &Path,
     ws: &mut drogue_pipeline::FinderWorkspace,
 ) -> std::result::Result<Measured, String> {
@@ -453,7 +462,7 @@ fn detect_and_measure(
         .map_err(|e| format!("cannot read the image: {e}"))?
         .to_luma8();
     let (found, fm) = pipeline
-        .find_and_measure(detector, &image, Default::default(), ws)
+        .find_and_measure(detector, &image, refinement, ws)
         .map_err(|e| e.to_string())?;
     let mut measurement = fm.measurement;
     measurement.notes.extend(fm.notes);
@@ -560,9 +569,18 @@ fn collect_items(
     let detecting =
         args.detect || (args.data.is_none() && args.bbox.is_none() && args.boxes.is_none());
     if detecting {
-        let detector = crate::detect::load_detector_arg(args.detector.as_deref())?;
+        let find = args.settings.load()?;
+        let mut detector = crate::detect::load_detector_arg(args.detector.as_deref())?;
+        if let Some(t) = find.threshold {
+            detector.set_score_threshold(t)?;
+        }
         // The pipeline above (model, camera, geometry, settings, check) plus the refiner.
-        let finder = crate::detect::add_refiner(pipeline, &args.refiners)?;
+        let mut finder = crate::detect::add_refiner(pipeline, &args.refiners)?;
+        if let (Some(t), Some(mut v)) = (find.verifier_threshold, finder.verifier().cloned()) {
+            v.detector_mut().set_score_threshold(t)?;
+            finder = finder.with_verifier(Some(v));
+        }
+        let refinement = find.refinement;
         let mut fws = drogue_pipeline::FinderWorkspace::default();
         if let Some(dir) = &args.data {
             let dataset = drogue_data::Dataset::open(dir)?;
@@ -571,7 +589,7 @@ fn collect_items(
             for image in &dataset.coco.images {
                 let path = dataset.image_path(image);
                 let image_camera = image_camera(dir, image, camera)?;
-                // One copy per camera (a copy holds the networks).
+                // One copy per camera (a copy shares the networks).
                 if per_camera
                     .as_ref()
                     .map(|p: &drogue_pipeline::Pipeline| *p.camera())
@@ -591,7 +609,7 @@ fn collect_items(
                     image_id: Some(image.id),
                     file_name: Some(image.file_name.clone()),
                     truth,
-                    result: detect_and_measure(per_image, &detector, &path, &mut fws)
+                    result: detect_and_measure(per_image, &detector, refinement, &path, &mut fws)
                         .map(|m| (m, image_camera)),
                 });
             }
@@ -604,7 +622,7 @@ fn collect_items(
                     image_id: Some(i as u64),
                     file_name: None,
                     truth: None,
-                    result: detect_and_measure(&finder, &detector, path, &mut fws)
+                    result: detect_and_measure(&finder, &detector, refinement, path, &mut fws)
                         .map(|m| (m, *camera)),
                 });
             }

@@ -8,7 +8,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use drogue_geometry::nalgebra::Vector3;
 use drogue_geometry::{Camera, PositionError};
-use drogue_pipeline::{FinderWorkspace, Pipeline, TrackStatus, Tracker, TrackerConfig};
+use drogue_pipeline::{FinderWorkspace, Pipeline, TrackStatus, Tracker};
 use serde_json::json;
 
 /// Track the drogue through an image sequence (a dataset whose images carry `timestamp`
@@ -24,8 +24,8 @@ use serde_json::json;
 #[derive(Debug, Args)]
 pub struct TrackArgs {
     /// The sequence's dataset folder.
-    #[arg(long, value_name = "DIR")]
-    data: PathBuf,
+    #[arg(long, value_name = "DIR", required_unless_present = "print_config")]
+    data: Option<PathBuf>,
 
     /// The detector [default: models/detector or $DROGUE_DETECTOR].
     #[arg(long, value_name = "DIR")]
@@ -47,81 +47,8 @@ pub struct TrackArgs {
     #[arg(long, default_value_t = 30.0, value_parser = positive)]
     fps: f64,
 
-    /// A gap longer than this between frames (seconds) restarts the track.
-    #[arg(long, value_name = "S", default_value_t = drogue_pipeline::TrackerConfig::default().max_gap, value_parser = positive)]
-    max_gap: f64,
-
-    /// White-noise acceleration of the filter's constant-velocity model across the line of
-    /// sight, m/s².
-    #[arg(long, value_name = "M_S2", default_value_t = drogue_pipeline::TrackerConfig::default().filter.lateral_acceleration, value_parser = positive)]
-    lateral_acceleration: f64,
-
-    /// The same along the line of sight, m/s².
-    #[arg(long, value_name = "M_S2", default_value_t = drogue_pipeline::TrackerConfig::default().filter.depth_acceleration, value_parser = positive)]
-    depth_acceleration: f64,
-
-    /// The filter's measurement noise across the line of sight, as a share of the distance.
-    #[arg(long, value_name = "SHARE", default_value_t = drogue_pipeline::FilterConfig::default().lateral_noise, value_parser = positive)]
-    lateral_noise: f64,
-
-    /// The filter's measurement noise along the line of sight, as a share of the distance.
-    #[arg(long, value_name = "SHARE", default_value_t = drogue_pipeline::FilterConfig::default().depth_noise, value_parser = positive)]
-    depth_noise: f64,
-
-    /// Refiner passes on the tracked box (the region detector's or the predicted one).
-    #[arg(long, default_value_t = drogue_pipeline::TrackerConfig::default().track_refinement.passes as u64, value_parser = clap::value_parser!(u64).range(0..=4))]
-    track_refine: u64,
-
-    /// Fine-refiner passes on the tracked box, after the refiner's (when there is a fine
-    /// refiner).
-    #[arg(long, default_value_t = drogue_pipeline::TrackerConfig::default().track_refinement.fine_passes as u64, value_parser = clap::value_parser!(u64).range(0..=4))]
-    track_refine_fine: u64,
-
-    /// Finer-refiner passes on the tracked box, after the fine refiner's (when there is a
-    /// finer refiner; each costs about 0.3 ms).
-    #[arg(long, default_value_t = drogue_pipeline::TrackerConfig::default().track_refinement.finer_passes as u64, value_parser = clap::value_parser!(u64).range(0..=4))]
-    track_refine_finer: u64,
-
-    /// Also a pass with the landmark model on the tracked box before measuring (costs a
-    /// landmark-network pass, about 0.6 ms, a frame: past the 1 ms tracking budget; with
-    /// the rim snap a little more accurate on average: docs/DETECTION.md).
-    #[arg(long)]
-    track_polish: bool,
-
-    /// While tracking, the detector looks around the predicted box on every N-th frame (1:
-    /// every frame; 0: never); the others start from the predicted box.
-    #[arg(long, value_name = "N", default_value_t = drogue_pipeline::TrackerConfig::default().look_every)]
-    look_every: usize,
-
-    /// No last pass with the landmark model when refining a detector's box.
-    #[arg(long)]
-    no_polish: bool,
-
-    /// Do not snap the refined rim to the image's edge, when detecting or tracking (see
-    /// docs/DETECTION.md).
-    #[arg(long)]
-    no_snap: bool,
-
-    /// Do not take a dark disc on clipped white for the hub of a drogue whose canopy is
-    /// washed out (the rim is then drawn from the hub; see docs/DETECTION.md).
-    #[arg(long)]
-    no_washed: bool,
-
-    /// When the detector looks at the whole frame and the no-drogue check rejects the
-    /// refined box of a detection scoring at least 0.6, do not refine the detector's box
-    /// again with the finer passes, polish and snap alone (see docs/DETECTION.md).
-    #[arg(long)]
-    no_coarse_retry: bool,
-
-    /// When the detector looks at the whole frame: look again, closer, at drogues whose
-    /// first box is under this many pixels (0: never; see `drogue detect --closer-below`).
-    #[arg(long, value_name = "PX", default_value_t = 0.0, value_parser = crate::measure::non_negative)]
-    closer_below: f64,
-
-    /// The largest side, in downscaled pixels, at which the detector looks at the region
-    /// around the predicted box (larger regions are downscaled more).
-    #[arg(long, value_name = "PX", default_value_t = drogue_pipeline::TrackerConfig::default().region_input, value_parser = positive)]
-    region_input: f64,
+    #[command(flatten)]
+    settings: crate::config::ConfigArgs,
 
     /// Print one JSON object per frame and a summary object instead of a table.
     #[arg(long)]
@@ -143,12 +70,28 @@ fn xyz(v: &Vector3<f64>) -> serde_json::Value {
 
 /// Run `drogue track`.
 pub fn run(args: &TrackArgs) -> Result<ExitCode> {
-    let detector = crate::detect::load_detector_arg(args.detector.as_deref())?;
-    let base = crate::detect::finding_pipeline(args.model.as_deref(), &args.refiners)?;
-    let dataset = drogue_data::Dataset::open(&args.data)
-        .with_context(|| format!("reading the sequence {}", args.data.display()))?;
+    let find = args.settings.load()?;
+    if args.settings.print_config {
+        println!("{}", find.to_json());
+        return Ok(ExitCode::SUCCESS);
+    }
+    let Some(data) = &args.data else {
+        bail!("give the sequence: --data DIR");
+    };
+    let mut detector = crate::detect::load_detector_arg(args.detector.as_deref())?;
+    if let Some(t) = find.threshold {
+        detector.set_score_threshold(t)?;
+    }
+    let mut base = crate::detect::finding_pipeline(args.model.as_deref(), &args.refiners)?;
+    if let (Some(t), Some(v)) = (find.verifier_threshold, base.verifier().cloned()) {
+        let mut v = v;
+        v.detector_mut().set_score_threshold(t)?;
+        base = base.with_verifier(Some(v));
+    }
+    let dataset = drogue_data::Dataset::open(data)
+        .with_context(|| format!("reading the sequence {}", data.display()))?;
     if dataset.coco.images.is_empty() {
-        bail!("{}: the sequence has no images", args.data.display());
+        bail!("{}: the sequence has no images", data.display());
     }
     let by_image = dataset.coco.annotations_by_image();
     let geometry = match &args.geometry {
@@ -181,41 +124,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
             .cmp(&b.frame)
             .then_with(|| a.file_name.cmp(&b.file_name))
     });
-    let mut tracker = Tracker::new(TrackerConfig {
-        max_gap: args.max_gap,
-        filter: drogue_pipeline::FilterConfig {
-            lateral_acceleration: args.lateral_acceleration,
-            depth_acceleration: args.depth_acceleration,
-            lateral_noise: args.lateral_noise,
-            depth_noise: args.depth_noise,
-            ..Default::default()
-        },
-        refinement: drogue_pipeline::Refinement {
-            polish: !args.no_polish,
-            closer_look: (args.closer_below > 0.0).then_some(drogue_pipeline::CloserLook {
-                below_px: args.closer_below,
-                ..Default::default()
-            }),
-            snap: (!args.no_snap).then(drogue_pipeline::RimSnap::default),
-            washed_canopy: (!args.no_washed).then(drogue_pipeline::WashedCanopy::default),
-            coarse_retry: (!args.no_coarse_retry).then(drogue_pipeline::CoarseRetry::default),
-            ..Default::default()
-        },
-        track_refinement: drogue_pipeline::Refinement {
-            passes: args.track_refine as usize,
-            fine_passes: args.track_refine_fine as usize,
-            finer_passes: args.track_refine_finer as usize,
-            polish: args.track_polish,
-            closer_look: None,
-            snap: (!args.no_snap).then(drogue_pipeline::RimSnap::default),
-            washed_canopy: (!args.no_washed).then(drogue_pipeline::WashedCanopy::default),
-            coarse_retry: None,
-            verification: None,
-        },
-        look_every: args.look_every,
-        region_input: args.region_input,
-        ..Default::default()
-    });
+    let mut tracker = Tracker::new(find.tracker());
     let mut ws = FinderWorkspace::default();
     let (mut raw_errors, mut filtered_errors, mut filtered_all) =
         (Vec::new(), Vec::new(), Vec::new());
@@ -247,7 +156,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
         }
         previous_time = Some(t);
         let path = dataset.image_path(image);
-        let camera = crate::measure::image_camera(&args.data, image, &Camera::platform_default())?;
+        let camera = crate::measure::image_camera(data, image, &Camera::platform_default())?;
         // One pipeline per camera (a copy holds the networks).
         if pipeline.as_ref().map(|p: &Pipeline| *p.camera()) != Some(camera) {
             pipeline = Some(base.with_camera(camera));

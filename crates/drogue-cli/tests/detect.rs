@@ -5,7 +5,7 @@ mod common;
 
 use std::path::Path;
 
-use common::{drogue, refused, text};
+use common::{drogue, refused, settings, text};
 use serde_json::Value;
 
 fn synth(args: &[&str]) {
@@ -157,7 +157,12 @@ fn detect_finds_rendered_drogues_and_reports_what_it_cannot_read() {
         records[4]
     );
     // Without the snap the boxes are the last network pass's: the same drogues, other boxes.
-    let out = drogue(&["detect", "--data", d, "--json", "--no-snap"]);
+    let no_snap = settings(
+        dir.path(),
+        "no-snap.json",
+        r#"{"refinement": {"snap": null}}"#,
+    );
+    let out = drogue(&["detect", "--data", d, "--json", "--config", &no_snap]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let unsnapped = json_lines(&out.stdout);
     assert!(
@@ -271,7 +276,7 @@ fn the_verifiers_second_opinion_mends_a_roughly_agreed_box() {
     // Frame 10 of `hard` seed 804 (a calibration seed): a faint, glared drogue whose
     // refined box the verifier's overlaps by more than half but not closely; refined from
     // the verifier's box it is measured closely (IoU 0.92 against 0.64 without).
-    let (_dir, data) = rendered("hard", 10, 804);
+    let (dir, data) = rendered("hard", 10, 804);
     let d = data.to_str().unwrap_or_default();
     let ious = |extra: &[&str]| -> Vec<f64> {
         let out = drogue(&[&["detect", "--data", d, "--json"], extra].concat());
@@ -284,23 +289,40 @@ fn the_verifiers_second_opinion_mends_a_roughly_agreed_box() {
             .collect()
     };
     let with = ious(&[]);
-    let without = ious(&["--second-opinion-below", "0.5"]);
+    let never = settings(
+        dir.path(),
+        "never.json",
+        r#"{"refinement": {"verification": {"second_opinion_below": 0.5}}}"#,
+    );
+    let without = ious(&["--config", &never]);
     assert!(
         with[9] > 0.85 && without[9] < 0.75,
         "{with:?} against {without:?}"
     );
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
     assert!(mean(&with) > mean(&without), "{with:?} against {without:?}");
-    // The setting is an overlap: a negative one is refused, naming the option.
-    let out = drogue(&["detect", "--data", d, "--second-opinion-below=-1"]);
-    refused(&out, &["--second-opinion-below", "≥ 0"]);
+    // The setting is an overlap: a negative one is refused, naming the file and the field.
+    let negative = settings(
+        dir.path(),
+        "negative.json",
+        r#"{"refinement": {"verification": {"second_opinion_below": -1}}}"#,
+    );
+    let out = drogue(&["detect", "--data", d, "--config", &negative]);
+    refused(
+        &out,
+        &[
+            "negative.json",
+            "refinement.verification.second_opinion_below",
+            "≥ 0",
+        ],
+    );
 }
 
 #[test]
 fn the_detectors_next_peak_is_looked_at_when_the_best_is_not_verified() {
     // Frame 175 of `hard` seed 804 (a calibration seed): the detector's best cell, refined,
     // is not verified (0.10); its next peak is the drogue, found closely.
-    let (_dir, data) = rendered("hard", 176, 804);
+    let (dir, data) = rendered("hard", 176, 804);
     let d = data.to_str().unwrap_or_default();
     let last = |extra: &[&str]| {
         let out = drogue(&[&["detect", "--data", d, "--json"], extra].concat());
@@ -310,13 +332,32 @@ fn the_detectors_next_peak_is_looked_at_when_the_best_is_not_verified() {
         records[175].clone()
     };
     let with = last(&[]);
-    let without = last(&["--peaks", "1"]);
+    let one = settings(
+        dir.path(),
+        "one.json",
+        r#"{"refinement": {"verification": {"peaks": 1}}}"#,
+    );
+    let without = last(&["--config", &one]);
     assert!(with["iou"].as_f64().unwrap_or(0.0) > 0.9, "{with}");
     assert_eq!(without["no_drogue_reason"], "not_verified", "{without}");
     // Never looking further gives the same as one peak.
-    assert_eq!(last(&["--other-peaks-below", "0"])["box"], without["box"]);
-    let out = drogue(&["detect", "--data", d, "--peaks", "0"]);
-    refused(&out, &["--peaks"]);
+    let never = settings(
+        dir.path(),
+        "never.json",
+        r#"{"refinement": {"verification": {"other_peaks_below": 0}}}"#,
+    );
+    assert_eq!(last(&["--config", &never])["box"], without["box"]);
+    let none = settings(
+        dir.path(),
+        "none.json",
+        r#"{"refinement": {"verification": {"peaks": 0}}}"#,
+    );
+    let out = drogue(&["detect", "--data", d, "--config", &none]);
+    refused(&out, &["refinement.verification.peaks", "1 to 16"]);
+    // A misspelt setting is refused with its path, not ignored.
+    let typo = settings(dir.path(), "typo.json", r#"{"refinement": {"peak": 1}}"#);
+    let out = drogue(&["detect", "--data", d, "--config", &typo]);
+    refused(&out, &["typo.json", "refinement", "unknown field `peak`"]);
 }
 
 #[test]
@@ -568,8 +609,8 @@ fn train_detector_trains_refuses_to_overwrite_and_resumes() {
         d,
         "--verifier",
         v,
-        "--verifier-threshold",
-        "0",
+        "--config",
+        &settings(dir.path(), "zero.json", r#"{"verifier_threshold": 0}"#),
         "--json",
     ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
@@ -644,7 +685,12 @@ fn track_follows_a_sequence_and_states_a_broken_frame() {
     assert_eq!(records[6]["summary"]["longest_lost_run"], 1);
 
     // Without the rim snap the boxes, and so the positions, are the networks' alone.
-    let out = drogue(&["track", "--data", s, "--json", "--no-snap"]);
+    let no_snap = settings(
+        dir.path(),
+        "no-snap.json",
+        r#"{"refinement": {"snap": null}, "tracking": {"track_refinement": {"snap": null}}}"#,
+    );
+    let out = drogue(&["track", "--data", s, "--json", "--config", &no_snap]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let unsnapped = json_lines(&out.stdout);
     assert_eq!(unsnapped.len(), 7);
@@ -653,9 +699,14 @@ fn track_follows_a_sequence_and_states_a_broken_frame() {
         "{} vs {}",
         records[5], unsnapped[5]
     );
-    // A filter noise that is not positive is refused, naming the option.
-    let out = drogue(&["track", "--data", s, "--depth-noise", "0"]);
-    refused(&out, &["--depth-noise"]);
+    // A filter noise that is not positive is refused, naming the field.
+    let zero = settings(
+        dir.path(),
+        "zero.json",
+        r#"{"tracking": {"filter": {"depth_noise": 0}}}"#,
+    );
+    let out = drogue(&["track", "--data", s, "--config", &zero]);
+    refused(&out, &["tracking.filter.depth_noise", "positive"]);
 
     // An empty folder is an error naming it.
     let empty = dir.path().join("empty");
@@ -762,6 +813,11 @@ fn washed_out_canopies_are_measured_from_the_hub() {
     let seq = dir.path().join("seq");
     let s = seq.to_str().unwrap_or_default();
     let c = config.to_str().unwrap_or_default();
+    let no_washed = settings(
+        dir.path(),
+        "no-washed.json",
+        r#"{"refinement": {"washed_canopy": null}, "tracking": {"track_refinement": {"washed_canopy": null}}}"#,
+    );
     synth(&[
         "--sequence",
         "--preset",
@@ -790,7 +846,8 @@ fn washed_out_canopies_are_measured_from_the_hub() {
         "--data",
         s,
         "--json",
-        "--no-washed",
+        "--config",
+        &no_washed,
         "--no-verifier",
     ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
@@ -818,7 +875,8 @@ fn washed_out_canopies_are_measured_from_the_hub() {
         "--data",
         s,
         "--json",
-        "--no-washed",
+        "--config",
+        &no_washed,
         "--no-verifier",
     ]);
     let records = json_lines(&out.stdout);

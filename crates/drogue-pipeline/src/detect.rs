@@ -8,6 +8,7 @@ use drogue_geometry::{BoundingBox, INNER_LANDMARKS, fit_ellipse};
 use drogue_landmarks::{Network, Workspace, denormalise};
 use drogue_nn::box_input;
 use image::GrayImage;
+use serde::{Deserialize, Serialize};
 
 use crate::{
     Evidence, FrameMeasurement, Pipeline, PipelineError, Result, RimSnap, WashedCanopy,
@@ -133,7 +134,8 @@ impl Finding {
 }
 
 /// How the detector's box is refined.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct Refinement {
     /// Passes of the refiner (the landmark network when the pipeline has none) on the box
     /// (0: the box as it is). Each pass replaces the box by the tight box of the fitted rim
@@ -219,7 +221,8 @@ type Measured = Result<(BoundingBox, FrameMeasurement)>;
 /// `other_peaks_below`, the detector's next peaks (up to `peaks` in all) are refined,
 /// measured and verified too, and the most verified detection is kept: the best cell is
 /// sometimes a glint on the sky or the hose's end while the drogue is the next peak.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct Verification {
     /// The least detector score looked at.
     pub min_detector_score: f32,
@@ -266,7 +269,8 @@ impl Default for Verification {
 }
 
 /// The second try of [`Refinement::coarse_retry`].
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct CoarseRetry {
     /// The least detector score for the second try: below it a rejected box is more often
     /// no drogue than a drogue the chain lost.
@@ -283,7 +287,8 @@ impl Default for CoarseRetry {
 /// A second look by the detector at the region around a small drogue's first box, at a
 /// finer scale than the whole frame's: a drogue a few cells wide in the frame's input is
 /// several times wider there, and its box and score are the closer look's.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct CloserLook {
     /// Look closer when the first box's longer side is below this, frame pixels.
     pub below_px: f64,

@@ -13,6 +13,7 @@ use thiserror::Error;
 
 mod detect;
 mod experiments;
+mod find_config;
 mod snap;
 mod track;
 mod washed;
@@ -21,6 +22,7 @@ pub use detect::{
     CloserLook, CoarseRetry, FinderWorkspace, Finding, Found, NoDrogue, Refinement, Verification,
     verified_score,
 };
+pub use find_config::FindConfig;
 pub use snap::{RimSnap, snap_rim};
 pub use track::{
     FilterConfig, FilterOutcome, PositionFilter, TrackFrame, TrackStatus, Tracker, TrackerConfig,
@@ -64,6 +66,10 @@ pub enum PipelineError {
     /// The geometry failed (e.g. neither circle usable).
     #[error(transparent)]
     Geometry(#[from] drogue_geometry::GeometryError),
+    /// A setting is out of its range, or a configuration file cannot be used (the file,
+    /// the field and what was expected).
+    #[error("{0}")]
+    Config(String),
 }
 
 /// Shorthand for results in this crate.

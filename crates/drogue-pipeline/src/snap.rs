@@ -8,9 +8,11 @@
 use drogue_geometry::nalgebra::Point2;
 use drogue_geometry::{Ellipse, fit_ellipse};
 use image::GrayImage;
+use serde::{Deserialize, Serialize};
 
 /// Settings of [`snap_rim`].
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct RimSnap {
     /// Search band along each ray, as a share of the predicted rim's radius on that ray:
     /// the edge is looked for from `1 − band` to `1 + band` of it. Default 0.15 (the

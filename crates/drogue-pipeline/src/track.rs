@@ -6,12 +6,14 @@ use drogue_detect::Detector;
 use drogue_geometry::nalgebra::{Matrix3, Matrix3x6, Matrix6, Vector3, Vector6};
 use drogue_geometry::{BoundingBox, Camera};
 use image::GrayImage;
+use serde::{Deserialize, Serialize};
 
 use crate::detect::{FinderWorkspace, Finding, Refinement, SquareRegion};
 use crate::{FrameMeasurement, Pipeline};
 
 /// Settings of the position filter.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct FilterConfig {
     /// White-noise acceleration of the drogue across the line of sight, m/s² (its power
     /// spectral density is the square of this per second). Default 5: turbulence swings
@@ -379,11 +381,14 @@ impl TrackStatus {
 }
 
 /// Tracker settings.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct TrackerConfig {
     /// The position filter.
     pub filter: FilterConfig,
-    /// Refinement of a detector box.
+    /// Refinement of a detector box (in a configuration file: the finder's own
+    /// `refinement`, [`crate::FindConfig::tracker`]).
+    #[serde(skip)]
     pub refinement: Refinement,
     /// Refinement of the box while tracking (the region detector's box, or the predicted
     /// one). Default: one fine pass, no polish (the measurement's own landmark-network

@@ -9,11 +9,13 @@
 use drogue_geometry::nalgebra::Point2;
 use drogue_geometry::{BoundingBox, Camera, Circle3, DrogueGeometry, Ellipse, yin};
 use image::GrayImage;
+use serde::{Deserialize, Serialize};
 
 use crate::{RimSnap, snap_rim};
 
 /// Settings of [`washed_out_hub`].
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct WashedCanopy {
     /// How the disc's edge is found from the box's ellipse ([`snap_rim`]). Default: the
     /// rim snap's settings with a band of 0.4 (the refiners' box of a lone hub is up to

@@ -27,3 +27,10 @@ pub fn refused(out: &Output, needles: &[&str]) -> String {
     }
     err
 }
+
+/// Write a `--config` settings file `name` with `json` into `dir`; its path.
+pub fn settings(dir: &std::path::Path, name: &str, json: &str) -> String {
+    let path = dir.join(name);
+    std::fs::write(&path, json).expect("the settings file is written");
+    path.to_string_lossy().into_owned()
+}

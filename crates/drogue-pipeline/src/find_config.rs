@@ -1,0 +1,244 @@
+//! One configuration of every expert setting of finding and following the drogue, shared
+//! by `drogue detect`, `drogue measure --detect` and `drogue track`: read from a JSON file
+//! (`--config FILE`), printed whole with `--print-config`. A file need only name what it
+//! changes; every other setting keeps its default.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::{PipelineError, Refinement, Result, TrackerConfig};
+
+/// Every expert setting of finding the drogue in whole frames and following it through a
+/// sequence.
+///
+/// ```
+/// use drogue_pipeline::FindConfig;
+/// let c = FindConfig::from_json(r#"{"refinement": {"passes": 2, "snap": null}}"#).unwrap();
+/// assert_eq!(c.refinement.passes, 2);
+/// assert!(c.refinement.snap.is_none());
+/// assert_eq!(c.refinement.fine_passes, FindConfig::default().refinement.fine_passes);
+/// // A nested setting named alone keeps its siblings' own defaults.
+/// let t = FindConfig::from_json(r#"{"tracking": {"track_refinement": {"snap": null}}}"#).unwrap();
+/// let d = FindConfig::default().tracking.track_refinement;
+/// assert_eq!((t.tracking.track_refinement.fine_passes, t.tracking.track_refinement.passes), (d.fine_passes, d.passes));
+/// let e = FindConfig::from_json(r#"{"refinement": {"pases": 2}}"#).unwrap_err();
+/// assert!(e.to_string().contains("refinement"), "{e}");
+/// ```
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FindConfig {
+    /// The detector's score threshold (0–1); `null`: the detector's own, chosen on its
+    /// validation frames. With a verifier, detections from the lower of this and
+    /// `refinement.verification.min_detector_score` are looked at.
+    pub threshold: Option<f32>,
+    /// With a verifier: its threshold on the verified score (0–1); `null`: the verifier's
+    /// own, set by `drogue detect --calibrate`.
+    pub verifier_threshold: Option<f32>,
+    /// How a detection's box is refined, measured and verified: in whole frames
+    /// (`drogue detect`, `measure --detect`) and when a track detects or re-detects.
+    pub refinement: Refinement,
+    /// How a sequence is followed (`drogue track`): the position filter, the refinement of
+    /// the tracked box, how often the detector looks around it, gaps and losses.
+    pub tracking: TrackerConfig,
+}
+
+/// `over` written onto `base`: objects field by field, anything else replaced.
+fn merge(base: &mut serde_json::Value, over: serde_json::Value) {
+    match (base, over) {
+        (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
+            for (k, v) in o {
+                match b.get_mut(&k) {
+                    Some(slot) => merge(slot, v),
+                    None => {
+                        b.insert(k, v);
+                    }
+                }
+            }
+        }
+        (b, o) => *b = o,
+    }
+}
+
+/// A setting out of its range: the field's path and what it must be.
+fn bad(field: &str, expected: &str) -> PipelineError {
+    PipelineError::Config(format!("{field}: must be {expected}"))
+}
+
+fn unit(field: &str, v: f32) -> Result<()> {
+    if (0.0..=1.0).contains(&v) {
+        Ok(())
+    } else {
+        Err(bad(field, &format!("in [0, 1], got {v}")))
+    }
+}
+
+fn positive(field: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(bad(field, &format!("a positive number, got {v}")))
+    }
+}
+
+fn passes(field: &str, v: usize) -> Result<()> {
+    if v <= 4 {
+        Ok(())
+    } else {
+        Err(bad(field, &format!("0 to 4 passes, got {v}")))
+    }
+}
+
+fn refinement(prefix: &str, r: &Refinement) -> Result<()> {
+    passes(&format!("{prefix}.passes"), r.passes)?;
+    passes(&format!("{prefix}.fine_passes"), r.fine_passes)?;
+    passes(&format!("{prefix}.finer_passes"), r.finer_passes)?;
+    if let Some(c) = &r.closer_look {
+        if !(c.below_px.is_finite() && c.below_px >= 0.0) {
+            return Err(bad(&format!("{prefix}.closer_look.below_px"), "≥ 0 pixels"));
+        }
+        if c.downscale == 0 {
+            return Err(bad(
+                &format!("{prefix}.closer_look.downscale"),
+                "at least 1",
+            ));
+        }
+        if c.region_input < 16 {
+            return Err(bad(
+                &format!("{prefix}.closer_look.region_input"),
+                "at least 16 pixels",
+            ));
+        }
+    }
+    if let Some(v) = &r.verification {
+        let p = format!("{prefix}.verification");
+        unit(&format!("{p}.min_detector_score"), v.min_detector_score)?;
+        if !(v.min_iou.is_finite() && (0.0..=1.0).contains(&v.min_iou)) {
+            return Err(bad(&format!("{p}.min_iou"), "in [0, 1]"));
+        }
+        if !(v.retry_min_score.is_finite() && v.retry_min_score >= 0.0) {
+            return Err(bad(&format!("{p}.retry_min_score"), "≥ 0 (above 1: never)"));
+        }
+        if !(v.second_opinion_below.is_finite() && v.second_opinion_below >= 0.0) {
+            return Err(bad(
+                &format!("{p}.second_opinion_below"),
+                "≥ 0 (0.5 or less: never; above 1: always)",
+            ));
+        }
+        if !(1..=16).contains(&v.peaks) {
+            return Err(bad(&format!("{p}.peaks"), "1 to 16"));
+        }
+        if !(v.other_peaks_below.is_finite() && v.other_peaks_below >= 0.0) {
+            return Err(bad(&format!("{p}.other_peaks_below"), "≥ 0"));
+        }
+    }
+    if let Some(c) = &r.coarse_retry {
+        unit(&format!("{prefix}.coarse_retry.min_score"), c.min_score)?;
+    }
+    Ok(())
+}
+
+impl FindConfig {
+    /// A configuration from JSON text: the settings it names over the defaults, every
+    /// value checked ([`FindConfig::validate`]). Unknown fields are refused with their path.
+    pub fn from_json(text: &str) -> Result<Self> {
+        let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+        let changes: serde_json::Value = serde_json::from_str(text)
+            .map_err(|e| PipelineError::Config(format!("not JSON: {e}")))?;
+        if !changes.is_object() {
+            return Err(PipelineError::Config(
+                "expected a JSON object of settings, e.g. {\"refinement\": {\"passes\": 2}}".into(),
+            ));
+        }
+        // The changes over the defaults, object by object: a nested setting named alone
+        // keeps its siblings' defaults (the tracker's own refinement defaults included).
+        let mut merged = serde_json::to_value(FindConfig::default())
+            .map_err(|e| PipelineError::Config(e.to_string()))?;
+        merge(&mut merged, changes);
+        let config: FindConfig = serde_path_to_error::deserialize(merged).map_err(|e| {
+            let path = e.path().to_string();
+            let inner = e.into_inner();
+            PipelineError::Config(if path == "." {
+                inner.to_string()
+            } else {
+                format!("{path}: {inner}")
+            })
+        })?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Read a configuration file (JSON); errors name the file, the field and what was
+    /// expected.
+    ///
+    /// ```
+    /// let e = drogue_pipeline::FindConfig::load("no/such.json".as_ref()).unwrap_err();
+    /// assert!(e.to_string().contains("no/such.json"));
+    /// ```
+    pub fn load(path: &Path) -> Result<Self> {
+        let named = |why: String| PipelineError::Config(format!("{}: {why}", path.display()));
+        let text = std::fs::read_to_string(path).map_err(|e| named(format!("cannot read: {e}")))?;
+        Self::from_json(&text).map_err(|e| match e {
+            PipelineError::Config(why) => named(why),
+            other => other,
+        })
+    }
+
+    /// Check every value's range, naming the field of the first one out of it.
+    ///
+    /// ```
+    /// let mut c = drogue_pipeline::FindConfig::default();
+    /// assert!(c.validate().is_ok());
+    /// c.refinement.passes = 9;
+    /// assert!(c.validate().unwrap_err().to_string().contains("refinement.passes"));
+    /// ```
+    pub fn validate(&self) -> Result<()> {
+        if let Some(t) = self.threshold {
+            unit("threshold", t)?;
+        }
+        if let Some(t) = self.verifier_threshold {
+            unit("verifier_threshold", t)?;
+        }
+        refinement("refinement", &self.refinement)?;
+        let t = &self.tracking;
+        refinement("tracking.track_refinement", &t.track_refinement)?;
+        positive("tracking.region_input", t.region_input)?;
+        positive("tracking.max_gap", t.max_gap)?;
+        let f = &t.filter;
+        positive(
+            "tracking.filter.lateral_acceleration",
+            f.lateral_acceleration,
+        )?;
+        positive("tracking.filter.depth_acceleration", f.depth_acceleration)?;
+        positive("tracking.filter.lateral_noise", f.lateral_noise)?;
+        positive("tracking.filter.depth_noise", f.depth_noise)?;
+        positive("tracking.filter.initial_speed", f.initial_speed)?;
+        positive("tracking.filter.gate", f.gate)?;
+        Ok(())
+    }
+
+    /// The tracker's settings: `tracking`, with `refinement` for its detections.
+    ///
+    /// ```
+    /// let mut c = drogue_pipeline::FindConfig::default();
+    /// c.refinement.passes = 3;
+    /// assert_eq!(c.tracker().refinement.passes, 3);
+    /// ```
+    pub fn tracker(&self) -> TrackerConfig {
+        TrackerConfig {
+            refinement: self.refinement,
+            ..self.tracking
+        }
+    }
+
+    /// The configuration as pretty JSON (what `--print-config` prints; a file of it reads
+    /// back to the same configuration).
+    ///
+    /// ```
+    /// let c = drogue_pipeline::FindConfig::default();
+    /// assert_eq!(drogue_pipeline::FindConfig::from_json(&c.to_json()).unwrap(), c);
+    /// ```
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"))
+    }
+}
