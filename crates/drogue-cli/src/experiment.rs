@@ -9,13 +9,11 @@ use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use drogue_geometry::{Camera, DrogueGeometry, MeasureConfig};
 use drogue_pipeline::{
-    METHODS, MethodErrors, Pipeline, PlatformRun, SequenceLandmarks, best_threshold_range,
+    METHODS, Method, MethodErrors, Pipeline, PlatformRun, SequenceLandmarks, best_threshold_range,
     sequence_landmarks,
 };
 use drogue_report::{Figure, Page, Panel, Series, Table, colours, write_figure, write_table};
-use drogue_synth::{
-    DatasetSpec, Existing, Framing, HandEyeError, SampleOptions, Scenario, write_dataset,
-};
+use drogue_synth::{DatasetSpec, Framing, HandEyeError, SampleOptions, Scenario};
 
 /// The paper's experiments (section VI) on simulated data.
 #[derive(Debug, Subcommand)]
@@ -83,28 +81,12 @@ fn sequence_dataset(seed: u64) -> Result<PathBuf> {
         platform: Some(HandEyeError::default()),
         drogue_free: false,
     };
-    generated(
+    crate::models::generated(
         &spec,
         &dir,
         &format!("the 67-measurement platform sequence (seed {seed})"),
     )?;
     Ok(dir)
-}
-
-/// Make the dataset `spec` in `dir` unless it is there already with exactly that spec
-/// (the folder is under target/drogue and owned by the project, so it may be replaced).
-pub(crate) fn generated(spec: &DatasetSpec, dir: &Path, what: &str) -> Result<()> {
-    let spec_file = dir.join(drogue_synth::SPEC_FILE);
-    let current = std::fs::read_to_string(&spec_file)
-        .ok()
-        .and_then(|t| serde_json::from_str::<DatasetSpec>(&t).ok())
-        .is_some_and(|s| &s == spec)
-        && dir.join(drogue_data::ANNOTATIONS_FILE).is_file();
-    if !current {
-        eprintln!("making {what} in {} …", dir.display());
-        write_dataset(spec, dir, Existing::Force, |_| {})?;
-    }
-    Ok(())
 }
 
 fn pipeline(args: &PlatformArgs) -> Result<(Pipeline, PathBuf)> {
@@ -122,23 +104,13 @@ fn pipeline(args: &PlatformArgs) -> Result<(Pipeline, PathBuf)> {
     ))
 }
 
-fn label(method: &str) -> &'static str {
-    match method {
-        "martinez" => "Martinez [3]",
-        "yin" => "Yin [37]",
-        "inner_only" => "inner ellipse only",
-        "outer_only" => "outer ellipse only",
-        _ => "fused (eq. 11)",
-    }
-}
-
 fn pct(v: f64) -> String {
     format!("{:.2} %", 100.0 * v)
 }
 
 /// Table IV and its companions.
 fn table_iv(run: &PlatformRun) -> Table {
-    let find = |list: &[MethodErrors], m: &str| list.iter().find(|e| e.method == m).cloned();
+    let find = |list: &[MethodErrors], m: Method| list.iter().find(|e| e.method == m).cloned();
     let mut rows = Vec::new();
     for m in METHODS {
         let (Some(r), Some(t), Some(x)) = (
@@ -149,7 +121,7 @@ fn table_iv(run: &PlatformRun) -> Table {
             continue;
         };
         rows.push(vec![
-            label(m).to_string(),
+            m.label().to_string(),
             pct(r.average_relative_error),
             pct(t.average_relative_error),
             pct(r.relative[0]),
@@ -189,18 +161,18 @@ fn table_iv(run: &PlatformRun) -> Table {
 /// The paper's orderings (section VI-B), each with whether it holds here:
 /// `(statement with the numbers, holds)`.
 fn orderings(run: &PlatformRun) -> Vec<(String, bool)> {
-    let get = |list: &[MethodErrors], m: &str| {
+    let get = |list: &[MethodErrors], m: Method| {
         list.iter()
             .find(|e| e.method == m)
             .map_or(f64::NAN, |e| e.average_relative_error)
     };
-    let chain = |list: &[MethodErrors], methods: &[&str], set: &str| {
-        let values: Vec<f64> = methods.iter().map(|m| get(list, m)).collect();
+    let chain = |list: &[MethodErrors], methods: &[Method], set: &str| {
+        let values: Vec<f64> = methods.iter().map(|m| get(list, *m)).collect();
         let holds = values.windows(2).all(|w| w[0] < w[1]);
         let text = methods
             .iter()
             .zip(&values)
-            .map(|(m, v)| format!("{} {}", label(m), pct(*v)))
+            .map(|(m, v)| format!("{} {}", m.label(), pct(*v)))
             .collect::<Vec<_>>()
             .join(" < ");
         (format!("{set}: {text}"), holds)
@@ -208,39 +180,48 @@ fn orderings(run: &PlatformRun) -> Vec<(String, bool)> {
     vec![
         chain(
             &run.against_reference,
-            &["fused", "outer_only", "inner_only"],
+            &[Method::Fused, Method::OuterOnly, Method::InnerOnly],
             "all measurements",
         ),
-        chain(&run.tilted, &["fused", "martinez", "yin"], "tilted (≥ 10°)"),
+        chain(
+            &run.tilted,
+            &[Method::Fused, Method::Martinez, Method::Yin],
+            "tilted (≥ 10°)",
+        ),
     ]
+}
+
+/// A line of a position figure: the bench's reference, or a method's positions.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Line {
+    Reference,
+    Of(Method),
 }
 
 fn series(
     run: &PlatformRun,
-    method: &str,
+    line: Line,
     colour: (u8, u8, u8),
     value: impl Fn(&drogue_pipeline::PlatformFrame, [f64; 3]) -> f64,
 ) -> Series {
     Series {
-        name: if method == "reference" {
-            "reference".to_string()
-        } else {
-            label(method).to_string()
+        name: match line {
+            Line::Reference => "reference".to_string(),
+            Line::Of(m) => m.label().to_string(),
         },
         points: run
             .frames
             .iter()
             .map(|f| {
-                let v = if method == "reference" {
-                    Some(f.reference)
-                } else {
-                    f.positions.as_ref().ok().and_then(|p| p.get(method))
+                let v = match line {
+                    Line::Reference => Some(f.reference),
+                    Line::Of(m) => f.positions.as_ref().ok().and_then(|p| p.get(m)),
                 };
                 (f.measurement as f64, v.map_or(f64::NAN, |v| value(f, v)))
             })
             .collect(),
         colour,
-        markers: method != "reference",
+        markers: line != Line::Reference,
     }
 }
 
@@ -252,7 +233,7 @@ fn position_figures(
     dir: &Path,
     name: &str,
     title: &str,
-    methods: &[(&str, (u8, u8, u8))],
+    methods: &[(Line, (u8, u8, u8))],
 ) -> Result<Vec<String>> {
     let axes = ["X", "Y", "Z"];
     let mut written = Vec::new();
@@ -284,8 +265,8 @@ fn position_figures(
                 y_label: unit.to_string(),
                 series: methods
                     .iter()
-                    .filter(|(m, _)| *suffix == "positions" || *m != "reference")
-                    .map(|(m, c)| series(run, m, *c, |f, v| value(a, f, v)))
+                    .filter(|(m, _)| *suffix == "positions" || *m != Line::Reference)
+                    .map(|(m, c)| series(run, *m, *c, |f, v| value(a, f, v)))
                     .collect(),
             })
             .collect();
@@ -426,7 +407,7 @@ fn write_report(
                 match &f.positions {
                     Ok(p) => {
                         r.extend(p.fused.iter().map(|v| format!("{v:.4}")));
-                        r.push(p.fusion.clone());
+                        r.push(p.fusion.name().to_string());
                         r.push(p.e1.map_or("-".into(), |v| format!("{v:.1}")));
                         r.push(p.e2.map_or("-".into(), |v| format!("{v:.1}")));
                     }
@@ -447,10 +428,10 @@ fn write_report(
         "fig8",
         "Fig. 8: Martinez, Yin and the fused method",
         &[
-            ("reference", colours::REFERENCE),
-            ("martinez", colours::MARTINEZ),
-            ("yin", colours::YIN),
-            ("fused", colours::FUSED),
+            (Line::Reference, colours::REFERENCE),
+            (Line::Of(Method::Martinez), colours::MARTINEZ),
+            (Line::Of(Method::Yin), colours::YIN),
+            (Line::Of(Method::Fused), colours::FUSED),
         ],
     )?;
     let fig9 = position_figures(
@@ -459,10 +440,10 @@ fn write_report(
         "fig9",
         "Fig. 9: inner ellipse, outer ellipse and both",
         &[
-            ("reference", colours::REFERENCE),
-            ("inner_only", colours::INNER),
-            ("outer_only", colours::OUTER),
-            ("fused", colours::FUSED),
+            (Line::Reference, colours::REFERENCE),
+            (Line::Of(Method::InnerOnly), colours::INNER),
+            (Line::Of(Method::OuterOnly), colours::OUTER),
+            (Line::Of(Method::Fused), colours::FUSED),
         ],
     )?;
     let order = Table {
@@ -592,7 +573,7 @@ pub fn platform(args: &PlatformArgs, main_job: bool) -> Result<ExitCode> {
             list.iter()
                 .map(|m| {
                     (
-                        m.method.clone(),
+                        m.method.name().to_string(),
                         serde_json::json!(m.average_relative_error),
                     )
                 })

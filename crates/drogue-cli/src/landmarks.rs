@@ -72,7 +72,7 @@ fn held_out_sets(count: u64, scheme: drogue_geometry::LandmarkScheme) -> Result<
             drogue_free: false,
         };
         let dir = crate::models::work_dir().join(format!("held-out-{preset}-{seed}"));
-        crate::experiment::generated(
+        crate::models::generated(
             &spec,
             &dir,
             &format!("the held-out `{preset}` set ({n} crops, seed {seed})"),

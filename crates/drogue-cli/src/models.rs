@@ -14,6 +14,8 @@
 
 use std::path::{Path, PathBuf};
 
+use anyhow::Result;
+
 /// A model the project ships in `models/`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Shipped {
@@ -132,6 +134,22 @@ pub fn work_dir() -> PathBuf {
         Some(repo) => repo.join("target/drogue"),
         None => PathBuf::from("drogue-work"),
     }
+}
+
+/// Make the dataset `spec` in `dir` unless it is there already with exactly that spec
+/// (the folder is under [`work_dir`] and owned by the project, so it may be replaced).
+pub fn generated(spec: &drogue_synth::DatasetSpec, dir: &Path, what: &str) -> Result<()> {
+    let spec_file = dir.join(drogue_synth::SPEC_FILE);
+    let current = std::fs::read_to_string(&spec_file)
+        .ok()
+        .and_then(|t| serde_json::from_str::<drogue_synth::DatasetSpec>(&t).ok())
+        .is_some_and(|s| &s == spec)
+        && dir.join(drogue_data::ANNOTATIONS_FILE).is_file();
+    if !current {
+        eprintln!("making {what} in {} …", dir.display());
+        drogue_synth::write_dataset(spec, dir, drogue_synth::Existing::Force, |_| {})?;
+    }
+    Ok(())
 }
 
 #[cfg(test)]

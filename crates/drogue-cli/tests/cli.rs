@@ -75,7 +75,7 @@ fn json_output_has_one_record_per_frame_with_errors_against_the_truth() {
             errors.fused
         );
         assert!(r.position.iter().all(|v| v.is_finite()));
-        assert!(["average", "inner", "outer"].contains(&r.fusion.as_str()));
+        assert!(["average", "inner", "outer"].contains(&r.fusion.name()));
         assert!(r.inner_position.is_some() && r.inner_from_outer.is_some());
     }
     // The close, tilted frames are decided by the rim (e1 is large there).
@@ -83,7 +83,7 @@ fn json_output_has_one_record_per_frame_with_errors_against_the_truth() {
         .iter()
         .find(|r| r.id == "close-tilt-30")
         .expect("frame");
-    assert_eq!(close.fusion, "outer");
+    assert_eq!(close.fusion.name(), "outer");
     assert!(close.errors.as_ref().expect("truth").fused.euclidean_mm < 20.0);
 }
 
@@ -100,7 +100,7 @@ fn threshold_zero_never_averages() {
     assert!(out.status.success());
     for line in text(&out.stdout).lines() {
         let r: MeasurementRecord = serde_json::from_str(line).expect("record");
-        assert_ne!(r.fusion, "average");
+        assert_ne!(r.fusion.name(), "average");
     }
 }
 
@@ -167,7 +167,7 @@ fn bad_lines_give_error_records_and_the_rest_are_measured() {
     assert_eq!(measured.len(), 3, "{stdout}");
     let fallback = measured
         .iter()
-        .find(|r| r.fusion == "outer-fallback")
+        .find(|r| r.fusion.name() == "outer-fallback")
         .expect("fallback frame");
     assert!(
         fallback

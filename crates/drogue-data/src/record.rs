@@ -116,7 +116,7 @@ pub struct MeasurementRecord {
     pub axis: [f64; 3],
     /// Which case of equation 11 gave the position: `average`, `inner`, `outer`,
     /// `inner-fallback` or `outer-fallback`.
-    pub fusion: String,
+    pub fusion: drogue_geometry::FusionCase,
     /// The hub from the inner circle alone, 1O.
     pub inner_position: Option<[f64; 3]>,
     /// The hub from the rim alone, 1O' = 2O − d·2n (equation 9).
@@ -164,7 +164,7 @@ impl MeasurementRecord {
     /// let img = pose.project(&cam, &g, LandmarkScheme::MajorAxis).unwrap();
     /// let m = measure(&cam, &g, &MeasureConfig::default(), &img.landmarks, &img.bbox).unwrap();
     /// let r = drogue_data::MeasurementRecord::new("f1".into(), &m, &baselines(&cam, &g, &m), None);
-    /// assert_eq!(r.fusion, m.case.name());
+    /// assert_eq!(r.fusion, m.case);
     /// assert!(serde_json::to_string(&r).unwrap().contains("\"position\""));
     /// ```
     pub fn new(
@@ -201,7 +201,7 @@ impl MeasurementRecord {
             file_name: None,
             position: array(&m.position),
             axis: array(&m.axis),
-            fusion: m.case.name().to_string(),
+            fusion: m.case,
             inner_position: m.inner_position.as_ref().map(array),
             inner_from_outer: m.inner_from_outer.as_ref().map(array),
             outer_centre: outer.map(|c| array(&c.pose.centre)),

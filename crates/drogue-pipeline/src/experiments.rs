@@ -6,14 +6,70 @@ use std::path::Path;
 
 use drogue_data::Dataset;
 use drogue_geometry::nalgebra::Vector3;
-use drogue_geometry::{DrogueLandmarks, MeasureConfig, PositionError, baselines, measure};
+use drogue_geometry::{
+    DrogueLandmarks, FusionCase, MeasureConfig, PositionError, baselines, measure,
+};
 use drogue_landmarks::Workspace;
 use serde::{Deserialize, Serialize};
 
 use crate::{Pipeline, PipelineError, Result};
 
+/// A position measurement method of Table IV.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// Martinez et al. [3].
+    Martinez,
+    /// Yin [37].
+    Yin,
+    /// The hub's own measurement 1O.
+    InnerOnly,
+    /// The hub through the rim, 1O' (equation 9).
+    OuterOnly,
+    /// The paper's fusion (equation 11).
+    Fused,
+}
+
+impl Method {
+    /// The name in outputs (JSON, CSV).
+    ///
+    /// ```
+    /// assert_eq!(drogue_pipeline::Method::InnerOnly.name(), "inner_only");
+    /// ```
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Martinez => "martinez",
+            Method::Yin => "yin",
+            Method::InnerOnly => "inner_only",
+            Method::OuterOnly => "outer_only",
+            Method::Fused => "fused",
+        }
+    }
+
+    /// The name in tables and figures.
+    ///
+    /// ```
+    /// assert_eq!(drogue_pipeline::Method::Fused.label(), "fused (eq. 11)");
+    /// ```
+    pub fn label(self) -> &'static str {
+        match self {
+            Method::Martinez => "Martinez [3]",
+            Method::Yin => "Yin [37]",
+            Method::InnerOnly => "inner ellipse only",
+            Method::OuterOnly => "outer ellipse only",
+            Method::Fused => "fused (eq. 11)",
+        }
+    }
+}
+
 /// The methods compared, in Table IV's order.
-pub const METHODS: [&str; 5] = ["martinez", "yin", "inner_only", "outer_only", "fused"];
+pub const METHODS: [Method; 5] = [
+    Method::Martinez,
+    Method::Yin,
+    Method::InnerOnly,
+    Method::OuterOnly,
+    Method::Fused,
+];
 
 /// Every method's position for one measurement (metres, camera frame).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -29,7 +85,7 @@ pub struct MethodPositions {
     /// Yin.
     pub yin: Option<[f64; 3]>,
     /// Which case of equation 11 fired.
-    pub fusion: String,
+    pub fusion: FusionCase,
     /// e1 and e2 of equation 10, pixels.
     pub e1: Option<f64>,
     /// See `e1`.
@@ -37,21 +93,21 @@ pub struct MethodPositions {
 }
 
 impl MethodPositions {
-    /// The position of method `name` (one of [`METHODS`]).
+    /// The position of `method`.
     ///
     /// ```
-    /// # let m = drogue_pipeline::MethodPositions { fused: [0.0, 0.0, 1.0], inner_only: None, outer_only: None, martinez: None, yin: None, fusion: "average".into(), e1: None, e2: None };
-    /// assert_eq!(m.get("fused"), Some([0.0, 0.0, 1.0]));
-    /// assert_eq!(m.get("yin"), None);
+    /// use drogue_pipeline::Method;
+    /// # let m = drogue_pipeline::MethodPositions { fused: [0.0, 0.0, 1.0], inner_only: None, outer_only: None, martinez: None, yin: None, fusion: drogue_geometry::FusionCase::Average, e1: None, e2: None };
+    /// assert_eq!(m.get(Method::Fused), Some([0.0, 0.0, 1.0]));
+    /// assert_eq!(m.get(Method::Yin), None);
     /// ```
-    pub fn get(&self, name: &str) -> Option<[f64; 3]> {
-        match name {
-            "fused" => Some(self.fused),
-            "inner_only" => self.inner_only,
-            "outer_only" => self.outer_only,
-            "martinez" => self.martinez,
-            "yin" => self.yin,
-            _ => None,
+    pub fn get(&self, method: Method) -> Option<[f64; 3]> {
+        match method {
+            Method::Fused => Some(self.fused),
+            Method::InnerOnly => self.inner_only,
+            Method::OuterOnly => self.outer_only,
+            Method::Martinez => self.martinez,
+            Method::Yin => self.yin,
         }
     }
 }
@@ -78,8 +134,8 @@ pub struct PlatformFrame {
 /// Errors of one method over a set of measurements.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MethodErrors {
-    /// Method name.
-    pub method: String,
+    /// The method.
+    pub method: Method,
     /// Measurements with a position from this method.
     pub measurements: usize,
     /// Average relative error (mean over measurements and axes; Table IV), a fraction.
@@ -115,7 +171,7 @@ pub fn method_errors(
             let (mut rel, mut abs) = (Vector3::zeros(), Vector3::zeros());
             for f in frames {
                 let Ok(p) = &f.positions else { continue };
-                let Some(estimate) = p.get(method) else {
+                let Some(estimate) = p.get(*method) else {
                     continue;
                 };
                 let Ok(e) = PositionError::new(&Vector3::from(estimate), &Vector3::from(target(f)))
@@ -128,7 +184,7 @@ pub fn method_errors(
             }
             let k = n.max(1) as f64;
             MethodErrors {
-                method: method.to_string(),
+                method: *method,
                 measurements: n,
                 average_relative_error: (rel / k).mean(),
                 relative: (rel / k).into(),
@@ -159,7 +215,7 @@ fn positions(
         outer_only: m.inner_from_outer.map(a),
         martinez: b.martinez.map(a),
         yin: b.yin.map(a),
-        fusion: m.case.name().to_string(),
+        fusion: m.case,
         e1: m.e1,
         e2: m.e2,
     })
@@ -288,15 +344,15 @@ impl SequenceLandmarks {
                 let fused = run
                     .against_reference
                     .iter()
-                    .find(|m| m.method == "fused")
+                    .find(|m| m.method == Method::Fused)
                     .map_or(f64::NAN, |m| m.average_relative_error);
                 let mut cases = [0usize; 3];
                 for f in &run.frames {
                     if let Ok(p) = &f.positions {
-                        let i = match p.fusion.as_str() {
-                            "average" => 0,
-                            "inner" | "inner-fallback" => 1,
-                            _ => 2,
+                        let i = match p.fusion {
+                            FusionCase::Average => 0,
+                            FusionCase::Inner | FusionCase::InnerFallback => 1,
+                            FusionCase::Outer | FusionCase::OuterFallback => 2,
                         };
                         cases[i] += 1;
                     }

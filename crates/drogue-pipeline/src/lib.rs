@@ -30,7 +30,7 @@ pub use track::{
 pub use washed::{WashedCanopy, rim_from_hub, washed_out_hub};
 
 pub use experiments::{
-    METHODS, MethodErrors, MethodPositions, PlatformFrame, PlatformRun, SWEEP_CASES,
+    METHODS, Method, MethodErrors, MethodPositions, PlatformFrame, PlatformRun, SWEEP_CASES,
     SequenceLandmarks, best_threshold_range, method_errors, sequence_landmarks,
 };
 
