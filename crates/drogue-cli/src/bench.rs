@@ -182,8 +182,8 @@ fn detector_timings(
     scheme: drogue_geometry::LandmarkScheme,
     runs: u32,
 ) -> std::result::Result<FindingTimings, String> {
-    let detector = crate::detect::load_detector_arg(None).map_err(|e| format!("{e:#}"))?;
-    let finder = crate::detect::add_refiner(pipeline.clone(), &Default::default())
+    let detector = crate::finder::load_detector_arg(None).map_err(|e| format!("{e:#}"))?;
+    let finder = crate::finder::add_refiner(pipeline.clone(), &Default::default())
         .map_err(|e| format!("{e:#}"))?;
     let mut fws = drogue_pipeline::FinderWorkspace::default();
     let mut pass = |passes: usize, fine_passes: usize, finer_passes: usize| {

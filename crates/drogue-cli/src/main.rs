@@ -6,6 +6,7 @@ mod detect;
 mod eval;
 mod experiment;
 mod export;
+mod finder;
 mod label;
 mod landmarks;
 mod measure;
@@ -15,6 +16,7 @@ mod show;
 mod synth;
 mod track;
 mod train;
+mod train_detector;
 
 use std::process::ExitCode;
 
@@ -49,7 +51,7 @@ enum Command {
     Export(export::ExportArgs),
     Bench(bench::BenchArgs),
     Detect(detect::DetectArgs),
-    TrainDetector(detect::TrainDetectorArgs),
+    TrainDetector(train_detector::TrainDetectorArgs),
     Track(track::TrackArgs),
 }
 
@@ -78,7 +80,7 @@ fn main() -> ExitCode {
         Some(Command::Export(args)) => export::run(&args),
         Some(Command::Bench(args)) => bench::run(&args),
         Some(Command::Detect(args)) => detect::run(&args),
-        Some(Command::TrainDetector(args)) => detect::train(&args),
+        Some(Command::TrainDetector(args)) => train_detector::train(&args),
         Some(Command::Track(args)) => track::run(&args),
     };
     match result {

@@ -69,7 +69,7 @@ pub struct MeasureArgs {
 
     /// With the detector: the box refiners.
     #[command(flatten)]
-    refiners: crate::detect::RefinerArgs,
+    refiners: crate::finder::RefinerArgs,
 
     /// With the detector: its expert settings.
     #[command(flatten)]
@@ -570,12 +570,12 @@ fn collect_items(
         args.detect || (args.data.is_none() && args.bbox.is_none() && args.boxes.is_none());
     if detecting {
         let find = args.settings.load()?;
-        let mut detector = crate::detect::load_detector_arg(args.detector.as_deref())?;
+        let mut detector = crate::finder::load_detector_arg(args.detector.as_deref())?;
         if let Some(t) = find.threshold {
             detector.set_score_threshold(t)?;
         }
         // The pipeline above (model, camera, geometry, settings, check) plus the refiner.
-        let mut finder = crate::detect::add_refiner(pipeline, &args.refiners)?;
+        let mut finder = crate::finder::add_refiner(pipeline, &args.refiners)?;
         if let (Some(t), Some(mut v)) = (find.verifier_threshold, finder.verifier().cloned()) {
             v.detector_mut().set_score_threshold(t)?;
             finder = finder.with_verifier(Some(v));

@@ -32,7 +32,7 @@ pub struct TrackArgs {
     detector: Option<PathBuf>,
 
     #[command(flatten)]
-    refiners: crate::detect::RefinerArgs,
+    refiners: crate::finder::RefinerArgs,
 
     /// The landmark model [default: models/mpdcnn or $DROGUE_MODEL].
     #[arg(long, value_name = "DIR")]
@@ -78,11 +78,11 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
     let Some(data) = &args.data else {
         bail!("give the sequence: --data DIR");
     };
-    let mut detector = crate::detect::load_detector_arg(args.detector.as_deref())?;
+    let mut detector = crate::finder::load_detector_arg(args.detector.as_deref())?;
     if let Some(t) = find.threshold {
         detector.set_score_threshold(t)?;
     }
-    let mut base = crate::detect::finding_pipeline(args.model.as_deref(), &args.refiners)?;
+    let mut base = crate::finder::finding_pipeline(args.model.as_deref(), &args.refiners)?;
     if let (Some(t), Some(v)) = (find.verifier_threshold, base.verifier().cloned()) {
         let mut v = v;
         v.detector_mut().set_score_threshold(t)?;

@@ -13,12 +13,9 @@ pub(crate) struct ConvWeights<'a> {
 /// The detector's weights packed for the kernels: conv1 … conv3 (tanh → |·| → 2 × 2
 /// max-pool, fused as |·| → pool → tanh), conv4 (tanh) and the 1 × 1 head (plain loops).
 ///
-/// On AVX-512 the convolutions run on wide channel blocks (a [`Packing`] of 3 vectors a block) at every
-/// size. (Spatial blocks, the landmark network's choice for its wide maps, measured
-/// 1.4–2.5× slower on a 1280 × 960 frame's conv1 … conv3 and no faster on a 384 × 384
-/// region's conv1.) On AVX2, conv1 (four input channels) runs on spatial blocks and the
-/// rest on channel blocks: the shipped detector on a 1280 × 960 frame's input measured
-/// 1.53 ms so, against 1.59 ms on channel blocks only and 1.55 ms with conv2 spatial too.
+/// On AVX-512 the convolutions run on wide channel blocks (a [`Packing`] of 3 vectors a
+/// block) at every size; on AVX2, conv1 (four input channels) runs on spatial blocks and
+/// the rest on channel blocks: the fastest plans measured (docs/CHOICES.md).
 #[derive(Debug)]
 pub(crate) struct DetectorPacked {
     convs: [Packing; 4],

@@ -309,10 +309,8 @@ pub struct MeasureConfig {
 
 /// Default weight of the coaxial choice's offset term (see [`MeasureConfig`]).
 ///
-/// Chosen by measurement (docs/GEOMETRY.md): against 1 it lowers the fused error at 0.5 px
-/// noise from 0.425 % to 0.353 % and on network landmarks from 0.72 % to 0.64 %, because the
-/// wrong pair's normals are often nearly parallel while its offset is not; 3–30 give
-/// results within a few hundredths of a percent of each other.
+/// Chosen by measurement (docs/GEOMETRY.md, docs/CHOICES.md): the wrong pair's normals are
+/// often nearly parallel while its offset is not.
 pub const COAXIAL_OFFSET_WEIGHT: f64 = 10.0;
 
 impl Default for MeasureConfig {

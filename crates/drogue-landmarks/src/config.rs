@@ -118,6 +118,15 @@ pub(crate) struct BranchShape {
     pub(crate) flat4: usize,
 }
 
+/// Sun et al.'s four convolutions (20, 40, 60, 80 channels) with these kernel sides.
+fn sun_convs(kernels: [usize; 4]) -> [ConvSpec; 4] {
+    let channels = [20, 40, 60, 80];
+    std::array::from_fn(|i| ConvSpec {
+        channels: channels[i],
+        kernel: kernels[i],
+    })
+}
+
 impl NetConfig {
     /// The default network for `arch`: Sun et al.'s F1 (20 4×4, 40 3×3, 60 3×3, 80 2×2
     /// filters on 39×39, 120 hidden units) scaled to a 64×64 input: 20 5×5, 40 3×3, 60 3×3,
@@ -132,24 +141,7 @@ impl NetConfig {
         Self {
             arch,
             input: 64,
-            convs: [
-                ConvSpec {
-                    channels: 20,
-                    kernel: 5,
-                },
-                ConvSpec {
-                    channels: 40,
-                    kernel: 3,
-                },
-                ConvSpec {
-                    channels: 60,
-                    kernel: 3,
-                },
-                ConvSpec {
-                    channels: 80,
-                    kernel: 3,
-                },
-            ],
+            convs: sun_convs([5, 3, 3, 3]),
             hidden: 120,
             scheme: LandmarkScheme::MajorAxis,
             seed: 0,
@@ -164,24 +156,7 @@ impl NetConfig {
     pub fn sun_f1(arch: Arch) -> Self {
         Self {
             input: 39,
-            convs: [
-                ConvSpec {
-                    channels: 20,
-                    kernel: 4,
-                },
-                ConvSpec {
-                    channels: 40,
-                    kernel: 3,
-                },
-                ConvSpec {
-                    channels: 60,
-                    kernel: 3,
-                },
-                ConvSpec {
-                    channels: 80,
-                    kernel: 2,
-                },
-            ],
+            convs: sun_convs([4, 3, 3, 2]),
             ..Self::preset(arch)
         }
     }

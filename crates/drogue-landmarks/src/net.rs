@@ -352,25 +352,19 @@ impl Network {
         let width = per_branch * self.branches.len();
         ws.features.resize(n * width, 0.0);
         for (bi, cache) in ws.branches.iter().enumerate() {
-            let (c3, c4) = (self.config.convs[2].channels, self.config.convs[3].channels);
-            ops::to_rows(
-                &cache.pooled[2],
-                c3,
-                n,
-                s.sides[3] * s.sides[3],
-                &mut ws.features,
-                width,
-                bi * per_branch,
-            );
-            ops::to_rows(
-                &cache.t[3],
-                c4,
-                n,
-                s.sides[4] * s.sides[4],
-                &mut ws.features,
-                width,
-                bi * per_branch + s.flat3,
-            );
+            // Flat3 (pooled conv3), then Flat4 (conv4).
+            let flats = [(&cache.pooled[2], 2, 3, 0), (&cache.t[3], 3, 4, s.flat3)];
+            for (values, conv, side, offset) in flats {
+                ops::to_rows(
+                    values,
+                    self.config.convs[conv].channels,
+                    n,
+                    s.sides[side] * s.sides[side],
+                    &mut ws.features,
+                    width,
+                    bi * per_branch + offset,
+                );
+            }
         }
         for ((h, layers), cache) in self
             .layout

@@ -14,15 +14,14 @@ use thiserror::Error;
 mod detect;
 mod experiments;
 mod find_config;
+mod refinement;
 mod snap;
 mod track;
 mod washed;
 
-pub use detect::{
-    CloserLook, CoarseRetry, FinderWorkspace, Finding, Found, NoDrogue, Refinement, Verification,
-    verified_score,
-};
+pub use detect::{FinderWorkspace, Finding, Found, NoDrogue};
 pub use find_config::FindConfig;
+pub use refinement::{CloserLook, CoarseRetry, Refinement, Verification, verified_score};
 pub use snap::{RimSnap, snap_rim};
 pub use track::{
     FilterConfig, FilterOutcome, PositionFilter, TrackFrame, TrackStatus, Tracker, TrackerConfig,
@@ -106,13 +105,8 @@ pub struct Pipeline {
 /// any box, so the pipeline looks at the image under its ellipses: the hub must be darker
 /// than the canopy ([`hub_contrast`]) and the rim must be an edge ([`rim_edge`]).
 ///
-/// The defaults were chosen with `examples/no_drogue_study.rs` on the shipped model: over
-/// 227 drogues of full frames of the `flight`, `hard` and `platform` presets and 780 boxes
-/// of the same sizes elsewhere in those frames, they reject 4 drogues (1.8 %) and pass 7
-/// empty boxes (0.9 %); the box and ellipse checks alone rejected none of the empty boxes.
-/// On held-out crops they reject 1 % of `flight`, 4.5 % of `hard` (heavy occlusion, glare,
-/// low light) and 1.4 % of `platform` drogues (strongly tilted rims against a wall of the
-/// canopy's shade). `drogue measure --no-drogue-check` turns the check off.
+/// The defaults were chosen with `examples/no_drogue_study.rs` on the shipped model (the
+/// figures: docs/CHOICES.md). `drogue measure --no-drogue-check` turns the check off.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DrogueCheck {
     /// Least [`hub_contrast`]. Default 0.05.
@@ -133,11 +127,9 @@ impl Default for DrogueCheck {
 impl DrogueCheck {
     /// The check for boxes the detector found, whose score has already passed a threshold
     /// calibrated for false alarms (`drogue detect --calibrate`): a weaker rim edge is
-    /// enough. Chosen with the shipped detector on calibration frames (`flight` 801, `hard`
-    /// 802, drogue-free 901 and 902), each setting with the threshold recalibrated for
-    /// 0.5 % false alarms: rim edge 0.03 → `flight` recall 97.0 %, `hard` 77.3 %; 0.015 →
-    /// 98.7 % and 77.7 % (0.01 gave the same as 0.015). The faint canopies against bright
-    /// cloud that the default rejects are real drogues there.
+    /// enough: the faint canopies against bright cloud that the default rejects are real
+    /// drogues there. Chosen with the shipped detector on calibration frames
+    /// (docs/CHOICES.md).
     ///
     /// ```
     /// let c = drogue_pipeline::DrogueCheck::after_detector();

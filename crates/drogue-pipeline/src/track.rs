@@ -8,7 +8,8 @@ use drogue_geometry::{BoundingBox, Camera};
 use image::GrayImage;
 use serde::{Deserialize, Serialize};
 
-use crate::detect::{FinderWorkspace, Finding, Refinement, SquareRegion};
+use crate::detect::{FinderWorkspace, Finding};
+use crate::refinement::{Refinement, SquareRegion};
 use crate::{FrameMeasurement, Pipeline};
 
 /// Settings of the position filter.
@@ -23,11 +24,11 @@ pub struct FilterConfig {
     /// closing speed changes smoothly.
     pub depth_acceleration: f64,
     /// Standard deviation of a measurement across the line of sight (X, Y) as a share of
-    /// the distance Z. Default 0.008 (frame-to-frame scatter on the flight sequence is
-    /// 0.2–0.4 %, and the error is correlated from frame to frame).
+    /// the distance Z. Default 0.008 (above the measured frame-to-frame scatter, since the
+    /// error is correlated from frame to frame: docs/CHOICES.md).
     pub lateral_noise: f64,
     /// Standard deviation of a measurement along the line of sight as a share of Z.
-    /// Default 0.02 (scatter 0.7 %; depth is what a monocular measurement knows least).
+    /// Default 0.02 (depth is what a monocular measurement knows least: docs/CHOICES.md).
     pub depth_noise: f64,
     /// Standard deviation of the unknown velocity when a track starts, m/s. Default 5 (the
     /// receiver closes at up to about 6 m/s).

@@ -433,8 +433,8 @@ pub fn kind_for(kernels: Kernels, pool: bool, cols: usize) -> BlockKind {
 }
 
 /// Convolution output columns from which a pooled AVX2 layer runs on spatial blocks (the
-/// landmark networks' conv1 and conv2; conv3's 12 columns on spatial blocks too measured
-/// slower, SC2 336 → 363 µs, and conv2 on channel blocks the same).
+/// landmark networks' conv1 and conv2; conv3 on spatial blocks measured slower:
+/// docs/CHOICES.md).
 const AVX2_SPATIAL_MIN_COLS: usize = 16;
 
 impl Packing {
