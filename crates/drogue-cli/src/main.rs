@@ -95,8 +95,44 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
         Err(error) => {
-            eprintln!("error: {error:#}");
+            eprintln!("error: {}", message(&error));
             ExitCode::FAILURE
         }
+    }
+}
+
+/// An error and its causes joined by ": ", each cause left out where the text so far already
+/// says it (the library errors name their OS error in their own message).
+fn message(error: &anyhow::Error) -> String {
+    let mut text = String::new();
+    for cause in error.chain() {
+        let part = cause.to_string();
+        if text.contains(&part) {
+            continue;
+        }
+        if !text.is_empty() {
+            text.push_str(": ");
+        }
+        text.push_str(&part);
+    }
+    text
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn an_os_error_already_in_the_message_is_not_repeated() {
+        let os = std::io::Error::from(std::io::ErrorKind::NotFound);
+        let inner = anyhow::Error::new(drogue_data::DataError::Read {
+            path: "a.json".into(),
+            source: os,
+        });
+        let e = inner.context("reading the dataset");
+        let m = super::message(&e);
+        assert_eq!(m.matches("not found").count(), 1, "{m}");
+        assert!(
+            m.starts_with("reading the dataset: a.json: cannot read"),
+            "{m}"
+        );
     }
 }

@@ -30,16 +30,17 @@ pub struct ShowArgs {
     #[arg(
         long,
         default_value_t = 0,
-        help = "Upscale factor of the drawings [default: 4 for images under 200 px, else 1]"
+        value_parser = clap::value_parser!(u32).range(0..=16),
+        help = "Upscale factor of the drawings, at most 16 [default: 4 for images under 200 px, else 1]"
     )]
     zoom: u32,
 
-    /// Columns of the contact sheet.
-    #[arg(long, default_value_t = 8)]
+    /// Columns of the contact sheet (1–64).
+    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u32).range(1..=64))]
     columns: u32,
 
-    /// Tile size of the contact sheet, pixels.
-    #[arg(long, default_value_t = 192)]
+    /// Tile size of the contact sheet, pixels (16–1024).
+    #[arg(long, default_value_t = 192, value_parser = clap::value_parser!(u32).range(16..=1024))]
     tile: u32,
 
     /// File name of the contact sheet inside OUT; its extension picks the format (.png, .jpg).

@@ -39,8 +39,9 @@ pub struct SynthArgs {
     #[arg(long, value_name = "NAME", exclusive = true)]
     print_preset: Option<String>,
 
-    /// Number of samples [default with --platform-sequence: 67, the paper's].
-    #[arg(long, required_unless_present_any = ["print_preset", "platform_sequence", "sequence", "print_sequence"], value_parser = clap::value_parser!(u64).range(1..))]
+    /// Number of samples, at most 10 000 000 [default with --platform-sequence: 67, the
+    /// paper's].
+    #[arg(long, required_unless_present_any = ["print_preset", "platform_sequence", "sequence", "print_sequence"], value_parser = clap::value_parser!(u64).range(1..=10_000_000))]
     count: Option<u64>,
 
     /// Render an approach sequence (full frames in time order, with timestamps): the

@@ -42,8 +42,8 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 6000, value_parser = clap::value_parser!(u64).range(1..))]
     iterations: u64,
 
-    /// Samples per step.
-    #[arg(long, default_value_t = 128, value_parser = clap::value_parser!(u64).range(1..))]
+    /// Samples per step (1–4096).
+    #[arg(long, default_value_t = 128, value_parser = clap::value_parser!(u64).range(1..=4096))]
     batch: u64,
 
     /// Initial learning rate of Adam.
@@ -59,9 +59,9 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 0.1)]
     gamma: f32,
 
-    /// Side of the network's square input, pixels (the layer sizes scale with it).
-    #[arg(long, value_name = "PX", default_value_t = 64)]
-    input: usize,
+    /// Side of the network's square input, pixels (16–256; the layer sizes scale with it).
+    #[arg(long, value_name = "PX", default_value_t = 64, value_parser = clap::value_parser!(u64).range(16..=256))]
+    input: u64,
 
     /// Seed of the initial weights, the batch order and the augmentation.
     #[arg(long, default_value_t = 0)]
@@ -160,7 +160,7 @@ fn run_one(
         validate_every: args.validate_every,
         checkpoint_every: args.validate_every,
         seed: args.seed,
-        ..TrainConfig::paper(network_config(arch, args.input, args.seed, scheme))
+        ..TrainConfig::paper(network_config(arch, args.input as usize, args.seed, scheme))
     };
     let config = TrainConfig {
         augmentation: drogue_landmarks::Augmentation {

@@ -32,8 +32,8 @@ pub struct TrainDetectorArgs {
     #[arg(long, default_value_t = 3000, value_parser = clap::value_parser!(u64).range(1..))]
     iterations: u64,
 
-    /// Windows per step.
-    #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u64).range(1..))]
+    /// Windows per step (1–1024).
+    #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u64).range(1..=1024))]
     batch: u64,
 
     /// Learning rate of Adam (a tenth for the last fifth of the run; a resumed run keeps

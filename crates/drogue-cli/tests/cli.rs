@@ -290,6 +290,88 @@ fn invalid_flag_values_are_usage_errors() {
     }
 }
 
+/// Values that size an allocation are bounded before anything is allocated: a clear usage
+/// error saying the bound, never a panic or an abort.
+#[test]
+fn values_that_size_allocations_are_bounded_up_front() {
+    let dir = tempfile::tempdir().expect("a temporary folder");
+    let d = dir.path().to_string_lossy().into_owned();
+    let out_dir = dir.path().join("out");
+    let o = out_dir.to_string_lossy().into_owned();
+    let cases: [(&[&str], &str, &str); 7] = [
+        (
+            &[
+                "synth",
+                "--preset",
+                "flight",
+                "--count",
+                "18446744073709551615",
+                "--out",
+                &o,
+            ],
+            "--count",
+            "1..=10000000",
+        ),
+        (
+            &[
+                "synth",
+                "--preset",
+                "flight",
+                "--count",
+                "1000000000000",
+                "--out",
+                &o,
+            ],
+            "--count",
+            "1..=10000000",
+        ),
+        (
+            &["train", "--data", &d, "--batch", "100000000", "--out", &o],
+            "--batch",
+            "1..=4096",
+        ),
+        (
+            &["train", "--data", &d, "--input", "100000", "--out", &o],
+            "--input",
+            "16..=256",
+        ),
+        (
+            &["show", &d, "--out", &o, "--zoom", "1000"],
+            "--zoom",
+            "0..=16",
+        ),
+        (
+            &["show", &d, "--out", &o, "--tile", "100000"],
+            "--tile",
+            "16..=1024",
+        ),
+        (
+            &[
+                "train-detector",
+                "--data",
+                &d,
+                "--batch",
+                "100000",
+                "--out",
+                &o,
+            ],
+            "--batch",
+            "1..=1024",
+        ),
+    ];
+    for (args, flag, bound) in cases {
+        let out = drogue(args);
+        assert_no_panic(&out);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let stderr = text(&out.stderr);
+        assert!(
+            stderr.contains(flag) && stderr.contains(bound),
+            "{args:?}: {stderr}"
+        );
+    }
+    assert!(!out_dir.exists(), "nothing written");
+}
+
 #[test]
 fn standard_input_and_ransac_fit() {
     let mut child = Command::new(env!("CARGO_BIN_EXE_drogue"))

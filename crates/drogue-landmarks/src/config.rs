@@ -107,6 +107,15 @@ pub struct NetConfig {
     pub seed: u64,
 }
 
+/// Largest hidden layer of a head (sizes above it are refused before any allocation).
+pub const MAX_HIDDEN: usize = 4096;
+/// Largest input side, pixels.
+pub const MAX_INPUT: usize = 512;
+/// Most channels of a convolution.
+pub const MAX_CHANNELS: usize = 512;
+/// Most weights and biases of a network (400 MB of f32).
+pub const MAX_PARAMETERS: usize = 100_000_000;
+
 /// Spatial sizes of one branch.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) struct BranchShape {
@@ -204,12 +213,60 @@ impl NetConfig {
     /// let mut c = drogue_landmarks::NetConfig::preset(drogue_landmarks::Arch::Sc1);
     /// c.input = 16;
     /// assert!(c.validate().is_err());
+    /// c.input = 64;
+    /// c.hidden = 1 << 40; // a corrupt config.json: refused, not allocated
+    /// assert!(c.validate().unwrap_err().to_string().contains("4096"));
     /// ```
     pub fn validate(&self) -> Result<()> {
-        if self.hidden == 0 {
-            return Err(NnError::Config("hidden must be at least 1".into()));
+        if !(1..=MAX_HIDDEN).contains(&self.hidden) {
+            return Err(NnError::Config(format!(
+                "hidden {} must be within 1–{MAX_HIDDEN}",
+                self.hidden
+            )));
         }
-        self.shape().map(|_| ())
+        if !(8..=MAX_INPUT).contains(&self.input) {
+            return Err(NnError::Config(format!(
+                "input {} must be within 8–{MAX_INPUT} pixels",
+                self.input
+            )));
+        }
+        if let Some((i, c)) = self
+            .convs
+            .iter()
+            .enumerate()
+            .find(|(_, c)| c.channels > MAX_CHANNELS || c.kernel > 15)
+        {
+            return Err(NnError::Config(format!(
+                "conv{}: {} channels of {}×{} (at most {MAX_CHANNELS} channels, kernels up to 15)",
+                i + 1,
+                c.channels,
+                c.kernel,
+                c.kernel
+            )));
+        }
+        let shape = self.shape()?;
+        let layout = Layout::of(self, &shape);
+        let conv: u128 = (0..4)
+            .map(|i| {
+                let c = &self.convs[i];
+                (c.channels * (shape.channels_in[i] * c.kernel * c.kernel + 1)) as u128
+            })
+            .sum();
+        let heads: u128 = layout
+            .heads
+            .iter()
+            .map(|h| {
+                (self.hidden as u128) * (h.features as u128 + 1)
+                    + (h.outputs as u128) * (self.hidden as u128 + 1)
+            })
+            .sum();
+        let total = conv * layout.branches.len() as u128 + heads;
+        if total > MAX_PARAMETERS as u128 {
+            return Err(NnError::Config(format!(
+                "{total} parameters: at most {MAX_PARAMETERS} (a smaller input, fewer channels or hidden units)"
+            )));
+        }
+        Ok(())
     }
 
     /// Multiply–adds of one forward pass of one crop.

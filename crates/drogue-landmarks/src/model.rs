@@ -103,6 +103,14 @@ mod tests {
         drogue_data::write_json_atomic(&dir.path().join(CONFIG_FILE), &config).unwrap();
         let e = load_model(dir.path()).unwrap_err().to_string();
         assert!(e.contains("shape") && e.contains("fc1"), "{e}");
+        // Sizes that would allocate terabytes: refused before any allocation.
+        for (field, value) in [("hidden", 1u64 << 40), ("input", 100_000)] {
+            let mut huge = serde_json::to_value(NetConfig::preset(Arch::Mpdcnn)).unwrap();
+            huge[field] = value.into();
+            std::fs::write(dir.path().join(CONFIG_FILE), huge.to_string()).unwrap();
+            let e = load_model(dir.path()).unwrap_err().to_string();
+            assert!(e.contains("config.json") && e.contains(field), "{e}");
+        }
         // An invalid config.
         std::fs::write(dir.path().join(CONFIG_FILE), b"{\"arch\": \"resnet\"}").unwrap();
         let e = load_model(dir.path()).unwrap_err().to_string();
