@@ -698,6 +698,8 @@ fn collect_items(
 }
 
 /// `{"image": PATH, "bbox": [x, y, w, h]}` per line; paths relative to the file's folder.
+/// A line that is not such an object is an entry of its own, named `FILE:LINE`, with its
+/// error: it is reported and the other lines are measured.
 fn read_boxes(
     file: &Path,
 ) -> Result<
@@ -708,6 +710,7 @@ fn read_boxes(
 > {
     let text = std::fs::read_to_string(file)
         .with_context(|| format!("{}: cannot read", file.display()))?;
+    let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
     let base = file.parent().unwrap_or(Path::new("."));
     let mut out = Vec::new();
     for (i, line) in text
@@ -715,29 +718,29 @@ fn read_boxes(
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
     {
-        let value: Value = serde_json::from_str(line)
-            .with_context(|| format!("{}:{}: not JSON", file.display(), i + 1))?;
-        let image = value["image"].as_str().ok_or_else(|| {
-            anyhow::anyhow!(
-                "{}:{}: field `image`: expected a path",
-                file.display(),
-                i + 1
-            )
-        })?;
+        let at = format!("{}:{}", file.display(), i + 1);
+        let value: Value = match serde_json::from_str(line) {
+            Ok(v) => v,
+            Err(e) => {
+                out.push((PathBuf::from(&at), Err(format!("{at}: not JSON: {e}"))));
+                continue;
+            }
+        };
+        let Some(image) = value["image"].as_str().filter(|s| !s.is_empty()) else {
+            out.push((
+                PathBuf::from(&at),
+                Err(format!("{at}: field `image`: expected a path")),
+            ));
+            continue;
+        };
         let b = value["bbox"]
             .as_array()
             .filter(|a| a.len() == 4)
             .and_then(|a| a.iter().map(Value::as_f64).collect::<Option<Vec<f64>>>())
-            .ok_or_else(|| {
-                format!(
-                    "{}:{}: field `bbox`: expected [x, y, w, h]",
-                    file.display(),
-                    i + 1
-                )
-            })
+            .ok_or_else(|| format!("{at}: field `bbox`: expected [x, y, w, h]"))
             .and_then(|v| {
                 drogue_geometry::BoundingBox::new(v[0], v[1], v[2], v[3])
-                    .map_err(|e| format!("{}:{}: field `bbox`: {e}", file.display(), i + 1))
+                    .map_err(|e| format!("{at}: field `bbox`: {e}"))
             });
         out.push((base.join(image), b));
     }

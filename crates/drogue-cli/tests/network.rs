@@ -309,8 +309,9 @@ fn measure_images_reports_bad_ones_and_measures_the_rest() {
             serde_json::json!({"image": "images/missing.png", "bbox": b0}),
             serde_json::json!({"image": "images/000001.png", "bbox": empty}),
         ) + &format!(
-            "{}\n",
-            serde_json::json!({"image": "other/000000.png", "bbox": b0})
+            "{}\nnot json\n{}\n",
+            serde_json::json!({"image": "other/000000.png", "bbox": b0}),
+            serde_json::json!({"image": 5, "bbox": b0}),
         ),
     )
     .unwrap();
@@ -341,7 +342,12 @@ fn measure_images_reports_bad_ones_and_measures_the_rest() {
     assert_eq!(out.status.code(), Some(1), "{}", text(&out.stderr));
     assert!(!text(&out.stderr).contains("panicked"));
     let lines = json_lines(&out.stdout);
-    assert_eq!(lines.len(), 4);
+    // Every line is reported: a line that is not JSON, or names no image, is an error
+    // record of its own naming the file and line, and the others are measured.
+    assert_eq!(lines.len(), 6);
+    let error_of = |k: usize| lines[k]["error"].as_str().unwrap_or_default().to_string();
+    assert!(error_of(4).contains("boxes.jsonl:5: not JSON"), "{}", lines[4]);
+    assert!(error_of(5).contains("boxes.jsonl:6: field `image`"), "{}", lines[5]);
     let p: Vec<f64> = lines[0]["position"]
         .as_array()
         .unwrap()

@@ -6,11 +6,16 @@ use serde::de::DeserializeOwned;
 
 use crate::error::{DataError, Result};
 
-/// Read a whole file as UTF-8 text.
+/// Read a whole file as UTF-8 text, without a leading byte-order mark (editors on Windows
+/// write one).
 pub(crate) fn read_text(path: &Path) -> Result<String> {
-    std::fs::read_to_string(path).map_err(|source| DataError::Read {
+    let text = std::fs::read_to_string(path).map_err(|source| DataError::Read {
         path: path.to_path_buf(),
         source,
+    })?;
+    Ok(match text.strip_prefix('\u{feff}') {
+        Some(rest) => rest.to_string(),
+        None => text,
     })
 }
 
@@ -95,5 +100,19 @@ pub(crate) fn format_of(path: &Path, expected: &'static str) -> Result<TextForma
             path: path.to_path_buf(),
             expected,
         }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_byte_order_mark_is_not_part_of_the_text() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("a.json");
+        std::fs::write(&p, "\u{feff}{\"a\": 1}").unwrap();
+        let v: serde_json::Value = from_json(&p, &read_text(&p).unwrap(), 0).unwrap();
+        assert_eq!(v["a"], 1);
     }
 }
