@@ -253,10 +253,15 @@ pub fn run(args: &MeasureArgs) -> Result<ExitCode> {
         Some(path) => load_camera(path)?,
         None => Camera::platform_default(),
     };
-    let geometry = match &args.geometry {
-        Some(path) => load_geometry(path)?,
-        None => DrogueGeometry::default(),
+    let dataset = match &args.data {
+        Some(dir) => Some(drogue_data::Dataset::open(dir)?),
+        None => None,
     };
+    let geometry = geometry_for(
+        args.geometry.as_deref(),
+        dataset.as_ref(),
+        args.data.as_deref().unwrap_or(Path::new(".")),
+    )?;
     let config = MeasureConfig {
         threshold_px: args.threshold,
         min_semi_minor_px: args.min_semi_minor,
@@ -433,6 +438,53 @@ fn load_pipeline(
         pipeline.with_drogue_check(None)
     } else {
         pipeline
+    })
+}
+
+/// The drogue's geometry: `--geometry`'s file, else what the dataset's annotations state
+/// (with a note), else the full-size drogue. A file that contradicts the dataset is used,
+/// with a warning naming both.
+pub(crate) fn geometry_for(
+    file: Option<&Path>,
+    dataset: Option<&drogue_data::Dataset>,
+    dir: &Path,
+) -> Result<DrogueGeometry> {
+    let stated = match dataset {
+        Some(d) => d
+            .coco
+            .stated_geometry()
+            .map_err(|e| anyhow::anyhow!("{}: {e} (give --geometry)", dir.display()))?,
+        None => None,
+    };
+    Ok(match (file, stated) {
+        (Some(path), stated) => {
+            let g = load_geometry(path)?;
+            if let Some(s) = stated.filter(|s| *s != g) {
+                eprintln!(
+                    "warning: {} gives radii {:.4} / {:.4} m and depth {:.4} m, but {}'s annotations state {:.4} / {:.4} / {:.4} m",
+                    path.display(),
+                    g.inner_radius(),
+                    g.outer_radius(),
+                    g.depth(),
+                    dir.display(),
+                    s.inner_radius(),
+                    s.outer_radius(),
+                    s.depth()
+                );
+            }
+            g
+        }
+        (None, Some(s)) => {
+            eprintln!(
+                "note: the drogue's geometry from {}'s annotations: radii {:.4} / {:.4} m, depth {:.4} m",
+                dir.display(),
+                s.inner_radius(),
+                s.outer_radius(),
+                s.depth()
+            );
+            s
+        }
+        (None, None) => DrogueGeometry::default(),
     })
 }
 

@@ -94,21 +94,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
         bail!("{}: the sequence has no images", data.display());
     }
     let by_image = dataset.coco.annotations_by_image();
-    let geometry = match &args.geometry {
-        Some(file) => drogue_data::load_geometry(file)?,
-        None => dataset
-            .coco
-            .annotations
-            .iter()
-            .filter_map(|a| a.drogue.as_ref())
-            .find_map(|d| match (d.inner_radius, d.outer_radius, d.depth) {
-                (Some(r1), Some(r2), Some(depth)) => {
-                    drogue_geometry::DrogueGeometry::new(r1, r2, depth).ok()
-                }
-                _ => None,
-            })
-            .unwrap_or_default(),
-    };
+    let geometry = crate::measure::geometry_for(args.geometry.as_deref(), Some(&dataset), data)?;
     let base = base.with_geometry(geometry);
     let mut images: Vec<_> = dataset.coco.images.iter().collect();
     let untimed = images.iter().filter(|i| i.timestamp.is_none()).count();

@@ -888,3 +888,32 @@ fn washed_out_canopies_are_measured_from_the_hub() {
     let found = records[..8].iter().filter(|r| r["box"].is_array()).count();
     assert!(found <= 2, "{found} found with --no-washed");
 }
+
+/// A dataset whose annotations state the drogue's size (a 1/3-scale bench drogue) is
+/// measured with that size when no --geometry is given, and says so; annotations that
+/// contradict each other are refused with a message naming --geometry.
+#[test]
+fn measure_uses_the_geometry_a_dataset_states() {
+    let (_dir, data) = rendered("platform", 2, 81);
+    let d = data.to_str().unwrap_or_default();
+    let out = drogue(&["measure", "--data", d, "--json"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("geometry from"),
+        "{}",
+        text(&out.stderr)
+    );
+    let records = json_lines(&out.stdout);
+    for r in records.iter().filter(|r| r.get("position").is_some()) {
+        // With the full-size drogue assumed, Z would be about three times too far.
+        let z_error = r["errors"]["fused"]["relative"][2].as_f64().unwrap_or(1.0);
+        assert!(z_error < 0.25, "{r}");
+    }
+    let mut k = 0.0;
+    edit_annotations(&data, |a| {
+        k += 1.0;
+        a["drogue"]["depth"] = Value::from(0.05 * k);
+    });
+    let out = drogue(&["measure", "--data", d, "--json"]);
+    refused(&out, &["state different drogues", "--geometry"]);
+}

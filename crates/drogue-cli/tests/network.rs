@@ -346,8 +346,16 @@ fn measure_images_reports_bad_ones_and_measures_the_rest() {
     // record of its own naming the file and line, and the others are measured.
     assert_eq!(lines.len(), 6);
     let error_of = |k: usize| lines[k]["error"].as_str().unwrap_or_default().to_string();
-    assert!(error_of(4).contains("boxes.jsonl:5: not JSON"), "{}", lines[4]);
-    assert!(error_of(5).contains("boxes.jsonl:6: field `image`"), "{}", lines[5]);
+    assert!(
+        error_of(4).contains("boxes.jsonl:5: not JSON"),
+        "{}",
+        lines[4]
+    );
+    assert!(
+        error_of(5).contains("boxes.jsonl:6: field `image`"),
+        "{}",
+        lines[5]
+    );
     let p: Vec<f64> = lines[0]["position"]
         .as_array()
         .unwrap()

@@ -13,7 +13,8 @@ use std::path::{Path, PathBuf};
 
 use drogue_geometry::nalgebra::Point2;
 use drogue_geometry::{
-    BoundingBox, DrogueLandmarks, Ellipse, INNER_LANDMARKS, OUTER_LANDMARKS, TOTAL_LANDMARKS,
+    BoundingBox, DrogueGeometry, DrogueLandmarks, Ellipse, INNER_LANDMARKS, OUTER_LANDMARKS,
+    TOTAL_LANDMARKS,
 };
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
@@ -418,6 +419,42 @@ impl CocoDataset {
             }
         }
         problems
+    }
+
+    /// The drogue geometry its annotations state (`drogue.inner_radius`, `outer_radius`,
+    /// `depth`, as `drogue synth` writes them): `Ok(None)` when none states it, an error
+    /// naming two annotations that state different ones.
+    ///
+    /// ```
+    /// let d = drogue_data::CocoDataset::new(serde_json::Value::Null);
+    /// assert_eq!(d.stated_geometry().unwrap(), None);
+    /// ```
+    pub fn stated_geometry(&self) -> std::result::Result<Option<DrogueGeometry>, String> {
+        let mut found: Option<(u64, [f64; 3])> = None;
+        for a in &self.annotations {
+            let Some(d) = &a.drogue else { continue };
+            let (Some(r1), Some(r2), Some(depth)) = (d.inner_radius, d.outer_radius, d.depth)
+            else {
+                continue;
+            };
+            match found {
+                None => found = Some((a.id, [r1, r2, depth])),
+                Some((id, g)) if g != [r1, r2, depth] => {
+                    return Err(format!(
+                        "annotations {id} and {} state different drogues ({g:?} and {:?} m)",
+                        a.id,
+                        [r1, r2, depth]
+                    ));
+                }
+                Some(_) => {}
+            }
+        }
+        found
+            .map(|(id, [r1, r2, depth])| {
+                DrogueGeometry::new(r1, r2, depth)
+                    .map_err(|e| format!("annotation {id}: drogue: {e}"))
+            })
+            .transpose()
     }
 
     /// Annotations by image id.

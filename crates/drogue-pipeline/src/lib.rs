@@ -365,6 +365,31 @@ impl Pipeline {
         self.measure_checking(image, bbox, workspace, Evidence::Full)
     }
 
+    /// A note when the camera states an image size other than `image`'s: its intrinsics
+    /// then describe another image (a crop or a scaled frame needs its own camera), and the
+    /// position is off by the scale between them.
+    ///
+    /// ```
+    /// use drogue_landmarks::{Arch, NetConfig, Network};
+    /// let net = Network::new(NetConfig::preset(Arch::Mpdcnn)).unwrap();
+    /// let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
+    /// let crop = image::GrayImage::new(96, 96);
+    /// assert!(p.camera_size_note(&crop).unwrap().contains("1280×960"));
+    /// assert!(p.camera_size_note(&image::GrayImage::new(1280, 960)).is_none());
+    /// ```
+    pub fn camera_size_note(&self, image: &GrayImage) -> Option<String> {
+        let [w, h] = self.camera.image_size()?;
+        (image.dimensions() != (w, h)).then(|| {
+            format!(
+                "the camera is calibrated for {w}×{h} images but this one is {}×{}: the \
+                 position is right only if this image has that camera's intrinsics (give \
+                 the crop's or the scaled frame's own camera)",
+                image.width(),
+                image.height()
+            )
+        })
+    }
+
     /// [`Pipeline::measure`] with the no-drogue check's image evidence as `evidence` says.
     pub(crate) fn measure_checking(
         &self,
@@ -373,7 +398,10 @@ impl Pipeline {
         workspace: &mut Workspace,
         evidence: Evidence,
     ) -> Result<FrameMeasurement> {
-        let notes = Self::check_box(image, bbox)?;
+        let mut notes = Self::check_box(image, bbox)?;
+        if let Some(note) = self.camera_size_note(image) {
+            notes.push(note);
+        }
         let landmarks = self.landmarks(image, bbox, workspace)?;
         let measurement = measure(&self.camera, &self.geometry, &self.config, &landmarks, bbox)?;
         if let Ok(outer) = &measurement.outer {
