@@ -7,9 +7,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
-use drogue_data::{
-    DrogueTruth, ErrorRecord, MeasurementRecord, load_camera, load_geometry, read_landmark_lines,
-};
+use drogue_data::{DrogueTruth, ErrorRecord, MeasurementRecord, load_camera, load_geometry};
 use drogue_geometry::nalgebra::Vector3;
 use drogue_geometry::{
     Camera, DrogueGeometry, FitMethod, MeasureConfig, PositionError, PositionErrorSummary,
@@ -250,7 +248,13 @@ pub fn run(args: &MeasureArgs) -> Result<ExitCode> {
         return Ok(ExitCode::SUCCESS);
     }
     let camera = match &args.camera {
-        Some(path) => load_camera(path)?,
+        Some(path) => {
+            let camera = load_camera(path)?;
+            for w in drogue_data::camera_warnings(&camera) {
+                eprintln!("warning: {}: {w}", path.display());
+            }
+            camera
+        }
         None => Camera::platform_default(),
     };
     let dataset = match &args.data {
@@ -262,6 +266,20 @@ pub fn run(args: &MeasureArgs) -> Result<ExitCode> {
         dataset.as_ref(),
         args.data.as_deref().unwrap_or(Path::new(".")),
     )?;
+    if let (Some(d), Some(dir)) = (&dataset, &args.data) {
+        let without = d.coco.images.iter().filter(|i| i.camera.is_none()).count();
+        if without > 0 {
+            eprintln!(
+                "note: {without} of {} image(s) in {} have no `camera`: they are measured with {}",
+                d.coco.images.len(),
+                dir.display(),
+                match &args.camera {
+                    Some(p) => format!("--camera {}", p.display()),
+                    None => "the default camera (1280×960, f = 1333 px; give --camera)".into(),
+                }
+            );
+        }
+    }
     let config = MeasureConfig {
         threshold_px: args.threshold,
         min_semi_minor_px: args.min_semi_minor,
@@ -278,27 +296,40 @@ pub fn run(args: &MeasureArgs) -> Result<ExitCode> {
         coaxial_offset_weight: args.coaxial_offset_weight,
     };
     config.validate()?;
-    let items = collect_items(args, &camera, &geometry, &config)?;
-    let mut annotate_dir = match &args.annotate {
-        Some(dir) => {
-            let mut o = crate::output::OutputDir::create(dir, args.force)?;
-            for f in &items {
-                if let Ok((measured, _)) = &f.result
-                    && let Some(image) = &measured.image
-                {
-                    o.protect(image);
-                }
-            }
-            Some(o)
+    let mut annotate_dir: Option<crate::output::OutputDir> = None;
+    // A landmarks file is read, measured and written a line at a time (memory stays flat
+    // whatever its length); images are measured first, so that the table fits their ids.
+    let (items, id_width): (Box<dyn Iterator<Item = Result<Item>>>, usize) = match &args.landmarks {
+        Some(path) => {
+            let (camera, geometry, path) = (camera, geometry, path.clone());
+            let lines = drogue_data::landmark_lines(&path)?;
+            let items = lines
+                .map(move |frame| Ok(landmark_item(&path, frame?, &camera, &geometry, &config)));
+            (Box::new(items), 12)
         }
-        None => None,
+        None => {
+            let items = collect_items(args, &camera, &geometry, &config)?;
+            if let Some(dir) = &args.annotate {
+                let mut o = crate::output::OutputDir::create(dir, args.force)?;
+                for f in &items {
+                    if let Ok((measured, _)) = &f.result
+                        && let Some(image) = &measured.image
+                    {
+                        o.protect(image);
+                    }
+                }
+                annotate_dir = Some(o);
+            }
+            let width = items
+                .iter()
+                .map(|f| display_id(&f.id).chars().count())
+                .max()
+                .unwrap_or(0)
+                .max(4);
+            (Box::new(items.into_iter().map(Ok)), width)
+        }
     };
-    let id_width = items
-        .iter()
-        .map(|f| display_id(&f.id).chars().count())
-        .max()
-        .unwrap_or(0)
-        .max(4);
+
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
     let mut failures = 0usize;
@@ -313,6 +344,7 @@ pub fn run(args: &MeasureArgs) -> Result<ExitCode> {
         )?;
     }
     for frame in items {
+        let frame = frame?;
         let (frame_result, camera) = match frame.result {
             Ok(m) => m,
             Err(message) => {
@@ -459,6 +491,9 @@ pub(crate) fn geometry_for(
     Ok(match (file, stated) {
         (Some(path), stated) => {
             let g = load_geometry(path)?;
+            for w in drogue_data::geometry_warnings(&g) {
+                eprintln!("warning: {}: {w}", path.display());
+            }
             if let Some(s) = stated.filter(|s| *s != g) {
                 eprintln!(
                     "warning: {} gives radii {:.4} / {:.4} m and depth {:.4} m, but {}'s annotations state {:.4} / {:.4} / {:.4} m",
@@ -564,12 +599,60 @@ fn measure_image(
         .map_err(|e| e.to_string())?;
     let mut measurement = fm.measurement;
     measurement.notes.extend(fm.notes);
+    let overlap = given.iou(bbox);
+    if snap && overlap < 0.5 {
+        measurement.notes.push(format!(
+            "--snap moved the box far from the one given (IoU {overlap:.2}): the given box is not the drogue's rim box, and the position is from the snapped one"
+        ));
+    }
     Ok(Measured {
         measurement,
         landmarks: fm.landmarks,
         bbox: *bbox,
         image: Some(path.to_path_buf()),
     })
+}
+
+/// One line of a `--landmarks` file, measured with the geometry alone.
+fn landmark_item(
+    path: &Path,
+    frame: std::result::Result<drogue_data::LandmarkFrame, drogue_data::FrameError>,
+    camera: &Camera,
+    geometry: &DrogueGeometry,
+    config: &MeasureConfig,
+) -> Item {
+    match frame {
+        Err(e) => Item {
+            id: e.id.clone().unwrap_or(Value::from(e.line)),
+            line: Some(e.line),
+            context: format!("{}:{}", path.display(), e.line),
+            image_id: None,
+            file_name: None,
+            truth: None,
+            result: Err(e.message.clone()),
+        },
+        Ok(f) => Item {
+            id: f.id.clone(),
+            line: Some(f.line),
+            context: format!("{}:{}: frame {}", path.display(), f.line, display_id(&f.id)),
+            image_id: None,
+            file_name: None,
+            truth: f.truth.clone(),
+            result: measure(camera, geometry, config, &f.landmarks, &f.bbox)
+                .map(|m| {
+                    (
+                        Measured {
+                            measurement: m,
+                            landmarks: f.landmarks.clone(),
+                            bbox: f.bbox,
+                            image: None,
+                        },
+                        *camera,
+                    )
+                })
+                .map_err(|e| e.to_string()),
+        },
+    }
 }
 
 fn collect_items(
@@ -579,43 +662,6 @@ fn collect_items(
     config: &MeasureConfig,
 ) -> Result<Vec<Item>> {
     let mut items = Vec::new();
-    if let Some(path) = &args.landmarks {
-        for frame in read_landmark_lines(path)? {
-            items.push(match frame {
-                Err(e) => Item {
-                    id: e.id.clone().unwrap_or(Value::from(e.line)),
-                    line: Some(e.line),
-                    context: format!("{}:{}", path.display(), e.line),
-                    image_id: None,
-                    file_name: None,
-                    truth: None,
-                    result: Err(e.message.clone()),
-                },
-                Ok(f) => Item {
-                    id: f.id.clone(),
-                    line: Some(f.line),
-                    context: format!("{}:{}: frame {}", path.display(), f.line, display_id(&f.id)),
-                    image_id: None,
-                    file_name: None,
-                    truth: f.truth.clone(),
-                    result: measure(camera, geometry, config, &f.landmarks, &f.bbox)
-                        .map(|m| {
-                            (
-                                Measured {
-                                    measurement: m,
-                                    landmarks: f.landmarks.clone(),
-                                    bbox: f.bbox,
-                                    image: None,
-                                },
-                                *camera,
-                            )
-                        })
-                        .map_err(|e| e.to_string()),
-                },
-            });
-        }
-        return Ok(items);
-    }
     let pipeline = load_pipeline(args, camera, geometry, config)?;
     let mut ws = drogue_pipeline::FinderWorkspace::default();
     let detecting =

@@ -478,3 +478,41 @@ fn an_installed_binary_finds_its_models_beside_it() {
         "{err}"
     );
 }
+
+/// Legal but odd values (a focal length in metres, radii in millimetres) are measured as
+/// given, with a warning naming the file and the likely unit mistake.
+#[test]
+fn implausible_units_are_warned_about() {
+    let dir = tempfile::tempdir().expect("a temporary folder");
+    let camera = dir.path().join("camera.json");
+    std::fs::write(
+        &camera,
+        r#"{"fx": 0.005, "fy": 0.005, "cx": 639.5, "cy": 479.5}"#,
+    )
+    .expect("written");
+    let geometry = dir.path().join("drogue.json");
+    std::fs::write(
+        &geometry,
+        r#"{"inner_radius": 40, "outer_radius": 305, "depth": 250}"#,
+    )
+    .expect("written");
+    let out = drogue(&[
+        "measure",
+        "--landmarks",
+        &sample("landmarks.jsonl"),
+        "--camera",
+        &camera.to_string_lossy(),
+        "--geometry",
+        &geometry.to_string_lossy(),
+    ]);
+    assert_no_panic(&out);
+    let stderr = text(&out.stderr);
+    assert!(
+        stderr.contains("camera.json: focal length") && stderr.contains("expected pixels"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("drogue.json: a rim radius of 305 m") && stderr.contains("millimetres"),
+        "{stderr}"
+    );
+}

@@ -205,39 +205,94 @@ fn parse_line(
 pub fn read_landmark_lines(
     path: &Path,
 ) -> Result<Vec<std::result::Result<LandmarkFrame, FrameError>>> {
-    let read_error = |source| DataError::Read {
-        path: path.to_path_buf(),
-        source,
-    };
+    landmark_lines(path)?.collect()
+}
+
+/// The frames of a landmark JSON lines file (`-`: standard input) one at a time, as
+/// [`read_landmark_lines`] gives them, reading a line only when asked: memory stays flat
+/// whatever the file's length. An error reading the file ends the stream with it.
+///
+/// ```
+/// let dir = tempfile::tempdir().unwrap();
+/// let path = dir.path().join("l.jsonl");
+/// std::fs::write(&path, "not json\n\n{}\n").unwrap();
+/// let lines: Vec<_> = drogue_data::landmark_lines(&path).unwrap().collect();
+/// assert_eq!(lines.len(), 2); // the blank line is skipped
+/// assert_eq!(lines[1].as_ref().unwrap().as_ref().unwrap_err().line, 3);
+/// ```
+pub fn landmark_lines(path: &Path) -> Result<LandmarkLines> {
     let reader: Box<dyn BufRead> = if path == Path::new("-") {
         Box::new(std::io::BufReader::new(std::io::stdin()))
     } else {
-        Box::new(std::io::BufReader::new(
-            std::fs::File::open(path).map_err(read_error)?,
-        ))
+        Box::new(std::io::BufReader::new(std::fs::File::open(path).map_err(
+            |source| DataError::Read {
+                path: path.to_path_buf(),
+                source,
+            },
+        )?))
     };
-    let mut frames = Vec::new();
-    for (index, line) in reader.lines().enumerate() {
-        let number = index + 1;
-        let text = match line {
-            Ok(t) => t,
-            Err(e) if e.kind() == std::io::ErrorKind::InvalidData => {
-                frames.push(Err(FrameError {
-                    path: path.to_path_buf(),
-                    line: number,
-                    id: None,
-                    message: "not valid UTF-8 text".into(),
-                }));
+    Ok(LandmarkLines {
+        path: path.to_path_buf(),
+        lines: reader.lines(),
+        number: 0,
+        done: false,
+    })
+}
+
+/// The stream of [`landmark_lines`].
+pub struct LandmarkLines {
+    path: std::path::PathBuf,
+    lines: std::io::Lines<Box<dyn BufRead>>,
+    number: usize,
+    done: bool,
+}
+
+impl std::fmt::Debug for LandmarkLines {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LandmarkLines")
+            .field("path", &self.path)
+            .field("line", &self.number)
+            .finish()
+    }
+}
+
+impl Iterator for LandmarkLines {
+    type Item = Result<std::result::Result<LandmarkFrame, FrameError>>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        while !self.done {
+            let line = self.lines.next()?;
+            self.number += 1;
+            let text = match line {
+                Ok(t) => t,
+                Err(e) if e.kind() == std::io::ErrorKind::InvalidData => {
+                    return Some(Ok(Err(FrameError {
+                        path: self.path.clone(),
+                        line: self.number,
+                        id: None,
+                        message: "not valid UTF-8 text".into(),
+                    })));
+                }
+                Err(source) => {
+                    self.done = true;
+                    return Some(Err(DataError::Read {
+                        path: self.path.clone(),
+                        source,
+                    }));
+                }
+            };
+            let text = if self.number == 1 {
+                text.strip_prefix('\u{feff}').unwrap_or(&text).to_string()
+            } else {
+                text
+            };
+            if text.trim().is_empty() {
                 continue;
             }
-            Err(e) => return Err(read_error(e)),
-        };
-        if text.trim().is_empty() {
-            continue;
+            return Some(Ok(parse_line(&self.path, self.number, &text)));
         }
-        frames.push(parse_line(path, number, &text));
+        None
     }
-    Ok(frames)
 }
 
 #[cfg(test)]

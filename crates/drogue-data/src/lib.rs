@@ -17,6 +17,7 @@ mod error;
 mod geometry_file;
 mod landmarks_file;
 mod parse;
+mod plausible;
 mod record;
 
 pub use camera_file::{CameraSpec, load_camera};
@@ -27,7 +28,10 @@ pub use coco::{
 };
 pub use error::{DataError, Result};
 pub use geometry_file::{GeometrySpec, load_geometry};
-pub use landmarks_file::{DrogueTruth, FrameError, LandmarkFrame, read_landmark_lines};
+pub use landmarks_file::{
+    DrogueTruth, FrameError, LandmarkFrame, LandmarkLines, landmark_lines, read_landmark_lines,
+};
+pub use plausible::{camera_warnings, geometry_warnings};
 pub use record::{
     EllipseRecord, ErrorRecord, ErrorsRecord, MeasurementRecord, PositionErrorRecord,
 };
