@@ -761,7 +761,10 @@ fn collect_items(
             let b = drogue_geometry::BoundingBox::new(*x, *y, *w, *h).map_err(|e| e.to_string());
             args.images.iter().map(|p| (p.clone(), b.clone())).collect()
         }
-        (None, Some(file)) => read_boxes(file)?,
+        (None, Some(file)) => drogue_data::read_box_lines(file)?
+            .into_iter()
+            .map(|l| (l.image, l.bbox))
+            .collect(),
         (None, None) => anyhow::bail!("--image needs --box x,y,w,h or --boxes FILE"),
     };
     let same = |w: &Path, path: &Path| path.ends_with(w) || w.ends_with(path) || w == path;
@@ -793,56 +796,6 @@ fn collect_items(
         });
     }
     Ok(items)
-}
-
-/// `{"image": PATH, "bbox": [x, y, w, h]}` per line; paths relative to the file's folder.
-/// A line that is not such an object is an entry of its own, named `FILE:LINE`, with its
-/// error: it is reported and the other lines are measured.
-fn read_boxes(
-    file: &Path,
-) -> Result<
-    Vec<(
-        PathBuf,
-        std::result::Result<drogue_geometry::BoundingBox, String>,
-    )>,
-> {
-    let text = std::fs::read_to_string(file)
-        .with_context(|| format!("{}: cannot read", file.display()))?;
-    let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
-    let base = file.parent().unwrap_or(Path::new("."));
-    let mut out = Vec::new();
-    for (i, line) in text
-        .lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty())
-    {
-        let at = format!("{}:{}", file.display(), i + 1);
-        let value: Value = match serde_json::from_str(line) {
-            Ok(v) => v,
-            Err(e) => {
-                out.push((PathBuf::from(&at), Err(format!("{at}: not JSON: {e}"))));
-                continue;
-            }
-        };
-        let Some(image) = value["image"].as_str().filter(|s| !s.is_empty()) else {
-            out.push((
-                PathBuf::from(&at),
-                Err(format!("{at}: field `image`: expected a path")),
-            ));
-            continue;
-        };
-        let b = value["bbox"]
-            .as_array()
-            .filter(|a| a.len() == 4)
-            .and_then(|a| a.iter().map(Value::as_f64).collect::<Option<Vec<f64>>>())
-            .ok_or_else(|| format!("{at}: field `bbox`: expected [x, y, w, h]"))
-            .and_then(|v| {
-                drogue_geometry::BoundingBox::new(v[0], v[1], v[2], v[3])
-                    .map_err(|e| format!("{at}: field `bbox`: {e}"))
-            });
-        out.push((base.join(image), b));
-    }
-    Ok(out)
 }
 
 /// Draw a measured frame into `dir` (named after the image; a name taken by an earlier
@@ -886,10 +839,7 @@ fn annotate(
             out.display()
         );
     }
-    drawn
-        .save(&out)
-        .with_context(|| format!("{}: cannot write", out.display()))?;
-    Ok(())
+    crate::output::write_png(&out, &drawn)
 }
 
 fn report(out: &mut impl Write, json: bool, record: ErrorRecord, message: &str) -> Result<()> {

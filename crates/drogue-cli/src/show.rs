@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use clap::Args;
 use drogue_data::Dataset;
 use drogue_viz::{Overlay, contact_sheet, draw};
@@ -116,15 +116,11 @@ pub fn run(args: &ShowArgs) -> Result<ExitCode> {
         if out != args.out.join(&image.file_name) {
             eprintln!("note: {} drawn as {}", image.file_name, out.display());
         }
-        drawn
-            .save(&out)
-            .with_context(|| format!("{}: cannot write", out.display()))?;
+        crate::output::write_png(&out, &drawn)?;
         tiles.push(drawn);
     }
     let sheet_path = out_dir.path(sheet_name)?;
-    contact_sheet(&tiles, args.columns, args.tile)
-        .save(&sheet_path)
-        .with_context(|| format!("{}: cannot write", sheet_path.display()))?;
+    crate::output::write_png(&sheet_path, &contact_sheet(&tiles, args.columns, args.tile))?;
     eprintln!(
         "drew {} images into {} ({})",
         tiles.len(),

@@ -286,20 +286,29 @@ pub fn refuse_non_empty(out: &Path, resume: bool, force: bool) -> Result<()> {
 
 /// Whether `dir` holds a training state (a run begun there).
 fn has_state(dir: &Path) -> bool {
-    dir.join(drogue_nn::STATE_FILE).is_file()
+    drogue_nn::has_checkpoint(dir)
 }
 
-/// The steps a training folder's state says were done.
+/// The steps a training folder's checkpoint says were done.
 fn steps_done(dir: &Path) -> Option<u64> {
-    let text = std::fs::read_to_string(dir.join(drogue_nn::STATE_FILE)).ok()?;
-    serde_json::from_str::<(u64, serde_json::Value)>(&text)
-        .ok()
-        .map(|s| s.0)
+    drogue_nn::checkpoint_step(dir)
 }
 
 /// Run `drogue train`.
 pub fn run(args: &TrainArgs) -> Result<ExitCode> {
     refuse_non_empty(&args.out, args.resume, args.force)?;
+    if args.resume {
+        // Checkpoints interrupted while they replaced the last ones are finished first.
+        for dir in [
+            args.out.clone(),
+            args.out.join("steps/sc1"),
+            args.out.join("steps/sc2"),
+        ] {
+            if dir.is_dir() {
+                drogue_nn::recover_checkpoint(&dir)?;
+            }
+        }
+    }
     if args.three_step && args.arch != Arch::Mpdcnn {
         bail!("--three-step trains MPDCNN (use --arch mpdcnn)");
     }

@@ -112,6 +112,10 @@ fn parse_channels(s: &str) -> std::result::Result<[usize; 4], String> {
 /// Run `drogue train-detector`.
 pub fn train(args: &TrainDetectorArgs) -> Result<ExitCode> {
     crate::train::refuse_non_empty(&args.out, args.resume, args.force)?;
+    if args.resume {
+        // A checkpoint interrupted while it replaced the last one is finished first.
+        drogue_nn::recover_checkpoint(&args.out)?;
+    }
     if !(0.0..1.0).contains(&args.max_false_alarms) {
         bail!(
             "--max-false-alarms {} must be within [0, 1)",
@@ -236,30 +240,41 @@ pub fn train(args: &TrainDetectorArgs) -> Result<ExitCode> {
     );
     let started = std::time::Instant::now();
     let first_step = std::cell::Cell::new(None::<u64>);
-    let state = train_detector(
-        &config,
-        &train_frames,
-        &validation,
-        &args.out,
-        args.resume,
-        |p| {
-            if first_step.get().is_none() {
-                first_step.set(Some(p.step));
-            }
-            bar.set_position(p.step);
-            bar.set_message(format!(
-                "loss {:.4}{}",
-                p.loss,
-                p.validation
-                    .map(|v| format!(
-                        ", validation median IoU {:.3}, recall@0.5 {:.1} %",
-                        v.median_iou,
-                        100.0 * v.recall_50
-                    ))
-                    .unwrap_or_default()
-            ));
-        },
-    )?;
+    let record_file = args.out.join("training.json");
+    // A run killed after its last checkpoint and before its record: only the finishing
+    // (threshold, record) is left to do.
+    let finished = if args.resume && !record_file.is_file() {
+        drogue_detect::finished_run(&args.out, &config)?
+    } else {
+        None
+    };
+    let state = match finished {
+        Some(state) => state,
+        None => train_detector(
+            &config,
+            &train_frames,
+            &validation,
+            &args.out,
+            args.resume,
+            |p| {
+                if first_step.get().is_none() {
+                    first_step.set(Some(p.step));
+                }
+                bar.set_position(p.step);
+                bar.set_message(format!(
+                    "loss {:.4}{}",
+                    p.loss,
+                    p.validation
+                        .map(|v| format!(
+                            ", validation median IoU {:.3}, recall@0.5 {:.1} %",
+                            v.median_iou,
+                            100.0 * v.recall_50
+                        ))
+                        .unwrap_or_default()
+                ));
+            },
+        )?,
+    };
     bar.finish_and_clear();
     // The threshold for the requested false-alarm budget (train_detector uses the default).
     let mut trained = Detector::load(&args.out)?;
@@ -288,7 +303,6 @@ pub fn train(args: &TrainDetectorArgs) -> Result<ExitCode> {
         "steps_this_run": steps_this_run,
         "seconds_this_run": seconds,
     });
-    let record_file = args.out.join("training.json");
     if steps_this_run > 0 || !record_file.is_file() {
         drogue_data::write_json_atomic(&record_file, &record)?;
     }

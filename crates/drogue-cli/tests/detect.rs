@@ -917,3 +917,35 @@ fn measure_uses_the_geometry_a_dataset_states() {
     let out = drogue(&["measure", "--data", d, "--json"]);
     refused(&out, &["state different drogues", "--geometry"]);
 }
+
+/// A dataset image without a `camera` is measured with the default camera, and the user
+/// is told so (with how to give one), not left to find a wrong depth.
+#[test]
+fn dataset_images_without_a_camera_are_named() {
+    let (_dir, data) = rendered("platform", 2, 82);
+    let d = data.to_str().unwrap_or_default();
+    let out = drogue(&["measure", "--data", d, "--json"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(
+        !text(&out.stderr).contains("have no `camera`"),
+        "{}",
+        text(&out.stderr)
+    );
+    let annotations = data.join("annotations.json");
+    let mut coco: Value =
+        serde_json::from_str(&std::fs::read_to_string(&annotations).unwrap_or_default())
+            .unwrap_or_else(|e| panic!("{e}"));
+    if let Some(first) = coco["images"].as_array_mut().and_then(|i| i.first_mut()) {
+        first.as_object_mut().map(|o| o.remove("camera"));
+    }
+    std::fs::write(&annotations, coco.to_string()).unwrap_or_else(|e| panic!("{e}"));
+    let out = drogue(&["measure", "--data", d, "--json"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let stderr = text(&out.stderr);
+    assert!(
+        stderr.contains("1 of 2 image(s)")
+            && stderr.contains("have no `camera`")
+            && stderr.contains("give --camera"),
+        "{stderr}"
+    );
+}

@@ -566,6 +566,45 @@ pub fn write_bytes_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     write_atomic(path, bytes, false)
 }
 
+/// Remove the temporary files that interrupted atomic writes left in `dir` (named
+/// `.NAME.PID.tmp`, never a user's file); returns how many. A resumed run calls this so
+/// that nothing half-written stays behind.
+///
+/// ```
+/// let dir = tempfile::tempdir().unwrap();
+/// std::fs::write(dir.path().join(".000001.png.4242.tmp"), b"half").unwrap();
+/// std::fs::write(dir.path().join(".notes.tmp"), b"mine").unwrap();
+/// assert_eq!(drogue_data::remove_temporaries(dir.path()).unwrap(), 1);
+/// assert!(dir.path().join(".notes.tmp").is_file());
+/// ```
+pub fn remove_temporaries(dir: &Path) -> Result<usize> {
+    let read_error = |source| DataError::Read {
+        path: dir.to_path_buf(),
+        source,
+    };
+    let mut removed = 0;
+    for entry in std::fs::read_dir(dir).map_err(read_error)? {
+        let entry = entry.map_err(read_error)?;
+        let name = entry.file_name();
+        let Some(name) = name.to_str() else { continue };
+        let is_temporary = name
+            .strip_prefix('.')
+            .and_then(|n| n.strip_suffix(".tmp"))
+            .and_then(|n| n.rsplit_once('.'))
+            .is_some_and(|(stem, pid)| {
+                !stem.is_empty() && !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit())
+            });
+        if is_temporary && entry.file_type().is_ok_and(|t| t.is_file()) {
+            std::fs::remove_file(entry.path()).map_err(|source| DataError::Write {
+                path: entry.path(),
+                source,
+            })?;
+            removed += 1;
+        }
+    }
+    Ok(removed)
+}
+
 fn write_atomic(path: &Path, bytes: &[u8], durable: bool) -> Result<()> {
     let write_error = |source| DataError::Write {
         path: path.to_path_buf(),

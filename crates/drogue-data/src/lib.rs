@@ -2,6 +2,7 @@
 //!
 //! * camera files: the project's JSON and ROS `camera_info` YAML ([`load_camera`]);
 //! * drogue geometry files ([`load_geometry`]);
+//! * box JSON lines ([`read_box_lines`]);
 //! * landmark JSON lines, read frame by frame so that one bad line is reported and the
 //!   others are still measured ([`read_landmark_lines`]);
 //! * datasets: COCO keypoint annotations and their images ([`Dataset`], [`CocoDataset`]),
@@ -11,6 +12,7 @@
 //! Every error is a [`DataError`] (or, per frame, a [`FrameError`]) that names the file
 //! and, where known, the line, column and field.
 
+mod boxes_file;
 mod camera_file;
 mod coco;
 mod error;
@@ -20,11 +22,12 @@ mod parse;
 mod plausible;
 mod record;
 
+pub use boxes_file::{BoxLine, read_box_lines};
 pub use camera_file::{CameraSpec, load_camera};
 pub use coco::{
     ANNOTATIONS_FILE, CocoAnnotation, CocoCategory, CocoDataset, CocoImage, ContourPoints, Dataset,
-    EllipsePair, EllipseSpec, LabelledLandmarks, keypoint_names, write_bytes_atomic,
-    write_json_atomic,
+    EllipsePair, EllipseSpec, LabelledLandmarks, keypoint_names, remove_temporaries,
+    write_bytes_atomic, write_json_atomic,
 };
 pub use error::{DataError, Result};
 pub use geometry_file::{GeometrySpec, load_geometry};

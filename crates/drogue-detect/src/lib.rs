@@ -21,6 +21,6 @@ pub use regions::{
 };
 pub use training::{
     DEFAULT_FALSE_ALARMS, DetectionScores, DetectorFrame, DetectorProgress, DetectorTrainConfig,
-    DetectorTrainState, best_detections, choose_threshold, detector_training_files,
+    DetectorTrainState, best_detections, choose_threshold, detector_training_files, finished_run,
     load_detector_frames, score_detections, train_detector,
 };

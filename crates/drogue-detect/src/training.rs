@@ -15,7 +15,7 @@ use drogue_geometry::BoundingBox;
 
 use drogue_nn::{
     Adam, AdamConfig, NnError, ParamSet, Result, STATE_FILE, StepDecay, TRAIN_FILE, WEIGHTS_FILE,
-    check_resume, load_training, save_training,
+    check_resume, load_training, save_training, write_checkpoint,
 };
 
 use crate::config::{DETECTOR_FILE, DetectorConfig, MIN_INPUT, Shape};
@@ -573,9 +573,11 @@ fn save_checkpoint(
     config: &DetectorTrainConfig,
     state: &DetectorTrainState,
 ) -> Result<()> {
-    // Weights first, the state last: a state file always names weights that exist.
-    det.save(dir)?;
-    save_training(dir, adam, config, state)
+    // One transaction: weights, moments and state of one step, whatever interrupts it.
+    write_checkpoint(dir, |stage| {
+        det.save(stage)?;
+        save_training(stage, adam, config, state)
+    })
 }
 
 fn load_checkpoint(
@@ -587,6 +589,37 @@ fn load_checkpoint(
     let mut adam = Adam::new(&det, config.adam);
     let state = load_training(dir, &mut adam, DETECTOR_FILE)?;
     Ok((det, adam, state))
+}
+
+/// The state of a finished run with `config`'s settings in `dir`; `None` where `dir` holds
+/// no run or an unfinished one (which [`train_detector`] resumes). A run with other
+/// settings is refused as on `--resume`. The CLI finishes a run killed after its last
+/// checkpoint (the threshold and the record) from this.
+///
+/// ```
+/// let dir = tempfile::tempdir().unwrap();
+/// let c = drogue_detect::DetectorTrainConfig::default();
+/// assert!(drogue_detect::finished_run(dir.path(), &c).unwrap().is_none());
+/// ```
+pub fn finished_run(
+    dir: &Path,
+    config: &DetectorTrainConfig,
+) -> Result<Option<DetectorTrainState>> {
+    if !drogue_nn::has_checkpoint(dir) {
+        return Ok(None);
+    }
+    check_resume(dir, config, comparable, u64::MAX)?;
+    let path = dir.join(STATE_FILE);
+    let text = std::fs::read_to_string(&path).map_err(|source| NnError::Io {
+        path: path.clone(),
+        source,
+    })?;
+    let (_, state): (u64, DetectorTrainState) =
+        serde_json::from_str(&text).map_err(|e| NnError::Model {
+            path,
+            message: e.to_string(),
+        })?;
+    Ok((state.step >= config.iterations).then_some(state))
 }
 
 /// A detector of `config` with the weights of the trained detector in `dir`.

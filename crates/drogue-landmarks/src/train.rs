@@ -17,7 +17,7 @@ use drogue_geometry::INNER_LANDMARKS;
 
 use drogue_nn::{
     Adam, AdamConfig, NnError, ParamSet, Result, StepDecay, check_resume, load_training,
-    save_training,
+    save_training, write_checkpoint,
 };
 
 use crate::backward::loss_and_gradients;
@@ -260,9 +260,11 @@ fn save_checkpoint(
     config: &TrainConfig,
     state: &TrainState,
 ) -> Result<()> {
-    // Weights first, the state last: a state file always names weights that exist.
-    save_model(network, dir)?;
-    save_training(dir, adam, config, state)
+    // One transaction: weights, moments and state of one step, whatever interrupts it.
+    write_checkpoint(dir, |stage| {
+        save_model(network, stage)?;
+        save_training(stage, adam, config, state)
+    })
 }
 
 fn load_checkpoint(

@@ -2,9 +2,15 @@
 //!
 //! A training folder holds the model's files (written by the model's own `save`), then
 //! `optimizer.safetensors.m` and `.v` (Adam's moments), `train.json` (the run's settings)
-//! and `state.json` (`[adam step, the run's state]`). Each file is written atomically and
-//! the state last, so a state file always names weights and moments that exist; an
-//! interrupted run resumes from its last checkpoint.
+//! and `state.json` (`[adam step, the run's state]`).
+//!
+//! A checkpoint is one transaction ([`write_checkpoint`]): every file is written into a
+//! stage folder (`.checkpoint/`), a marker says the stage is whole, and only then are the
+//! files moved over the last checkpoint's, the state last. A process killed while the stage
+//! is written leaves the last checkpoint untouched (the partial stage is dropped); one
+//! killed while the files are moved leaves a whole stage that the next reader moves first
+//! ([`recover_checkpoint`]). So weights, moments and state always belong to one step, and a
+//! resumed run ends with the same bytes as an uninterrupted one.
 
 use std::path::Path;
 
@@ -22,6 +28,105 @@ pub const TRAIN_FILE: &str = "train.json";
 pub const STATE_FILE: &str = "state.json";
 /// The prefix of Adam's moment files (`.m`, `.v`).
 pub const OPTIMIZER_FILE: &str = "optimizer.safetensors";
+/// The folder a checkpoint is written into before it replaces the last one.
+pub const STAGE_DIR: &str = ".checkpoint";
+/// The marker written last into a whole stage.
+const STAGE_COMPLETE: &str = "complete";
+
+/// Write one checkpoint into `dir` as a transaction: `write` puts every file of the
+/// checkpoint into the folder it is given (the stage), then they replace the last
+/// checkpoint's, `state.json` last. An interruption at any moment leaves either the last
+/// checkpoint or this one, never a mixture.
+///
+/// ```
+/// let dir = tempfile::tempdir().unwrap();
+/// drogue_nn::write_checkpoint(dir.path(), |stage| {
+///     std::fs::write(stage.join("weights"), b"w1").unwrap();
+///     std::fs::write(stage.join(drogue_nn::STATE_FILE), b"[1, null]").unwrap();
+///     Ok(())
+/// })
+/// .unwrap();
+/// assert_eq!(std::fs::read(dir.path().join("weights")).unwrap(), b"w1");
+/// assert!(!dir.path().join(drogue_nn::STAGE_DIR).exists());
+/// assert_eq!(drogue_nn::checkpoint_step(dir.path()), Some(1));
+/// ```
+pub fn write_checkpoint(dir: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    recover_checkpoint(dir)?;
+    let stage = dir.join(STAGE_DIR);
+    std::fs::create_dir_all(&stage).map_err(io(&stage))?;
+    write(&stage)?;
+    drogue_data::write_bytes_atomic(&stage.join(STAGE_COMPLETE), b"")?;
+    recover_checkpoint(dir)
+}
+
+/// Finish what an interrupted [`write_checkpoint`] left in `dir`: a whole stage is moved
+/// into place (the state last), a partial one is removed, and the temporary files of
+/// interrupted atomic writes are removed. Nothing else is touched.
+///
+/// ```
+/// let dir = tempfile::tempdir().unwrap();
+/// let stage = dir.path().join(drogue_nn::STAGE_DIR);
+/// std::fs::create_dir_all(&stage).unwrap();
+/// std::fs::write(stage.join("weights"), b"half").unwrap(); // killed before the marker
+/// drogue_nn::recover_checkpoint(dir.path()).unwrap();
+/// assert!(!stage.exists() && !dir.path().join("weights").exists());
+/// ```
+pub fn recover_checkpoint(dir: &Path) -> Result<()> {
+    if dir.is_dir() {
+        // Files an interrupted atomic write left (the record, a threshold's save).
+        drogue_data::remove_temporaries(dir)?;
+    }
+    let stage = dir.join(STAGE_DIR);
+    if !stage.is_dir() {
+        return Ok(());
+    }
+    if stage.join(STAGE_COMPLETE).is_file() {
+        let mut names: Vec<String> = std::fs::read_dir(&stage)
+            .map_err(io(&stage))?
+            .filter_map(|e| e.ok())
+            .filter_map(|e| e.file_name().into_string().ok())
+            // The marker stays until every file is moved; temporaries are not files.
+            .filter(|n| n != STAGE_COMPLETE && !n.starts_with('.'))
+            .collect();
+        names.sort_by_key(|n| (n == STATE_FILE, n.clone()));
+        for name in names {
+            let from = stage.join(&name);
+            std::fs::rename(&from, dir.join(&name)).map_err(io(&from))?;
+        }
+    }
+    std::fs::remove_dir_all(&stage).map_err(io(&stage))
+}
+
+/// Whether `dir` holds a training checkpoint (a state file, or a whole stage that
+/// [`recover_checkpoint`] will move into place).
+///
+/// ```
+/// let dir = tempfile::tempdir().unwrap();
+/// assert!(!drogue_nn::has_checkpoint(dir.path()));
+/// ```
+pub fn has_checkpoint(dir: &Path) -> bool {
+    dir.join(STATE_FILE).is_file() || dir.join(STAGE_DIR).join(STAGE_COMPLETE).is_file()
+}
+
+/// The steps done by the checkpoint in `dir` (a whole stage counts), if it has one.
+///
+/// ```
+/// let dir = tempfile::tempdir().unwrap();
+/// std::fs::write(dir.path().join(drogue_nn::STATE_FILE), b"[12, {}]").unwrap();
+/// assert_eq!(drogue_nn::checkpoint_step(dir.path()), Some(12));
+/// ```
+pub fn checkpoint_step(dir: &Path) -> Option<u64> {
+    let stage = dir.join(STAGE_DIR);
+    let from = if stage.join(STAGE_COMPLETE).is_file() {
+        stage
+    } else {
+        dir.to_path_buf()
+    };
+    let text = std::fs::read_to_string(from.join(STATE_FILE)).ok()?;
+    serde_json::from_str::<(u64, serde_json::Value)>(&text)
+        .ok()
+        .map(|s| s.0)
+}
 
 /// Caffe's "step" learning-rate policy: `rate · gamma^min(⌊step / every⌋, max_drops)`.
 ///
@@ -125,6 +230,7 @@ pub fn check_resume<C: DeserializeOwned + PartialEq>(
     comparable: impl Fn(&C) -> C,
     iterations: u64,
 ) -> Result<()> {
+    recover_checkpoint(dir)?;
     let state_path = dir.join(STATE_FILE);
     if !state_path.is_file() {
         return Err(NnError::Model {

@@ -20,7 +20,8 @@ mod store;
 
 pub use adam::{Adam, AdamConfig};
 pub use checkpoint::{
-    OPTIMIZER_FILE, STATE_FILE, StepDecay, TRAIN_FILE, check_resume, load_training, save_training,
+    OPTIMIZER_FILE, STAGE_DIR, STATE_FILE, StepDecay, TRAIN_FILE, check_resume, checkpoint_step,
+    has_checkpoint, load_training, recover_checkpoint, save_training, write_checkpoint,
 };
 pub use error::{NnError, Result};
 pub use input::box_input;

@@ -54,7 +54,41 @@ pub fn to_safetensors<P: ParamSet + ?Sized>(
                 .map_err(|e| NnError::Shape(format!("{name}: {e}")))
         })
         .collect::<Result<_>>()?;
-    safetensors::serialize(views, metadata).map_err(|e| NnError::Shape(format!("serialising: {e}")))
+    let bytes = safetensors::serialize(views, metadata)
+        .map_err(|e| NnError::Shape(format!("serialising: {e}")))?;
+    Ok(sorted_header(bytes))
+}
+
+/// The same safetensors bytes with the header's keys in sorted order: the crate writes
+/// the metadata from a `HashMap`, whose order changes from process to process, and a
+/// resumed run must write the same bytes as an uninterrupted one. The offsets do not
+/// depend on the order, and the sorted header has the same length (the same keys and
+/// values), padded as before.
+fn sorted_header(mut bytes: Vec<u8>) -> Vec<u8> {
+    let Some(len) = bytes
+        .get(..8)
+        .and_then(|b| <[u8; 8]>::try_from(b).ok())
+        .map(u64::from_le_bytes)
+        .and_then(|n| usize::try_from(n).ok())
+    else {
+        return bytes;
+    };
+    let Some(header) = bytes.get(8..8 + len) else {
+        return bytes;
+    };
+    // serde_json's maps are sorted (no `preserve_order`).
+    let Ok(value) = serde_json::from_slice::<serde_json::Value>(header) else {
+        return bytes;
+    };
+    let Ok(sorted) = serde_json::to_vec(&value) else {
+        return bytes;
+    };
+    if sorted.len() <= len {
+        let mut padded = sorted;
+        padded.resize(len, b' ');
+        bytes[8..8 + len].copy_from_slice(&padded);
+    }
+    bytes
 }
 
 /// Fill `params` from safetensors `bytes` read from `path`: every tensor present as F32,
@@ -205,4 +239,54 @@ pub fn read_config<T: serde::de::DeserializeOwned>(path: &Path, what: &str) -> R
     })?;
     serde_json::from_str(text.strip_prefix('\u{feff}').unwrap_or(&text))
         .map_err(|e| model_error(path, format!("not a {what} configuration: {e}")))
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use crate::params::Tensor;
+
+    #[derive(Clone)]
+    struct W(Vec<f32>, Vec<f32>);
+
+    impl ParamSet for W {
+        fn tensors(&self) -> Vec<Tensor<'_>> {
+            vec![
+                Tensor {
+                    name: "b".into(),
+                    shape: vec![self.0.len()],
+                    values: &self.0,
+                },
+                Tensor {
+                    name: "a".into(),
+                    shape: vec![self.1.len()],
+                    values: &self.1,
+                },
+            ]
+        }
+        fn tensors_mut(&mut self) -> Vec<&mut [f32]> {
+            vec![&mut self.0, &mut self.1]
+        }
+    }
+
+    #[test]
+    fn the_same_weights_and_metadata_give_the_same_bytes() {
+        let w = W(vec![1.0, 2.0, 3.0], vec![4.0]);
+        let metadata = || {
+            // Each map has its own hash keys: its order differs from map to map.
+            Some(
+                (0..12)
+                    .map(|k| (format!("key{k}"), format!("value{k}")))
+                    .collect::<HashMap<_, _>>(),
+            )
+        };
+        let first = to_safetensors(&w, metadata()).unwrap();
+        for _ in 0..20 {
+            assert_eq!(to_safetensors(&w, metadata()).unwrap(), first);
+        }
+        let mut back = W(vec![0.0; 3], vec![0.0]);
+        fill_from_safetensors(&mut back, &first, "w".as_ref(), "c").unwrap();
+        assert_eq!((back.0, back.1), (vec![1.0, 2.0, 3.0], vec![4.0]));
+    }
 }

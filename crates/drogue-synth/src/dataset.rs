@@ -126,11 +126,28 @@ where
     if out.exists() && !out.is_dir() {
         return Err(fail("exists and is not a folder".into()));
     }
+    if existing != Existing::Refuse && out.is_dir() {
+        // What a killed run was writing is dropped; its whole files are kept.
+        for dir in [out.to_path_buf(), out.join("images")] {
+            if dir.is_dir() {
+                drogue_data::remove_temporaries(&dir)?;
+            }
+        }
+    }
+    let images = out.join("images");
+    let only_empty_images = || {
+        std::fs::read_dir(out).is_ok_and(|entries| {
+            entries.flatten().all(|e| e.path() == images)
+                && std::fs::read_dir(&images).is_ok_and(|mut i| i.next().is_none())
+        })
+    };
+    // A run killed before it wrote anything left at most an empty `images/`.
     let non_empty = out.is_dir()
         && std::fs::read_dir(out)
             .map_err(|e| fail(format!("cannot read: {e}")))?
             .next()
-            .is_some();
+            .is_some()
+        && !(existing == Existing::Resume && only_empty_images());
     match existing {
         Existing::Refuse if non_empty => {
             return Err(fail(
@@ -157,8 +174,10 @@ where
         }
         _ => {}
     }
-    std::fs::create_dir_all(out.join("images")).map_err(|e| fail(format!("cannot create: {e}")))?;
+    // The settings first: a folder with images always says how they were made.
+    std::fs::create_dir_all(out).map_err(|e| fail(format!("cannot create: {e}")))?;
     write_json_atomic(&out.join(SPEC_FILE), spec)?;
+    std::fs::create_dir_all(images).map_err(|e| fail(format!("cannot create: {e}")))?;
     Ok(())
 }
 

@@ -1,0 +1,366 @@
+//! A small mutational fuzzer that runs on stable Rust: every parser and loader a user can
+//! feed ([`Target`]) is run on inputs mutated from a seed corpus, and an input that makes
+//! one panic (or abort, or run away) is kept in the corpus, which `cargo test` replays.
+//!
+//! Loaders read files, so each input is written to a scratch folder first; a folder
+//! target (a model folder) gets the input as one file beside valid others.
+
+use std::path::{Path, PathBuf};
+
+use rand::{Rng, RngExt};
+
+/// A parser or loader under test.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Target {
+    /// A landmark JSON lines file (`drogue measure --landmarks`).
+    Landmarks,
+    /// A box JSON lines file (`drogue measure --boxes`).
+    Boxes,
+    /// A camera JSON file.
+    CameraJson,
+    /// A ROS `camera_info` YAML file.
+    CameraYaml,
+    /// A drogue geometry JSON file.
+    Geometry,
+    /// A COCO dataset's `annotations.json` (with one valid image beside it).
+    Coco,
+    /// A landmark model folder's `config.json` (beside valid weights).
+    ModelConfig,
+    /// A landmark model folder's `model.safetensors` (beside a valid config).
+    ModelWeights,
+    /// A detector folder's `detector.json` (beside valid weights).
+    DetectorConfig,
+    /// A detector folder's `model.safetensors` (beside a valid config).
+    DetectorWeights,
+    /// The finder's settings (`--config`).
+    Settings,
+    /// An image file (PNG or JPEG), decoded and cut to the network's input.
+    Image,
+}
+
+impl Target {
+    /// Every target.
+    pub const ALL: [Target; 12] = [
+        Target::Landmarks,
+        Target::Boxes,
+        Target::CameraJson,
+        Target::CameraYaml,
+        Target::Geometry,
+        Target::Coco,
+        Target::ModelConfig,
+        Target::ModelWeights,
+        Target::DetectorConfig,
+        Target::DetectorWeights,
+        Target::Settings,
+        Target::Image,
+    ];
+
+    /// The name of its corpus folder.
+    pub fn name(self) -> &'static str {
+        match self {
+            Target::Landmarks => "landmarks",
+            Target::Boxes => "boxes",
+            Target::CameraJson => "camera_json",
+            Target::CameraYaml => "camera_yaml",
+            Target::Geometry => "geometry",
+            Target::Coco => "coco",
+            Target::ModelConfig => "model_config",
+            Target::ModelWeights => "model_weights",
+            Target::DetectorConfig => "detector_config",
+            Target::DetectorWeights => "detector_weights",
+            Target::Settings => "settings",
+            Target::Image => "image",
+        }
+    }
+
+    /// The target of a corpus folder's name.
+    pub fn from_name(name: &str) -> Option<Target> {
+        Target::ALL.into_iter().find(|t| t.name() == name)
+    }
+}
+
+/// The committed corpus: one folder per target, seeds and the inputs found.
+pub fn corpus_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("corpus")
+}
+
+/// A small valid landmark model folder and detector folder, made once per scratch folder,
+/// that the folder targets put their input beside.
+#[derive(Debug)]
+pub struct Scratch {
+    dir: tempfile::TempDir,
+}
+
+impl Scratch {
+    /// A scratch folder with the valid files the folder targets need.
+    pub fn new() -> anyhow::Result<Self> {
+        let dir = tempfile::tempdir()?;
+        // A small network: its weights file is a seed that every mutation copies.
+        let preset = drogue_landmarks::NetConfig::preset(drogue_landmarks::Arch::Sc2);
+        let net = drogue_landmarks::Network::new(drogue_landmarks::NetConfig {
+            hidden: 8,
+            convs: preset.convs.map(|c| drogue_landmarks::ConvSpec {
+                channels: 4,
+                kernel: c.kernel,
+            }),
+            ..preset
+        })?;
+        drogue_landmarks::save_model(&net, &dir.path().join("model_good"))?;
+        let det = drogue_detect::Detector::new(drogue_detect::DetectorConfig {
+            channels: [4, 4, 4, 4],
+            ..Default::default()
+        })?;
+        det.save(&dir.path().join("detector_good"))?;
+        image::GrayImage::from_pixel(64, 48, image::Luma([128]))
+            .save(dir.path().join("frame.png"))?;
+        Ok(Self { dir })
+    }
+
+    fn path(&self, name: &str) -> PathBuf {
+        self.dir.path().join(name)
+    }
+
+    /// One of the scratch's valid files (`model_good/config.json`, `frame.png`, …).
+    pub fn file(&self, name: &str) -> PathBuf {
+        self.path(name)
+    }
+
+    /// A folder `name` holding copies of `from`'s files, with `file` replaced by `bytes`.
+    fn folder_with(&self, from: &str, file: &str, bytes: &[u8]) -> anyhow::Result<PathBuf> {
+        let to = self.path("case");
+        if to.exists() {
+            std::fs::remove_dir_all(&to)?;
+        }
+        std::fs::create_dir_all(&to)?;
+        for entry in std::fs::read_dir(self.path(from))? {
+            let entry = entry?;
+            std::fs::copy(entry.path(), to.join(entry.file_name()))?;
+        }
+        std::fs::write(to.join(file), bytes)?;
+        Ok(to)
+    }
+}
+
+/// What a loader made of an input.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Outcome {
+    /// Read (or, for line files, read with every line accepted or reported on its own).
+    Accepted,
+    /// Refused with an error.
+    Refused,
+}
+
+impl Outcome {
+    fn of<T, E>(result: &Result<T, E>) -> Outcome {
+        if result.is_ok() {
+            Outcome::Accepted
+        } else {
+            Outcome::Refused
+        }
+    }
+}
+
+/// Run `target` on `bytes`. Errors are the loaders' business (a clear refusal is the
+/// right answer to a bad input); only a panic, an abort or a hang is a finding. An error
+/// setting up the scratch files is returned.
+pub fn run(target: Target, bytes: &[u8], scratch: &Scratch) -> anyhow::Result<Outcome> {
+    let file = |name: &str| -> anyhow::Result<PathBuf> {
+        let p = scratch.path(name);
+        std::fs::write(&p, bytes)?;
+        Ok(p)
+    };
+    let outcome = match target {
+        Target::Landmarks => {
+            let p = file("lines.jsonl")?;
+            let lines = drogue_data::landmark_lines(&p);
+            let outcome = Outcome::of(&lines);
+            if let Ok(lines) = lines {
+                for frame in lines.take(10_000).flatten().flatten() {
+                    let _ = drogue_geometry::measure(
+                        &drogue_geometry::Camera::platform_default(),
+                        &Default::default(),
+                        &Default::default(),
+                        &frame.landmarks,
+                        &frame.bbox,
+                    );
+                }
+            }
+            outcome
+        }
+        Target::Boxes => Outcome::of(&drogue_data::read_box_lines(&file("boxes.jsonl")?)),
+        Target::CameraJson => Outcome::of(&drogue_data::load_camera(&file("camera.json")?)),
+        Target::CameraYaml => Outcome::of(&drogue_data::load_camera(&file("camera.yaml")?)),
+        Target::Geometry => Outcome::of(&drogue_data::load_geometry(&file("drogue.json")?)),
+        Target::Coco => {
+            let root = scratch.path("dataset");
+            std::fs::create_dir_all(root.join("images"))?;
+            std::fs::copy(scratch.path("frame.png"), root.join("images/000000.png"))?;
+            std::fs::write(root.join("annotations.json"), bytes)?;
+            let dataset = drogue_data::Dataset::open(&root);
+            let outcome = Outcome::of(&dataset);
+            if let Ok(d) = dataset {
+                let _ = d.coco.problems();
+                let _ = d.coco.stated_geometry();
+                for image in d.coco.images.iter().take(100) {
+                    let _ = d.image_path(image);
+                    if let Some(c) = &image.camera {
+                        let _ = c.to_camera();
+                    }
+                }
+                for a in d.coco.annotations.iter().take(100) {
+                    let _ = a.bounding_box();
+                    let _ = a.labelled_landmarks();
+                    if let Some(e) = &a.ellipses {
+                        let _ = (e.inner.to_ellipse(), e.outer.to_ellipse());
+                    }
+                }
+            }
+            outcome
+        }
+        Target::ModelConfig => {
+            let dir = scratch.folder_with("model_good", "config.json", bytes)?;
+            Outcome::of(&drogue_landmarks::load_model(&dir))
+        }
+        Target::ModelWeights => {
+            let dir = scratch.folder_with("model_good", "model.safetensors", bytes)?;
+            Outcome::of(&drogue_landmarks::load_model(&dir))
+        }
+        Target::DetectorConfig => {
+            let dir = scratch.folder_with("detector_good", "detector.json", bytes)?;
+            Outcome::of(&drogue_detect::Detector::load(&dir))
+        }
+        Target::DetectorWeights => {
+            let dir = scratch.folder_with("detector_good", "model.safetensors", bytes)?;
+            Outcome::of(&drogue_detect::Detector::load(&dir))
+        }
+        Target::Settings => match std::str::from_utf8(bytes) {
+            Ok(text) => Outcome::of(&drogue_pipeline::FindConfig::from_json(text)),
+            Err(_) => Outcome::Refused,
+        },
+        Target::Image => {
+            // The decoders' own limits, then the crop every measurement makes.
+            let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes));
+            reader.limits(image::Limits::default());
+            let decoded = reader
+                .with_guessed_format()
+                .map_err(anyhow::Error::from)
+                .and_then(|r| r.decode().map_err(anyhow::Error::from));
+            let outcome = Outcome::of(&decoded);
+            if let Ok(img) = decoded {
+                let grey = img.to_luma8();
+                if let Ok(b) = drogue_geometry::BoundingBox::new(
+                    0.0,
+                    0.0,
+                    f64::from(grey.width().max(1)),
+                    f64::from(grey.height().max(1)),
+                ) {
+                    let _ = drogue_nn::box_input(&grey, &b, 64);
+                }
+            }
+            outcome
+        }
+    };
+    Ok(outcome)
+}
+
+/// Numbers that break parsers and size arithmetic.
+const EXTREMES: [&str; 12] = [
+    "0",
+    "-1",
+    "1e308",
+    "-1e308",
+    "NaN",
+    "18446744073709551615",
+    "4294967296",
+    "1099511627776",
+    "0.000001",
+    "null",
+    "[]",
+    "{}",
+];
+
+/// One mutation of `input` (and, for splicing, `other`), at most `max_len` bytes.
+pub fn mutate(input: &[u8], other: &[u8], rng: &mut impl Rng, max_len: usize) -> Vec<u8> {
+    let mut out = input.to_vec();
+    let rounds = 1 + rng.random_range(0..4);
+    for _ in 0..rounds {
+        let len = out.len();
+        match rng.random_range(0..8) {
+            0 if len > 0 => {
+                let i = rng.random_range(0..len);
+                out[i] ^= 1 << rng.random_range(0..8);
+            }
+            1 if len > 0 => {
+                let i = rng.random_range(0..len);
+                out[i] = [
+                    0u8, 0xff, b'"', b'{', b'}', b'[', b']', b',', b':', b'-', b'9', 0x80,
+                ][rng.random_range(0..12)];
+            }
+            2 if len > 0 => {
+                let a = rng.random_range(0..len);
+                let b = (a + rng.random_range(0..64)).min(len);
+                out.drain(a..b);
+            }
+            3 => {
+                let i = rng.random_range(0..=len);
+                let n = EXTREMES[rng.random_range(0..EXTREMES.len())];
+                out.splice(i..i, n.bytes());
+            }
+            4 if len > 0 => {
+                // A number replaced by an extreme one.
+                let digits: Vec<usize> = (0..len).filter(|&i| out[i].is_ascii_digit()).collect();
+                if let Some(&start) = digits.get(rng.random_range(0..digits.len().max(1))) {
+                    let mut end = start;
+                    while end < len && (out[end].is_ascii_digit() || out[end] == b'.') {
+                        end += 1;
+                    }
+                    let n = EXTREMES[rng.random_range(0..EXTREMES.len())];
+                    out.splice(start..end, n.bytes());
+                }
+            }
+            5 if len > 0 => {
+                out.truncate(rng.random_range(0..len));
+            }
+            6 if !other.is_empty() && len > 0 => {
+                let a = rng.random_range(0..len);
+                let b = rng.random_range(0..other.len());
+                let n = rng.random_range(0..(other.len() - b).min(256) + 1);
+                out.splice(a..a, other[b..b + n].iter().copied());
+            }
+            _ if len > 0 => {
+                // A run repeated (deep nesting, long lines).
+                let a = rng.random_range(0..len);
+                let b = (a + rng.random_range(1..32)).min(len);
+                let chunk = out[a..b].to_vec();
+                for _ in 0..rng.random_range(1..16) {
+                    out.splice(a..a, chunk.iter().copied());
+                }
+            }
+            _ => out.push(rng.random()),
+        }
+    }
+    out.truncate(max_len);
+    out
+}
+
+/// The inputs of a target's corpus folder (seeds and findings), sorted by name.
+pub fn corpus(target: Target) -> Vec<(PathBuf, Vec<u8>)> {
+    let dir = corpus_dir().join(target.name());
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| {
+            p.is_file()
+                && !p
+                    .file_name()
+                    .is_some_and(|n| n.to_string_lossy().starts_with('.'))
+        })
+        .collect();
+    files.sort();
+    files
+        .into_iter()
+        .filter_map(|p| std::fs::read(&p).ok().map(|b| (p, b)))
+        .collect()
+}
