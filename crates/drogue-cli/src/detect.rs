@@ -404,7 +404,7 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
     if args.calibrate.is_some() {
         detector.set_score_threshold(0.0)?;
     }
-    let mut pipeline = finding_pipeline(args.model.as_deref(), &args.refiners)?;
+    let mut pipeline = finding_pipeline(args.model.as_deref(), &args.refiners, find.measurement)?;
     // With a verifier, --calibrate sets its threshold instead of the detector's (whose
     // place the verification's min_detector_score takes).
     let mut verifier = pipeline.verifier().cloned();

@@ -82,9 +82,14 @@ pub fn default_verifier() -> PathBuf {
     shipped(Shipped::Verifier)
 }
 
-/// The pipeline that finds and measures drogues: the landmark model and the refiners of
-/// detector boxes ([`add_refiner`]).
-pub fn finding_pipeline(model: Option<&Path>, refiners: &RefinerArgs) -> Result<Pipeline> {
+/// The pipeline that finds and measures drogues: the landmark model, the refiners of
+/// detector boxes ([`add_refiner`]) and the measurement's settings (`--config`'s
+/// `measurement`).
+pub fn finding_pipeline(
+    model: Option<&Path>,
+    refiners: &RefinerArgs,
+    measurement: drogue_geometry::MeasureConfig,
+) -> Result<Pipeline> {
     let model = model
         .map(Path::to_path_buf)
         .unwrap_or_else(crate::eval::default_model);
@@ -93,7 +98,7 @@ pub fn finding_pipeline(model: Option<&Path>, refiners: &RefinerArgs) -> Result<
         network,
         drogue_geometry::Camera::platform_default(),
         Default::default(),
-        Default::default(),
+        measurement,
     )?;
     add_refiner(pipeline, refiners)
 }

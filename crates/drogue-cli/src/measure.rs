@@ -6,23 +6,14 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
-use clap::{Args, ValueEnum};
+use clap::Args;
 use drogue_data::{DrogueTruth, ErrorRecord, MeasurementRecord, load_camera, load_geometry};
 use drogue_geometry::nalgebra::Vector3;
 use drogue_geometry::{
-    Camera, DrogueGeometry, FitMethod, MeasureConfig, PositionError, PositionErrorSummary,
-    RansacConfig, axis_angle, baselines, measure,
+    Camera, DrogueGeometry, MeasureConfig, PositionError, PositionErrorSummary, axis_angle,
+    baselines, measure,
 };
 use serde_json::Value;
-
-/// How each contour's ellipse is fitted.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum Fit {
-    /// Direct least squares on all landmarks (Halíř–Flusser; the paper's).
-    Direct,
-    /// RANSAC over five-point subsets, then a direct refit on the inliers (occlusion).
-    Ransac,
-}
 
 /// Measure the drogue's position: from landmark files, or from images with the landmark
 /// network (Algorithm 1 of the paper).
@@ -123,35 +114,6 @@ pub struct MeasureArgs {
     #[arg(long, value_name = "FILE")]
     geometry: Option<PathBuf>,
 
-    /// Fusion threshold t of equations 12–14, pixels: both ellipse centres within t of the
-    /// box centre average the two circles' results, otherwise the circle whose ellipse
-    /// centre is nearer wins. The default lies in the paper's best range (9.1–12.7 px).
-    #[arg(long, value_name = "PX", default_value_t = 10.0, value_parser = non_negative, allow_negative_numbers = true)]
-    threshold: f64,
-
-    /// Ellipse fitting method.
-    #[arg(long, value_enum, default_value_t = Fit::Direct)]
-    fit: Fit,
-
-    /// RANSAC inlier distance, pixels (with --fit ransac).
-    #[arg(long, value_name = "PX", default_value_t = 1.5, value_parser = positive, allow_negative_numbers = true)]
-    ransac_threshold: f64,
-
-    /// Seed of RANSAC's random subsets (with --fit ransac); the same seed gives the same
-    /// result.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-
-    /// A contour whose fitted ellipse has a smaller semi-minor axis (pixels) is unusable
-    /// and the other circle is used alone.
-    #[arg(long, value_name = "PX", default_value_t = 2.0, value_parser = non_negative, allow_negative_numbers = true)]
-    min_semi_minor: f64,
-
-    /// Weight of the axial-offset term (|2O − 1O − d·n̄| / |1O|) against the angle between
-    /// the normals when the coaxial pair of candidate poses is chosen.
-    #[arg(long, value_name = "W", default_value_t = drogue_geometry::COAXIAL_OFFSET_WEIGHT, value_parser = non_negative)]
-    coaxial_offset_weight: f64,
-
     /// Print one JSON object per frame (DESIGN §6) instead of a table; frames that fail
     /// give {"id", "line", "error"} records.
     #[arg(long)]
@@ -173,33 +135,6 @@ fn parse_box(s: &str) -> std::result::Result<[f64; 4], String> {
         }
         [_, _, _, _] => Err("a box needs finite x, y and positive w, h".into()),
         _ => Err(format!("expected x,y,w,h (4 numbers), got {}", v.len())),
-    }
-}
-
-fn parse_finite(s: &str) -> std::result::Result<f64, String> {
-    let v: f64 = s.parse().map_err(|_| format!("`{s}` is not a number"))?;
-    if v.is_finite() {
-        Ok(v)
-    } else {
-        Err(format!("`{s}` is not finite"))
-    }
-}
-
-pub(crate) fn non_negative(s: &str) -> std::result::Result<f64, String> {
-    let v = parse_finite(s)?;
-    if v >= 0.0 {
-        Ok(v)
-    } else {
-        Err(format!("must be ≥ 0, got {v}"))
-    }
-}
-
-fn positive(s: &str) -> std::result::Result<f64, String> {
-    let v = parse_finite(s)?;
-    if v > 0.0 {
-        Ok(v)
-    } else {
-        Err(format!("must be > 0, got {v}"))
     }
 }
 
@@ -280,22 +215,9 @@ pub fn run(args: &MeasureArgs) -> Result<ExitCode> {
             );
         }
     }
-    let config = MeasureConfig {
-        threshold_px: args.threshold,
-        min_semi_minor_px: args.min_semi_minor,
-        fit: match args.fit {
-            Fit::Direct => FitMethod::Direct,
-            Fit::Ransac => FitMethod::Ransac {
-                config: RansacConfig {
-                    inlier_threshold: args.ransac_threshold,
-                    ..Default::default()
-                },
-                seed: args.seed,
-            },
-        },
-        coaxial_offset_weight: args.coaxial_offset_weight,
-    };
-    config.validate()?;
+    // The measurement's settings (fusion threshold, ellipse fit, …): --config's
+    // `measurement`, checked when read.
+    let config = args.settings.load()?.measurement;
     let mut annotate_dir: Option<crate::output::OutputDir> = None;
     // A landmarks file is read, measured and written a line at a time (memory stays flat
     // whatever its length); images are measured first, so that the table fits their ids.

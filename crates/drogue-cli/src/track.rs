@@ -82,7 +82,8 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
     if let Some(t) = find.threshold {
         detector.set_score_threshold(t)?;
     }
-    let mut base = crate::finder::finding_pipeline(args.model.as_deref(), &args.refiners)?;
+    let mut base =
+        crate::finder::finding_pipeline(args.model.as_deref(), &args.refiners, find.measurement)?;
     if let (Some(t), Some(v)) = (find.verifier_threshold, base.verifier().cloned()) {
         let mut v = v;
         v.detector_mut().set_score_threshold(t)?;

@@ -87,14 +87,23 @@ fn json_output_has_one_record_per_frame_with_errors_against_the_truth() {
     assert!(close.errors.as_ref().expect("truth").fused.euclidean_mm < 20.0);
 }
 
+/// A settings file (`--config`) naming only what it changes, in a temporary folder.
+fn settings(dir: &Path, json: &str) -> String {
+    let path = dir.join("settings.json");
+    std::fs::write(&path, json).expect("write the settings");
+    path.to_string_lossy().into_owned()
+}
+
 #[test]
 fn threshold_zero_never_averages() {
+    let dir = tempfile::tempdir().expect("a temporary folder");
+    let config = settings(dir.path(), r#"{"measurement": {"threshold_px": 0}}"#);
     let out = drogue(&[
         "measure",
         "--landmarks",
         &sample("landmarks.jsonl"),
-        "--threshold",
-        "0",
+        "--config",
+        &config,
         "--json",
     ]);
     assert!(out.status.success());
@@ -269,24 +278,44 @@ fn unreadable_or_invalid_files_fail_with_the_file_and_field_named() {
 }
 
 #[test]
-fn invalid_flag_values_are_usage_errors() {
+fn invalid_measurement_settings_are_refused_with_the_field_named() {
     let landmarks = sample("landmarks.jsonl");
-    for (flag, value) in [
-        ("--threshold", "-1"),
-        ("--min-semi-minor", "-2"),
-        ("--threshold", "NaN"),
-        ("--min-semi-minor", "x"),
-        ("--ransac-threshold", "0"),
-        ("--fit", "hough"),
+    let dir = tempfile::tempdir().expect("a temporary folder");
+    for (json, expected) in [
+        (r#"{"measurement": {"threshold_px": -1}}"#, "threshold_px"),
+        (
+            r#"{"measurement": {"min_semi_minor_px": -2}}"#,
+            "min_semi_minor_px",
+        ),
+        (
+            r#"{"measurement": {"threshold_px": "NaN"}}"#,
+            "measurement.threshold_px",
+        ),
+        (r#"{"measurement": {"treshold_px": 3}}"#, "treshold_px"),
+        (r#"{"measurement": {"fit": "hough"}}"#, "measurement.fit"),
+        (
+            r#"{"measurement": {"fit": {"ransac": {"config": {"inlier_threshold": 0}}}}}"#,
+            "inlier_threshold",
+        ),
+        (
+            r#"{"measurement": {"fit": {"ransac": {"config": {"max_iterations": 1000000000000}}}}}"#,
+            "at most 1000000",
+        ),
+        (
+            r#"{"measurement": {"coaxial_offset_weight": -1}}"#,
+            "coaxial_offset_weight",
+        ),
     ] {
-        let out = drogue(&["measure", "--landmarks", &landmarks, flag, value]);
+        let config = settings(dir.path(), json);
+        let out = drogue(&["measure", "--landmarks", &landmarks, "--config", &config]);
         assert_no_panic(&out);
-        assert_eq!(out.status.code(), Some(2), "{flag} {value}");
+        assert_eq!(out.status.code(), Some(1), "{json}");
         let stderr = text(&out.stderr);
-        assert!(stderr.contains(flag), "{flag}: {stderr}");
-        if value == "-1" {
-            assert!(stderr.contains("must be ≥ 0"), "{stderr}");
-        }
+        assert!(
+            stderr.contains("settings.json") && stderr.contains(expected),
+            "{json}: {stderr}"
+        );
+        assert!(out.stdout.is_empty(), "{json}: nothing measured");
     }
 }
 
@@ -374,17 +403,13 @@ fn values_that_size_allocations_are_bounded_up_front() {
 
 #[test]
 fn standard_input_and_ransac_fit() {
+    let dir = tempfile::tempdir().expect("a temporary folder");
+    let config = settings(
+        dir.path(),
+        r#"{"measurement": {"fit": {"ransac": {"seed": 4}}}}"#,
+    );
     let mut child = Command::new(env!("CARGO_BIN_EXE_drogue"))
-        .args([
-            "measure",
-            "--landmarks",
-            "-",
-            "--fit",
-            "ransac",
-            "--seed",
-            "4",
-            "--json",
-        ])
+        .args(["measure", "--landmarks", "-", "--config", &config, "--json"])
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .spawn()
@@ -412,11 +437,8 @@ fn help_explains_every_flag() {
         "--landmarks",
         "--camera",
         "--geometry",
-        "--threshold",
-        "--fit",
-        "--ransac-threshold",
-        "--seed",
-        "--min-semi-minor",
+        "--config",
+        "--print-config",
         "--json",
     ] {
         assert!(help.contains(flag), "{flag}");

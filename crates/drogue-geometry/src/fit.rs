@@ -243,6 +243,7 @@ fn null_vector(a: &Matrix3<f64>) -> Option<Vector3<f64>> {
 /// Settings of [`fit_ellipse_ransac`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
 pub struct RansacConfig {
     /// Most minimal subsets to draw. Fewer are drawn once `confidence` is reached.
     pub max_iterations: usize,
@@ -418,7 +419,8 @@ pub fn fit_ellipse_ransac<R: Rng + ?Sized>(
     Ok(RobustFit { fit, inliers })
 }
 
-fn validate_ransac_config(config: &RansacConfig) -> Result<()> {
+/// Check every value of a RANSAC configuration.
+pub(crate) fn validate_ransac_config(config: &RansacConfig) -> Result<()> {
     if config.max_iterations == 0 {
         return Err(GeometryError::InvalidParameter {
             name: "max_iterations",

@@ -275,16 +275,25 @@ impl DrogueLandmarks {
 }
 
 /// How each contour's ellipse is fitted.
+///
+/// In JSON: `"direct"`, or `{"ransac": {"config": {…}, "seed": 0}}` (fields left out keep
+/// their defaults).
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(
+    feature = "serde",
+    serde(rename_all = "snake_case", deny_unknown_fields)
+)]
 pub enum FitMethod {
     /// The direct least-squares fit on all landmarks (the paper's).
     Direct,
     /// RANSAC with a fixed seed (deterministic per frame), for occluded landmarks.
     Ransac {
         /// RANSAC settings.
+        #[cfg_attr(feature = "serde", serde(default))]
         config: RansacConfig,
         /// Seed of the per-frame random stream.
+        #[cfg_attr(feature = "serde", serde(default))]
         seed: u64,
     },
 }
@@ -292,6 +301,7 @@ pub enum FitMethod {
 /// Settings of [`measure`]. Every field has a documented default.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
 pub struct MeasureConfig {
     /// The threshold t of equations 12–14 in pixels. Default 10 px, inside the range
     /// 9.1–12.7 px where the paper's Fig. 10 has its lowest error.
@@ -331,17 +341,28 @@ impl MeasureConfig {
     /// use drogue_geometry::MeasureConfig;
     /// assert!(MeasureConfig::default().validate().is_ok());
     /// assert!(MeasureConfig { threshold_px: -1.0, ..Default::default() }.validate().is_err());
+    /// assert!(MeasureConfig { min_semi_minor_px: -2.0, ..Default::default() }.validate().is_err());
     /// ```
     pub fn validate(&self) -> Result<()> {
-        require_finite("threshold", self.threshold_px)?;
+        require_finite("threshold_px", self.threshold_px)?;
         if self.threshold_px < 0.0 {
             return Err(GeometryError::InvalidParameter {
-                name: "threshold",
+                name: "threshold_px",
                 value: self.threshold_px,
                 expected: "a finite number ≥ 0 (pixels)",
             });
         }
         require_finite("min_semi_minor_px", self.min_semi_minor_px)?;
+        if self.min_semi_minor_px < 0.0 {
+            return Err(GeometryError::InvalidParameter {
+                name: "min_semi_minor_px",
+                value: self.min_semi_minor_px,
+                expected: "a finite number ≥ 0 (pixels)",
+            });
+        }
+        if let FitMethod::Ransac { config, .. } = &self.fit {
+            crate::fit::validate_ransac_config(config)?;
+        }
         if !(self.coaxial_offset_weight.is_finite() && self.coaxial_offset_weight >= 0.0) {
             return Err(GeometryError::InvalidParameter {
                 name: "coaxial_offset_weight",

@@ -7,6 +7,8 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use drogue_geometry::{FitMethod, MeasureConfig};
+
 use crate::{PipelineError, Refinement, Result, TrackerConfig};
 
 /// Every expert setting of finding the drogue in whole frames and following it through a
@@ -24,6 +26,14 @@ use crate::{PipelineError, Refinement, Result, TrackerConfig};
 /// assert_eq!((t.tracking.track_refinement.fine_passes, t.tracking.track_refinement.passes), (d.fine_passes, d.passes));
 /// let e = FindConfig::from_json(r#"{"refinement": {"pases": 2}}"#).unwrap_err();
 /// assert!(e.to_string().contains("refinement"), "{e}");
+/// // The measurement's settings: a RANSAC fit named with only its seed.
+/// let m = FindConfig::from_json(r#"{"measurement": {"fit": {"ransac": {"seed": 3}}}}"#).unwrap();
+/// assert_eq!(
+///     m.measurement.fit,
+///     drogue_geometry::FitMethod::Ransac { config: Default::default(), seed: 3 }
+/// );
+/// assert_eq!(m.measurement.threshold_px, 10.0);
+/// assert_eq!(FindConfig::from_json(&m.to_json()).unwrap(), m);
 /// ```
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -41,7 +51,16 @@ pub struct FindConfig {
     /// How a sequence is followed (`drogue track`): the position filter, the refinement of
     /// the tracked box, how often the detector looks around it, gaps and losses.
     pub tracking: TrackerConfig,
+    /// How each drogue's landmarks become its position (eq. 10–14), in every command
+    /// that measures (`measure`, `detect`, `track`): the fusion threshold t of eq. 12–14
+    /// (`threshold_px`), the smallest usable ellipse (`min_semi_minor_px`), the ellipse
+    /// fit (`"direct"` or `{"ransac": {"config": {"inlier_threshold": 1.5}, "seed": 0}}`)
+    /// and the coaxial choice's weight.
+    pub measurement: MeasureConfig,
 }
+
+/// The most RANSAC subsets a frame may draw (each costs microseconds; more is a typo).
+const MAX_RANSAC_ITERATIONS: usize = 1_000_000;
 
 /// `over` written onto `base`: objects field by field, anything else replaced.
 fn merge(base: &mut serde_json::Value, over: serde_json::Value) {
@@ -200,6 +219,17 @@ impl FindConfig {
             unit("verifier_threshold", t)?;
         }
         refinement("refinement", &self.refinement)?;
+        self.measurement
+            .validate()
+            .map_err(|e| PipelineError::Config(format!("measurement: {e}")))?;
+        if let FitMethod::Ransac { config, .. } = &self.measurement.fit
+            && config.max_iterations > MAX_RANSAC_ITERATIONS
+        {
+            return Err(bad(
+                "measurement.fit.ransac.config.max_iterations",
+                &format!("at most {MAX_RANSAC_ITERATIONS}"),
+            ));
+        }
         let t = &self.tracking;
         refinement("tracking.track_refinement", &t.track_refinement)?;
         positive("tracking.region_input", t.region_input)?;
