@@ -279,8 +279,140 @@ const EXTREMES: [&str; 12] = [
     "{}",
 ];
 
-/// One mutation of `input` (and, for splicing, `other`), at most `max_len` bytes.
+/// One mutation of `input` (and, for splicing, `other`), at most `max_len` bytes: half the
+/// time, where the input is JSON (or JSON lines), a change of its structure that keeps it
+/// JSON ([`mutate_json`]), so that the loaders' checks past the parser are reached; else
+/// a change of its bytes.
 pub fn mutate(input: &[u8], other: &[u8], rng: &mut impl Rng, max_len: usize) -> Vec<u8> {
+    if rng.random_range(0..2) == 0
+        && let Some(mut out) = mutate_json_text(input, rng)
+    {
+        out.truncate(max_len);
+        return out;
+    }
+    mutate_bytes(input, other, rng, max_len)
+}
+
+/// The input with one JSON value (the whole text, or one line of JSON lines) changed by
+/// [`mutate_json`]; `None` when no part of it is JSON.
+fn mutate_json_text(input: &[u8], rng: &mut impl Rng) -> Option<Vec<u8>> {
+    let text = std::str::from_utf8(input).ok()?;
+    if let Ok(mut value) = serde_json::from_str::<serde_json::Value>(text) {
+        mutate_json(&mut value, rng);
+        return serde_json::to_vec_pretty(&value).ok();
+    }
+    let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+    let parsed: Vec<usize> = (0..lines.len())
+        .filter(|&i| serde_json::from_str::<serde_json::Value>(&lines[i]).is_ok())
+        .collect();
+    let &i = parsed.get(rng.random_range(0..parsed.len().max(1)))?;
+    let mut value: serde_json::Value = serde_json::from_str(&lines[i]).ok()?;
+    mutate_json(&mut value, rng);
+    lines[i] = serde_json::to_string(&value).ok()?;
+    Some(lines.join("\n").into_bytes())
+}
+
+/// Values that break loaders past the parser: extremes, other types, emptiness.
+fn json_extreme(rng: &mut impl Rng) -> serde_json::Value {
+    use serde_json::{Value, json};
+    match rng.random_range(0..16) {
+        0 => json!(0),
+        1 => json!(-1),
+        2 => json!(1e308),
+        3 => json!(-1e308),
+        4 => json!(u64::MAX),
+        5 => json!(i64::MIN),
+        6 => json!(1_000_000_000_000u64),
+        7 => json!(4_294_967_296u64),
+        8 => json!(1e-300),
+        9 => Value::Null,
+        10 => json!([]),
+        11 => json!({}),
+        12 => json!(""),
+        13 => json!(true),
+        14 => json!("NaN"),
+        _ => json!(0.5),
+    }
+}
+
+/// Change one node of `value`, picked uniformly: replaced by an extreme or another type,
+/// removed from its object or array, repeated within its array, scaled, or a field added.
+pub fn mutate_json(value: &mut serde_json::Value, rng: &mut impl Rng) {
+    fn count(v: &serde_json::Value) -> usize {
+        1 + match v {
+            serde_json::Value::Array(a) => a.iter().map(count).sum(),
+            serde_json::Value::Object(o) => o.values().map(count).sum(),
+            _ => 0,
+        }
+    }
+    // The `k`-th node in pre-order, changed in place; a container's child may be removed
+    // or repeated by its parent.
+    fn visit(v: &mut serde_json::Value, k: &mut usize, rng: &mut impl Rng) -> bool {
+        if *k == 0 {
+            change(v, rng);
+            return true;
+        }
+        *k -= 1;
+        match v {
+            serde_json::Value::Array(a) => {
+                for i in 0..a.len() {
+                    if *k == 0 && rng.random_range(0..3) == 0 {
+                        if rng.random_range(0..2) == 0 {
+                            a.remove(i);
+                        } else {
+                            let item = a[i].clone();
+                            for _ in 0..rng.random_range(1..64) {
+                                a.insert(i, item.clone());
+                            }
+                        }
+                        return true;
+                    }
+                    if visit(&mut a[i], k, rng) {
+                        return true;
+                    }
+                }
+                false
+            }
+            serde_json::Value::Object(o) => {
+                let keys: Vec<String> = o.keys().cloned().collect();
+                for key in keys {
+                    if *k == 0 && rng.random_range(0..3) == 0 {
+                        o.remove(&key);
+                        return true;
+                    }
+                    if let Some(child) = o.get_mut(&key)
+                        && visit(child, k, rng)
+                    {
+                        return true;
+                    }
+                }
+                false
+            }
+            _ => false,
+        }
+    }
+    fn change(v: &mut serde_json::Value, rng: &mut impl Rng) {
+        match (rng.random_range(0..4), &*v) {
+            (0, serde_json::Value::Number(n)) => {
+                let x = n.as_f64().unwrap_or(0.0);
+                let scaled = x * [10.0, -1.0, 1e6, 1e-6, 0.5][rng.random_range(0..5)];
+                *v = serde_json::json!(scaled);
+            }
+            (1, serde_json::Value::Object(_)) => {
+                if let serde_json::Value::Object(o) = v {
+                    o.insert("unexpected".into(), json_extreme(rng));
+                }
+            }
+            _ => *v = json_extreme(rng),
+        }
+    }
+    let n = count(value);
+    let mut k = rng.random_range(0..n);
+    visit(value, &mut k, rng);
+}
+
+/// One change of `input`'s bytes (and, for splicing, `other`'s), at most `max_len` bytes.
+fn mutate_bytes(input: &[u8], other: &[u8], rng: &mut impl Rng, max_len: usize) -> Vec<u8> {
     let mut out = input.to_vec();
     let rounds = 1 + rng.random_range(0..4);
     for _ in 0..rounds {
@@ -363,4 +495,55 @@ pub fn corpus(target: Target) -> Vec<(PathBuf, Vec<u8>)> {
         .into_iter()
         .filter_map(|p| std::fs::read(&p).ok().map(|b| (p, b)))
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn json_mutations_stay_json_and_change_the_input() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let seed = br#"{"fx": 1333.3, "fy": 1333.3, "cx": 639.5, "cy": 479.5, "distortion": [0, 0, 0, 0, 0]}"#;
+        let original: serde_json::Value = serde_json::from_slice(seed).unwrap();
+        let mut changed = 0;
+        for _ in 0..200 {
+            let out = mutate_json_text(seed, &mut rng).unwrap();
+            let v: serde_json::Value = serde_json::from_slice(&out).unwrap();
+            changed += usize::from(v != original);
+        }
+        // A node replaced by an equal value (0 by 0) is the rare exception.
+        assert!(changed > 180, "{changed} of 200 changed");
+    }
+
+    #[test]
+    fn one_line_of_json_lines_is_changed_and_the_others_kept() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let seed = b"{\"a\": [1, 2]}\nnot json\n{\"b\": 3}";
+        for _ in 0..50 {
+            let out = String::from_utf8(mutate_json_text(seed, &mut rng).unwrap()).unwrap();
+            let lines: Vec<&str> = out.lines().collect();
+            assert_eq!(lines.len(), 3);
+            assert_eq!(lines[1], "not json");
+            let kept =
+                usize::from(lines[0] == "{\"a\": [1, 2]}") + usize::from(lines[2] == "{\"b\": 3}");
+            assert!(kept >= 1, "{out}");
+        }
+    }
+
+    #[test]
+    fn mutations_are_seeded_and_bounded() {
+        let seed = corpus(Target::Landmarks).remove(0).1;
+        let run = |s| {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(s);
+            (0..20)
+                .map(|_| mutate(&seed, &seed, &mut rng, 4096))
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(run(9), run(9));
+        assert_ne!(run(9), run(10));
+        assert!(run(9).iter().all(|m| m.len() <= 4096));
+    }
 }
