@@ -55,6 +55,10 @@ pub struct PlatformArgs {
     #[arg(long, value_name = "DIR")]
     pub report: Option<PathBuf>,
 
+    /// Write into a --report folder that holds files (the report's own are replaced).
+    #[arg(long)]
+    pub force: bool,
+
     /// Print JSON instead of tables.
     #[arg(long)]
     pub json: bool,
@@ -555,6 +559,10 @@ pub fn run(experiment: &Experiment) -> Result<ExitCode> {
 /// The platform experiment; `main_job` writes the report to target/drogue/report by default.
 pub fn platform(args: &PlatformArgs, main_job: bool) -> Result<ExitCode> {
     let started = std::time::Instant::now();
+    // A user's folder is checked before the work; the main job's is the project's own.
+    if let Some(dir) = &args.report {
+        crate::output::OutputDir::create(dir, args.force)?;
+    }
     let (pipeline, model, data, landmarks) = prepare(args)?;
     let run = landmarks.run(&pipeline, pipeline.config());
     let failures: Vec<&drogue_pipeline::PlatformFrame> =
@@ -656,6 +664,9 @@ pub fn platform(args: &PlatformArgs, main_job: bool) -> Result<ExitCode> {
 }
 
 fn threshold(args: &PlatformArgs) -> Result<ExitCode> {
+    if let Some(dir) = &args.report {
+        crate::output::OutputDir::create(dir, args.force)?;
+    }
     let (pipeline, model, data, landmarks) = prepare(args)?;
     let sweep = landmarks.threshold_sweep(&pipeline, &thresholds());
     let best = best_threshold_range(&sweep);

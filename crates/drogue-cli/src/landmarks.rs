@@ -46,6 +46,10 @@ pub struct LandmarksArgs {
     #[arg(long, value_name = "DIR")]
     report: Option<PathBuf>,
 
+    /// Write into a --report folder that holds files (the report's own are replaced).
+    #[arg(long)]
+    force: bool,
+
     /// Print JSON instead of tables: every model's evaluation under `models`.
     #[arg(long)]
     json: bool,
@@ -407,6 +411,9 @@ fn write_report(
 
 /// Run `drogue experiment landmarks`.
 pub fn run(args: &LandmarksArgs) -> Result<ExitCode> {
+    if let Some(dir) = &args.report {
+        crate::output::OutputDir::create(dir, args.force)?;
+    }
     let models = if args.models.is_empty() {
         vec![default_model()]
     } else {

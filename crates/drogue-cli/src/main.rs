@@ -66,6 +66,7 @@ fn main() -> ExitCode {
                 threshold: 10.0,
                 coaxial_offset_weight: drogue_geometry::COAXIAL_OFFSET_WEIGHT,
                 report: None,
+                force: false,
                 json: false,
             },
             true,

@@ -319,6 +319,30 @@ fn invalid_measurement_settings_are_refused_with_the_field_named() {
     }
 }
 
+/// A report folder that holds a user's files is not written into without --force.
+#[test]
+fn report_folders_are_not_written_over_without_force() {
+    let dir = tempfile::tempdir().expect("a temporary folder");
+    let mine = dir.path().join("index.html");
+    std::fs::write(&mine, "my page").expect("write");
+    let d = dir.path().to_string_lossy().into_owned();
+    for args in [
+        vec!["experiment", "platform", "--report", &d],
+        vec!["experiment", "threshold", "--report", &d],
+        vec!["experiment", "landmarks", "--report", &d],
+    ] {
+        let out = drogue(&args);
+        assert_no_panic(&out);
+        assert_eq!(out.status.code(), Some(1), "{args:?}");
+        let stderr = text(&out.stderr);
+        assert!(
+            stderr.contains("not empty") && stderr.contains("--force"),
+            "{args:?}: {stderr}"
+        );
+        assert_eq!(std::fs::read_to_string(&mine).expect("read"), "my page");
+    }
+}
+
 /// Values that size an allocation are bounded before anything is allocated: a clear usage
 /// error saying the bound, never a panic or an abort.
 #[test]
