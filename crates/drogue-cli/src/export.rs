@@ -31,16 +31,24 @@ pub struct ExportArgs {
 
 /// Run `drogue export`.
 pub fn run(args: &ExportArgs) -> Result<ExitCode> {
+    let model = args
+        .model
+        .clone()
+        .unwrap_or_else(crate::eval::default_model);
+    // The model folder's own files are the run's inputs.
+    let inputs: Vec<PathBuf> = std::fs::read_dir(&model)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|e| e.path())
+        .collect();
+    crate::output::refuse_input(&args.onnx, &inputs, "--onnx path")?;
     if args.onnx.exists() && !args.force {
         bail!(
             "{}: exists (use --force to replace it)",
             args.onnx.display()
         );
     }
-    let model = args
-        .model
-        .clone()
-        .unwrap_or_else(crate::eval::default_model);
     let network = crate::eval::load_network(&model)?;
     let bytes = network.to_onnx();
     drogue_data::write_bytes_atomic(&args.onnx, &bytes)

@@ -71,6 +71,7 @@ pub fn run(args: &LabelArgs) -> Result<ExitCode> {
     } else {
         args.input.clone()
     };
+    crate::output::refuse_input(&args.out, std::slice::from_ref(&input), "--out")?;
     if args.out.exists() && !args.force {
         bail!("{}: exists (use --force to replace it)", args.out.display());
     }

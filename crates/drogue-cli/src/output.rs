@@ -31,6 +31,21 @@ fn resolved(path: &Path) -> PathBuf {
     }
 }
 
+/// Refuse to write `output` where it is one of `inputs` (files the run reads), with
+/// `--force` or not: an input is never written over.
+///
+/// `flag` names the option that chose `output`.
+pub fn refuse_input(output: &Path, inputs: &[PathBuf], flag: &str) -> Result<()> {
+    let out = resolved(output);
+    if inputs.iter().any(|i| resolved(i) == out) {
+        bail!(
+            "{}: is an input of this run; it is not written over, even with --force (choose another {flag})",
+            output.display()
+        );
+    }
+    Ok(())
+}
+
 /// Write `image` to `path` as PNG atomically (a temporary file, then a rename), so that an
 /// interrupted run never leaves a half-written image that looks whole.
 pub fn write_png(path: &Path, image: &image::RgbImage) -> Result<()> {

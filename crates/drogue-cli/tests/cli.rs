@@ -319,6 +319,64 @@ fn invalid_measurement_settings_are_refused_with_the_field_named() {
     }
 }
 
+/// A file the run reads is never written over, even with --force: `export --onnx` onto
+/// the model's own weights, `label --out` onto its input annotations.
+#[test]
+fn inputs_are_never_written_over_even_with_force() {
+    let dir = tempfile::tempdir().expect("a temporary folder");
+    let model = dir.path().join("model");
+    std::fs::create_dir_all(&model).expect("create");
+    for file in ["config.json", "model.safetensors"] {
+        std::fs::copy(repo().join("models/mpdcnn").join(file), model.join(file)).expect("copy");
+    }
+    let weights = model.join("model.safetensors");
+    let before = std::fs::read(&weights).expect("read");
+    let m = model.to_string_lossy().into_owned();
+    let w = weights.to_string_lossy().into_owned();
+    let out = drogue(&["export", "--model", &m, "--onnx", &w, "--force"]);
+    assert_no_panic(&out);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        text(&out.stderr).contains("is an input of this run"),
+        "{}",
+        text(&out.stderr)
+    );
+    assert_eq!(std::fs::read(&weights).expect("read"), before);
+    // The same model exported beside its files is fine.
+    let onnx = model.join("model.onnx").to_string_lossy().into_owned();
+    let out = drogue(&["export", "--model", &m, "--onnx", &onnx]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+
+    let data = dir.path().join("data");
+    let out = drogue(&[
+        "synth",
+        "--preset",
+        "flight",
+        "--count",
+        "2",
+        "--seed",
+        "1",
+        "--out",
+        &data.to_string_lossy(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let annotations = data.join("annotations.json");
+    let before = std::fs::read(&annotations).expect("read");
+    let (d, a) = (
+        data.to_string_lossy().into_owned(),
+        annotations.to_string_lossy().into_owned(),
+    );
+    let out = drogue(&["label", "--input", &d, "--out", &a, "--force"]);
+    assert_no_panic(&out);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        text(&out.stderr).contains("is an input of this run"),
+        "{}",
+        text(&out.stderr)
+    );
+    assert_eq!(std::fs::read(&annotations).expect("read"), before);
+}
+
 /// A report folder that holds a user's files is not written into without --force.
 #[test]
 fn report_folders_are_not_written_over_without_force() {
