@@ -293,9 +293,28 @@ pub fn mutate(input: &[u8], other: &[u8], rng: &mut impl Rng, max_len: usize) ->
     mutate_bytes(input, other, rng, max_len)
 }
 
-/// The input with one JSON value (the whole text, or one line of JSON lines) changed by
-/// [`mutate_json`]; `None` when no part of it is JSON.
+/// A safetensors file with its JSON header changed by [`mutate_json`] (shapes, offsets,
+/// dtypes, metadata) and its length field rewritten to match, the tensor bytes kept;
+/// `None` when `input` is not one.
+fn mutate_safetensors_header(input: &[u8], rng: &mut impl Rng) -> Option<Vec<u8>> {
+    let len = usize::try_from(u64::from_le_bytes(input.get(..8)?.try_into().ok()?)).ok()?;
+    let header = input.get(8..8usize.checked_add(len)?)?;
+    let mut value: serde_json::Value = serde_json::from_slice(header).ok()?;
+    mutate_json(&mut value, rng);
+    let new = serde_json::to_vec(&value).ok()?;
+    let mut out = (new.len() as u64).to_le_bytes().to_vec();
+    out.extend_from_slice(&new);
+    out.extend_from_slice(&input[8 + len..]);
+    Some(out)
+}
+
+/// The input with one JSON value (the whole text, one line of JSON lines, or a
+/// safetensors file's header) changed by [`mutate_json`]; `None` when no part of it is
+/// JSON.
 fn mutate_json_text(input: &[u8], rng: &mut impl Rng) -> Option<Vec<u8>> {
+    if let Some(out) = mutate_safetensors_header(input, rng) {
+        return Some(out);
+    }
     let text = std::str::from_utf8(input).ok()?;
     if let Ok(mut value) = serde_json::from_str::<serde_json::Value>(text) {
         mutate_json(&mut value, rng);
@@ -530,6 +549,22 @@ mod tests {
             let kept =
                 usize::from(lines[0] == "{\"a\": [1, 2]}") + usize::from(lines[2] == "{\"b\": 3}");
             assert!(kept >= 1, "{out}");
+        }
+    }
+
+    #[test]
+    fn a_safetensors_header_is_changed_and_its_length_kept_true() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let seed = corpus(Target::ModelWeights).remove(0).1;
+        let data_len = |b: &[u8]| {
+            let n = u64::from_le_bytes(b[..8].try_into().unwrap()) as usize;
+            serde_json::from_slice::<serde_json::Value>(&b[8..8 + n]).unwrap();
+            b.len() - 8 - n
+        };
+        for _ in 0..20 {
+            let out = mutate_json_text(&seed, &mut rng).unwrap();
+            // The header still parses at its stated length, and the tensor bytes follow.
+            assert_eq!(data_len(&out), data_len(&seed));
         }
     }
 
