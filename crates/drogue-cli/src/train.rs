@@ -181,12 +181,9 @@ fn run_one(
     bar.set_prefix(arch.name());
     let started = std::time::Instant::now();
     // The first step this process runs (later than 1 when resumed).
-    let first_step = std::cell::Cell::new(None::<u64>);
+    let first_step = FirstStep::default();
     let state = train(&config, train_set, validation, out, start, |p| {
-        if first_step.get().is_none() {
-            first_step.set(Some(p.step));
-        }
-        bar.set_position(p.step);
+        first_step.saw(p.step, &bar);
         bar.set_message(format!(
             "loss {:.4}{}",
             p.loss,
@@ -198,7 +195,7 @@ fn run_one(
     bar.finish_and_clear();
     let seconds = started.elapsed().as_secs_f64();
     let validation_error = state.validation.last().map(|v| v.1).unwrap_or(f64::NAN);
-    let steps_this_run = first_step.get().map_or(0, |f| state.step + 1 - f);
+    let steps_this_run = first_step.steps_to(state.step);
     let record = json!({
         "arch": arch.name(),
         "command": std::env::args().collect::<Vec<_>>().join(" "),
@@ -213,7 +210,7 @@ fn run_one(
         "gamma": args.gamma,
         "final_validation_landmark_error": validation_error,
         "steps_this_run": steps_this_run,
-        "resumed_at_step": first_step.get().filter(|&f| f > 1).map(|f| f - 1),
+        "resumed_at_step": first_step.resumed_at(),
         "seconds_this_run": seconds,
         "samples_per_second_this_run": (steps_this_run as f64 * args.batch as f64) / seconds.max(1e-9),
     });
@@ -389,4 +386,29 @@ pub fn run(args: &TrainArgs) -> Result<ExitCode> {
         &validation,
     )?;
     Ok(ExitCode::SUCCESS)
+}
+
+/// The first step a training process runs (later than 1 when resumed), seen from its
+/// progress reports; shared by `train` and `train-detector` for their records.
+#[derive(Debug, Default)]
+pub(crate) struct FirstStep(std::cell::Cell<Option<u64>>);
+
+impl FirstStep {
+    /// A progress report of `step`: remembered if it is the first, and shown on `bar`.
+    pub(crate) fn saw(&self, step: u64, bar: &indicatif::ProgressBar) {
+        if self.0.get().is_none() {
+            self.0.set(Some(step));
+        }
+        bar.set_position(step);
+    }
+
+    /// The steps this process ran, up to `last`.
+    pub(crate) fn steps_to(&self, last: u64) -> u64 {
+        self.0.get().map_or(0, |f| last + 1 - f)
+    }
+
+    /// The step the run resumed after, if it was resumed.
+    pub(crate) fn resumed_at(&self) -> Option<u64> {
+        self.0.get().filter(|&f| f > 1).map(|f| f - 1)
+    }
 }

@@ -239,7 +239,7 @@ pub fn train(args: &TrainDetectorArgs) -> Result<ExitCode> {
         .progress_chars("=> "),
     );
     let started = std::time::Instant::now();
-    let first_step = std::cell::Cell::new(None::<u64>);
+    let first_step = crate::train::FirstStep::default();
     let record_file = args.out.join("training.json");
     // A run killed after its last checkpoint and before its record: only the finishing
     // (threshold, record) is left to do.
@@ -257,10 +257,7 @@ pub fn train(args: &TrainDetectorArgs) -> Result<ExitCode> {
             &args.out,
             args.resume,
             |p| {
-                if first_step.get().is_none() {
-                    first_step.set(Some(p.step));
-                }
-                bar.set_position(p.step);
+                first_step.saw(p.step, &bar);
                 bar.set_message(format!(
                     "loss {:.4}{}",
                     p.loss,
@@ -287,7 +284,7 @@ pub fn train(args: &TrainDetectorArgs) -> Result<ExitCode> {
         }
     }
     let seconds = started.elapsed().as_secs_f64();
-    let steps_this_run = first_step.get().map_or(0, |f| state.step + 1 - f);
+    let steps_this_run = first_step.steps_to(state.step);
     let last = state.validation.last().map(|v| v.1);
     let record = json!({
         "command": std::env::args().collect::<Vec<_>>().join(" "),

@@ -334,32 +334,14 @@ fn inputs_are_never_written_over_even_with_force() {
     let m = model.to_string_lossy().into_owned();
     let w = weights.to_string_lossy().into_owned();
     let out = drogue(&["export", "--model", &m, "--onnx", &w, "--force"]);
-    assert_no_panic(&out);
-    assert_eq!(out.status.code(), Some(1));
-    assert!(
-        text(&out.stderr).contains("is an input of this run"),
-        "{}",
-        text(&out.stderr)
-    );
-    assert_eq!(std::fs::read(&weights).expect("read"), before);
+    refused_and_kept(&out, &weights, &before);
     // The same model exported beside its files is fine.
     let onnx = model.join("model.onnx").to_string_lossy().into_owned();
     let out = drogue(&["export", "--model", &m, "--onnx", &onnx]);
     assert!(out.status.success(), "{}", text(&out.stderr));
 
     let data = dir.path().join("data");
-    let out = drogue(&[
-        "synth",
-        "--preset",
-        "flight",
-        "--count",
-        "2",
-        "--seed",
-        "1",
-        "--out",
-        &data.to_string_lossy(),
-    ]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
+    common::synth(&data, "--preset flight --count 2 --seed 1");
     let annotations = data.join("annotations.json");
     let before = std::fs::read(&annotations).expect("read");
     let (d, a) = (
@@ -367,14 +349,16 @@ fn inputs_are_never_written_over_even_with_force() {
         annotations.to_string_lossy().into_owned(),
     );
     let out = drogue(&["label", "--input", &d, "--out", &a, "--force"]);
-    assert_no_panic(&out);
+    refused_and_kept(&out, &annotations, &before);
+}
+
+/// `out` refused writing over an input, and `file` still holds `before`.
+fn refused_and_kept(out: &Output, file: &Path, before: &[u8]) {
+    assert_no_panic(out);
     assert_eq!(out.status.code(), Some(1));
-    assert!(
-        text(&out.stderr).contains("is an input of this run"),
-        "{}",
-        text(&out.stderr)
-    );
-    assert_eq!(std::fs::read(&annotations).expect("read"), before);
+    let stderr = text(&out.stderr);
+    assert!(stderr.contains("is an input of this run"), "{stderr}");
+    assert_eq!(std::fs::read(file).expect("read"), before);
 }
 
 /// A report folder that holds a user's files is not written into without --force.

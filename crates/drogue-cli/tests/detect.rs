@@ -218,13 +218,9 @@ fn detect_finds_rendered_drogues_and_reports_what_it_cannot_read() {
     let bad = dir.path().join("bad.png");
     std::fs::write(&bad, b"not a png").unwrap_or_else(|e| panic!("{e}"));
     let good = data.join("images/000000.png");
+    let (good_path, bad_path) = (good.to_string_lossy(), bad.to_string_lossy());
     let out = drogue(&[
-        "detect",
-        "--image",
-        good.to_str().unwrap_or_default(),
-        "--image",
-        bad.to_str().unwrap_or_default(),
-        "--json",
+        "detect", "--image", &good_path, "--image", &bad_path, "--json",
     ]);
     assert!(!out.status.success());
     let listed = json_lines(&out.stdout);
@@ -942,10 +938,7 @@ fn dataset_images_without_a_camera_are_named() {
     let out = drogue(&["measure", "--data", d, "--json"]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let stderr = text(&out.stderr);
-    assert!(
-        stderr.contains("1 of 2 image(s)")
-            && stderr.contains("have no `camera`")
-            && stderr.contains("give --camera"),
-        "{stderr}"
-    );
+    for needle in ["1 of 2 image(s)", "have no `camera`", "give --camera"] {
+        assert!(stderr.contains(needle), "{stderr}");
+    }
 }

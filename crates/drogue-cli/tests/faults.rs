@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{drogue, text};
+use common::{drogue, synth, text};
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
@@ -219,37 +219,27 @@ fn synth_killed_and_resumed_writes_the_same_dataset() {
 
 #[test]
 fn training_killed_and_resumed_ends_with_the_same_weights() {
+    let args = "train --arch sc1 --iterations 16 --batch 4 --validate-every 2 --seed 5";
+    training_resumes_to_the_same_bytes(12, "--preset flight --count 16 --seed 3 --grey", args, 16);
+}
+
+/// Training on a dataset made by `synth ARGS` (the command `args`, split at spaces, of
+/// `iterations` steps) killed six times at moments of `seed` and resumed ends with the
+/// same files as an uninterrupted run; the record (`training.json`), which says how long
+/// this process ran and where it resumed, excepted.
+fn training_resumes_to_the_same_bytes(seed: u64, synth_args: &str, args: &str, iterations: u64) {
     let root = tempfile::tempdir().unwrap();
-    let data = root.path().join("data");
-    let out = drogue(
-        &synth_args("16", &data)
-            .iter()
-            .map(String::as_str)
-            .collect::<Vec<_>>(),
-    );
-    assert!(out.status.success(), "{}", text(&out.stderr));
+    let root = root.path();
+    let data = &root.join("data");
+    synth(data, synth_args);
     let train = |out: &Path| {
-        strings(&[
-            "train",
-            "--data",
-            s(&data),
-            "--arch",
-            "sc1",
-            "--iterations",
-            "16",
-            "--batch",
-            "4",
-            "--validate-every",
-            "2",
-            "--seed",
-            "5",
-            "--out",
-            s(out),
-        ])
+        let mut a = strings(&args.split_whitespace().collect::<Vec<_>>());
+        a.extend(strings(&["--data", s(data), "--out", s(out)]));
+        a
     };
     let (reference, interrupted, landed) = kill_and_continue(
-        root.path(),
-        12,
+        root,
+        seed,
         6,
         train,
         |out| {
@@ -257,13 +247,11 @@ fn training_killed_and_resumed_ends_with_the_same_weights() {
             a.push("--resume".into());
             a
         },
-        |out| steps_left(out, 16),
+        |out| steps_left(out, iterations),
     );
     assert!(landed >= 4, "only {landed} kills landed mid-run");
     assert_nothing_half_written(&interrupted);
-    // The record says how long this process ran and where it resumed: not the model.
-    let skip = ["training.json"];
-    assert_same_files(&reference, &interrupted, &skip);
+    assert_same_files(&reference, &interrupted, &["training.json"]);
 }
 
 /// The share of `iterations` a training folder's checkpoint has still to do (`None`: no
@@ -274,65 +262,20 @@ fn steps_left(dir: &Path, iterations: u64) -> Option<f64> {
 
 #[test]
 fn detector_training_killed_and_resumed_ends_with_the_same_detector() {
-    let root = tempfile::tempdir().unwrap();
-    let data = root.path().join("frames");
-    let out = drogue(&[
-        "synth",
-        "--preset",
-        "platform",
-        "--full-frame",
-        "--count",
-        "6",
-        "--seed",
-        "5",
-        "--out",
-        s(&data),
-    ]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    let train = |out: &Path| {
-        strings(&[
-            "train-detector",
-            "--data",
-            s(&data),
-            "--batch",
-            "2",
-            "--iterations",
-            "8",
-            "--validate-every",
-            "2",
-            "--out",
-            s(out),
-        ])
-    };
-    let (reference, interrupted, landed) = kill_and_continue(
-        root.path(),
+    let args = "train-detector --batch 2 --iterations 8 --validate-every 2";
+    training_resumes_to_the_same_bytes(
         13,
-        6,
-        train,
-        |out| {
-            let mut a = train(out);
-            a.push("--resume".into());
-            a
-        },
-        |out| steps_left(out, 8),
+        "--preset platform --full-frame --count 6 --seed 5",
+        args,
+        8,
     );
-    assert!(landed >= 4, "only {landed} kills landed mid-run");
-    assert_nothing_half_written(&interrupted);
-    let skip = ["training.json"];
-    assert_same_files(&reference, &interrupted, &skip);
 }
 
 #[test]
 fn measure_annotate_killed_and_rerun_draws_the_same_images() {
     let root = tempfile::tempdir().unwrap();
     let data = root.path().join("data");
-    let out = drogue(
-        &synth_args("24", &data)
-            .iter()
-            .map(String::as_str)
-            .collect::<Vec<_>>(),
-    );
-    assert!(out.status.success(), "{}", text(&out.stderr));
+    synth(&data, "--preset flight --count 24 --seed 3 --grey");
     let measure = |out: &Path| {
         strings(&[
             "measure",

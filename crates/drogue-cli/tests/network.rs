@@ -29,20 +29,10 @@ fn shipped_platform_model_meets_the_targets_on_the_platform_sequence() {
     let root = tempfile::tempdir().unwrap();
     let sequence = root.path().join("sequence");
     let report = root.path().join("report");
-    let out = drogue(&[
-        "synth",
-        "--preset",
-        "platform",
-        "--platform-sequence",
-        "--seed",
-        "1",
-        "--grey",
-        "--scheme",
-        "image-axis",
-        "--out",
-        s(&sequence),
-    ]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
+    common::synth(
+        &sequence,
+        "--preset platform --platform-sequence --seed 1 --grey --scheme image-axis",
+    );
     let out = drogue(&[
         "experiment",
         "platform",
@@ -85,21 +75,10 @@ fn train_resume_eval_and_the_landmarks_experiment_on_a_tiny_set() {
     let data = root.path().join("data");
     let model = root.path().join("model");
     let report = root.path().join("report");
-    let out = drogue(&[
-        "synth",
-        "--preset",
-        "flight",
-        "--count",
-        "24",
-        "--seed",
-        "7",
-        "--grey",
-        "--scheme",
-        "image-axis",
-        "--out",
-        s(&data),
-    ]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
+    common::synth(
+        &data,
+        "--preset flight --count 24 --seed 7 --grey --scheme image-axis",
+    );
     let train = |iterations: &str, extra: &[&str]| {
         let mut args = vec![
             "train",
@@ -144,31 +123,19 @@ fn train_resume_eval_and_the_landmarks_experiment_on_a_tiny_set() {
     assert_eq!(record["resumed_at_step"], 4);
     // A finished run is not resumed (nothing retrained, nothing rewritten)...
     let weights = std::fs::read(model.join("model.safetensors")).unwrap();
-    let out = train("6", &["--resume"]);
-    assert_eq!(out.status.code(), Some(1));
-    assert!(
-        text(&out.stderr).contains("finished"),
-        "{}",
-        text(&out.stderr)
-    );
-    assert_eq!(
-        std::fs::read(model.join("model.safetensors")).unwrap(),
-        weights
-    );
+    let refused_and_untouched = |out: std::process::Output, why: &str| {
+        assert_eq!(out.status.code(), Some(1));
+        assert!(text(&out.stderr).contains(why), "{}", text(&out.stderr));
+        assert_eq!(
+            std::fs::read(model.join("model.safetensors")).unwrap(),
+            weights
+        );
+    };
+    refused_and_untouched(train("6", &["--resume"]), "finished");
     // ...and a model folder without a training state (a copy of a shipped model) has
     // nothing to resume: refused, not retrained from scratch.
     std::fs::remove_file(model.join("state.json")).unwrap();
-    let out = train("8", &["--resume"]);
-    assert_eq!(out.status.code(), Some(1));
-    assert!(
-        text(&out.stderr).contains("nothing to resume"),
-        "{}",
-        text(&out.stderr)
-    );
-    assert_eq!(
-        std::fs::read(model.join("model.safetensors")).unwrap(),
-        weights
-    );
+    refused_and_untouched(train("8", &["--resume"]), "nothing to resume");
 
     let out = drogue(&[
         "eval",
@@ -219,19 +186,7 @@ fn train_resume_eval_and_the_landmarks_experiment_on_a_tiny_set() {
     // Fine-tuning the image-axis model on major-axis labels relabels them in the model's
     // scheme, and says so; the fine-tuned model keeps that scheme.
     let major = root.path().join("major");
-    let out = drogue(&[
-        "synth",
-        "--preset",
-        "flight",
-        "--count",
-        "8",
-        "--seed",
-        "8",
-        "--grey",
-        "--out",
-        s(&major),
-    ]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
+    common::synth(&major, "--preset flight --count 8 --seed 8 --grey");
     let tuned = root.path().join("tuned");
     let out = drogue(&[
         "train",
@@ -262,20 +217,10 @@ fn measure_images_reports_bad_ones_and_measures_the_rest() {
     let root = tempfile::tempdir().unwrap();
     let data = root.path().join("frames");
     let annotated = root.path().join("annotated");
-    let out = drogue(&[
-        "synth",
-        "--preset",
-        "platform",
-        "--count",
-        "2",
-        "--seed",
-        "11",
-        "--full-frame",
-        "--grey",
-        "--out",
-        s(&data),
-    ]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
+    common::synth(
+        &data,
+        "--preset platform --count 2 --seed 11 --full-frame --grey",
+    );
     let coco: Value =
         serde_json::from_slice(&std::fs::read(data.join("annotations.json")).unwrap()).unwrap();
     let bbox = |i: usize| -> Vec<f64> {

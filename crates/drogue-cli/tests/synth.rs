@@ -10,18 +10,7 @@ fn synth_then_show_makes_images_annotations_and_a_contact_sheet() {
     let root = tempfile::tempdir().unwrap();
     let data = root.path().join("data");
     let shown = root.path().join("shown");
-    let out = drogue(&[
-        "synth",
-        "--preset",
-        "hard",
-        "--count",
-        "4",
-        "--seed",
-        "3",
-        "--out",
-        data.to_str().unwrap(),
-    ]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
+    let out = common::synth(&data, "--preset hard --count 4 --seed 3");
     assert!(text(&out.stderr).contains("wrote 4 samples"));
     for i in 0..4 {
         assert!(data.join(format!("images/{i:06}.png")).is_file());
@@ -205,21 +194,10 @@ fn bad_requests_are_refused_clearly() {
 fn the_platform_sequence_records_the_robot_chain() {
     let root = tempfile::tempdir().unwrap();
     let data = root.path().join("platform");
-    let out = drogue(&[
-        "synth",
-        "--preset",
-        "platform",
-        "--platform-sequence",
-        "--count",
-        "4",
-        "--crop",
-        "64",
-        "--seed",
-        "2",
-        "--out",
-        data.to_str().unwrap(),
-    ]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
+    common::synth(
+        &data,
+        "--preset platform --platform-sequence --count 4 --crop 64 --seed 2",
+    );
     let coco: serde_json::Value =
         serde_json::from_slice(&std::fs::read(data.join("annotations.json")).unwrap()).unwrap();
     let annotations = coco["annotations"].as_array().unwrap();

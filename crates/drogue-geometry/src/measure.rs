@@ -344,32 +344,35 @@ impl MeasureConfig {
     /// assert!(MeasureConfig { min_semi_minor_px: -2.0, ..Default::default() }.validate().is_err());
     /// ```
     pub fn validate(&self) -> Result<()> {
-        require_finite("threshold_px", self.threshold_px)?;
-        if self.threshold_px < 0.0 {
-            return Err(GeometryError::InvalidParameter {
-                name: "threshold_px",
-                value: self.threshold_px,
-                expected: "a finite number ≥ 0 (pixels)",
-            });
-        }
-        require_finite("min_semi_minor_px", self.min_semi_minor_px)?;
-        if self.min_semi_minor_px < 0.0 {
-            return Err(GeometryError::InvalidParameter {
-                name: "min_semi_minor_px",
-                value: self.min_semi_minor_px,
-                expected: "a finite number ≥ 0 (pixels)",
-            });
-        }
+        let non_negative = |name: &'static str, value: f64, expected: &'static str| {
+            if value.is_finite() && value >= 0.0 {
+                Ok(())
+            } else {
+                Err(GeometryError::InvalidParameter {
+                    name,
+                    value,
+                    expected,
+                })
+            }
+        };
+        non_negative(
+            "threshold_px",
+            self.threshold_px,
+            "a finite number ≥ 0 (pixels)",
+        )?;
+        non_negative(
+            "min_semi_minor_px",
+            self.min_semi_minor_px,
+            "a finite number ≥ 0 (pixels)",
+        )?;
         if let FitMethod::Ransac { config, .. } = &self.fit {
             crate::fit::validate_ransac_config(config)?;
         }
-        if !(self.coaxial_offset_weight.is_finite() && self.coaxial_offset_weight >= 0.0) {
-            return Err(GeometryError::InvalidParameter {
-                name: "coaxial_offset_weight",
-                value: self.coaxial_offset_weight,
-                expected: "a finite number ≥ 0",
-            });
-        }
+        non_negative(
+            "coaxial_offset_weight",
+            self.coaxial_offset_weight,
+            "a finite number ≥ 0",
+        )?;
         Ok(())
     }
 }

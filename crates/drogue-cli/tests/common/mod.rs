@@ -34,3 +34,16 @@ pub fn settings(dir: &std::path::Path, name: &str, json: &str) -> String {
     std::fs::write(&path, json).expect("the settings file is written");
     path.to_string_lossy().into_owned()
 }
+
+/// Render a synthetic dataset into `out`: `drogue synth ARGS --out OUT`, `args` split at
+/// spaces; the run must succeed. Gives its output.
+#[track_caller]
+pub fn synth(out: &std::path::Path, args: &str) -> Output {
+    let out = out.to_string_lossy();
+    let mut all = vec!["synth"];
+    all.extend(args.split_whitespace());
+    all.extend(["--out", &out]);
+    let run = drogue(&all);
+    assert!(run.status.success(), "{}", text(&run.stderr));
+    run
+}
