@@ -424,10 +424,10 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
     let (outcomes, blank): (Vec<Outcome>, Vec<bool>) = items
         .par_iter()
         .map_init(FinderWorkspace::default, |ws, item| {
-            let frame = match image::open(&item.file) {
-                Ok(f) => f.to_luma8(),
+            let frame = match crate::images::open_grey(&item.file) {
+                Ok(f) => f,
                 Err(e) => {
-                    let why = format!("{}: cannot read the image: {e}", item.file.display());
+                    let why = format!("{}: {e}", item.file.display());
                     return (Err(why), false);
                 }
             };

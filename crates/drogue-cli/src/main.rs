@@ -7,6 +7,7 @@ mod eval;
 mod experiment;
 mod export;
 mod finder;
+mod images;
 mod label;
 mod landmarks;
 mod measure;

@@ -467,9 +467,7 @@ fn detect_and_measure(
     path: &Path,
     ws: &mut drogue_pipeline::FinderWorkspace,
 ) -> std::result::Result<Measured, String> {
-    let image = image::open(path)
-        .map_err(|e| format!("cannot read the image: {e}"))?
-        .to_luma8();
+    let image = crate::images::open_grey(path)?;
     let (found, fm) = pipeline
         .find_and_measure(detector, &image, refinement, ws)
         .map_err(|e| e.to_string())?;
@@ -508,9 +506,7 @@ fn measure_image(
     snap: bool,
     ws: &mut drogue_pipeline::FinderWorkspace,
 ) -> std::result::Result<Measured, String> {
-    let image = image::open(path)
-        .map_err(|e| format!("cannot read the image: {e}"))?
-        .to_luma8();
+    let image = crate::images::open_grey(path)?;
     let bbox = &if snap {
         pipeline.refine_box(&image, given, SNAP_GIVEN, ws)
     } else {

@@ -151,11 +151,9 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
         let Some(pipeline) = pipeline.as_ref() else {
             continue;
         };
-        let frame = match image::open(&path) {
-            Ok(img) => tracker.track(pipeline, &detector, &img.to_luma8(), t, &mut ws),
-            Err(e) => {
-                tracker.missing_frame(t, format!("{}: cannot read the image: {e}", path.display()))
-            }
+        let frame = match crate::images::open_grey(&path) {
+            Ok(img) => tracker.track(pipeline, &detector, &img, t, &mut ws),
+            Err(e) => tracker.missing_frame(t, format!("{}: {e}", path.display())),
         };
         notes.extend(frame.notes.iter().cloned());
         notes.extend(

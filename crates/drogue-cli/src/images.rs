@@ -1,0 +1,65 @@
+//! Reading a user's image: PNG, JPEG and the other formats the image crate decodes, as
+//! grey, within the decoder's memory limit, with a message that says the bound.
+
+use std::path::Path;
+
+use image::GrayImage;
+
+/// The decoder's memory limit (the image crate's default), bytes.
+const DECODE_LIMIT: u64 = 512 * 1024 * 1024;
+
+/// `path` decoded and converted to grey; the error (which the caller prefixes with the
+/// path) says why, and for an image too large to decode, the bound.
+///
+/// ```text
+/// cannot read the image: Memory limit exceeded (images are decoded within
+/// 512 MiB: up to about 23000 × 23000 grey or 13000 × 13000 RGB pixels)
+/// ```
+pub fn open_grey(path: &Path) -> Result<GrayImage, String> {
+    image::open(path).map(|i| i.to_luma8()).map_err(why)
+}
+
+/// Why an image cannot be read, with the bound where it is too large.
+fn why(error: image::ImageError) -> String {
+    match error {
+        e @ image::ImageError::Limits(_) => {
+            let side = |bytes_per_pixel: f64| {
+                let s = (DECODE_LIMIT as f64 / bytes_per_pixel).sqrt();
+                (s / 1000.0).floor() * 1000.0
+            };
+            format!(
+                "cannot read the image: {e} (images are decoded within {} MiB: up to about \
+                 {:.0} × {:.0} grey or {:.0} × {:.0} RGB pixels)",
+                DECODE_LIMIT / (1024 * 1024),
+                side(1.0),
+                side(1.0),
+                side(3.0),
+                side(3.0),
+            )
+        }
+        e => format!("cannot read the image: {e}"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_unreadable_image_says_why_and_a_too_large_one_gets_the_bound() {
+        let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+        let bad = dir.path().join("bad.png");
+        std::fs::write(&bad, b"not a png").unwrap_or_else(|e| panic!("{e}"));
+        let e = open_grey(&bad).unwrap_err();
+        assert!(e.starts_with("cannot read the image"), "{e}");
+        // An image whose decoding would pass the limit.
+        let limits = image::ImageError::Limits(image::error::LimitError::from_kind(
+            image::error::LimitErrorKind::InsufficientMemory,
+        ));
+        let e = why(limits);
+        assert!(
+            e.contains("512 MiB") && e.contains("23000 × 23000 grey"),
+            "{e}"
+        );
+    }
+}
