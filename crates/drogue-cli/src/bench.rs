@@ -186,11 +186,12 @@ fn detector_timings(
     let finder = crate::finder::add_refiner(pipeline.clone(), &Default::default())
         .map_err(|e| format!("{e:#}"))?;
     let mut fws = drogue_pipeline::FinderWorkspace::default();
-    let mut pass = |passes: usize, fine_passes: usize, finer_passes: usize| {
+    // One pass of stage `stage` alone.
+    let mut pass = |stage: usize| {
+        let mut passes = [0; drogue_pipeline::MAX_STAGES];
+        passes[stage] = 1;
         let refinement = drogue_pipeline::Refinement {
-            passes,
-            fine_passes,
-            finer_passes,
+            passes: drogue_pipeline::StagePasses::from_array(passes),
             polish: false,
             closer_look: None,
             snap: None,
@@ -202,9 +203,10 @@ fn detector_timings(
             std::hint::black_box(finder.refine_box(frame, bbox, refinement, &mut fws));
         })
     };
-    let refiner_pass = pass(1, 0, 0);
-    let fine_pass = finder.has_fine_refiner().then(|| pass(0, 1, 0));
-    let finer_pass = finder.has_finer_refiner().then(|| pass(0, 0, 1));
+    let stages = finder.refinement_stages();
+    let refiner_pass = pass(0);
+    let fine_pass = (stages > 1).then(|| pass(1));
+    let finer_pass = (stages > 2).then(|| pass(2));
     let c = bbox.centre();
     let rim = drogue_geometry::Ellipse::new(c, bbox.width / 2.0, bbox.height / 2.0, 0.0)
         .map_err(|e| format!("the bench frame's box: {e}"))?;

@@ -11,10 +11,10 @@ use drogue_pipeline::FindConfig;
 #[derive(Debug, Clone, Default, Args)]
 pub struct ConfigArgs {
     /// Expert settings of measuring, finding and tracking the drogue: a JSON file naming
-    /// only what it changes, e.g. {"measurement": {"threshold_px": 12, "fit": {"ransac": {}}}}
-    /// (the fusion threshold t of eq. 12–14 and the ellipse fit) or {"refinement":
-    /// {"passes": 2}} (all of them, with their defaults: --print-config; docs/DETECTION.md,
-    /// "Settings").
+    /// only what it changes, e.g. {"measurement": {"threshold_px": 12, "fit": {"ransac":
+    /// {}}}} (the fusion threshold t of eq. 12–14 and the ellipse fit) or {"refinement":
+    /// {"passes": [2, 2, 2]}} (each refiner stage's passes). All of them, with their
+    /// defaults: --print-config; docs/DETECTION.md, "Settings".
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
 

@@ -36,20 +36,13 @@ pub fn load_detector(dir: &Path) -> Result<Detector> {
 /// shipped model, and is left out, with a note, when that is missing).
 #[derive(Debug, Clone, Default, Args)]
 pub struct RefinerArgs {
-    /// The network that refines the detector's box [default: models/refiner or
-    /// $DROGUE_REFINER; the landmark model if that is missing].
-    #[arg(long, value_name = "DIR")]
-    pub refiner: Option<PathBuf>,
-
-    /// The network that refines a box already close, after the refiner [default:
-    /// models/refiner-fine or $DROGUE_FINE_REFINER; none if that is missing].
-    #[arg(long, value_name = "DIR")]
-    pub fine_refiner: Option<PathBuf>,
-
-    /// The network for a box closer still, after the fine refiner [default:
-    /// models/refiner-finer or $DROGUE_FINER_REFINER; none if that is missing].
-    #[arg(long, value_name = "DIR")]
-    pub finer_refiner: Option<PathBuf>,
+    /// A box refiner, a stage of the refinement chain: given once per stage, in order
+    /// (the settings' `refinement.passes` lists each stage's passes) [default: the shipped
+    /// chain models/refiner, models/refiner-fine, models/refiner-finer, or
+    /// $DROGUE_REFINER, $DROGUE_FINE_REFINER, $DROGUE_FINER_REFINER, each left out with a
+    /// note where it is missing; no refiner at all: the landmark model refines].
+    #[arg(long = "refiner", value_name = "DIR")]
+    pub refiners: Vec<PathBuf>,
 
     /// The verifier that checks each detection's refined box on the region around it
     /// [default: models/verifier or $DROGUE_VERIFIER; none if that is missing].
@@ -111,27 +104,49 @@ pub fn add_refiner(pipeline: Pipeline, refiners: &RefinerArgs) -> Result<Pipelin
         Some(_) => pipeline.with_drogue_check(Some(drogue_pipeline::DrogueCheck::after_detector())),
         None => pipeline,
     };
-    let refiner = load_refiner(
-        refiners.refiner.as_deref(),
-        default_refiner(),
-        "box refiner",
-        "--jitter 0.3",
-        "the landmark model refines the detector's boxes",
-    )?;
-    let fine = load_refiner(
-        refiners.fine_refiner.as_deref(),
-        default_fine_refiner(),
-        "fine box refiner",
-        "--fine-tune models/refiner --jitter 0.15",
-        "boxes are refined without that stage",
-    )?;
-    let finer = load_refiner(
-        refiners.finer_refiner.as_deref(),
-        default_finer_refiner(),
-        "finer box refiner",
-        "--fine-tune models/refiner-fine --jitter 0.08",
-        "boxes are refined without that stage",
-    )?;
+    // The shipped chain, each stage trained on boxes closer than the one before.
+    let stages = [
+        ("box refiner", "--jitter 0.3"),
+        (
+            "fine box refiner",
+            "--fine-tune models/refiner --jitter 0.15",
+        ),
+        (
+            "finer box refiner",
+            "--fine-tune models/refiner-fine --jitter 0.08",
+        ),
+    ];
+    let chain = if refiners.refiners.is_empty() {
+        let shipped = [
+            default_refiner(),
+            default_fine_refiner(),
+            default_finer_refiner(),
+        ];
+        let mut chain = Vec::new();
+        for (k, (dir, (what, how))) in shipped.into_iter().zip(stages).enumerate() {
+            if dir.join(drogue_landmarks::CONFIG_FILE).is_file() {
+                chain.push(load_refiner(&dir, what, how)?);
+            } else {
+                let without = if k == 0 {
+                    "the landmark model refines the detector's boxes"
+                } else {
+                    "boxes are refined without that stage"
+                };
+                eprintln!("note: no {what} at {}: {without}", dir.display());
+            }
+        }
+        chain
+    } else {
+        refiners
+            .refiners
+            .iter()
+            .enumerate()
+            .map(|(k, dir)| {
+                let (what, how) = stages[k.min(stages.len() - 1)];
+                load_refiner(dir, what, how)
+            })
+            .collect::<Result<_>>()?
+    };
     let verifier = if refiners.no_verifier {
         None
     } else {
@@ -151,32 +166,15 @@ pub fn add_refiner(pipeline: Pipeline, refiners: &RefinerArgs) -> Result<Pipelin
             })?)
         }
     };
-    Ok(pipeline
-        .with_refiner(refiner)?
-        .with_fine_refiner(fine)?
-        .with_finer_refiner(finer)?
-        .with_verifier(verifier))
+    Ok(pipeline.with_refiners(chain)?.with_verifier(verifier))
 }
 
-/// The refiner (`what`) in `given`, else in `default` if that folder has a model; `None`
-/// if not, with a note saying so and what follows (`without`).
-fn load_refiner(
-    given: Option<&Path>,
-    default: PathBuf,
-    what: &str,
-    how: &str,
-    without: &str,
-) -> Result<Option<drogue_landmarks::Network>> {
-    let dir = given.map(Path::to_path_buf).unwrap_or(default);
-    if given.is_none() && !dir.join(drogue_landmarks::CONFIG_FILE).is_file() {
-        eprintln!("note: no {what} at {}: {without}", dir.display());
-        return Ok(None);
-    }
-    let network = drogue_landmarks::load_model(&dir).with_context(|| {
+/// The box refiner (`what`, trained with `drogue train --arch sc2 HOW`) in `dir`.
+fn load_refiner(dir: &Path, what: &str, how: &str) -> Result<drogue_landmarks::Network> {
+    drogue_landmarks::load_model(dir).with_context(|| {
         format!(
-            "loading the box refiner {} (train one with `drogue train --arch sc2 {how}`)",
+            "loading the {what} {} (train one with `drogue train --arch sc2 {how}`)",
             dir.display()
         )
-    })?;
-    Ok(Some(network))
+    })
 }

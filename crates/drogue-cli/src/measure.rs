@@ -488,9 +488,7 @@ fn detect_and_measure(
 /// How a given box is snapped to the rim (`--snap`): one landmark-network pass (the
 /// measuring pipeline has no refiner), then the snap.
 const SNAP_GIVEN: drogue_pipeline::Refinement = drogue_pipeline::Refinement {
-    passes: 1,
-    fine_passes: 0,
-    finer_passes: 0,
+    passes: drogue_pipeline::StagePasses::from_array([1, 0, 0, 0]),
     polish: false,
     closer_look: None,
     snap: Some(drogue_pipeline::RimSnap::DEFAULT),

@@ -366,20 +366,23 @@ fn a_missing_detector_is_named_with_how_to_get_one() {
         "/no/such/detector",
     ]);
     refused(&out, &["/no/such/detector", "train-detector"]);
-    // So is a missing box refiner of any stage, with the command that trains it.
-    for (flag, how) in [
-        ("--refiner", "--jitter 0.3"),
-        ("--fine-refiner", "--jitter 0.15"),
-        ("--finer-refiner", "--jitter 0.08"),
+    // So is a missing box refiner of any stage (given in order), with the command that
+    // trains that stage.
+    let good = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../models/refiner")
+        .to_string_lossy()
+        .into_owned();
+    for (before, how) in [
+        (0, "--jitter 0.3"),
+        (1, "--jitter 0.15"),
+        (2, "--jitter 0.08"),
     ] {
-        let out = drogue(&[
-            "detect",
-            "--image",
-            "whatever.png",
-            flag,
-            "/no/such/refiner",
-        ]);
-        refused(&out, &["/no/such/refiner", how]);
+        let mut args = vec!["detect", "--image", "whatever.png"];
+        for _ in 0..before {
+            args.extend(["--refiner", good.as_str()]);
+        }
+        args.extend(["--refiner", "/no/such/refiner"]);
+        refused(&drogue(&args), &["/no/such/refiner", how]);
     }
 }
 

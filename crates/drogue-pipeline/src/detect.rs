@@ -139,91 +139,64 @@ type Measured = Result<(BoundingBox, FrameMeasurement)>;
 pub struct FinderWorkspace {
     /// The landmark network's.
     pub network: Workspace,
-    /// The box refiner's (its own, so that neither network's buffers are resized for the
-    /// other's on every call).
-    pub refiner: Workspace,
-    /// The fine refiner's.
-    pub fine_refiner: Workspace,
-    /// The finer refiner's.
-    pub finer_refiner: Workspace,
+    /// Each box refiner's, in the pipeline's order (its own, so that no network's buffers
+    /// are resized for another's on every call); grown as needed.
+    pub refiners: Vec<Workspace>,
     /// The detector's.
     pub detector: DetectorWorkspace,
     /// The verifier's (its input is a region's, not a frame's).
     pub verifier: DetectorWorkspace,
 }
 
-/// `network` as an `Arc`, if it predicts the rim's landmarks (a box refiner must).
-fn rim_network(network: Option<Network>) -> Result<Option<std::sync::Arc<Network>>> {
-    if let Some(r) = &network {
-        if !r.config().arch.predicts_outer() {
+impl Pipeline {
+    /// A copy that refines detector boxes with `refiners` in turn ([`Refinement::passes`]
+    /// says how many passes each makes): networks predicting the rim's landmarks, each
+    /// trained on boxes closer than the one before (the shipped chain: SC2 trained with a
+    /// box jitter of 0.3, fine-tuned with 0.15, then with 0.08: `drogue train --arch sc2
+    /// --jitter 0.3`, `--fine-tune … --jitter 0.15`, …). None: the landmark network itself
+    /// refines, with the first stage's passes.
+    ///
+    /// ```
+    /// use drogue_landmarks::{Arch, NetConfig, Network};
+    /// # let net = Network::new(NetConfig::preset(Arch::Mpdcnn)).unwrap();
+    /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
+    /// let sc2 = || Network::new(NetConfig::preset(Arch::Sc2)).unwrap();
+    /// assert_eq!(p.with_refiners(vec![sc2(), sc2()]).unwrap().refinement_stages(), 2);
+    /// let sc1 = Network::new(NetConfig::preset(Arch::Sc1)).unwrap();
+    /// assert!(p.with_refiners(vec![sc2(), sc1]).is_err()); // no rim landmarks
+    /// assert!(p.with_refiners((0..5).map(|_| sc2()).collect()).is_err()); // too many
+    /// ```
+    pub fn with_refiners(&self, refiners: Vec<Network>) -> Result<Self> {
+        if refiners.len() > crate::MAX_STAGES {
             return Err(PipelineError::IncompleteModel(format!(
-                "{} (a box refiner must predict the rim's landmarks)",
-                r.config().arch.name()
+                "{} box refiners: at most {} stages",
+                refiners.len(),
+                crate::MAX_STAGES
             )));
         }
-    }
-    Ok(network.map(std::sync::Arc::new))
-}
-
-impl Pipeline {
-    /// A copy that refines detector boxes with `refiner` (a network predicting the rim's
-    /// landmarks, e.g. SC2 trained with a large box jitter: `drogue train --arch sc2
-    /// --jitter 0.3`), or with the landmark network itself (`None`).
-    ///
-    /// ```
-    /// use drogue_landmarks::{Arch, NetConfig, Network};
-    /// # let net = Network::new(NetConfig::preset(Arch::Mpdcnn)).unwrap();
-    /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
-    /// let sc2 = Network::new(NetConfig::preset(Arch::Sc2)).unwrap();
-    /// assert!(p.with_refiner(Some(sc2)).is_ok());
-    /// let sc1 = Network::new(NetConfig::preset(Arch::Sc1)).unwrap();
-    /// assert!(p.with_refiner(Some(sc1)).is_err()); // no rim landmarks
-    /// ```
-    pub fn with_refiner(&self, refiner: Option<Network>) -> Result<Self> {
+        for r in &refiners {
+            if !r.config().arch.predicts_outer() {
+                return Err(PipelineError::IncompleteModel(format!(
+                    "{} (a box refiner must predict the rim's landmarks)",
+                    r.config().arch.name()
+                )));
+            }
+        }
         Ok(Self {
-            refiner: rim_network(refiner)?,
+            refiners: refiners.into_iter().map(std::sync::Arc::new).collect(),
             ..self.clone()
         })
     }
 
-    /// A copy whose box refinement has a fine stage after the refiner's passes: `fine`, a
-    /// rim-landmark network trained on boxes closer than the refiner's (e.g. SC2 fine-tuned
-    /// from the refiner with `--jitter 0.15`); `None` removes the stage.
+    /// How many box refiners the pipeline has ([`Pipeline::with_refiners`]).
     ///
     /// ```
-    /// use drogue_landmarks::{Arch, NetConfig, Network};
-    /// # let net = Network::new(NetConfig::preset(Arch::Mpdcnn)).unwrap();
+    /// # let net = drogue_landmarks::Network::new(drogue_landmarks::NetConfig::preset(drogue_landmarks::Arch::Mpdcnn)).unwrap();
     /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
-    /// let sc2 = Network::new(NetConfig::preset(Arch::Sc2)).unwrap();
-    /// assert!(p.with_fine_refiner(Some(sc2)).is_ok());
-    /// let sc1 = Network::new(NetConfig::preset(Arch::Sc1)).unwrap();
-    /// assert!(p.with_fine_refiner(Some(sc1)).is_err()); // no rim landmarks
+    /// assert_eq!(p.refinement_stages(), 0);
     /// ```
-    pub fn with_fine_refiner(&self, fine: Option<Network>) -> Result<Self> {
-        Ok(Self {
-            fine_refiner: rim_network(fine)?,
-            ..self.clone()
-        })
-    }
-
-    /// A copy whose box refinement has a finer stage after the fine refiner's passes:
-    /// `finer`, a rim-landmark network trained on boxes closer still (e.g. SC2 fine-tuned
-    /// from the fine refiner with `--jitter 0.08`); `None` removes the stage.
-    ///
-    /// ```
-    /// use drogue_landmarks::{Arch, NetConfig, Network};
-    /// # let net = Network::new(NetConfig::preset(Arch::Mpdcnn)).unwrap();
-    /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
-    /// let sc2 = Network::new(NetConfig::preset(Arch::Sc2)).unwrap();
-    /// assert!(p.with_finer_refiner(Some(sc2)).unwrap().has_finer_refiner());
-    /// let sc1 = Network::new(NetConfig::preset(Arch::Sc1)).unwrap();
-    /// assert!(p.with_finer_refiner(Some(sc1)).is_err()); // no rim landmarks
-    /// ```
-    pub fn with_finer_refiner(&self, finer: Option<Network>) -> Result<Self> {
-        Ok(Self {
-            finer_refiner: rim_network(finer)?,
-            ..self.clone()
-        })
+    pub fn refinement_stages(&self) -> usize {
+        self.refiners.len()
     }
 
     /// A copy that checks every detection with `verifier` ([`Verification`]; `None`: no
@@ -254,28 +227,6 @@ impl Pipeline {
         self.verifier.as_deref()
     }
 
-    /// Whether box refinement has a finer stage ([`Pipeline::with_finer_refiner`]).
-    ///
-    /// ```
-    /// # let net = drogue_landmarks::Network::new(drogue_landmarks::NetConfig::preset(drogue_landmarks::Arch::Mpdcnn)).unwrap();
-    /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
-    /// assert!(!p.has_finer_refiner());
-    /// ```
-    pub fn has_finer_refiner(&self) -> bool {
-        self.finer_refiner.is_some()
-    }
-
-    /// Whether box refinement has a fine stage ([`Pipeline::with_fine_refiner`]).
-    ///
-    /// ```
-    /// # let net = drogue_landmarks::Network::new(drogue_landmarks::NetConfig::preset(drogue_landmarks::Arch::Mpdcnn)).unwrap();
-    /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
-    /// assert!(!p.has_fine_refiner());
-    /// ```
-    pub fn has_fine_refiner(&self) -> bool {
-        self.fine_refiner.is_some()
-    }
-
     /// What `refinement` does with this pipeline's networks, in words (e.g. "1 refiner
     /// pass, 3 fine passes, polish, rim snap").
     ///
@@ -292,19 +243,15 @@ impl Pipeline {
     pub fn describe_refinement(&self, refinement: Refinement) -> String {
         let passes =
             |n: usize, what: &str| format!("{n} {what} pass{}", if n == 1 { "" } else { "es" });
-        let first = if self.refiner.is_some() {
-            "refiner"
+        const NAMES: [&str; crate::MAX_STAGES] = ["refiner", "fine", "finer", "fourth-stage"];
+        let mut parts = if self.refiners.is_empty() {
+            vec![passes(refinement.passes.get(0), "landmark-network")]
         } else {
-            "landmark-network"
+            (0..self.refiners.len())
+                .map(|k| passes(refinement.passes.get(k), NAMES[k]))
+                .collect()
         };
-        let mut parts = vec![passes(refinement.passes, first)];
-        if self.fine_refiner.is_some() {
-            parts.push(passes(refinement.fine_passes, "fine"));
-        }
-        if self.finer_refiner.is_some() {
-            parts.push(passes(refinement.finer_passes, "finer"));
-        }
-        if refinement.polish && self.refiner.is_some() {
+        if refinement.polish && !self.refiners.is_empty() {
             parts.push("polish".into());
         }
         if refinement.snap.is_some() {
@@ -341,11 +288,11 @@ impl Pipeline {
         Ok(denormalise(&out.values[2 * INNER_LANDMARKS..], bbox))
     }
 
-    /// Replace `bbox` by the tight box of the rim ellipse fitted to the refiner's (see
-    /// [`Pipeline::with_refiner`]) rim landmarks in it, `refinement.passes` times, then
-    /// the fine refiner's `fine_passes` times and the finer refiner's `finer_passes` times
-    /// (when there are such), then (with `polish` and a refiner) once the landmark
-    /// network's. A pass whose fit fails, or whose box would
+    /// Replace `bbox` by the tight box of the rim ellipse fitted to each refiner's (see
+    /// [`Pipeline::with_refiners`]) rim landmarks in it, in turn, as many times as
+    /// `refinement.passes` says for its stage (the landmark network's, for the first
+    /// stage, when there is no refiner), then (with `polish` and a refiner) once the
+    /// landmark network's. A pass whose fit fails, or whose box would
     /// be unusable, stops the refinement and keeps the box so far. Last, with
     /// `refinement.snap`, the last pass's rim is snapped to the image's edge (kept as it
     /// is when the snap finds no rim edge).
@@ -362,28 +309,31 @@ impl Pipeline {
         workspace: &mut FinderWorkspace,
     ) -> BoundingBox {
         let mut current = *bbox;
-        type Buffers = fn(&mut FinderWorkspace) -> &mut Workspace;
-        let (first, first_buffers): (&Network, Buffers) = match self.refiner.as_deref() {
-            Some(r) => (r, |w| &mut w.refiner),
-            None => (&self.network, |w| &mut w.network),
+        // Which network makes a pass: a refiner (by stage) or the landmark network.
+        let mut schedule: Vec<(Option<usize>, usize)> = if self.refiners.is_empty() {
+            vec![(None, refinement.passes.get(0))]
+        } else {
+            (0..self.refiners.len())
+                .map(|k| (Some(k), refinement.passes.get(k)))
+                .collect()
         };
-        let mut schedule: Vec<(&Network, Buffers, usize)> =
-            vec![(first, first_buffers, refinement.passes)];
-        if let Some(f) = self.fine_refiner.as_deref() {
-            schedule.push((f, |w| &mut w.fine_refiner, refinement.fine_passes));
+        if refinement.polish && !self.refiners.is_empty() {
+            schedule.push((None, 1));
         }
-        if let Some(f) = self.finer_refiner.as_deref() {
-            schedule.push((f, |w| &mut w.finer_refiner, refinement.finer_passes));
-        }
-        if refinement.polish && self.refiner.is_some() {
-            schedule.push((&self.network, |w| &mut w.network, 1));
+        if workspace.refiners.len() < self.refiners.len() {
+            workspace
+                .refiners
+                .resize_with(self.refiners.len(), Workspace::default);
         }
         let passes = schedule
             .into_iter()
-            .flat_map(|(network, buffers, n)| std::iter::repeat_n((network, buffers), n));
+            .flat_map(|(stage, n)| std::iter::repeat_n(stage, n));
         let mut last_rim = None;
-        for (network, buffers) in passes {
-            let workspace = buffers(workspace);
+        for stage in passes {
+            let (network, workspace) = match stage {
+                Some(k) => (&*self.refiners[k], &mut workspace.refiners[k]),
+                None => (&*self.network, &mut workspace.network),
+            };
             if Self::check_box(image, &current).is_err() {
                 break;
             }
@@ -664,7 +614,12 @@ impl Pipeline {
             return Ok((found, s));
         }
         if let Some(l) = look.filter(|l| l.score >= settings.retry_min_score) {
-            let again = self.refine_box(image, &l.bbox, refinement.precise_end(), workspace);
+            let again = self.refine_box(
+                image,
+                &l.bbox,
+                refinement.precise_end(self.refiners.len()),
+                workspace,
+            );
             let washed = refinement.washed_canopy.as_ref();
             if let Ok((b, m)) = self.measure_refined_with(
                 image,
@@ -698,7 +653,7 @@ impl Pipeline {
         let washed = refinement.washed_canopy.as_ref();
         let found =
             self.measure_refined_with(image, &refined, washed, evidence, &mut workspace.network);
-        let precise = refinement.precise_end();
+        let precise = refinement.precise_end(self.refiners.len());
         // A chain without loose passes would only repeat itself.
         if let (Err(PipelineError::NoDrogue(_)), Some(retry)) = (&found, refinement.coarse_retry)
             && coarse.score >= retry.min_score
@@ -751,7 +706,7 @@ impl Pipeline {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{CloserLook, CoarseRetry, RimSnap};
+    use crate::{CloserLook, CoarseRetry, RimSnap, StagePasses};
     use drogue_landmarks::{Arch, NetConfig};
     use drogue_nn::ParamSet;
 
@@ -780,10 +735,10 @@ mod tests {
         net
     }
 
-    /// A pipeline whose landmark network shrinks a box by 0.95 a pass, the refiner by 0.9,
-    /// the fine refiner by 0.8 and the finer one by 0.7, so the final size tells which
-    /// passes ran.
-    fn shrinking(refiner: bool, fine: bool, finer: bool) -> Pipeline {
+    /// A pipeline whose landmark network shrinks a box by 0.95 a pass and whose refiners
+    /// by twice their `radii` (0.45: 0.9, 0.4: 0.8, 0.35: 0.7), so the final size tells
+    /// which passes ran.
+    fn shrinking(radii: &[f32]) -> Pipeline {
         let p = Pipeline::new(
             circles(Arch::Mpdcnn, 0.475),
             drogue_geometry::Camera::platform_default(),
@@ -791,13 +746,7 @@ mod tests {
             Default::default(),
         )
         .unwrap_or_else(|e| panic!("{e}"));
-        let p = p
-            .with_refiner(refiner.then(|| circles(Arch::Sc2, 0.45)))
-            .unwrap_or_else(|e| panic!("{e}"));
-        let p = p
-            .with_fine_refiner(fine.then(|| circles(Arch::Sc2, 0.4)))
-            .unwrap_or_else(|e| panic!("{e}"));
-        p.with_finer_refiner(finer.then(|| circles(Arch::Sc2, 0.35)))
+        p.with_refiners(radii.iter().map(|&r| circles(Arch::Sc2, r)).collect())
             .unwrap_or_else(|e| panic!("{e}"))
     }
 
@@ -826,13 +775,11 @@ mod tests {
         })
     }
 
-    fn refined_side(p: &Pipeline, passes: [usize; 3], polish: bool) -> f64 {
+    fn refined_side(p: &Pipeline, passes: &[usize], polish: bool) -> f64 {
         let image = GrayImage::from_pixel(640, 480, image::Luma([128]));
         let start = BoundingBox::new(220.0, 140.0, 200.0, 200.0).unwrap_or_else(|e| panic!("{e}"));
         let refinement = Refinement {
-            passes: passes[0],
-            fine_passes: passes[1],
-            finer_passes: passes[2],
+            passes: StagePasses::new(passes).unwrap_or_else(|e| panic!("{e}")),
             polish,
             closer_look: None,
             snap: Some(RimSnap::default()),
@@ -905,14 +852,11 @@ mod tests {
     fn a_rejected_refinement_is_tried_again_from_a_confident_detectors_box() {
         let image = disc_drogue();
         let pipeline = circles_pipeline()
-            .and_then(|p| p.with_refiner(Some(circles(Arch::Sc2, 0.25))))
-            .and_then(|p| p.with_finer_refiner(Some(circles(Arch::Sc2, 0.5))))
+            .and_then(|p| p.with_refiners(vec![circles(Arch::Sc2, 0.25), circles(Arch::Sc2, 0.5)]))
             .unwrap_or_else(|e| panic!("{e}"));
         let exact = BoundingBox::new(260.0, 180.0, 120.0, 120.0).unwrap_or_else(|e| panic!("{e}"));
         let refinement = Refinement {
-            passes: 1,
-            fine_passes: 0,
-            finer_passes: 1,
+            passes: StagePasses::new(&[1, 1]).unwrap_or_else(|e| panic!("{e}")),
             polish: true,
             closer_look: None,
             snap: None,
@@ -951,7 +895,7 @@ mod tests {
         let pipeline = circles_pipeline().unwrap_or_else(|e| panic!("{e}"));
         let exact = BoundingBox::new(260.0, 180.0, 120.0, 120.0).unwrap_or_else(|e| panic!("{e}"));
         let refinement = Refinement {
-            passes: 0,
+            passes: StagePasses::default(),
             snap: None,
             washed_canopy: None,
             coarse_retry: None,
@@ -1003,33 +947,35 @@ mod tests {
     #[test]
     fn refinement_runs_each_network_its_number_of_passes() {
         let close = |got: f64, want: f64| assert!((got - want).abs() < 0.01, "{got} vs {want}");
-        let all = shrinking(true, true, true);
+        let all = shrinking(&[0.45, 0.4, 0.35]);
         close(
-            refined_side(&all, [2, 2, 1], true),
+            refined_side(&all, &[2, 2, 1], true),
             0.9 * 0.9 * 0.8 * 0.8 * 0.7 * 0.95,
         );
-        close(refined_side(&all, [1, 1, 0], false), 0.9 * 0.8);
-        close(refined_side(&all, [0, 0, 2], false), 0.7 * 0.7);
-        close(refined_side(&all, [0, 0, 0], false), 1.0);
+        close(refined_side(&all, &[1, 1, 0], false), 0.9 * 0.8);
+        close(refined_side(&all, &[0, 0, 2], false), 0.7 * 0.7);
+        close(refined_side(&all, &[0, 0, 0], false), 1.0);
         assert_eq!(
             all.describe_refinement(Default::default()),
             "1 refiner pass, 2 fine passes, 2 finer passes, polish, rim snap, washed-out canopies, \
              a second try from the detector's box above score 0.6"
         );
-        // Without a fine or a finer refiner their passes are skipped.
+        // Passes of stages the pipeline lacks are skipped.
         close(
-            refined_side(&shrinking(true, false, false), [2, 2, 2], true),
+            refined_side(&shrinking(&[0.45]), &[2, 2, 2], true),
             0.9 * 0.9 * 0.95,
         );
         close(
-            refined_side(&shrinking(true, true, false), [1, 1, 2], false),
+            refined_side(&shrinking(&[0.45, 0.4]), &[1, 1, 2], false),
             0.9 * 0.8,
         );
-        // Without a refiner the landmark network makes the refiner's passes, the fine
-        // and finer refiners follow, and there is no polish.
+        // A chain of other networks: each stage is its own.
         close(
-            refined_side(&shrinking(false, true, true), [2, 1, 1], true),
-            0.95 * 0.95 * 0.8 * 0.7,
+            refined_side(&shrinking(&[0.4, 0.35]), &[2, 1], true),
+            0.8 * 0.8 * 0.7 * 0.95,
         );
+        // Without a refiner the landmark network makes the first stage's passes, and
+        // there is no polish.
+        close(refined_side(&shrinking(&[]), &[2, 1], true), 0.95 * 0.95);
     }
 }

@@ -16,14 +16,16 @@ use crate::{PipelineError, Refinement, Result, TrackerConfig};
 ///
 /// ```
 /// use drogue_pipeline::FindConfig;
-/// let c = FindConfig::from_json(r#"{"refinement": {"passes": 2, "snap": null}}"#).unwrap();
-/// assert_eq!(c.refinement.passes, 2);
+/// let c = FindConfig::from_json(r#"{"refinement": {"passes": [2, 1], "snap": null}}"#).unwrap();
+/// assert_eq!(c.refinement.passes.as_slice(), [2, 1]); // a list replaces the whole list
 /// assert!(c.refinement.snap.is_none());
-/// assert_eq!(c.refinement.fine_passes, FindConfig::default().refinement.fine_passes);
+/// assert_eq!(c.refinement.polish, FindConfig::default().refinement.polish);
 /// // A nested setting named alone keeps its siblings' own defaults.
 /// let t = FindConfig::from_json(r#"{"tracking": {"track_refinement": {"snap": null}}}"#).unwrap();
 /// let d = FindConfig::default().tracking.track_refinement;
-/// assert_eq!((t.tracking.track_refinement.fine_passes, t.tracking.track_refinement.passes), (d.fine_passes, d.passes));
+/// assert_eq!(t.tracking.track_refinement.passes, d.passes);
+/// let many = FindConfig::from_json(r#"{"refinement": {"passes": [1, 1, 1, 1, 1]}}"#).unwrap_err();
+/// assert!(many.to_string().contains("refinement.passes") && many.to_string().contains("at most 4"), "{many}");
 /// let e = FindConfig::from_json(r#"{"refinement": {"pases": 2}}"#).unwrap_err();
 /// assert!(e.to_string().contains("refinement"), "{e}");
 /// // The measurement's settings: a RANSAC fit named with only its seed.
@@ -109,9 +111,9 @@ fn passes(field: &str, v: usize) -> Result<()> {
 }
 
 fn refinement(prefix: &str, r: &Refinement) -> Result<()> {
-    passes(&format!("{prefix}.passes"), r.passes)?;
-    passes(&format!("{prefix}.fine_passes"), r.fine_passes)?;
-    passes(&format!("{prefix}.finer_passes"), r.finer_passes)?;
+    for (k, &n) in r.passes.as_slice().iter().enumerate() {
+        passes(&format!("{prefix}.passes[{k}]"), n)?;
+    }
     if let Some(c) = &r.closer_look {
         if !(c.below_px.is_finite() && c.below_px >= 0.0) {
             return Err(bad(&format!("{prefix}.closer_look.below_px"), "≥ 0 pixels"));
@@ -166,7 +168,7 @@ impl FindConfig {
             .map_err(|e| PipelineError::Config(format!("not JSON: {e}")))?;
         if !changes.is_object() {
             return Err(PipelineError::Config(
-                "expected a JSON object of settings, e.g. {\"refinement\": {\"passes\": 2}}".into(),
+                "expected a JSON object of settings, e.g. {\"refinement\": {\"passes\": [2, 2, 2]}}".into(),
             ));
         }
         // The changes over the defaults, object by object: a nested setting named alone
@@ -208,8 +210,8 @@ impl FindConfig {
     /// ```
     /// let mut c = drogue_pipeline::FindConfig::default();
     /// assert!(c.validate().is_ok());
-    /// c.refinement.passes = 9;
-    /// assert!(c.validate().unwrap_err().to_string().contains("refinement.passes"));
+    /// c.refinement.passes = drogue_pipeline::StagePasses::new(&[1, 9]).unwrap();
+    /// assert!(c.validate().unwrap_err().to_string().contains("refinement.passes[1]"));
     /// ```
     pub fn validate(&self) -> Result<()> {
         if let Some(t) = self.threshold {
@@ -251,8 +253,8 @@ impl FindConfig {
     ///
     /// ```
     /// let mut c = drogue_pipeline::FindConfig::default();
-    /// c.refinement.passes = 3;
-    /// assert_eq!(c.tracker().refinement.passes, 3);
+    /// c.refinement.polish = false;
+    /// assert!(!c.tracker().refinement.polish);
     /// ```
     pub fn tracker(&self) -> TrackerConfig {
         TrackerConfig {

@@ -21,7 +21,9 @@ mod washed;
 
 pub use detect::{FinderWorkspace, Finding, Found, NoDrogue};
 pub use find_config::FindConfig;
-pub use refinement::{CloserLook, CoarseRetry, Refinement, Verification, verified_score};
+pub use refinement::{
+    CloserLook, CoarseRetry, MAX_STAGES, Refinement, StagePasses, Verification, verified_score,
+};
 pub use snap::{RimSnap, snap_rim};
 pub use track::{
     FilterConfig, FilterOutcome, PositionFilter, TrackFrame, TrackStatus, Tracker, TrackerConfig,
@@ -87,15 +89,10 @@ pub struct Pipeline {
     geometry: DrogueGeometry,
     config: MeasureConfig,
     drogue_check: Option<DrogueCheck>,
-    /// The network that refines a detector's coarse box (its rim landmarks); `None`: the
-    /// landmark network itself.
-    refiner: Option<std::sync::Arc<Network>>,
-    /// The network that refines a box already close (trained with a smaller jitter), run
-    /// after the refiner's passes; `None`: no such stage.
-    fine_refiner: Option<std::sync::Arc<Network>>,
-    /// The network for a box closer still (a yet smaller jitter), after the fine refiner's
-    /// passes; `None`: no such stage.
-    finer_refiner: Option<std::sync::Arc<Network>>,
+    /// The box refiners, in order: each refines the box the one before it left (its rim
+    /// landmarks' ellipse), each trained on boxes closer than the one before; none: the
+    /// landmark network refines ([`Pipeline::with_refiners`]).
+    refiners: Vec<std::sync::Arc<Network>>,
     /// The detector trained on regions around candidate boxes that checks the refined box
     /// of every detection ([`Pipeline::with_verifier`]); `None`: no such check.
     verifier: Option<std::sync::Arc<drogue_detect::Verifier>>,
@@ -188,9 +185,7 @@ impl Pipeline {
             geometry,
             config,
             drogue_check: Some(DrogueCheck::default()),
-            refiner: None,
-            fine_refiner: None,
-            finer_refiner: None,
+            refiners: Vec::new(),
             verifier: None,
         })
     }

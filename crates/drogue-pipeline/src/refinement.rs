@@ -11,20 +11,99 @@ use serde::{Deserialize, Serialize};
 
 use crate::{Evidence, Result, RimSnap, WashedCanopy};
 
+/// The most refinement stages (box refiners) a chain may have.
+pub const MAX_STAGES: usize = 4;
+
+/// How many passes each refinement stage makes, in the order of the pipeline's box
+/// refiners ([`crate::Pipeline::with_refiners`]): at most [`MAX_STAGES`], a stage left
+/// out makes none. In JSON a list, e.g. `[1, 2, 2]`.
+///
+/// ```
+/// use drogue_pipeline::StagePasses;
+/// let p = StagePasses::new(&[1, 2]).unwrap();
+/// assert_eq!((p.get(0), p.get(1), p.get(2), p.get(9)), (1, 2, 0, 0));
+/// assert_eq!(p.as_slice(), [1, 2]);
+/// assert!(StagePasses::new(&[1, 1, 1, 1, 1]).is_err());
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct StagePasses([usize; MAX_STAGES]);
+
+impl StagePasses {
+    /// Passes of the first `passes.len()` stages; an error past [`MAX_STAGES`].
+    pub fn new(passes: &[usize]) -> std::result::Result<Self, String> {
+        if passes.len() > MAX_STAGES {
+            return Err(format!(
+                "at most {MAX_STAGES} refinement stages, got {}",
+                passes.len()
+            ));
+        }
+        let mut all = [0; MAX_STAGES];
+        all[..passes.len()].copy_from_slice(passes);
+        Ok(Self(all))
+    }
+
+    /// Passes of every stage.
+    ///
+    /// ```
+    /// use drogue_pipeline::StagePasses;
+    /// let p = StagePasses::from_array([0, 1, 0, 0]);
+    /// assert_eq!(p, StagePasses::new(&[0, 1]).unwrap());
+    /// assert_eq!(serde_json::to_string(&p).unwrap(), "[0,1]");
+    /// ```
+    pub const fn from_array(passes: [usize; MAX_STAGES]) -> Self {
+        Self(passes)
+    }
+
+    /// The passes of stage `stage` (0 past the list).
+    pub fn get(&self, stage: usize) -> usize {
+        self.0.get(stage).copied().unwrap_or(0)
+    }
+
+    /// The passes up to the last stage that makes any.
+    ///
+    /// ```
+    /// let p = drogue_pipeline::StagePasses::new(&[2, 0, 1, 0]).unwrap();
+    /// assert_eq!(p.as_slice(), [2, 0, 1]);
+    /// assert!(drogue_pipeline::StagePasses::default().as_slice().is_empty());
+    /// ```
+    pub fn as_slice(&self) -> &[usize] {
+        let used = self.0.iter().rposition(|&n| n > 0).map_or(0, |i| i + 1);
+        &self.0[..used]
+    }
+
+    /// The same with every stage but `keep` making no pass.
+    fn only(&self, keep: usize) -> Self {
+        let mut all = [0; MAX_STAGES];
+        if keep < MAX_STAGES {
+            all[keep] = self.0[keep];
+        }
+        Self(all)
+    }
+}
+
+impl Serialize for StagePasses {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        self.as_slice().serialize(s)
+    }
+}
+
+impl<'de> Deserialize<'de> for StagePasses {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        let passes = Vec::<usize>::deserialize(d)?;
+        StagePasses::new(&passes).map_err(serde::de::Error::custom)
+    }
+}
+
 /// How the detector's box is refined.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Refinement {
-    /// Passes of the refiner (the landmark network when the pipeline has none) on the box
-    /// (0: the box as it is). Each pass replaces the box by the tight box of the fitted rim
-    /// ellipse.
-    pub passes: usize,
-    /// Then passes of the fine refiner (trained on boxes closer than the refiner's), when
-    /// the pipeline has one ([`Pipeline::with_fine_refiner`]).
-    pub fine_passes: usize,
-    /// Then passes of the finer refiner (trained on boxes closer still), when the pipeline
-    /// has one ([`Pipeline::with_finer_refiner`]).
-    pub finer_passes: usize,
+    /// Passes of each box refiner of the pipeline in turn ([`StagePasses`]; the landmark
+    /// network takes the first stage's when the pipeline has no refiner). Each pass
+    /// replaces the box by the tight box of the fitted rim ellipse; a stage the pipeline
+    /// lacks makes none. The shipped chain is the refiner (trained with a box jitter of
+    /// 0.3), the fine refiner (0.15) and the finer one (0.08).
+    pub passes: StagePasses,
     /// Then one pass of the landmark network (trained on boxes within 5 %, it is the most
     /// precise once the box is close), when the pipeline has a refiner.
     pub polish: bool,
@@ -47,8 +126,8 @@ pub struct Refinement {
     /// alone.
     pub washed_canopy: Option<WashedCanopy>,
     /// When the no-drogue check rejects the refined box of a confident detection, refine
-    /// the detector's box again with the chain's precise end alone (its finer passes,
-    /// polish and snap) and measure that (`None`: no second try). Used by
+    /// the detector's box again with the chain's precise end alone (its last stage's
+    /// passes, polish and snap) and measure that (`None`: no second try). Used by
     /// [`Pipeline::find`]. The loose stages sometimes pull a good coarse box off a faint
     /// or dark canopy (onto the hose, the probe, a wing edge), and the check then rejects
     /// a drogue the detector had found.
@@ -276,12 +355,14 @@ impl SquareRegion {
 }
 
 impl Refinement {
-    /// The chain's precise end alone: no refiner or fine passes (the second tries from
-    /// another box).
-    pub(crate) fn precise_end(self) -> Refinement {
+    /// The chain's precise end alone, for a pipeline of `stages` refiners: only the last
+    /// stage's passes (the second tries from another box).
+    pub(crate) fn precise_end(self, stages: usize) -> Refinement {
         Refinement {
-            passes: 0,
-            fine_passes: 0,
+            passes: match stages.checked_sub(1) {
+                Some(last) => self.passes.only(last),
+                None => StagePasses::default(),
+            },
             ..self
         }
     }
@@ -304,9 +385,7 @@ impl Default for Refinement {
     /// (chosen on calibration frames: see docs/DETECTION.md).
     fn default() -> Self {
         Self {
-            passes: 1,
-            fine_passes: 2,
-            finer_passes: 2,
+            passes: StagePasses::from_array([1, 2, 2, 0]),
             polish: true,
             closer_look: None,
             snap: Some(RimSnap::default()),

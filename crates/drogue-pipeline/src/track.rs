@@ -416,9 +416,7 @@ impl Default for TrackerConfig {
             filter: FilterConfig::default(),
             refinement: Refinement::default(),
             track_refinement: Refinement {
-                passes: 0,
-                fine_passes: 1,
-                finer_passes: 0,
+                passes: crate::StagePasses::from_array([0, 1, 0, 0]),
                 polish: false,
                 closer_look: None,
                 snap: Some(crate::RimSnap::default()),
