@@ -755,7 +755,7 @@ fn annotate(
             out.display()
         );
     }
-    crate::output::write_png(&out, &drawn)
+    Ok(drogue_report::write_png(&drawn, &out)?)
 }
 
 fn report(out: &mut impl Write, json: bool, record: ErrorRecord, message: &str) -> Result<()> {

@@ -46,30 +46,6 @@ pub fn refuse_input(output: &Path, inputs: &[PathBuf], flag: &str) -> Result<()>
     Ok(())
 }
 
-/// Write `image` to `path` as PNG atomically (a temporary file, then a rename), so that an
-/// interrupted run never leaves a half-written image that looks whole.
-pub fn write_png(path: &Path, image: &image::RgbImage) -> Result<()> {
-    let mut bytes = std::io::Cursor::new(Vec::new());
-    image
-        .write_to(&mut bytes, image::ImageFormat::Png)
-        .with_context(|| format!("{}: cannot encode", path.display()))?;
-    drogue_data::write_bytes_atomic(path, bytes.get_ref())?;
-    Ok(())
-}
-
-/// [`drogue_data::remove_temporaries`] in `dir` and its folders, `depth` levels down.
-fn remove_temporaries_under(dir: &Path, depth: u32) -> Result<()> {
-    drogue_data::remove_temporaries(dir)?;
-    if depth > 0 {
-        for entry in std::fs::read_dir(dir)?.flatten() {
-            if entry.file_type().is_ok_and(|t| t.is_dir()) {
-                remove_temporaries_under(&entry.path(), depth - 1)?;
-            }
-        }
-    }
-    Ok(())
-}
-
 impl OutputDir {
     /// Open `root` for writing: refused where it exists and is not empty, unless `force`;
     /// created where missing.
@@ -87,7 +63,7 @@ impl OutputDir {
             .with_context(|| format!("{}: cannot create", root.display()))?;
         if force {
             // What an interrupted earlier run was writing (never a finished file).
-            remove_temporaries_under(root, 8)?;
+            drogue_data::remove_temporaries(root, 8)?;
         }
         Ok(Self {
             root: root.to_path_buf(),

@@ -116,11 +116,11 @@ pub fn run(args: &ShowArgs) -> Result<ExitCode> {
         if out != args.out.join(&image.file_name) {
             eprintln!("note: {} drawn as {}", image.file_name, out.display());
         }
-        crate::output::write_png(&out, &drawn)?;
+        drogue_report::write_png(&drawn, &out)?;
         tiles.push(drawn);
     }
     let sheet_path = out_dir.path(sheet_name)?;
-    crate::output::write_png(&sheet_path, &contact_sheet(&tiles, args.columns, args.tile))?;
+    drogue_report::write_png(&contact_sheet(&tiles, args.columns, args.tile), &sheet_path)?;
     eprintln!(
         "drew {} images into {} ({})",
         tiles.len(),

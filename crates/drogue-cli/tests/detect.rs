@@ -54,14 +54,21 @@ fn shipped_copy(name: &str, files: &[&str], into: &Path) -> std::path::PathBuf {
 
 /// Rewrite every annotation of the dataset in `data` with `edit`.
 fn edit_annotations(data: &Path, mut edit: impl FnMut(&mut Value)) {
+    edit_coco(data, |coco| {
+        for a in coco["annotations"].as_array_mut().into_iter().flatten() {
+            edit(a);
+        }
+    });
+}
+
+/// Rewrite the dataset's `annotations.json` in `data` with `edit`.
+fn edit_coco(data: &Path, edit: impl FnOnce(&mut Value)) {
     let annotations = data.join("annotations.json");
     let mut coco: Value = serde_json::from_str(
         &std::fs::read_to_string(&annotations).unwrap_or_else(|e| panic!("{e}")),
     )
     .unwrap_or_else(|e| panic!("{e}"));
-    for a in coco["annotations"].as_array_mut().into_iter().flatten() {
-        edit(a);
-    }
+    edit(&mut coco);
     std::fs::write(&annotations, coco.to_string()).unwrap_or_else(|e| panic!("{e}"));
 }
 
@@ -930,14 +937,11 @@ fn dataset_images_without_a_camera_are_named() {
         "{}",
         text(&out.stderr)
     );
-    let annotations = data.join("annotations.json");
-    let mut coco: Value =
-        serde_json::from_str(&std::fs::read_to_string(&annotations).unwrap_or_default())
-            .unwrap_or_else(|e| panic!("{e}"));
-    if let Some(first) = coco["images"].as_array_mut().and_then(|i| i.first_mut()) {
-        first.as_object_mut().map(|o| o.remove("camera"));
-    }
-    std::fs::write(&annotations, coco.to_string()).unwrap_or_else(|e| panic!("{e}"));
+    edit_coco(&data, |coco| {
+        if let Some(first) = coco["images"].as_array_mut().and_then(|i| i.first_mut()) {
+            first.as_object_mut().map(|o| o.remove("camera"));
+        }
+    });
     let out = drogue(&["measure", "--data", d, "--json"]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let stderr = text(&out.stderr);

@@ -566,18 +566,22 @@ pub fn write_bytes_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     write_atomic(path, bytes, false)
 }
 
-/// Remove the temporary files that interrupted atomic writes left in `dir` (named
-/// `.NAME.PID.tmp`, never a user's file); returns how many. A resumed run calls this so
-/// that nothing half-written stays behind.
+/// Remove the temporary files that interrupted atomic writes left in `dir` and its folders
+/// `depth` levels down (0: `dir` alone); they are named `.NAME.PID.tmp`, never a user's
+/// file. Returns how many. A resumed run calls this so that nothing half-written stays
+/// behind.
 ///
 /// ```
 /// let dir = tempfile::tempdir().unwrap();
 /// std::fs::write(dir.path().join(".000001.png.4242.tmp"), b"half").unwrap();
 /// std::fs::write(dir.path().join(".notes.tmp"), b"mine").unwrap();
-/// assert_eq!(drogue_data::remove_temporaries(dir.path()).unwrap(), 1);
+/// std::fs::create_dir(dir.path().join("images")).unwrap();
+/// std::fs::write(dir.path().join("images/.000002.png.4242.tmp"), b"half").unwrap();
+/// assert_eq!(drogue_data::remove_temporaries(dir.path(), 0).unwrap(), 1);
+/// assert_eq!(drogue_data::remove_temporaries(dir.path(), 1).unwrap(), 1);
 /// assert!(dir.path().join(".notes.tmp").is_file());
 /// ```
-pub fn remove_temporaries(dir: &Path) -> Result<usize> {
+pub fn remove_temporaries(dir: &Path, depth: usize) -> Result<usize> {
     let read_error = |source| DataError::Read {
         path: dir.to_path_buf(),
         source,
@@ -594,12 +598,15 @@ pub fn remove_temporaries(dir: &Path) -> Result<usize> {
             .is_some_and(|(stem, pid)| {
                 !stem.is_empty() && !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit())
             });
-        if is_temporary && entry.file_type().is_ok_and(|t| t.is_file()) {
+        let kind = entry.file_type().ok();
+        if is_temporary && kind.is_some_and(|t| t.is_file()) {
             std::fs::remove_file(entry.path()).map_err(|source| DataError::Write {
                 path: entry.path(),
                 source,
             })?;
             removed += 1;
+        } else if depth > 0 && kind.is_some_and(|t| t.is_dir()) {
+            removed += remove_temporaries(&entry.path(), depth - 1)?;
         }
     }
     Ok(removed)

@@ -609,16 +609,7 @@ pub fn finished_run(
         return Ok(None);
     }
     check_resume(dir, config, comparable, u64::MAX)?;
-    let path = dir.join(STATE_FILE);
-    let text = std::fs::read_to_string(&path).map_err(|source| NnError::Io {
-        path: path.clone(),
-        source,
-    })?;
-    let (_, state): (u64, DetectorTrainState) =
-        serde_json::from_str(&text).map_err(|e| NnError::Model {
-            path,
-            message: e.to_string(),
-        })?;
+    let (_, state): (u64, DetectorTrainState) = drogue_nn::read_state(dir)?;
     Ok((state.step >= config.iterations).then_some(state))
 }
 

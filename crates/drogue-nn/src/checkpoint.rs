@@ -74,7 +74,7 @@ pub fn write_checkpoint(dir: &Path, write: impl FnOnce(&Path) -> Result<()>) -> 
 pub fn recover_checkpoint(dir: &Path) -> Result<()> {
     if dir.is_dir() {
         // Files an interrupted atomic write left (the record, a threshold's save).
-        drogue_data::remove_temporaries(dir)?;
+        drogue_data::remove_temporaries(dir, 0)?;
     }
     let stage = dir.join(STAGE_DIR);
     if !stage.is_dir() {
@@ -122,10 +122,19 @@ pub fn checkpoint_step(dir: &Path) -> Option<u64> {
     } else {
         dir.to_path_buf()
     };
-    let text = std::fs::read_to_string(from.join(STATE_FILE)).ok()?;
-    serde_json::from_str::<(u64, serde_json::Value)>(&text)
-        .ok()
-        .map(|s| s.0)
+    read_state::<serde_json::Value>(&from).ok().map(|s| s.0)
+}
+
+/// The checkpoint's state file in `dir`: Adam's step and the run's state.
+///
+/// ```
+/// let dir = tempfile::tempdir().unwrap();
+/// std::fs::write(dir.path().join(drogue_nn::STATE_FILE), b"[12, {\"step\": 12}]").unwrap();
+/// let (step, state): (u64, serde_json::Value) = drogue_nn::read_state(dir.path()).unwrap();
+/// assert_eq!((step, &state["step"]), (12, &serde_json::json!(12)));
+/// ```
+pub fn read_state<S: DeserializeOwned>(dir: &Path) -> Result<(u64, S)> {
+    read_json(&dir.join(STATE_FILE))
 }
 
 /// Caffe's "step" learning-rate policy: `rate · gamma^min(⌊step / every⌋, max_drops)`.
@@ -276,7 +285,7 @@ pub fn load_training<P: ParamSet, S: DeserializeOwned>(
             config_file,
         )?;
     }
-    let (step, state): (u64, S) = read_json(&dir.join(STATE_FILE))?;
+    let (step, state): (u64, S) = read_state(dir)?;
     adam.step = step;
     Ok(state)
 }

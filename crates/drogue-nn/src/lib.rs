@@ -21,7 +21,7 @@ mod store;
 pub use adam::{Adam, AdamConfig};
 pub use checkpoint::{
     OPTIMIZER_FILE, STAGE_DIR, STATE_FILE, StepDecay, TRAIN_FILE, check_resume, checkpoint_step,
-    has_checkpoint, load_training, recover_checkpoint, save_training, write_checkpoint,
+    has_checkpoint, load_training, read_state, recover_checkpoint, save_training, write_checkpoint,
 };
 pub use error::{NnError, Result};
 pub use input::box_input;

@@ -127,12 +127,9 @@ where
         return Err(fail("exists and is not a folder".into()));
     }
     if existing != Existing::Refuse && out.is_dir() {
-        // What a killed run was writing is dropped; its whole files are kept.
-        for dir in [out.to_path_buf(), out.join("images")] {
-            if dir.is_dir() {
-                drogue_data::remove_temporaries(&dir)?;
-            }
-        }
+        // What a killed run was writing is dropped (here and in `images/`); its whole
+        // files are kept.
+        drogue_data::remove_temporaries(out, 1)?;
     }
     let images = out.join("images");
     let only_empty_images = || {
