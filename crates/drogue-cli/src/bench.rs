@@ -125,8 +125,7 @@ const APPROACH_FRAMES: [u64; 3] = [0, 200, 270];
 /// The tracker on frames of a rendered approach, each repeated at 30 fps (so that every
 /// timed call tracks), and the pipeline on the same frame's exact box.
 fn approach_timings(
-    finder: &Pipeline,
-    detector: &drogue_detect::Detector,
+    finder: &drogue_pipeline::Finder,
     scheme: drogue_geometry::LandmarkScheme,
     runs: u32,
 ) -> std::result::Result<Vec<ApproachTiming>, String> {
@@ -153,15 +152,20 @@ fn approach_timings(
         let mut tracker = drogue_pipeline::Tracker::new(Default::default());
         let mut t = 0.0;
         let mut tws = drogue_pipeline::FinderWorkspace::default();
-        tracker.track(&finder, detector, &image, t, &mut tws);
+        tracker.track(&finder, &image, t, &mut tws);
         let [measure, track, adds] = time_pair(
             runs,
             || {
-                std::hint::black_box(finder.measure(&image, &bbox, &mut ws.network).ok());
+                std::hint::black_box(
+                    finder
+                        .pipeline()
+                        .measure(&image, &bbox, &mut ws.network)
+                        .ok(),
+                );
             },
             || {
                 t += 1.0 / 30.0;
-                std::hint::black_box(tracker.track(&finder, detector, &image, t, &mut tws));
+                std::hint::black_box(tracker.track(&finder, &image, t, &mut tws));
             },
         );
         rows.push(ApproachTiming {
@@ -182,9 +186,15 @@ fn detector_timings(
     scheme: drogue_geometry::LandmarkScheme,
     runs: u32,
 ) -> std::result::Result<FindingTimings, String> {
-    let detector = crate::finder::load_detector_arg(None).map_err(|e| format!("{e:#}"))?;
-    let finder = crate::finder::add_refiner(pipeline.clone(), &Default::default())
-        .map_err(|e| format!("{e:#}"))?;
+    let finder = crate::finder::build_finder(
+        pipeline.clone(),
+        None,
+        &Default::default(),
+        &Default::default(),
+        crate::finder::Thresholds::Configured,
+    )
+    .map_err(|e| format!("{e:#}"))?;
+    let detector = finder.detector();
     let mut fws = drogue_pipeline::FinderWorkspace::default();
     // One pass of stage `stage` alone.
     let mut pass = |stage: usize| {
@@ -229,11 +239,7 @@ fn detector_timings(
     });
     let mut fws = drogue_pipeline::FinderWorkspace::default();
     let find_t = time(runs, || {
-        std::hint::black_box(
-            finder
-                .find(&detector, frame, Default::default(), &mut fws)
-                .ok(),
-        );
+        std::hint::black_box(finder.find(frame, Default::default(), &mut fws).ok());
     });
     let mut filter = drogue_pipeline::PositionFilter::new(Default::default());
     let mut ft = 0.0f64;
@@ -252,7 +258,7 @@ fn detector_timings(
         rim_snap,
         washed_test,
         verifier_look,
-        approach: approach_timings(&finder, &detector, scheme, runs)?,
+        approach: approach_timings(&finder, scheme, runs)?,
     })
 }
 

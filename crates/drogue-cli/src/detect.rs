@@ -8,12 +8,12 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use drogue_detect::{DetectionScores, Detector};
 use drogue_geometry::BoundingBox;
-use drogue_pipeline::{FindConfig, FinderWorkspace, Finding, NoDrogue, Pipeline, Refinement};
+use drogue_pipeline::{FindConfig, Finder, FinderWorkspace, Finding, NoDrogue, Refinement};
 use rayon::prelude::*;
 use serde_json::json;
 
 use crate::finder::{
-    RefinerArgs, default_detector, default_verifier, finding_pipeline, load_detector,
+    RefinerArgs, Thresholds, build_finder, default_detector, default_verifier, finding_pipeline,
 };
 
 /// Find the drogue's box in whole frames with the learned detector (a heat map on the
@@ -206,15 +206,14 @@ type Outcome = std::result::Result<std::result::Result<Hit, NoDrogue>, String>;
 
 /// The pipeline's finding in `frame` (the image of `item`) as an outcome.
 fn find_in(
-    pipeline: &Pipeline,
-    detector: &Detector,
+    finder: &Finder,
     frame: &image::GrayImage,
     refinement: Refinement,
     workspace: &mut FinderWorkspace,
     item: &Item,
 ) -> Outcome {
-    let finding = pipeline
-        .find(detector, frame, refinement, workspace)
+    let finding = finder
+        .find(frame, refinement, workspace)
         .map_err(|e| format!("{}: {e}", item.file.display()))?;
     Ok(match finding {
         Finding::Found(f) => Ok(Hit {
@@ -397,27 +396,18 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
         );
     }
     let detector_dir = args.detector.clone().unwrap_or_else(default_detector);
-    let mut detector = load_detector(&detector_dir)?;
-    if let Some(t) = find.threshold {
-        detector.set_score_threshold(t)?;
-    }
-    if args.calibrate.is_some() {
-        detector.set_score_threshold(0.0)?;
-    }
-    let mut pipeline = finding_pipeline(args.model.as_deref(), &args.refiners, find.measurement)?;
-    // With a verifier, --calibrate sets its threshold instead of the detector's (whose
-    // place the verification's min_detector_score takes).
-    let mut verifier = pipeline.verifier().cloned();
-    if let Some(v) = &mut verifier {
-        let threshold = match (args.calibrate, find.verifier_threshold) {
-            (Some(_), _) => Some(0.0),
-            (None, t) => t,
-        };
-        if let Some(t) = threshold {
-            v.detector_mut().set_score_threshold(t)?;
-            pipeline = pipeline.with_verifier(Some(v.clone()));
-        }
-    }
+    let thresholds = match args.calibrate {
+        Some(_) => Thresholds::Calibrating,
+        None => Thresholds::Configured,
+    };
+    let pipeline = finding_pipeline(args.model.as_deref(), find.measurement)?;
+    let finder = build_finder(
+        pipeline,
+        Some(&detector_dir),
+        &args.refiners,
+        &find,
+        thresholds,
+    )?;
     let items = items(args)?;
     let refinement = find.refinement;
     // Per image the outcome, and whether its drogue is blank in the frame.
@@ -432,12 +422,12 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
                 }
             };
             let blank = matches!(item.truth, Some(Some(t)) if blank_drogue(&frame, &t));
-            (
-                find_in(&pipeline, &detector, &frame, refinement, ws, item),
-                blank,
-            )
+            (find_in(&finder, &frame, refinement, ws, item), blank)
         })
         .unzip();
+    // Calibration sets the threshold of these copies (saved with --save-threshold).
+    let mut detector = finder.detector().clone();
+    let mut verifier = finder.verifier().cloned();
     let outcomes = match args.calibrate {
         Some(max) => match &mut verifier {
             None => calibrate(args, &detector_dir, &mut detector, &items, outcomes, max)?,
@@ -565,7 +555,7 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
                     "misses": misses,
                     "threshold": detector.config().score_threshold,
                     "verifier_threshold": verifier_threshold,
-                    "refinement": pipeline.describe_refinement(refinement)}})
+                    "refinement": finder.describe_refinement(refinement)}})
             );
         } else {
             println!();
@@ -577,7 +567,7 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
                 verifier_threshold
                     .map(|t| format!(", verified score {t:.3}"))
                     .unwrap_or_default(),
-                pipeline.describe_refinement(refinement)
+                finder.describe_refinement(refinement)
             );
             if hidden > 0 {
                 println!("{hidden} frame(s) whose drogue is wholly hidden left out of the scores");

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use clap::Args;
 use drogue_detect::Detector;
-use drogue_pipeline::Pipeline;
+use drogue_pipeline::{FindConfig, Finder, Pipeline};
 
 use crate::models::{Shipped, searched, shipped};
 
@@ -44,14 +44,19 @@ pub struct RefinerArgs {
     #[arg(long = "refiner", value_name = "DIR")]
     pub refiners: Vec<PathBuf>,
 
-    /// The verifier that checks each detection's refined box on the region around it
-    /// [default: models/verifier or $DROGUE_VERIFIER; none if that is missing].
-    #[arg(long, value_name = "DIR", conflicts_with = "no_verifier")]
+    /// The verifier that checks each detection's refined box on the region around it, or
+    /// `none`: no verifier, the detector's threshold and the no-drogue check decide alone
+    /// (a folder named `none`: `./none`) [default: models/verifier or $DROGUE_VERIFIER;
+    /// none if that is missing].
+    #[arg(long, value_name = "DIR|none")]
     pub verifier: Option<PathBuf>,
+}
 
-    /// No verifier: the detector's threshold and the no-drogue check decide alone.
-    #[arg(long)]
-    pub no_verifier: bool,
+impl RefinerArgs {
+    /// `--verifier none`.
+    fn no_verifier(&self) -> bool {
+        self.verifier.as_deref() == Some(Path::new("none"))
+    }
 }
 
 /// A shipped model folder, or the environment variable's.
@@ -75,31 +80,53 @@ pub fn default_verifier() -> PathBuf {
     shipped(Shipped::Verifier)
 }
 
-/// The pipeline that finds and measures drogues: the landmark model, the refiners of
-/// detector boxes ([`add_refiner`]) and the measurement's settings (`--config`'s
-/// `measurement`).
+/// The pipeline that measures the drogues a finder finds ([`build_finder`]): the landmark
+/// model and the measurement's settings (`--config`'s `measurement`).
 pub fn finding_pipeline(
     model: Option<&Path>,
-    refiners: &RefinerArgs,
     measurement: drogue_geometry::MeasureConfig,
 ) -> Result<Pipeline> {
     let model = model
         .map(Path::to_path_buf)
         .unwrap_or_else(crate::eval::default_model);
     let network = crate::eval::load_network(&model)?;
-    let pipeline = Pipeline::new(
+    Ok(Pipeline::new(
         network,
         drogue_geometry::Camera::platform_default(),
         Default::default(),
         measurement,
-    )?;
-    add_refiner(pipeline, refiners)
+    )?)
 }
 
-/// `pipeline` with the box refiners of `refiners` (the shipped ones by default; a stage
-/// whose default model is missing is left out, with a note), and the no-drogue check for
-/// detector boxes (unless the check is off).
-pub fn add_refiner(pipeline: Pipeline, refiners: &RefinerArgs) -> Result<Pipeline> {
+/// What a finder's thresholds are.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Thresholds {
+    /// The settings' (`threshold`, `verifier_threshold`), else the models' own.
+    Configured,
+    /// Zero, to see every score (`drogue detect --calibrate`): the verifier's with a
+    /// verifier, the detector's otherwise.
+    Calibrating,
+}
+
+/// The finder of `drogue detect`, `measure` and `track`: the detector in `detector` (the
+/// shipped one by default), the box refiners and verifier of `refiners` (the shipped ones
+/// by default; a stage whose default model is missing is left out, with a note), the
+/// thresholds of `find`, and `pipeline` measuring, with the no-drogue check for detector
+/// boxes (unless the check is off).
+pub fn build_finder(
+    pipeline: Pipeline,
+    detector: Option<&Path>,
+    refiners: &RefinerArgs,
+    find: &FindConfig,
+    thresholds: Thresholds,
+) -> Result<Finder> {
+    let mut detector = load_detector_arg(detector)?;
+    if let Some(t) = find.threshold {
+        detector.set_score_threshold(t)?;
+    }
+    if thresholds == Thresholds::Calibrating {
+        detector.set_score_threshold(0.0)?;
+    }
     let pipeline = match pipeline.drogue_check() {
         Some(_) => pipeline.with_drogue_check(Some(drogue_pipeline::DrogueCheck::after_detector())),
         None => pipeline,
@@ -147,7 +174,7 @@ pub fn add_refiner(pipeline: Pipeline, refiners: &RefinerArgs) -> Result<Pipelin
             })
             .collect::<Result<_>>()?
     };
-    let verifier = if refiners.no_verifier {
+    let verifier = if refiners.no_verifier() {
         None
     } else {
         let dir = refiners.verifier.clone().unwrap_or_else(default_verifier);
@@ -166,7 +193,22 @@ pub fn add_refiner(pipeline: Pipeline, refiners: &RefinerArgs) -> Result<Pipelin
             })?)
         }
     };
-    Ok(pipeline.with_refiners(chain)?.with_verifier(verifier))
+    // With a verifier, calibrating sets its threshold instead of the detector's (whose
+    // place the verification's min_detector_score takes).
+    let verifier = match (verifier, thresholds, find.verifier_threshold) {
+        (Some(mut v), Thresholds::Calibrating, _) => {
+            v.detector_mut().set_score_threshold(0.0)?;
+            Some(v)
+        }
+        (Some(mut v), Thresholds::Configured, Some(t)) => {
+            v.detector_mut().set_score_threshold(t)?;
+            Some(v)
+        }
+        (v, _, _) => v,
+    };
+    Ok(Finder::new(pipeline, detector)
+        .with_refiners(chain)?
+        .with_verifier(verifier))
 }
 
 /// The box refiner (`what`, trained with `drogue train --arch sc2 HOW`) in `dir`.

@@ -461,15 +461,14 @@ pub(crate) fn image_camera(
 
 /// Find the drogue with the detector, then measure it.
 fn detect_and_measure(
-    pipeline: &drogue_pipeline::Pipeline,
-    detector: &drogue_detect::Detector,
+    finder: &drogue_pipeline::Finder,
     refinement: drogue_pipeline::Refinement,
     path: &Path,
     ws: &mut drogue_pipeline::FinderWorkspace,
 ) -> std::result::Result<Measured, String> {
     let image = crate::images::open_grey(path)?;
-    let (found, fm) = pipeline
-        .find_and_measure(detector, &image, refinement, ws)
+    let (found, fm) = finder
+        .find_and_measure(&image, refinement, ws)
         .map_err(|e| e.to_string())?;
     let mut measurement = fm.measurement;
     measurement.notes.extend(fm.notes);
@@ -584,29 +583,27 @@ fn collect_items(
         args.detect || (args.data.is_none() && args.bbox.is_none() && args.boxes.is_none());
     if detecting {
         let find = args.settings.load()?;
-        let mut detector = crate::finder::load_detector_arg(args.detector.as_deref())?;
-        if let Some(t) = find.threshold {
-            detector.set_score_threshold(t)?;
-        }
-        // The pipeline above (model, camera, geometry, settings, check) plus the refiner.
-        let mut finder = crate::finder::add_refiner(pipeline, &args.refiners)?;
-        if let (Some(t), Some(mut v)) = (find.verifier_threshold, finder.verifier().cloned()) {
-            v.detector_mut().set_score_threshold(t)?;
-            finder = finder.with_verifier(Some(v));
-        }
+        // The pipeline above (model, camera, geometry, settings, check) finding.
+        let finder = crate::finder::build_finder(
+            pipeline,
+            args.detector.as_deref(),
+            &args.refiners,
+            &find,
+            crate::finder::Thresholds::Configured,
+        )?;
         let refinement = find.refinement;
         let mut fws = drogue_pipeline::FinderWorkspace::default();
         if let Some(dir) = &args.data {
             let dataset = drogue_data::Dataset::open(dir)?;
             let by_image = dataset.coco.annotations_by_image();
-            let mut per_camera: Option<drogue_pipeline::Pipeline> = None;
+            let mut per_camera: Option<drogue_pipeline::Finder> = None;
             for image in &dataset.coco.images {
                 let path = dataset.image_path(image);
                 let image_camera = image_camera(dir, image, camera)?;
                 // One copy per camera (a copy shares the networks).
                 if per_camera
                     .as_ref()
-                    .map(|p: &drogue_pipeline::Pipeline| *p.camera())
+                    .map(|f: &drogue_pipeline::Finder| *f.pipeline().camera())
                     != Some(image_camera)
                 {
                     per_camera = Some(finder.with_camera(image_camera));
@@ -623,7 +620,7 @@ fn collect_items(
                     image_id: Some(image.id),
                     file_name: Some(image.file_name.clone()),
                     truth,
-                    result: detect_and_measure(per_image, &detector, refinement, &path, &mut fws)
+                    result: detect_and_measure(per_image, refinement, &path, &mut fws)
                         .map(|m| (m, image_camera)),
                 });
             }
@@ -636,7 +633,7 @@ fn collect_items(
                     image_id: Some(i as u64),
                     file_name: None,
                     truth: None,
-                    result: detect_and_measure(&finder, &detector, refinement, path, &mut fws)
+                    result: detect_and_measure(&finder, refinement, path, &mut fws)
                         .map(|m| (m, *camera)),
                 });
             }

@@ -8,7 +8,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use drogue_geometry::nalgebra::Vector3;
 use drogue_geometry::{Camera, PositionError};
-use drogue_pipeline::{FinderWorkspace, Pipeline, TrackStatus, Tracker};
+use drogue_pipeline::{Finder, FinderWorkspace, TrackStatus, Tracker};
 use serde_json::json;
 
 /// Track the drogue through an image sequence (a dataset whose images carry `timestamp`
@@ -78,17 +78,14 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
     let Some(data) = &args.data else {
         bail!("give the sequence: --data DIR");
     };
-    let mut detector = crate::finder::load_detector_arg(args.detector.as_deref())?;
-    if let Some(t) = find.threshold {
-        detector.set_score_threshold(t)?;
-    }
-    let mut base =
-        crate::finder::finding_pipeline(args.model.as_deref(), &args.refiners, find.measurement)?;
-    if let (Some(t), Some(v)) = (find.verifier_threshold, base.verifier().cloned()) {
-        let mut v = v;
-        v.detector_mut().set_score_threshold(t)?;
-        base = base.with_verifier(Some(v));
-    }
+    let pipeline = crate::finder::finding_pipeline(args.model.as_deref(), find.measurement)?;
+    let base = crate::finder::build_finder(
+        pipeline,
+        args.detector.as_deref(),
+        &args.refiners,
+        &find,
+        crate::finder::Thresholds::Configured,
+    )?;
     let dataset = drogue_data::Dataset::open(data)
         .with_context(|| format!("reading the sequence {}", data.display()))?;
     if dataset.coco.images.is_empty() {
@@ -96,7 +93,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
     }
     let by_image = dataset.coco.annotations_by_image();
     let geometry = crate::measure::geometry_for(args.geometry.as_deref(), Some(&dataset), data)?;
-    let base = base.with_geometry(geometry);
+    let base = base.with_pipeline(base.pipeline().with_geometry(geometry));
     let mut images: Vec<_> = dataset.coco.images.iter().collect();
     let untimed = images.iter().filter(|i| i.timestamp.is_none()).count();
     if untimed > 0 {
@@ -118,7 +115,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
     let mut counts = std::collections::BTreeMap::<&str, usize>::new();
     let (mut lost_run, mut longest_lost) = (0usize, 0usize);
     let mut previous_time: Option<f64> = None;
-    let mut pipeline: Option<Pipeline> = None;
+    let mut finder: Option<Finder> = None;
     if !args.json {
         println!(
             "{:>6} {:>8}  {:<11} {:>28}  {:>26}  {:>26}",
@@ -144,15 +141,15 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
         previous_time = Some(t);
         let path = dataset.image_path(image);
         let camera = crate::measure::image_camera(data, image, &Camera::platform_default())?;
-        // One pipeline per camera (a copy holds the networks).
-        if pipeline.as_ref().map(|p: &Pipeline| *p.camera()) != Some(camera) {
-            pipeline = Some(base.with_camera(camera));
+        // One finder per camera (a copy shares the networks).
+        if finder.as_ref().map(|f: &Finder| *f.pipeline().camera()) != Some(camera) {
+            finder = Some(base.with_camera(camera));
         }
-        let Some(pipeline) = pipeline.as_ref() else {
+        let Some(finder) = finder.as_ref() else {
             continue;
         };
         let frame = match crate::images::open_grey(&path) {
-            Ok(img) => tracker.track(pipeline, &detector, &img, t, &mut ws),
+            Ok(img) => tracker.track(finder, &img, t, &mut ws),
             Err(e) => tracker.missing_frame(t, format!("{}: {e}", path.display())),
         };
         notes.extend(frame.notes.iter().cloned());

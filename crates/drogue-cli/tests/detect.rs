@@ -119,7 +119,7 @@ fn detect_finds_rendered_drogues_and_reports_what_it_cannot_read() {
     // Without the verifier, the detector's threshold and the no-drogue check decide: three
     // of four; the fourth is reported as no drogue, with the reason, not as a box elsewhere,
     // and counted by why, as its record says.
-    let out = drogue(&["detect", "--data", d, "--json", "--no-verifier"]);
+    let out = drogue(&["detect", "--data", d, "--json", "--verifier", "none"]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let unverified = json_lines(&out.stdout);
     assert_eq!(
@@ -454,7 +454,7 @@ fn calibrate_chooses_a_threshold_for_the_false_alarms_and_saves_it_only_when_ask
     let v = ver.to_str().unwrap_or_default();
     let cases = [
         (
-            ["--no-verifier", ""],
+            ["--verifier", "none"],
             "calibrated threshold",
             "threshold",
             &det,
@@ -854,7 +854,8 @@ fn washed_out_canopies_are_measured_from_the_hub() {
         "--json",
         "--config",
         &no_washed,
-        "--no-verifier",
+        "--verifier",
+        "none",
     ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let records = json_lines(&out.stdout);
@@ -883,7 +884,8 @@ fn washed_out_canopies_are_measured_from_the_hub() {
         "--json",
         "--config",
         &no_washed,
-        "--no-verifier",
+        "--verifier",
+        "none",
     ]);
     let records = json_lines(&out.stdout);
     assert!(

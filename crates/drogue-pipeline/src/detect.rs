@@ -10,7 +10,7 @@ use image::GrayImage;
 
 use crate::{
     Evidence, FrameMeasurement, Pipeline, PipelineError, Refinement, Result, Verification,
-    WashedCanopy, rim_from_hub, snap_rim, verified_score, washed_out_hub,
+    snap_rim, verified_score,
 };
 
 /// A drogue found in a frame.
@@ -22,7 +22,7 @@ pub struct Found {
     pub bbox: BoundingBox,
     /// The detector's score, 0–1.
     pub score: f32,
-    /// The verified score ([`Pipeline::with_verifier`], [`verified_score`]: the detector's
+    /// The verified score ([`Finder::with_verifier`], [`verified_score`]: the detector's
     /// and the verifier's odds multiplied; 0 when the verifier's drogue is elsewhere), or
     /// `None` without a verifier.
     pub verified_score: Option<f32>,
@@ -57,7 +57,7 @@ pub enum NoDrogue {
         why: String,
     },
     /// The verified score of the refined box ([`verified_score`]) is below the verifier's
-    /// threshold ([`Pipeline::with_verifier`]).
+    /// threshold ([`Finder::with_verifier`]).
     NotVerified {
         /// The detector's score.
         score: f32,
@@ -148,7 +148,78 @@ pub struct FinderWorkspace {
     pub verifier: DetectorWorkspace,
 }
 
-impl Pipeline {
+/// Finds the drogue in whole frames: the detector, the ordered chain of box refiners and
+/// the verifier, around the [`Pipeline`] that measures the drogue in the box they find.
+/// Its networks are shared (`Arc`): a clone, or a copy with another camera
+/// ([`Finder::with_camera`]), copies no weights.
+#[derive(Debug, Clone)]
+pub struct Finder {
+    pipeline: Pipeline,
+    detector: std::sync::Arc<Detector>,
+    /// The box refiners, in order: each refines the box the one before it left (its rim
+    /// landmarks' ellipse), each trained on boxes closer than the one before; none: the
+    /// landmark network refines ([`Finder::with_refiners`]).
+    refiners: Vec<std::sync::Arc<Network>>,
+    /// The detector trained on regions around candidate boxes that checks the refined box
+    /// of every detection ([`Finder::with_verifier`]); `None`: no such check.
+    verifier: Option<std::sync::Arc<Verifier>>,
+}
+
+impl Finder {
+    /// A finder of `detector`'s boxes, measured by `pipeline`, without box refiners (the
+    /// landmark network refines) or a verifier.
+    ///
+    /// ```
+    /// use drogue_landmarks::{Arch, NetConfig, Network};
+    /// let net = Network::new(NetConfig::preset(Arch::Mpdcnn)).unwrap();
+    /// let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
+    /// let det = drogue_detect::Detector::new(Default::default()).unwrap();
+    /// let finder = drogue_pipeline::Finder::new(p, det);
+    /// assert_eq!(finder.refinement_stages(), 0);
+    /// assert!(!finder.has_verifier());
+    /// ```
+    pub fn new(pipeline: Pipeline, detector: Detector) -> Self {
+        Self {
+            pipeline,
+            detector: std::sync::Arc::new(detector),
+            refiners: Vec::new(),
+            verifier: None,
+        }
+    }
+
+    /// The pipeline that measures the drogue in the boxes found.
+    pub fn pipeline(&self) -> &Pipeline {
+        &self.pipeline
+    }
+
+    /// The detector.
+    pub fn detector(&self) -> &Detector {
+        &self.detector
+    }
+
+    /// A copy that measures with `pipeline` (another camera, geometry or check), with the
+    /// same detector, refiners and verifier (shared, not copied).
+    pub fn with_pipeline(&self, pipeline: Pipeline) -> Self {
+        Self {
+            pipeline,
+            ..self.clone()
+        }
+    }
+
+    /// A copy for images of another camera ([`Pipeline::with_camera`]); no weights are
+    /// copied.
+    ///
+    /// ```
+    /// # let net = drogue_landmarks::Network::new(drogue_landmarks::NetConfig::preset(drogue_landmarks::Arch::Mpdcnn)).unwrap();
+    /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
+    /// # let finder = drogue_pipeline::Finder::new(p, drogue_detect::Detector::new(Default::default()).unwrap());
+    /// let cam = drogue_geometry::Camera::new(drogue_geometry::Intrinsics { fx: 500.0, fy: 500.0, cx: 47.5, cy: 47.5 }, None).unwrap();
+    /// assert_eq!(finder.with_camera(cam).pipeline().camera().intrinsics().fx, 500.0);
+    /// ```
+    pub fn with_camera(&self, camera: drogue_geometry::Camera) -> Self {
+        self.with_pipeline(self.pipeline.with_camera(camera))
+    }
+
     /// A copy that refines detector boxes with `refiners` in turn ([`Refinement::passes`]
     /// says how many passes each makes): networks predicting the rim's landmarks, each
     /// trained on boxes closer than the one before (the shipped chain: SC2 trained with a
@@ -160,6 +231,7 @@ impl Pipeline {
     /// use drogue_landmarks::{Arch, NetConfig, Network};
     /// # let net = Network::new(NetConfig::preset(Arch::Mpdcnn)).unwrap();
     /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
+    /// # let p = drogue_pipeline::Finder::new(p, drogue_detect::Detector::new(Default::default()).unwrap());
     /// let sc2 = || Network::new(NetConfig::preset(Arch::Sc2)).unwrap();
     /// assert_eq!(p.with_refiners(vec![sc2(), sc2()]).unwrap().refinement_stages(), 2);
     /// let sc1 = Network::new(NetConfig::preset(Arch::Sc1)).unwrap();
@@ -188,11 +260,12 @@ impl Pipeline {
         })
     }
 
-    /// How many box refiners the pipeline has ([`Pipeline::with_refiners`]).
+    /// How many box refiners the pipeline has ([`Finder::with_refiners`]).
     ///
     /// ```
     /// # let net = drogue_landmarks::Network::new(drogue_landmarks::NetConfig::preset(drogue_landmarks::Arch::Mpdcnn)).unwrap();
     /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
+    /// # let p = drogue_pipeline::Finder::new(p, drogue_detect::Detector::new(Default::default()).unwrap());
     /// assert_eq!(p.refinement_stages(), 0);
     /// ```
     pub fn refinement_stages(&self) -> usize {
@@ -206,6 +279,7 @@ impl Pipeline {
     /// ```
     /// # let net = drogue_landmarks::Network::new(drogue_landmarks::NetConfig::preset(drogue_landmarks::Arch::Mpdcnn)).unwrap();
     /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
+    /// # let p = drogue_pipeline::Finder::new(p, drogue_detect::Detector::new(Default::default()).unwrap());
     /// let det = drogue_detect::Detector::new(drogue_detect::DetectorConfig { downscale: 1, ..Default::default() }).unwrap();
     /// let v = drogue_detect::Verifier::new(det, Default::default()).unwrap();
     /// assert!(p.with_verifier(Some(v)).has_verifier());
@@ -217,12 +291,12 @@ impl Pipeline {
         }
     }
 
-    /// Whether detections are checked by a verifier ([`Pipeline::with_verifier`]).
+    /// Whether detections are checked by a verifier ([`Finder::with_verifier`]).
     pub fn has_verifier(&self) -> bool {
         self.verifier.is_some()
     }
 
-    /// The verifier ([`Pipeline::with_verifier`]).
+    /// The verifier ([`Finder::with_verifier`]).
     pub fn verifier(&self) -> Option<&Verifier> {
         self.verifier.as_deref()
     }
@@ -233,6 +307,7 @@ impl Pipeline {
     /// ```
     /// # let net = drogue_landmarks::Network::new(drogue_landmarks::NetConfig::preset(drogue_landmarks::Arch::Mpdcnn)).unwrap();
     /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
+    /// # let p = drogue_pipeline::Finder::new(p, drogue_detect::Detector::new(Default::default()).unwrap());
     /// // No refiner: the landmark network refines, and there is neither a fine stage nor a polish.
     /// assert_eq!(
     ///     p.describe_refinement(Default::default()),
@@ -275,21 +350,8 @@ impl Pipeline {
         parts.join(", ")
     }
 
-    /// The rim landmarks the refiner (or the landmark network) finds in `bbox`.
-    fn rim_points(
-        &self,
-        network: &Network,
-        image: &GrayImage,
-        bbox: &BoundingBox,
-        workspace: &mut Workspace,
-    ) -> Result<Vec<drogue_geometry::nalgebra::Point2<f64>>> {
-        let input = box_input(image, bbox, network.config().input);
-        let out = network.forward(&input, 1, workspace)?;
-        Ok(denormalise(&out.values[2 * INNER_LANDMARKS..], bbox))
-    }
-
     /// Replace `bbox` by the tight box of the rim ellipse fitted to each refiner's (see
-    /// [`Pipeline::with_refiners`]) rim landmarks in it, in turn, as many times as
+    /// [`Finder::with_refiners`]) rim landmarks in it, in turn, as many times as
     /// `refinement.passes` says for its stage (the landmark network's, for the first
     /// stage, when there is no refiner), then (with `polish` and a refiner) once the
     /// landmark network's. A pass whose fit fails, or whose box would
@@ -298,7 +360,7 @@ impl Pipeline {
     /// is when the snap finds no rim edge).
     ///
     /// ```no_run
-    /// # let (p, frame, coarse): (drogue_pipeline::Pipeline, image::GrayImage, drogue_geometry::BoundingBox) = todo!();
+    /// # let (p, frame, coarse): (drogue_pipeline::Finder, image::GrayImage, drogue_geometry::BoundingBox) = todo!();
     /// let b = p.refine_box(&frame, &coarse, Default::default(), &mut Default::default());
     /// ```
     pub fn refine_box(
@@ -308,147 +370,14 @@ impl Pipeline {
         refinement: Refinement,
         workspace: &mut FinderWorkspace,
     ) -> BoundingBox {
-        let mut current = *bbox;
-        // Which network makes a pass: a refiner (by stage) or the landmark network.
-        let mut schedule: Vec<(Option<usize>, usize)> = if self.refiners.is_empty() {
-            vec![(None, refinement.passes.get(0))]
-        } else {
-            (0..self.refiners.len())
-                .map(|k| (Some(k), refinement.passes.get(k)))
-                .collect()
-        };
-        if refinement.polish && !self.refiners.is_empty() {
-            schedule.push((None, 1));
-        }
-        if workspace.refiners.len() < self.refiners.len() {
-            workspace
-                .refiners
-                .resize_with(self.refiners.len(), Workspace::default);
-        }
-        let passes = schedule
-            .into_iter()
-            .flat_map(|(stage, n)| std::iter::repeat_n(stage, n));
-        let mut last_rim = None;
-        for stage in passes {
-            let (network, workspace) = match stage {
-                Some(k) => (&*self.refiners[k], &mut workspace.refiners[k]),
-                None => (&*self.network, &mut workspace.network),
-            };
-            if Self::check_box(image, &current).is_err() {
-                break;
-            }
-            let Ok(rim) = self.rim_points(network, image, &current, workspace) else {
-                break;
-            };
-            let Ok(fit) = fit_ellipse(&rim) else {
-                break;
-            };
-            let next = BoundingBox::around_ellipse(&fit.ellipse);
-            // A refined box far from the detector's is the network drawing a drogue where
-            // there is none: keep the detector's.
-            if !(next.width.is_finite() && next.height.is_finite()) || next.iou(&current) < 0.2 {
-                break;
-            }
-            current = next;
-            last_rim = Some(fit.ellipse);
-        }
-        let snapped = refinement
-            .snap
-            .zip(last_rim)
-            .and_then(|(snap, rim)| snap_rim(image, &rim, &snap));
-        if let Some(rim) = snapped {
-            current = BoundingBox::around_ellipse(&rim);
-        }
-        current
-    }
-
-    /// Measure the drogue in a refined box ([`Pipeline::refine_box`]); with `washed`, the
-    /// box (and, when the no-drogue check rejects it, its middle) is tried as the hub of a
-    /// washed-out canopy ([`Refinement::washed_canopy`]), and the box measured is then the
-    /// rim drawn from the hub, with a note saying so. Gives the box measured and the
-    /// measurement.
-    ///
-    /// ```no_run
-    /// # let (p, frame, refined): (drogue_pipeline::Pipeline, image::GrayImage, drogue_geometry::BoundingBox) = todo!();
-    /// let washed = drogue_pipeline::WashedCanopy::default();
-    /// let (b, m) = p.measure_refined(&frame, &refined, Some(&washed), &mut Default::default()).unwrap();
-    /// println!("{b:?}: {:?} m", m.measurement.position);
-    /// ```
-    pub fn measure_refined(
-        &self,
-        image: &GrayImage,
-        bbox: &BoundingBox,
-        washed: Option<&WashedCanopy>,
-        workspace: &mut Workspace,
-    ) -> Result<(BoundingBox, FrameMeasurement)> {
-        self.measure_refined_with(image, bbox, washed, Evidence::Full, workspace)
-    }
-
-    /// [`Pipeline::measure_refined`] with the check's image evidence as `evidence` says.
-    fn measure_refined_with(
-        &self,
-        image: &GrayImage,
-        bbox: &BoundingBox,
-        washed: Option<&WashedCanopy>,
-        evidence: Evidence,
-        workspace: &mut Workspace,
-    ) -> Result<(BoundingBox, FrameMeasurement)> {
-        // A lone hub on clipped white can pass the check as a small whole drogue (its
-        // edge taken for the rim's): look for one first.
-        if let Some(m) = washed
-            .and_then(|w| washed_out_hub(image, bbox, w))
-            .and_then(|hub| self.measure_from_hub(image, &hub, workspace))
-        {
-            return Ok(m);
-        }
-        let why = match self.measure_checking(image, bbox, workspace, evidence) {
-            Err(PipelineError::NoDrogue(why)) => why,
-            other => return other.map(|m| (*bbox, m)),
-        };
-        // A box already the size of the rim (a track's, from a hub before): its hub.
-        washed
-            .and_then(|w| self.measure_hub_in(image, bbox, w, workspace))
-            .ok_or(PipelineError::NoDrogue(why))
-    }
-
-    /// The measurement of a washed-out canopy whose rim would be `rim_box` (a track's
-    /// prediction): the hub looked for in the box's middle, its size the rim's scaled by
-    /// the drogue's radii, and the rim drawn from it ([`Pipeline::measure_refined`]).
-    /// `None` when there is no such hub there.
-    pub(crate) fn measure_hub_in(
-        &self,
-        image: &GrayImage,
-        rim_box: &BoundingBox,
-        washed: &WashedCanopy,
-        workspace: &mut Workspace,
-    ) -> Option<(BoundingBox, FrameMeasurement)> {
-        let ratio = self.geometry.outer_radius() / self.geometry.inner_radius();
-        let c = rim_box.centre();
-        let (w, h) = (rim_box.width / ratio, rim_box.height / ratio);
-        let inner = BoundingBox::centred(c, w, h).ok()?;
-        let hub = washed_out_hub(image, &inner, washed)?;
-        self.measure_from_hub(image, &hub, workspace)
-    }
-
-    /// The measurement in the box of the rim drawn from a washed-out canopy's `hub`
-    /// (without the check's rim edge, which such a rim does not show), with a note.
-    fn measure_from_hub(
-        &self,
-        image: &GrayImage,
-        hub: &drogue_geometry::Ellipse,
-        workspace: &mut Workspace,
-    ) -> Option<(BoundingBox, FrameMeasurement)> {
-        let rim = rim_from_hub(&self.camera, &self.geometry, hub).ok()?;
-        let rim_box = BoundingBox::around_ellipse(&rim);
-        let mut m = self
-            .measure_checking(image, &rim_box, workspace, Evidence::NoRimEdge)
-            .ok()?;
-        m.notes.push(format!(
-            "the canopy is washed out (clipped white around a hub of {:.1} px): the rim is drawn from the hub",
-            hub.semi_major()
-        ));
-        m.washed_hub = Some(*hub);
-        Some((rim_box, m))
+        refine_with(
+            &self.pipeline,
+            &self.refiners,
+            image,
+            bbox,
+            refinement,
+            workspace,
+        )
     }
 
     /// Find the drogue in a grey frame: the detector's best cell if it reaches the
@@ -458,18 +387,18 @@ impl Pipeline {
     /// brings the detector's next peaks in ([`Verification`]).
     ///
     /// ```no_run
-    /// # let (p, det, frame): (drogue_pipeline::Pipeline, drogue_detect::Detector, image::GrayImage) = todo!();
-    /// if let Some(found) = p.find(&det, &frame, Default::default(), &mut Default::default()).unwrap().found() {
+    /// # let (p, frame): (drogue_pipeline::Finder, image::GrayImage) = todo!();
+    /// if let Some(found) = p.find(&frame, Default::default(), &mut Default::default()).unwrap().found() {
     ///     println!("drogue at {:?}, score {:.2}", found.bbox, found.score);
     /// }
     /// ```
     pub fn find(
         &self,
-        detector: &Detector,
         image: &GrayImage,
         refinement: Refinement,
         workspace: &mut FinderWorkspace,
     ) -> Result<Finding> {
+        let detector = &*self.detector;
         let input = detector.input(image, detector.config().downscale);
         let verifier = self.verifier.as_deref().zip(refinement.verification);
         let threshold = match verifier {
@@ -550,8 +479,8 @@ impl Pipeline {
         })))
     }
 
-    /// A detection refined and measured ([`Pipeline::measure_detection`]) and then
-    /// verified ([`Pipeline::verify`]): the refined box, the measurement and its verified
+    /// A detection refined and measured ([`Finder::measure_detection`]) and then
+    /// verified ([`Finder::verify`]): the refined box, the measurement and its verified
     /// score.
     fn measure_and_verify(
         &self,
@@ -621,7 +550,7 @@ impl Pipeline {
                 workspace,
             );
             let washed = refinement.washed_canopy.as_ref();
-            if let Ok((b, m)) = self.measure_refined_with(
+            if let Ok((b, m)) = self.pipeline.measure_refined_with(
                 image,
                 &again,
                 washed,
@@ -638,7 +567,7 @@ impl Pipeline {
         Ok((found, first.unwrap_or(0.0)))
     }
 
-    /// The detector's box refined and measured ([`Pipeline::find`] after the threshold),
+    /// The detector's box refined and measured ([`Finder::find`] after the threshold),
     /// with the second try of [`Refinement::coarse_retry`]. Gives the refined box (for
     /// errors other than no drogue) and the box measured with its measurement.
     fn measure_detection(
@@ -651,8 +580,13 @@ impl Pipeline {
     ) -> (BoundingBox, Measured) {
         let refined = self.refine_box(image, &coarse.bbox, refinement, workspace);
         let washed = refinement.washed_canopy.as_ref();
-        let found =
-            self.measure_refined_with(image, &refined, washed, evidence, &mut workspace.network);
+        let found = self.pipeline.measure_refined_with(
+            image,
+            &refined,
+            washed,
+            evidence,
+            &mut workspace.network,
+        );
         let precise = refinement.precise_end(self.refiners.len());
         // A chain without loose passes would only repeat itself.
         if let (Err(PipelineError::NoDrogue(_)), Some(retry)) = (&found, refinement.coarse_retry)
@@ -660,9 +594,13 @@ impl Pipeline {
             && precise != refinement
         {
             let again = self.refine_box(image, &coarse.bbox, precise, workspace);
-            if let Ok(m) =
-                self.measure_refined_with(image, &again, washed, evidence, &mut workspace.network)
-            {
+            if let Ok(m) = self.pipeline.measure_refined_with(
+                image,
+                &again,
+                washed,
+                evidence,
+                &mut workspace.network,
+            ) {
                 return (refined, Ok(m));
             }
         }
@@ -673,18 +611,17 @@ impl Pipeline {
     /// feeds equation 10. `Err(NoDrogue)` when the detector finds none.
     ///
     /// ```no_run
-    /// # let (p, det, frame): (drogue_pipeline::Pipeline, drogue_detect::Detector, image::GrayImage) = todo!();
-    /// let (found, m) = p.find_and_measure(&det, &frame, Default::default(), &mut Default::default()).unwrap();
+    /// # let (p, frame): (drogue_pipeline::Finder, image::GrayImage) = todo!();
+    /// let (found, m) = p.find_and_measure(&frame, Default::default(), &mut Default::default()).unwrap();
     /// println!("{:?} m", m.measurement.position);
     /// ```
     pub fn find_and_measure(
         &self,
-        detector: &Detector,
         image: &GrayImage,
         refinement: Refinement,
         workspace: &mut FinderWorkspace,
     ) -> Result<(Found, FrameMeasurement)> {
-        match self.find(detector, image, refinement, workspace)? {
+        match self.find(image, refinement, workspace)? {
             Finding::NoDrogue(why) => Err(PipelineError::NoDrogue(why.to_string())),
             Finding::Found(found) => {
                 let m = found
@@ -701,6 +638,101 @@ impl Pipeline {
             }
         }
     }
+}
+
+impl Pipeline {
+    /// A given box (another detector's) snapped to the drogue's rim: the landmark
+    /// network's passes (`refinement`'s first stage's) and the snap, as a finder without
+    /// box refiners does ([`Finder::refine_box`]).
+    ///
+    /// ```no_run
+    /// # let (p, frame, given): (drogue_pipeline::Pipeline, image::GrayImage, drogue_geometry::BoundingBox) = todo!();
+    /// let snapped = p.refine_box(&frame, &given, Default::default(), &mut Default::default());
+    /// ```
+    pub fn refine_box(
+        &self,
+        image: &GrayImage,
+        bbox: &BoundingBox,
+        refinement: Refinement,
+        workspace: &mut FinderWorkspace,
+    ) -> BoundingBox {
+        refine_with(self, &[], image, bbox, refinement, workspace)
+    }
+}
+
+/// [`Finder::refine_box`] with `refiners` in the finder's place.
+fn refine_with(
+    pipeline: &Pipeline,
+    refiners: &[std::sync::Arc<Network>],
+    image: &GrayImage,
+    bbox: &BoundingBox,
+    refinement: Refinement,
+    workspace: &mut FinderWorkspace,
+) -> BoundingBox {
+    let mut current = *bbox;
+    // Which network makes a pass: a refiner (by stage) or the landmark network.
+    let mut schedule: Vec<(Option<usize>, usize)> = if refiners.is_empty() {
+        vec![(None, refinement.passes.get(0))]
+    } else {
+        (0..refiners.len())
+            .map(|k| (Some(k), refinement.passes.get(k)))
+            .collect()
+    };
+    if refinement.polish && !refiners.is_empty() {
+        schedule.push((None, 1));
+    }
+    if workspace.refiners.len() < refiners.len() {
+        workspace
+            .refiners
+            .resize_with(refiners.len(), Workspace::default);
+    }
+    let passes = schedule
+        .into_iter()
+        .flat_map(|(stage, n)| std::iter::repeat_n(stage, n));
+    let mut last_rim = None;
+    for stage in passes {
+        let (network, workspace) = match stage {
+            Some(k) => (&*refiners[k], &mut workspace.refiners[k]),
+            None => (&*pipeline.network, &mut workspace.network),
+        };
+        if Pipeline::check_box(image, &current).is_err() {
+            break;
+        }
+        let Ok(rim) = rim_points(network, image, &current, workspace) else {
+            break;
+        };
+        let Ok(fit) = fit_ellipse(&rim) else {
+            break;
+        };
+        let next = BoundingBox::around_ellipse(&fit.ellipse);
+        // A refined box far from the detector's is the network drawing a drogue where
+        // there is none: keep the detector's.
+        if !(next.width.is_finite() && next.height.is_finite()) || next.iou(&current) < 0.2 {
+            break;
+        }
+        current = next;
+        last_rim = Some(fit.ellipse);
+    }
+    let snapped = refinement
+        .snap
+        .zip(last_rim)
+        .and_then(|(snap, rim)| snap_rim(image, &rim, &snap));
+    if let Some(rim) = snapped {
+        current = BoundingBox::around_ellipse(&rim);
+    }
+    current
+}
+
+/// The rim landmarks the refiner (or the landmark network) finds in `bbox`.
+fn rim_points(
+    network: &Network,
+    image: &GrayImage,
+    bbox: &BoundingBox,
+    workspace: &mut Workspace,
+) -> Result<Vec<drogue_geometry::nalgebra::Point2<f64>>> {
+    let input = box_input(image, bbox, network.config().input);
+    let out = network.forward(&input, 1, workspace)?;
+    Ok(denormalise(&out.values[2 * INNER_LANDMARKS..], bbox))
 }
 
 #[cfg(test)]
@@ -738,7 +770,7 @@ mod tests {
     /// A pipeline whose landmark network shrinks a box by 0.95 a pass and whose refiners
     /// by twice their `radii` (0.45: 0.9, 0.4: 0.8, 0.35: 0.7), so the final size tells
     /// which passes ran.
-    fn shrinking(radii: &[f32]) -> Pipeline {
+    fn shrinking(radii: &[f32]) -> Finder {
         let p = Pipeline::new(
             circles(Arch::Mpdcnn, 0.475),
             drogue_geometry::Camera::platform_default(),
@@ -746,18 +778,26 @@ mod tests {
             Default::default(),
         )
         .unwrap_or_else(|e| panic!("{e}"));
-        p.with_refiners(radii.iter().map(|&r| circles(Arch::Sc2, r)).collect())
+        untrained_finder(p)
+            .with_refiners(radii.iter().map(|&r| circles(Arch::Sc2, r)).collect())
             .unwrap_or_else(|e| panic!("{e}"))
     }
 
-    /// A pipeline whose landmark network draws the rim filling its box ([`circles`]).
-    fn circles_pipeline() -> Result<Pipeline> {
+    /// A finder of `pipeline` with an untrained detector (the tests give it boxes).
+    fn untrained_finder(pipeline: Pipeline) -> Finder {
+        let detector = Detector::new(Default::default()).unwrap_or_else(|e| panic!("{e}"));
+        Finder::new(pipeline, detector)
+    }
+
+    /// A finder whose landmark network draws the rim filling its box ([`circles`]).
+    fn circles_pipeline() -> Result<Finder> {
         Pipeline::new(
             circles(Arch::Mpdcnn, 0.5),
             drogue_geometry::Camera::platform_default(),
             Default::default(),
             Default::default(),
         )
+        .map(untrained_finder)
     }
 
     /// A 640 × 480 frame of a drogue-like disc on grey: a black hub (radius 24) in a white
@@ -775,7 +815,7 @@ mod tests {
         })
     }
 
-    fn refined_side(p: &Pipeline, passes: &[usize], polish: bool) -> f64 {
+    fn refined_side(p: &Finder, passes: &[usize], polish: bool) -> f64 {
         let image = GrayImage::from_pixel(640, 480, image::Luma([128]));
         let start = BoundingBox::new(220.0, 140.0, 200.0, 200.0).unwrap_or_else(|e| panic!("{e}"));
         let refinement = Refinement {

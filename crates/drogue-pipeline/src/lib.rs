@@ -14,12 +14,13 @@ use thiserror::Error;
 mod detect;
 mod experiments;
 mod find_config;
+mod measure_refined;
 mod refinement;
 mod snap;
 mod track;
 mod washed;
 
-pub use detect::{FinderWorkspace, Finding, Found, NoDrogue};
+pub use detect::{Finder, FinderWorkspace, Finding, Found, NoDrogue};
 pub use find_config::FindConfig;
 pub use refinement::{
     CloserLook, CoarseRetry, MAX_STAGES, Refinement, StagePasses, Verification, verified_score,
@@ -89,13 +90,6 @@ pub struct Pipeline {
     geometry: DrogueGeometry,
     config: MeasureConfig,
     drogue_check: Option<DrogueCheck>,
-    /// The box refiners, in order: each refines the box the one before it left (its rim
-    /// landmarks' ellipse), each trained on boxes closer than the one before; none: the
-    /// landmark network refines ([`Pipeline::with_refiners`]).
-    refiners: Vec<std::sync::Arc<Network>>,
-    /// The detector trained on regions around candidate boxes that checks the refined box
-    /// of every detection ([`Pipeline::with_verifier`]); `None`: no such check.
-    verifier: Option<std::sync::Arc<drogue_detect::Verifier>>,
 }
 
 /// The image evidence a box must show to count as a drogue. The network draws a drogue in
@@ -185,8 +179,6 @@ impl Pipeline {
             geometry,
             config,
             drogue_check: Some(DrogueCheck::default()),
-            refiners: Vec::new(),
-            verifier: None,
         })
     }
 

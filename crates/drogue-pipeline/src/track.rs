@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::detect::{FinderWorkspace, Finding};
 use crate::refinement::{Refinement, SquareRegion};
-use crate::{FrameMeasurement, Pipeline};
+use crate::{Finder, FrameMeasurement};
 
 /// Settings of the position filter.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -565,18 +565,17 @@ impl Tracker {
     /// Track one frame taken at time `t` (seconds; frames must come in time order).
     ///
     /// ```no_run
-    /// # let (p, det, frames): (drogue_pipeline::Pipeline, drogue_detect::Detector, Vec<(f64, image::GrayImage)>) = todo!();
+    /// # let (finder, frames): (drogue_pipeline::Finder, Vec<(f64, image::GrayImage)>) = todo!();
     /// let mut tracker = drogue_pipeline::Tracker::new(Default::default());
     /// let mut ws = drogue_pipeline::FinderWorkspace::default();
     /// for (t, frame) in &frames {
-    ///     let f = tracker.track(&p, &det, frame, *t, &mut ws);
+    ///     let f = tracker.track(&finder, frame, *t, &mut ws);
     ///     println!("{t:.3} s: {} {:?}", f.status.name(), f.filtered);
     /// }
     /// ```
     pub fn track(
         &mut self,
-        pipeline: &Pipeline,
-        detector: &Detector,
+        finder: &Finder,
         frame: &GrayImage,
         t: f64,
         ws: &mut FinderWorkspace,
@@ -608,6 +607,7 @@ impl Tracker {
         }
         self.last_size = Some(size);
         self.last_time = Some(t);
+        let (pipeline, detector) = (finder.pipeline(), finder.detector());
         let camera = *pipeline.camera();
         let mut status = TrackStatus::Lost;
         let mut result: Option<(BoundingBox, FrameMeasurement)> = None;
@@ -635,7 +635,7 @@ impl Tracker {
                     self.since_look += 1;
                     predicted
                 };
-                let refined = pipeline.refine_box(frame, &start, refinement, ws);
+                let refined = finder.refine_box(frame, &start, refinement, ws);
                 match pipeline.measure_refined(frame, &refined, washed, &mut ws.network) {
                     Ok(found) => result = Some(found),
                     Err(e) => notes.push(format!("not at the predicted place ({e}); re-detecting")),
@@ -648,7 +648,7 @@ impl Tracker {
         // 2. Otherwise ask the detector.
         if result.is_none() {
             self.since_look = 0;
-            match pipeline.find(detector, frame, self.config.refinement, ws) {
+            match finder.find(frame, self.config.refinement, ws) {
                 Ok(Finding::Found(found)) => {
                     score = Some(found.score);
                     match found.measurement {
