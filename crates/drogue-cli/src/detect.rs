@@ -400,7 +400,7 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
         Some(_) => Thresholds::Calibrating,
         None => Thresholds::Configured,
     };
-    let pipeline = finding_pipeline(args.model.as_deref(), find.measurement)?;
+    let pipeline = finding_pipeline(args.model.as_deref(), &find)?;
     let finder = build_finder(
         pipeline,
         Some(&detector_dir),

@@ -81,21 +81,24 @@ pub fn default_verifier() -> PathBuf {
 }
 
 /// The pipeline that measures the drogues a finder finds ([`build_finder`]): the landmark
-/// model and the measurement's settings (`--config`'s `measurement`).
-pub fn finding_pipeline(
-    model: Option<&Path>,
-    measurement: drogue_geometry::MeasureConfig,
-) -> Result<Pipeline> {
+/// model, the measurement's settings (`--config`'s `measurement`) and its no-drogue
+/// check (`drogue_check`).
+pub fn finding_pipeline(model: Option<&Path>, find: &FindConfig) -> Result<Pipeline> {
     let model = model
         .map(Path::to_path_buf)
         .unwrap_or_else(crate::eval::default_model);
     let network = crate::eval::load_network(&model)?;
-    Ok(Pipeline::new(
+    let pipeline = Pipeline::new(
         network,
         drogue_geometry::Camera::platform_default(),
         Default::default(),
-        measurement,
-    )?)
+        find.measurement,
+    )?;
+    Ok(if find.drogue_check {
+        pipeline
+    } else {
+        pipeline.with_drogue_check(None)
+    })
 }
 
 /// What a finder's thresholds are.

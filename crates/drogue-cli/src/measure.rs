@@ -22,8 +22,8 @@ use serde_json::Value;
 /// 16], "outer": [[u, v] × 32]}, pixels, optionally with ground truth "drogue":
 /// {"position": [x, y, z], "axis": [x, y, z]}, in which case errors are reported too. A
 /// line that cannot be read or measured is reported (FILE:LINE: why) and the others are
-/// still measured; the exit status is then 1. With --image (and --box or --boxes) or --data,
-/// the network finds the landmarks in each box first (--image without a box, or --data with
+/// still measured; the exit status is then 1. With --image (and --boxes) or --data, the
+/// network finds the landmarks in each box first (--image without a box, or --data with
 /// --detect: the learned detector finds the box, whose centre then feeds equation 10); an unreadable image, a box mostly
 /// outside the image or of a few pixels, or a box with no drogue gives an error record for
 /// that image.
@@ -31,57 +31,43 @@ use serde_json::Value;
 #[command(group(clap::ArgGroup::new("source").required(true).multiple(true).arg("print_config")))]
 pub struct MeasureArgs {
     /// The landmark file (JSON lines); `-` reads standard input.
-    #[arg(long, value_name = "FILE", group = "source", conflicts_with_all = ["images", "data", "boxes", "bbox"])]
+    #[arg(long, value_name = "FILE", group = "source", conflicts_with_all = ["images", "data", "boxes", "detect"])]
     landmarks: Option<PathBuf>,
 
-    /// Images to measure (PNG or JPEG; colour is converted to grey), with --box or --boxes,
-    /// or without either: the detector finds the drogue.
+    /// Images to measure (PNG or JPEG; colour is converted to grey), with --boxes, or
+    /// without: the detector finds the drogue.
     #[arg(long = "image", value_name = "IMG", num_args = 1.., group = "source")]
     images: Vec<PathBuf>,
 
     /// A dataset folder (annotations.json and images): every annotated drogue, boxes from the
     /// annotations, cameras from the images' `camera` (else --camera), errors against the
     /// ground truth where the annotations carry it.
-    #[arg(long, value_name = "DIR", group = "source", conflicts_with_all = ["images", "boxes", "bbox"])]
+    #[arg(long, value_name = "DIR", group = "source", conflicts_with_all = ["images", "boxes"])]
     data: Option<PathBuf>,
 
-    /// With --data: find each image's drogue with the detector instead of taking the
-    /// annotation's box (every image is measured once; errors against its annotation's
-    /// truth).
-    #[arg(long, requires = "data")]
-    detect: bool,
-
-    /// The detector for --image without a box and --detect [default: models/detector or
-    /// $DROGUE_DETECTOR].
-    #[arg(long, value_name = "DIR")]
-    detector: Option<PathBuf>,
+    /// Find each drogue with the detector in DIR (the shipped one, models/detector or
+    /// $DROGUE_DETECTOR, when DIR is left out): with --data, instead of taking the
+    /// annotations' boxes (every image measured once, errors against its annotation's
+    /// truth); with --image, which detector finds the drogue where no box is given.
+    #[arg(long, value_name = "DIR", num_args = 0..=1, conflicts_with = "boxes")]
+    detect: Option<Option<PathBuf>>,
 
     /// With the detector: the box refiners.
     #[command(flatten)]
     refiners: crate::finder::RefinerArgs,
 
-    /// With the detector: its expert settings.
+    /// Expert settings (`measurement`, `drogue_check`, `given_boxes.snap` for boxes from
+    /// another detector, and the detector's).
     #[command(flatten)]
     settings: crate::config::ConfigArgs,
 
-    /// Snap each given box to the drogue's rim before measuring: one landmark-network pass
-    /// in the box, its rim ellipse snapped to the image's edge, and the measurement in the
-    /// snapped rim's tight box. For boxes from another detector: the network places the
-    /// rim where the box says it is, so a box's scale error otherwise becomes the depth's
-    /// (docs/DETECTION.md). Where the rim shows no edge the measurement is in the
-    /// network pass's box. The detector's boxes (--detect) are always snapped.
-    #[arg(long, conflicts_with = "detect")]
-    snap: bool,
-
-    /// The drogue box `x,y,w,h` (pixels, top-left corner) for every --image.
-    #[arg(long = "box", value_name = "X,Y,W,H", value_parser = parse_box, conflicts_with = "boxes")]
-    bbox: Option<[f64; 4]>,
-
-    /// Boxes per image, JSON lines `{"image": PATH, "bbox": [x, y, w, h]}` (paths relative
-    /// to the file): every line is measured, or with --image only those images (an --image
-    /// the file has no box for is an error record).
-    #[arg(long, value_name = "FILE", group = "source")]
-    boxes: Option<PathBuf>,
+    /// The drogue's boxes: one box `X,Y,W,H` (pixels, top-left corner) for every
+    /// --image, or a file of boxes per image, JSON lines `{"image": PATH, "bbox": [x, y,
+    /// w, h]}` (paths relative to the file): every line is measured, or with --image only
+    /// those images (an --image the file has no box for is an error record). A value of
+    /// numbers and commas is a box (a file so named: `./1,2,3,4`).
+    #[arg(long, value_name = "X,Y,W,H|FILE", value_parser = parse_boxes, group = "source")]
+    boxes: Option<Boxes>,
 
     /// The landmark model for --image and --data [default: the shipped MPDCNN,
     /// models/mpdcnn, or $DROGUE_MODEL].
@@ -96,11 +82,6 @@ pub struct MeasureArgs {
     /// Write into a non-empty --annotate folder.
     #[arg(long)]
     force: bool,
-
-    /// Do not check that the image under the predicted ellipses looks like a drogue (a hub
-    /// darker than the canopy, an edge along the rim): measure every box as a drogue.
-    #[arg(long)]
-    no_drogue_check: bool,
 
     /// Camera file: the project's JSON {"fx", "fy", "cx", "cy", "distortion": [k1, k2, p1,
     /// p2, k3]} or a ROS camera_info YAML (.yaml/.yml). Landmarks are undistorted before
@@ -118,6 +99,23 @@ pub struct MeasureArgs {
     /// give {"id", "line", "error"} records.
     #[arg(long)]
     json: bool,
+}
+
+/// `--boxes`: one box for every image, or a file of boxes.
+#[derive(Debug, Clone)]
+enum Boxes {
+    One([f64; 4]),
+    File(PathBuf),
+}
+
+/// A value of numbers and commas is a box; anything else a file.
+fn parse_boxes(s: &str) -> std::result::Result<Boxes, String> {
+    let numeric = |c: char| c.is_ascii_digit() || ".,+-eE ".contains(c);
+    if s.contains(',') && s.chars().all(numeric) {
+        parse_box(s).map(Boxes::One)
+    } else {
+        Ok(Boxes::File(PathBuf::from(s)))
+    }
 }
 
 fn parse_box(s: &str) -> std::result::Result<[f64; 4], String> {
@@ -388,10 +386,10 @@ fn load_pipeline(
         .unwrap_or_else(crate::eval::default_model);
     let network = crate::eval::load_network(&model)?;
     let pipeline = drogue_pipeline::Pipeline::new(network, *camera, *geometry, *config)?;
-    Ok(if args.no_drogue_check {
-        pipeline.with_drogue_check(None)
-    } else {
+    Ok(if args.settings.load()?.drogue_check {
         pipeline
+    } else {
+        pipeline.with_drogue_check(None)
     })
 }
 
@@ -579,14 +577,14 @@ fn collect_items(
     let mut items = Vec::new();
     let pipeline = load_pipeline(args, camera, geometry, config)?;
     let mut ws = drogue_pipeline::FinderWorkspace::default();
-    let detecting =
-        args.detect || (args.data.is_none() && args.bbox.is_none() && args.boxes.is_none());
+    let find = args.settings.load()?;
+    let snap = find.given_boxes.snap;
+    let detecting = args.detect.is_some() || (args.data.is_none() && args.boxes.is_none());
     if detecting {
-        let find = args.settings.load()?;
         // The pipeline above (model, camera, geometry, settings, check) finding.
         let finder = crate::finder::build_finder(
             pipeline,
-            args.detector.as_deref(),
+            args.detect.as_ref().and_then(|d| d.as_deref()),
             &args.refiners,
             &find,
             crate::finder::Thresholds::Configured,
@@ -650,7 +648,7 @@ fn collect_items(
             for a in by_image.get(&image.id).into_iter().flatten() {
                 let result = a
                     .bounding_box()
-                    .and_then(|b| measure_image(&per_image, &path, &b, args.snap, &mut ws))
+                    .and_then(|b| measure_image(&per_image, &path, &b, snap, &mut ws))
                     .map(|m| (m, image_camera));
                 items.push(Item {
                     id: Value::from(a.id),
@@ -665,28 +663,34 @@ fn collect_items(
         }
         return Ok(items);
     }
-    // --image with --box or --boxes.
+    // --boxes, with or without --image.
     let boxes: Vec<(
         PathBuf,
         std::result::Result<drogue_geometry::BoundingBox, String>,
-    )> = match (&args.bbox, &args.boxes) {
-        (Some([x, y, w, h]), _) => {
+    )> = match &args.boxes {
+        Some(Boxes::One([x, y, w, h])) => {
+            if args.images.is_empty() {
+                anyhow::bail!(
+                    "--boxes {x},{y},{w},{h}: a single box needs the images it is for: --image IMG"
+                );
+            }
             let b = drogue_geometry::BoundingBox::new(*x, *y, *w, *h).map_err(|e| e.to_string());
             args.images.iter().map(|p| (p.clone(), b.clone())).collect()
         }
-        (None, Some(file)) => drogue_data::read_box_lines(file)?
+        Some(Boxes::File(file)) => drogue_data::read_box_lines(file)?
             .into_iter()
             .map(|l| (l.image, l.bbox))
             .collect(),
-        (None, None) => anyhow::bail!("--image needs --box x,y,w,h or --boxes FILE"),
+        None => anyhow::bail!("--image needs --boxes X,Y,W,H or --boxes FILE"),
     };
     let same = |w: &Path, path: &Path| path.ends_with(w) || w.ends_with(path) || w == path;
     let mut boxes = boxes;
-    if args.bbox.is_none() && !args.images.is_empty() {
+    if let Some(Boxes::File(file)) = &args.boxes
+        && !args.images.is_empty()
+    {
         boxes.retain(|(path, _)| args.images.iter().any(|w| same(w, path)));
         for w in &args.images {
             if !boxes.iter().any(|(path, _)| same(w, path)) {
-                let file = args.boxes.as_deref().unwrap_or(Path::new("-"));
                 boxes.push((
                     w.clone(),
                     Err(format!("{} has no box for this image", file.display())),
@@ -696,7 +700,7 @@ fn collect_items(
     }
     for (path, b) in boxes {
         let result = b
-            .and_then(|b| measure_image(&pipeline, &path, &b, args.snap, &mut ws))
+            .and_then(|b| measure_image(&pipeline, &path, &b, snap, &mut ws))
             .map(|m| (m, *camera));
         items.push(Item {
             id: Value::from(path.display().to_string()),

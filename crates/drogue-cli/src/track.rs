@@ -78,7 +78,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
     let Some(data) = &args.data else {
         bail!("give the sequence: --data DIR");
     };
-    let pipeline = crate::finder::finding_pipeline(args.model.as_deref(), find.measurement)?;
+    let pipeline = crate::finder::finding_pipeline(args.model.as_deref(), &find)?;
     let base = crate::finder::build_finder(
         pipeline,
         args.detector.as_deref(),

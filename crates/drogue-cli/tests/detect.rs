@@ -750,7 +750,7 @@ fn measure_without_a_box_uses_the_detector() {
 }
 
 /// A box 10 % too large gives a depth about as far off (the network follows the box);
-/// `--snap` measures in the box snapped to the rim instead.
+/// `"given_boxes": {"snap": true}` measures in the box snapped to the rim instead.
 #[test]
 fn measure_snap_takes_a_loose_box_to_the_rim() {
     let (_dir, data) = rendered("flight", 3, 79);
@@ -777,7 +777,8 @@ fn measure_snap_takes_a_loose_box_to_the_rim() {
             .collect()
     };
     let loose = depth_errors(&[]);
-    let snapped = depth_errors(&["--snap"]);
+    let snap = common::settings(&data, "snap.json", r#"{"given_boxes": {"snap": true}}"#);
+    let snapped = depth_errors(&["--config", &snap]);
     assert_eq!(
         (loose.len(), snapped.len()),
         (3, 3),
@@ -787,9 +788,16 @@ fn measure_snap_takes_a_loose_box_to_the_rim() {
         assert!(*l > 0.04, "the loose box's depth error {l}");
         assert!(*s < 0.5 * l, "snapped {s} against loose {l}");
     }
-    // The detector's boxes are snapped already: --snap with --detect is refused.
-    let out = drogue(&["measure", "--data", d, "--detect", "--snap"]);
-    refused(&out, &["--snap"]);
+    // The setting is the given boxes': the detector's are snapped by its own refinement,
+    // and are the same with it.
+    let detected = |extra: &[&str]| {
+        let mut args = vec!["measure", "--data", d, "--detect", "--json"];
+        args.extend_from_slice(extra);
+        let out = drogue(&args);
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        out.stdout
+    };
+    assert_eq!(detected(&[]), detected(&["--config", &snap]));
 }
 
 /// The flight camera as a camera file (the dataset's images carry it too).

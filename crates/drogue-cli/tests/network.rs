@@ -349,7 +349,7 @@ fn a_corrupt_model_is_a_clear_error() {
         "measure",
         "--image",
         s(&repo().join("docs/images/platform_sequence.jpg")),
-        "--box",
+        "--boxes",
         "10,10,80,80",
         "--model",
         s(&model),
@@ -358,6 +358,69 @@ fn a_corrupt_model_is_a_clear_error() {
     let stderr = text(&out.stderr);
     assert!(!stderr.contains("panicked"), "{stderr}");
     assert!(stderr.contains("model.safetensors"), "{stderr}");
+}
+
+/// A box on no drogue is refused by the no-drogue check, and measured as a drogue with
+/// `"drogue_check": false`; one box for several images, and a file of boxes read with the
+/// same flag.
+#[test]
+fn the_no_drogue_check_is_a_setting_and_boxes_are_one_flag() {
+    let dir = tempfile::tempdir().unwrap();
+    let image = repo().join("docs/images/platform_sequence.jpg");
+    let img = s(&image);
+    // A corner of the contact sheet, far from any drogue's rim.
+    let run = |extra: &[&str]| {
+        let mut args = vec![
+            "measure",
+            "--image",
+            img,
+            img,
+            "--boxes",
+            "2,2,40,40",
+            "--json",
+        ];
+        args.extend_from_slice(extra);
+        drogue(&args)
+    };
+    let checked = run(&[]);
+    assert_eq!(checked.status.code(), Some(1), "{}", text(&checked.stderr));
+    let records = json_lines(&checked.stdout);
+    assert_eq!(records.len(), 2, "one record per image");
+    assert!(
+        records
+            .iter()
+            .all(|r| r["error"].as_str().is_some_and(|e| e.contains("no drogue"))),
+        "{records:?}"
+    );
+    let off = common::settings(dir.path(), "off.json", r#"{"drogue_check": false}"#);
+    let unchecked = run(&["--config", &off]);
+    assert!(unchecked.status.success(), "{}", text(&unchecked.stderr));
+    let records = json_lines(&unchecked.stdout);
+    assert_eq!(records.len(), 2);
+    assert!(
+        records.iter().all(|r| r["position"].is_array()),
+        "{records:?}"
+    );
+    // The same box from a file of boxes.
+    let file = dir.path().join("boxes.jsonl");
+    std::fs::write(
+        &file,
+        format!("{{\"image\": {:?}, \"bbox\": [2, 2, 40, 40]}}\n", img),
+    )
+    .unwrap();
+    let out = drogue(&["measure", "--boxes", s(&file), "--json", "--config", &off]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let from_file = json_lines(&out.stdout);
+    assert_eq!(from_file.len(), 1);
+    assert_eq!(from_file[0]["position"], records[0]["position"]);
+    // A malformed box is refused by the parser, naming what it expected.
+    let out = drogue(&["measure", "--image", img, "--boxes", "1,2,3"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        text(&out.stderr).contains("4 numbers"),
+        "{}",
+        text(&out.stderr)
+    );
 }
 
 #[test]

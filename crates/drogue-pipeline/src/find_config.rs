@@ -36,8 +36,11 @@ use crate::{PipelineError, Refinement, Result, TrackerConfig};
 /// );
 /// assert_eq!(m.measurement.threshold_px, 10.0);
 /// assert_eq!(FindConfig::from_json(&m.to_json()).unwrap(), m);
+/// // The check and the given boxes' snap.
+/// let g = FindConfig::from_json(r#"{"drogue_check": false, "given_boxes": {"snap": true}}"#).unwrap();
+/// assert!(!g.drogue_check && g.given_boxes.snap && FindConfig::default().drogue_check);
 /// ```
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FindConfig {
     /// The detector's score threshold (0–1); `null`: the detector's own, chosen on its
@@ -59,6 +62,42 @@ pub struct FindConfig {
     /// fit (`"direct"` or `{"ransac": {"config": {"inlier_threshold": 1.5}, "seed": 0}}`)
     /// and the coaxial choice's weight.
     pub measurement: MeasureConfig,
+    /// Whether the image under each box's predicted ellipses must look like a drogue (a
+    /// hub darker than the canopy, an edge along the rim: [`crate::DrogueCheck`]) before
+    /// it is measured; `false`: every box is measured as a drogue (the detector's too, so
+    /// that then only its threshold and the verifier decide).
+    pub drogue_check: bool,
+    /// How the boxes given to `drogue measure` (`--boxes`, a dataset's annotations) are
+    /// used.
+    pub given_boxes: GivenBoxes,
+}
+
+impl Default for FindConfig {
+    fn default() -> Self {
+        Self {
+            threshold: None,
+            verifier_threshold: None,
+            refinement: Refinement::default(),
+            tracking: TrackerConfig::default(),
+            measurement: MeasureConfig::default(),
+            drogue_check: true,
+            given_boxes: GivenBoxes::default(),
+        }
+    }
+}
+
+/// How boxes given by the user (another detector's, or a dataset's annotations) are used.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GivenBoxes {
+    /// Snap each given box to the drogue's rim before measuring: one landmark-network pass
+    /// in the box, its rim ellipse snapped to the image's edge, and the measurement in the
+    /// snapped rim's tight box ([`crate::Pipeline::refine_box`]). For boxes from another
+    /// detector: the network places the rim where the box says it is, so a box's scale
+    /// error otherwise becomes the depth's (docs/DETECTION.md). Where the rim shows no
+    /// edge the measurement is in the network pass's box. Default `false` (the detector's
+    /// own boxes are always snapped, by `refinement.snap`).
+    pub snap: bool,
 }
 
 /// The most RANSAC subsets a frame may draw (each costs microseconds; more is a typo).

@@ -21,7 +21,7 @@ mod track;
 mod washed;
 
 pub use detect::{Finder, FinderWorkspace, Finding, Found, NoDrogue};
-pub use find_config::FindConfig;
+pub use find_config::{FindConfig, GivenBoxes};
 pub use refinement::{
     CloserLook, CoarseRetry, MAX_STAGES, Refinement, StagePasses, Verification, verified_score,
 };
@@ -97,7 +97,7 @@ pub struct Pipeline {
 /// than the canopy ([`hub_contrast`]) and the rim must be an edge ([`rim_edge`]).
 ///
 /// The defaults were chosen with `examples/no_drogue_study.rs` on the shipped model (the
-/// figures: docs/CHOICES.md). `drogue measure --no-drogue-check` turns the check off.
+/// figures: docs/CHOICES.md). `"drogue_check": false` in `--config` turns the check off.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DrogueCheck {
     /// Least [`hub_contrast`]. Default 0.05.
