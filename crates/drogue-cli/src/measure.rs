@@ -482,18 +482,6 @@ fn detect_and_measure(
     })
 }
 
-/// How a given box is snapped to the rim (`--snap`): one landmark-network pass (the
-/// measuring pipeline has no refiner), then the snap.
-const SNAP_GIVEN: drogue_pipeline::Refinement = drogue_pipeline::Refinement {
-    passes: drogue_pipeline::StagePasses::from_array([1, 0, 0, 0]),
-    polish: false,
-    closer_look: None,
-    snap: Some(drogue_pipeline::RimSnap::DEFAULT),
-    washed_canopy: None,
-    coarse_retry: None,
-    verification: None,
-};
-
 fn measure_image(
     pipeline: &drogue_pipeline::Pipeline,
     path: &Path,
@@ -503,7 +491,7 @@ fn measure_image(
 ) -> std::result::Result<Measured, String> {
     let image = crate::images::open_grey(path)?;
     let bbox = &if snap {
-        pipeline.refine_box(&image, given, SNAP_GIVEN, ws)
+        pipeline.snap_box(&image, given, &drogue_pipeline::RimSnap::DEFAULT, ws)
     } else {
         *given
     };
@@ -515,7 +503,7 @@ fn measure_image(
     let overlap = given.iou(bbox);
     if snap && overlap < 0.5 {
         measurement.notes.push(format!(
-            "--snap moved the box far from the one given (IoU {overlap:.2}): the given box is not the drogue's rim box, and the position is from the snapped one"
+            "the given box's snap moved it far from the one given (IoU {overlap:.2}): the given box is not the drogue's rim box, and the position is from the snapped one"
         ));
     }
     Ok(Measured {

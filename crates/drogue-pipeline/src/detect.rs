@@ -641,22 +641,32 @@ impl Finder {
 }
 
 impl Pipeline {
-    /// A given box (another detector's) snapped to the drogue's rim: the landmark
-    /// network's passes (`refinement`'s first stage's) and the snap, as a finder without
-    /// box refiners does ([`Finder::refine_box`]).
+    /// A given box (another detector's) snapped to the drogue's rim: one landmark-network
+    /// pass in the box, then its rim snapped to the image's edge (`snap`), as a finder
+    /// without box refiners refines ([`Finder::refine_box`]); the pass's box where the rim
+    /// shows no edge, the given box where the pass fails.
     ///
     /// ```no_run
     /// # let (p, frame, given): (drogue_pipeline::Pipeline, image::GrayImage, drogue_geometry::BoundingBox) = todo!();
-    /// let snapped = p.refine_box(&frame, &given, Default::default(), &mut Default::default());
+    /// let snapped = p.snap_box(&frame, &given, &Default::default(), &mut Default::default());
     /// ```
-    pub fn refine_box(
+    pub fn snap_box(
         &self,
         image: &GrayImage,
-        bbox: &BoundingBox,
-        refinement: Refinement,
+        given: &BoundingBox,
+        snap: &crate::RimSnap,
         workspace: &mut FinderWorkspace,
     ) -> BoundingBox {
-        refine_with(self, &[], image, bbox, refinement, workspace)
+        let once = Refinement {
+            passes: crate::StagePasses::from_array([1, 0, 0, 0]),
+            polish: false,
+            closer_look: None,
+            snap: Some(*snap),
+            washed_canopy: None,
+            coarse_retry: None,
+            verification: None,
+        };
+        refine_with(self, &[], image, given, once, workspace)
     }
 }
 
