@@ -141,6 +141,64 @@ pub fn fit_ellipse(points: &[Point2<f64>]) -> Result<EllipseFit> {
     finish(points, &conic_normalised, &norm)
 }
 
+/// The direct fit with a weight per point (the weighted algebraic distance): for
+/// iteratively reweighted robust fits, where a point's weight is its robust loss's weight
+/// (an outlier's near zero). The residual is the weighted RMS first-order distance.
+/// Weights must be finite and ≥ 0, and at least five points must weigh more than zero.
+///
+/// ```
+/// use drogue_geometry::{fit_ellipse_weighted, Ellipse};
+/// use nalgebra::Point2;
+/// let truth = Ellipse::new(Point2::new(100.0, 80.0), 40.0, 25.0, 0.3).unwrap();
+/// let mut points: Vec<_> = (0..24).map(|i| truth.point_at_parameter(i as f64 * 0.26)).collect();
+/// points.push(Point2::new(300.0, 300.0)); // an outlier, weighed zero
+/// let mut weights = vec![1.0; 24];
+/// weights.push(0.0);
+/// let fit = fit_ellipse_weighted(&points, &weights).unwrap();
+/// assert!((fit.ellipse.centre() - truth.centre()).norm() < 1e-9);
+/// assert!(fit_ellipse_weighted(&points, &[1.0; 3]).is_err()); // one weight per point
+/// ```
+pub fn fit_ellipse_weighted(points: &[Point2<f64>], weights: &[f64]) -> Result<EllipseFit> {
+    if weights.len() != points.len() {
+        return Err(GeometryError::InconsistentParameters(format!(
+            "{} weights for {} points",
+            weights.len(),
+            points.len()
+        )));
+    }
+    if let Some(w) = weights.iter().find(|w| !(w.is_finite() && **w >= 0.0)) {
+        return Err(GeometryError::InvalidParameter {
+            name: "weight",
+            value: *w,
+            expected: "a finite number ≥ 0",
+        });
+    }
+    let kept: Vec<Point2<f64>> = points
+        .iter()
+        .zip(weights)
+        .filter(|(_, w)| **w > 0.0)
+        .map(|(p, _)| *p)
+        .collect();
+    let norm = validate(&kept)?;
+    let conic_normalised = direct_fit_weighted(
+        points
+            .iter()
+            .zip(weights)
+            .filter(|(_, w)| **w > 0.0)
+            .map(|(p, w)| (norm.apply(*p), *w)),
+    )?;
+    let mut fit = finish(&kept, &conic_normalised, &norm)?;
+    let (mut sum, mut total) = (0.0, 0.0);
+    for (p, w) in points.iter().zip(weights) {
+        if *w > 0.0 {
+            sum += w * fit.conic.sampson_distance(*p).powi(2);
+            total += w;
+        }
+    }
+    fit.rms_residual = (sum / total).sqrt();
+    Ok(fit)
+}
+
 /// Ellipse, conic and residual in the original coordinates from the normalised solution.
 ///
 /// The ellipse's parameters are taken from the well-conditioned normalised conic and mapped
@@ -177,15 +235,20 @@ fn finish(points: &[Point2<f64>], normalised: &Conic, norm: &Normalization) -> R
 
 /// The Halíř–Flusser solve on already normalised points.
 fn direct_fit_normalised(points: impl Iterator<Item = Point2<f64>>) -> Result<Conic> {
+    direct_fit_weighted(points.map(|p| (p, 1.0)))
+}
+
+/// The Halíř–Flusser solve on already normalised, weighted points.
+fn direct_fit_weighted(points: impl Iterator<Item = (Point2<f64>, f64)>) -> Result<Conic> {
     let mut s1 = Matrix3::zeros();
     let mut s2 = Matrix3::zeros();
     let mut s3 = Matrix3::zeros();
-    for p in points {
+    for (p, w) in points {
         let d1 = Vector3::new(p.x * p.x, p.x * p.y, p.y * p.y);
         let d2 = Vector3::new(p.x, p.y, 1.0);
-        s1 += d1 * d1.transpose();
-        s2 += d1 * d2.transpose();
-        s3 += d2 * d2.transpose();
+        s1 += d1 * (w * d1).transpose();
+        s2 += d1 * (w * d2).transpose();
+        s3 += d2 * (w * d2).transpose();
     }
     let s3_inverse = s3.try_inverse().ok_or(GeometryError::CollinearPoints)?;
     let t = -s3_inverse * s2.transpose();

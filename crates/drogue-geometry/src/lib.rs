@@ -55,10 +55,13 @@ pub use baselines::{Baselines, baselines, martinez, yin};
 pub use camera::{Camera, Distortion, Intrinsics};
 pub use conic::{Conic, Ellipse};
 pub use error::{GeometryError, Result};
-pub use fit::{EllipseFit, RansacConfig, RobustFit, fit_ellipse, fit_ellipse_ransac};
+pub use fit::{
+    EllipseFit, RansacConfig, RobustFit, fit_ellipse, fit_ellipse_ransac, fit_ellipse_weighted,
+};
 pub use measure::{
     BoundingBox, COAXIAL_OFFSET_WEIGHT, CircleMeasurement, CoaxialResidual, DrogueGeometry,
     DrogueLandmarks, DrogueMeasurement, FitMethod, FusionCase, MeasureConfig, fusion_case, measure,
+    measure_contours,
 };
 pub use metrics::{LandmarkErrors, PositionError, PositionErrorSummary, axis_angle};
 pub use pose::{ChenHuang, CirclePose, chen_huang, closed_form, viewing_cone};

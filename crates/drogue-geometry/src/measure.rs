@@ -622,10 +622,46 @@ pub fn measure(
     landmarks: &DrogueLandmarks,
     bbox: &BoundingBox,
 ) -> Result<DrogueMeasurement> {
+    measure_contours(
+        camera,
+        geometry,
+        config,
+        landmarks.inner(),
+        landmarks.outer(),
+        bbox,
+    )
+}
+
+/// [`measure`] from any number of points on each contour (observed pixels): the hub's
+/// and the rim's edge points of the full-resolution contour stage, or the landmarks.
+/// At least five points per contour (a contour with fewer is unusable, as in `measure`).
+///
+/// ```
+/// use drogue_geometry::*;
+/// use nalgebra::Vector3;
+/// let cam = Camera::platform_default();
+/// let g = DrogueGeometry::default();
+/// let axis = Vector3::new(0.1, 0.2, -1.0).normalize();
+/// let hub = Vector3::new(-0.2, 0.1, 6.0);
+/// let inner = Circle3::new(hub, axis, g.inner_radius()).unwrap();
+/// let outer = Circle3::new(hub + axis * g.depth(), axis, g.outer_radius()).unwrap();
+/// let (i, o) = (inner.project_points(&cam, 90, 0.0).unwrap(), outer.project_points(&cam, 200, 0.0).unwrap());
+/// let bbox = BoundingBox::around_ellipse(&outer.image_conic(&cam).unwrap().to_ellipse().unwrap());
+/// let m = measure_contours(&cam, &g, &MeasureConfig::default(), &i, &o, &bbox).unwrap();
+/// assert!((m.position - hub).norm() < 1e-9 * 6.0);
+/// ```
+pub fn measure_contours(
+    camera: &Camera,
+    geometry: &DrogueGeometry,
+    config: &MeasureConfig,
+    inner_points: &[Point2<f64>],
+    outer_points: &[Point2<f64>],
+    bbox: &BoundingBox,
+) -> Result<DrogueMeasurement> {
     config.validate()?;
     let box_centre = camera.undistort_pixel(bbox.centre())?;
-    let inner = measure_circle(camera, landmarks.inner(), geometry.inner_radius(), config);
-    let outer = measure_circle(camera, landmarks.outer(), geometry.outer_radius(), config);
+    let inner = measure_circle(camera, inner_points, geometry.inner_radius(), config);
+    let outer = measure_circle(camera, outer_points, geometry.outer_radius(), config);
     let mut notes = Vec::new();
     let merged = |p: &[CirclePose; 2]| angle_between(&p[0].normal, &p[1].normal) < MERGED_NORMALS;
 

@@ -1,0 +1,360 @@
+//! One contour refined: edge search along the normals of the current ellipse, a robust
+//! refit, the band narrowed, repeated.
+
+use drogue_geometry::nalgebra::{Point2, Vector2};
+use drogue_geometry::{Camera, Ellipse, fit_ellipse_weighted};
+use image::GrayImage;
+
+use crate::profile::{LinearLight, Polarity, Profile};
+use crate::{ContourConfig, ContourError};
+
+/// A contour measured in the image.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RefinedContour {
+    /// The ellipse fitted to the kept edge points, ideal (undistorted) pixels.
+    pub ellipse: Ellipse,
+    /// The kept edge points, observed pixels of the image (what the geometry measures).
+    pub points: Vec<Point2<f64>>,
+    /// Normals searched in the last round.
+    pub normals: usize,
+    /// Share of the last round's normals whose edge point was kept.
+    pub inlier_share: f64,
+    /// RMS distance of the kept points to the ellipse, pixels.
+    pub rms_px: f64,
+    /// The arc of the contour the kept points cover, degrees (360 less the widest gap).
+    pub arc_deg: f64,
+}
+
+/// An observed pixel for an ideal one (the camera's distortion applied).
+fn observed(camera: &Camera, ideal: Point2<f64>) -> Point2<f64> {
+    match camera.distortion() {
+        Some(d) => camera.ideal_from_normalized(d.distort(camera.normalize_ideal(ideal))),
+        None => ideal,
+    }
+}
+
+/// A point of the ellipse at parameter `t`, its outward unit normal and its radius of
+/// curvature.
+fn frame_at(e: &Ellipse, t: f64) -> (Point2<f64>, Vector2<f64>, f64) {
+    let (a, b) = (e.semi_major(), e.semi_minor());
+    let (s, c) = t.sin_cos();
+    let (sa, ca) = e.angle().sin_cos();
+    let rotate = |x: f64, y: f64| Vector2::new(ca * x - sa * y, sa * x + ca * y);
+    let point = e.centre() + rotate(a * c, b * s);
+    let normal = rotate(b * c, a * s);
+    let length = normal.norm();
+    let radius = (a * a * s * s + b * b * c * c).powf(1.5) / (a * b);
+    (point, normal / length, radius)
+}
+
+/// The ellipse's perimeter (Ramanujan's second approximation).
+fn perimeter(e: &Ellipse) -> f64 {
+    let (a, b) = (e.semi_major(), e.semi_minor());
+    let h = ((a - b) / (a + b)).powi(2);
+    std::f64::consts::PI * (a + b) * (1.0 + 3.0 * h / (10.0 + (4.0 - 3.0 * h).sqrt()))
+}
+
+/// The median of `v` (reordered), 0 for none.
+fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let mid = v.len() / 2;
+    let (_, m, _) = v.select_nth_unstable_by(mid, f64::total_cmp);
+    *m
+}
+
+/// One edge point of a round: where, the parameter of its normal, and its polarity.
+#[derive(Debug, Clone, Copy)]
+struct Found {
+    ideal: Point2<f64>,
+    t: f64,
+    sigma: f64,
+}
+
+/// Search every normal of `ellipse` within `band` for the edge of `polarity`, sampling
+/// `tails` further for the blurred edge's gradient.
+fn search(
+    light: &LinearLight,
+    camera: &Camera,
+    ellipse: &Ellipse,
+    polarity: Polarity,
+    (band, tails): (f64, f64),
+    config: &ContourConfig,
+    profile: &mut Profile,
+) -> (usize, Vec<Found>) {
+    let normals = ((perimeter(ellipse) / config.spacing_px).round() as usize)
+        .clamp(config.min_normals, config.max_normals);
+    let to_image = |p: Point2<f64>| observed(camera, p);
+    // Per normal the best edge of each sign (brighter outward, darker outward).
+    let mut edges: Vec<Option<(f64, [Option<crate::Edge>; 2])>> = Vec::with_capacity(normals);
+    for k in 0..normals {
+        let t = k as f64 * std::f64::consts::TAU / normals as f64;
+        let (origin, normal, radius) = frame_at(ellipse, t);
+        // The peak is looked for within the band; the samples reach past it by the
+        // blurred edge's tails, so that its centroid is whole wherever the peak lies.
+        let reach = band + tails;
+        if !profile.sample(light, origin, normal, reach, config.step_px, &to_image) {
+            edges.push(None);
+            continue;
+        }
+        let at = |sign: f64| {
+            profile
+                .edge(sign, reach, band, config.step_px, config.min_gradient)
+                .map(|mut e| {
+                    if config.curvature_correction {
+                        // The blurred curved edge's gradient sits σ²/2R towards the
+                        // centre of curvature.
+                        e.offset += e.sigma * e.sigma / (2.0 * radius.max(1.0));
+                    }
+                    e
+                })
+        };
+        let pair = match polarity {
+            Polarity::DarkInside => [at(1.0), None],
+            Polarity::BrightInside => [None, at(-1.0)],
+            Polarity::Either => [at(1.0), at(-1.0)],
+        };
+        edges.push(Some((t, pair)));
+    }
+    // The rim's polarity, decided per arc of 16 sectors: the sign whose edges are stronger.
+    let sectors = 16;
+    let mut choice = [0usize; 16];
+    if polarity == Polarity::Either {
+        let mut strength = [[0.0f64; 2]; 16];
+        for (k, e) in edges.iter().enumerate() {
+            if let Some((_, pair)) = e {
+                let sector = k * sectors / normals;
+                for (sign, edge) in pair.iter().enumerate() {
+                    if let Some(edge) = edge {
+                        strength[sector][sign] += edge.strength.abs();
+                    }
+                }
+            }
+        }
+        for (c, s) in choice.iter_mut().zip(strength) {
+            *c = usize::from(s[1] > s[0]);
+        }
+    } else if polarity == Polarity::BrightInside {
+        choice = [1; 16];
+    }
+    let mut found = Vec::with_capacity(normals);
+    for (k, e) in edges.iter().enumerate() {
+        if let Some((t, pair)) = e
+            && let Some(edge) = pair[choice[k * sectors / normals]]
+        {
+            let (origin, normal, _) = frame_at(ellipse, *t);
+            found.push(Found {
+                ideal: origin + normal * edge.offset,
+                t: *t,
+                sigma: edge.sigma,
+            });
+        }
+    }
+    (normals, found)
+}
+
+/// Tukey-weighted refits of an ellipse to `points`, starting from `start`'s distances:
+/// the fit, each point's distance to it and the robust standard deviation.
+fn robust_fit(
+    points: &[Point2<f64>],
+    start: &Ellipse,
+    config: &ContourConfig,
+) -> Result<(Ellipse, Vec<f64>, f64), ContourError> {
+    let mut conic = start.conic();
+    let mut ellipse = *start;
+    let mut weights = vec![1.0; points.len()];
+    let mut residuals = vec![0.0; points.len()];
+    let mut sigma = f64::INFINITY;
+    for _ in 0..6 {
+        for (r, p) in residuals.iter_mut().zip(points) {
+            *r = conic.sampson_distance(*p);
+        }
+        let mut sorted = residuals.clone();
+        // Robust σ from the median distance (1.4826 × MAD of a distance centred on 0),
+        // never below a hundredth of a pixel (exact points).
+        sigma = (1.4826 * median(&mut sorted)).max(0.01);
+        let c = config.tukey * sigma;
+        for (w, r) in weights.iter_mut().zip(&residuals) {
+            let u = r / c;
+            *w = if u < 1.0 { (1.0 - u * u).powi(2) } else { 0.0 };
+        }
+        let fit =
+            fit_ellipse_weighted(points, &weights).map_err(|e| ContourError::Fit(e.to_string()))?;
+        conic = fit.conic;
+        ellipse = fit.ellipse;
+    }
+    for (r, p) in residuals.iter_mut().zip(points) {
+        *r = conic.sampson_distance(*p);
+    }
+    Ok((ellipse, residuals, sigma))
+}
+
+/// The arc covered by points at parameters `t` (radians, any order): 360° less the widest
+/// gap, degrees.
+fn arc_deg(mut t: Vec<f64>) -> f64 {
+    if t.len() < 2 {
+        return 0.0;
+    }
+    t.sort_by(f64::total_cmp);
+    let tau = std::f64::consts::TAU;
+    let mut widest = t[0] + tau - t[t.len() - 1];
+    for w in t.windows(2) {
+        widest = widest.max(w[1] - w[0]);
+    }
+    (tau - widest).to_degrees()
+}
+
+/// The contour near `start` (an ellipse in ideal pixels, e.g. fitted to the network's
+/// landmarks) measured in `image`: edge points along its normals, a robust refit, the band
+/// narrowed and the search repeated ([`ContourConfig::rounds`]). Errors when too few points
+/// are kept, they cover too short an arc, or the ellipse moves too far from `start`; the
+/// caller then keeps the network's contour.
+///
+/// ```
+/// use drogue_contour::{ContourConfig, Polarity, refine_contour};
+/// use drogue_geometry::{Camera, Ellipse, nalgebra::Point2};
+/// let blank = image::GrayImage::from_pixel(100, 100, image::Luma([128]));
+/// let start = Ellipse::new(Point2::new(50.0, 50.0), 30.0, 20.0, 0.3).unwrap();
+/// let e = refine_contour(&blank, &Camera::platform_default(), &start, Polarity::Either, &ContourConfig::default());
+/// assert!(e.unwrap_err().to_string().contains("too few edge points"));
+/// ```
+pub fn refine_contour(
+    image: &GrayImage,
+    camera: &Camera,
+    start: &Ellipse,
+    polarity: Polarity,
+    config: &ContourConfig,
+) -> Result<RefinedContour, ContourError> {
+    config.validate()?;
+    let (a, b) = (start.semi_major(), start.semi_minor());
+    if !(b >= 2.0 && a.is_finite() && start.centre().x.is_finite() && start.centre().y.is_finite())
+    {
+        return Err(ContourError::Start(format!(
+            "an ellipse of semi-axes {a:.1} × {b:.1} px (at least 2 px)"
+        )));
+    }
+    if image.width() < 4 || image.height() < 4 {
+        return Err(ContourError::Start(format!(
+            "a {}×{} image",
+            image.width(),
+            image.height()
+        )));
+    }
+    let light = LinearLight::new(image, config.gamma);
+    let mut profile = Profile::default();
+    let mut band = (config.band_share * a).clamp(config.band_min_px, config.band_max_px);
+    let mut ellipse = *start;
+    let mut last = None;
+    // How far a blurred edge's gradient reaches past its peak: 3 of its σ (from the
+    // round before; at first a blur of 1 px), at least 1.5 px.
+    let mut tails = 3.0;
+    for _ in 0..config.rounds {
+        let (normals, found) = search(
+            &light,
+            camera,
+            &ellipse,
+            polarity,
+            (band, tails),
+            config,
+            &mut profile,
+        );
+        if found.len() < config.min_inliers {
+            return Err(ContourError::TooFewPoints {
+                normals,
+                found: found.len(),
+                inliers: 0,
+                needed: config.min_inliers,
+            });
+        }
+        let points: Vec<Point2<f64>> = found.iter().map(|f| f.ideal).collect();
+        let (fit, residuals, sigma) = robust_fit(&points, &ellipse, config)?;
+        let keep = (config.inlier_sigmas * sigma).max(config.inlier_min_px);
+        let kept: Vec<usize> = (0..points.len())
+            .filter(|&i| residuals[i] <= keep)
+            .collect();
+        if kept.len() < config.min_inliers {
+            return Err(ContourError::TooFewPoints {
+                normals,
+                found: found.len(),
+                inliers: kept.len(),
+                needed: config.min_inliers,
+            });
+        }
+        band = (config.narrow_sigmas * sigma)
+            .max(config.narrow_min_px)
+            .min(band);
+        let mut blur: Vec<f64> = kept.iter().map(|&i| found[i].sigma).collect();
+        tails = (3.0 * median(&mut blur)).clamp(1.5, 12.0);
+        ellipse = fit;
+        last = Some((normals, found, points, residuals, kept));
+    }
+    let Some((normals, found, points, residuals, kept)) = last else {
+        return Err(ContourError::Setting {
+            field: "rounds",
+            expected: "at least 1",
+        });
+    };
+    let arc = arc_deg(kept.iter().map(|&i| found[i].t).collect());
+    if arc < config.min_arc_deg {
+        return Err(ContourError::ArcTooShort {
+            arc_deg: arc,
+            min_deg: config.min_arc_deg,
+        });
+    }
+    let moved = [
+        (ellipse.centre() - start.centre()).norm(),
+        (ellipse.semi_major() - a).abs(),
+        (ellipse.semi_minor() - b).abs(),
+    ]
+    .into_iter()
+    .fold(0.0, f64::max);
+    let max_px = config.max_move_share * a + 2.0;
+    if !(moved <= max_px) {
+        return Err(ContourError::MovedTooFar {
+            moved_px: moved,
+            max_px,
+        });
+    }
+    let rms = (kept.iter().map(|&i| residuals[i].powi(2)).sum::<f64>() / kept.len() as f64).sqrt();
+    Ok(RefinedContour {
+        ellipse,
+        points: kept.iter().map(|&i| observed(camera, points[i])).collect(),
+        normals,
+        inlier_share: kept.len() as f64 / normals as f64,
+        rms_px: rms,
+        arc_deg: arc,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_frame_of_a_circle_points_out_with_its_radius() {
+        let e =
+            Ellipse::new(Point2::new(10.0, 20.0), 5.0, 5.0, 0.7).unwrap_or_else(|e| panic!("{e}"));
+        for t in [0.0, 1.0, 2.5, 4.0] {
+            let (p, n, r) = frame_at(&e, t);
+            assert!(((p - e.centre()).norm() - 5.0).abs() < 1e-12);
+            assert!(((p - e.centre()).normalize() - n).norm() < 1e-12);
+            assert!((r - 5.0).abs() < 1e-12);
+        }
+        // An ellipse's curvature radius: b²/a at the major axis' end, a²/b at the minor's.
+        let e =
+            Ellipse::new(Point2::new(0.0, 0.0), 4.0, 2.0, 0.0).unwrap_or_else(|e| panic!("{e}"));
+        assert!((frame_at(&e, 0.0).2 - 1.0).abs() < 1e-12);
+        assert!((frame_at(&e, std::f64::consts::FRAC_PI_2).2 - 8.0).abs() < 1e-12);
+        assert!((perimeter(&e) - 19.376_8).abs() < 1e-3);
+    }
+
+    #[test]
+    fn the_arc_is_360_less_the_widest_gap() {
+        let quarter: Vec<f64> = (0..=90).map(|d| f64::from(d).to_radians()).collect();
+        assert!((arc_deg(quarter) - 90.0).abs() < 1e-9);
+        let whole: Vec<f64> = (0..360).map(|d| f64::from(d).to_radians()).collect();
+        assert!((arc_deg(whole) - 359.0).abs() < 1e-9);
+        assert_eq!(arc_deg(vec![1.0]), 0.0);
+    }
+}
