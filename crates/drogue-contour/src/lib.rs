@@ -245,27 +245,3 @@ impl ContourConfig {
         Ok(())
     }
 }
-
-/// Where a contour's points came from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum ContourSource {
-    /// The image's edge, refined by this crate.
-    Refined,
-    /// The landmark network's landmarks (refinement off, or failed its checks).
-    Network,
-}
-
-impl ContourSource {
-    /// The name in records: `refined` or `network`.
-    ///
-    /// ```
-    /// assert_eq!(drogue_contour::ContourSource::Refined.name(), "refined");
-    /// ```
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Refined => "refined",
-            Self::Network => "network",
-        }
-    }
-}

@@ -53,9 +53,9 @@ impl<'a> LinearLight<'a> {
         if !(x >= 0.0 && y >= 0.0 && x <= f64::from(w) - 1.0 && y <= f64::from(h) - 1.0) {
             return None;
         }
-        let (x0, y0) = (x.floor(), y.floor());
-        let (fx, fy) = ((x - x0) as f32, (y - y0) as f32);
-        let (xi, yi) = (x0 as u32, y0 as u32);
+        // Non-negative: truncation is the floor.
+        let (xi, yi) = (x as u32, y as u32);
+        let (fx, fy) = ((x - f64::from(xi)) as f32, (y - f64::from(yi)) as f32);
         let x1 = (xi + 1).min(w - 1);
         let y1 = (yi + 1).min(h - 1);
         let raw = self.image.as_raw();
@@ -63,6 +63,25 @@ impl<'a> LinearLight<'a> {
         let top = at(xi, yi) + (at(x1, yi) - at(xi, yi)) * fx;
         let bottom = at(xi, y1) + (at(x1, y1) - at(xi, y1)) * fx;
         Some(f64::from(top + (bottom - top) * fy))
+    }
+
+    /// [`LinearLight::sample`] at a point known to be inside the image's pixel centres.
+    #[inline]
+    fn sample_inside(&self, x: f64, y: f64) -> f64 {
+        let (w, h) = self.image.dimensions();
+        let (xi, yi) = (x as u32, y as u32);
+        let (fx, fy) = ((x - f64::from(xi)) as f32, (y - f64::from(yi)) as f32);
+        let raw = self.image.as_raw();
+        let i = (yi * w + xi) as usize;
+        // At the last column or row the neighbour is the pixel itself (its weight is 0).
+        let right = usize::from(xi + 1 < w);
+        let down = if yi + 1 < h { w as usize } else { 0 };
+        let at = |j: usize| raw.get(j).map_or(0.0, |v| self.table[usize::from(*v)]);
+        let (a, b) = (at(i), at(i + right));
+        let (c, d) = (at(i + down), at(i + down + right));
+        let top = a + (b - a) * fx;
+        let bottom = c + (d - c) * fx;
+        f64::from(top + (bottom - top) * fy)
     }
 }
 
@@ -86,8 +105,9 @@ pub struct Profile {
 
 impl Profile {
     /// Sample `light` along `direction` (unit) from `origin − band` to `origin + band` in
-    /// steps of `step`, each sample point mapped by `to_image` (ideal → observed pixels).
-    /// `false` when a sample falls outside the image (the normal is not used).
+    /// steps of `step`, each sample point mapped by `to_image` (ideal → observed pixels;
+    /// `None`: the identity, no lens distortion). `false` when a sample falls outside the
+    /// image (the normal is not used).
     pub fn sample(
         &mut self,
         light: &LinearLight,
@@ -95,16 +115,35 @@ impl Profile {
         direction: Vector2<f64>,
         band: f64,
         step: f64,
-        to_image: &impl Fn(Point2<f64>) -> Point2<f64>,
+        to_image: Option<&dyn Fn(Point2<f64>) -> Point2<f64>>,
     ) -> bool {
         let n = (2.0 * band / step).round() as usize;
         self.values.clear();
-        for i in 0..=n {
-            let s = -band + i as f64 * step;
-            let p = to_image(origin + direction * s);
-            match light.sample(p.x, p.y) {
-                Some(v) => self.values.push(v),
-                None => return false,
+        match to_image {
+            Some(map) => {
+                for i in 0..=n {
+                    let p = map(origin + direction * (-band + i as f64 * step));
+                    match light.sample(p.x, p.y) {
+                        Some(v) => self.values.push(v),
+                        None => return false,
+                    }
+                }
+            }
+            None => {
+                // A straight segment: inside when both its ends are.
+                let first = origin - direction * band;
+                let last = origin + direction * (-band + n as f64 * step);
+                if light.sample(first.x, first.y).is_none()
+                    || light.sample(last.x, last.y).is_none()
+                {
+                    return false;
+                }
+                let (dx, dy) = (direction.x * step, direction.y * step);
+                for i in 0..=n {
+                    let k = i as f64;
+                    self.values
+                        .push(light.sample_inside(first.x + k * dx, first.y + k * dy));
+                }
             }
         }
         // Central differences, grey levels per pixel.
@@ -134,7 +173,7 @@ impl Profile {
     /// });
     /// let light = LinearLight::new(&img, 1.0);
     /// let mut p = Profile::default();
-    /// assert!(p.sample(&light, Point2::new(9.0, 2.0), Vector2::new(1.0, 0.0), 4.0, 0.5, &|q| q));
+    /// assert!(p.sample(&light, Point2::new(9.0, 2.0), Vector2::new(1.0, 0.0), 4.0, 0.5, None));
     /// let e = p.edge(1.0, 4.0, 3.0, 0.5, 3.0).unwrap();
     /// assert!((9.0 + e.offset - 10.3).abs() < 0.05, "{e:?}");
     /// assert!(p.edge(-1.0, 4.0, 3.0, 0.5, 3.0).is_none()); // no darkening step

@@ -72,20 +72,28 @@ struct Found {
     sigma: f64,
 }
 
-/// Search every normal of `ellipse` within `band` for the edge of `polarity`, sampling
-/// `tails` further for the blurred edge's gradient.
+/// Search the normals of `ellipse`, `spacing` apart, within `band` for the edge of
+/// `polarity`, sampling `tails` further for the blurred edge's gradient.
 fn search(
     light: &LinearLight,
     camera: &Camera,
     ellipse: &Ellipse,
     polarity: Polarity,
-    (band, tails): (f64, f64),
+    (band, tails, spacing): (f64, f64, f64),
     config: &ContourConfig,
     profile: &mut Profile,
 ) -> (usize, Vec<Found>) {
-    let normals = ((perimeter(ellipse) / config.spacing_px).round() as usize)
+    let normals = ((perimeter(ellipse) / spacing).round() as usize)
         .clamp(config.min_normals, config.max_normals);
-    let to_image = |p: Point2<f64>| observed(camera, p);
+    let distortion = camera.distortion();
+    let map = |p: Point2<f64>| match &distortion {
+        Some(d) => camera.ideal_from_normalized(d.distort(camera.normalize_ideal(p))),
+        None => p,
+    };
+    let to_image: Option<&dyn Fn(Point2<f64>) -> Point2<f64>> = match distortion {
+        Some(_) => Some(&map),
+        None => None,
+    };
     // Per normal the best edge of each sign (brighter outward, darker outward).
     let mut edges: Vec<Option<(f64, [Option<crate::Edge>; 2])>> = Vec::with_capacity(normals);
     for k in 0..normals {
@@ -94,7 +102,7 @@ fn search(
         // The peak is looked for within the band; the samples reach past it by the
         // blurred edge's tails, so that its centroid is whole wherever the peak lies.
         let reach = band + tails;
-        if !profile.sample(light, origin, normal, reach, config.step_px, &to_image) {
+        if !profile.sample(light, origin, normal, reach, config.step_px, to_image) {
             edges.push(None);
             continue;
         }
@@ -166,7 +174,7 @@ fn robust_fit(
     let mut weights = vec![1.0; points.len()];
     let mut residuals = vec![0.0; points.len()];
     let mut sigma = f64::INFINITY;
-    for _ in 0..6 {
+    for _ in 0..4 {
         for (r, p) in residuals.iter_mut().zip(points) {
             *r = conic.sampson_distance(*p);
         }
@@ -249,13 +257,20 @@ pub fn refine_contour(
     // How far a blurred edge's gradient reaches past its peak: 3 of its σ (from the
     // round before; at first a blur of 1 px), at least 1.5 px.
     let mut tails = 3.0;
-    for _ in 0..config.rounds {
+    for round in 0..config.rounds {
+        // The first round, in the widest band, only brings the ellipse within a pixel or
+        // so: a quarter of the normals do.
+        let spacing = if round == 0 && config.rounds > 1 {
+            4.0 * config.spacing_px
+        } else {
+            config.spacing_px
+        };
         let (normals, found) = search(
             &light,
             camera,
             &ellipse,
             polarity,
-            (band, tails),
+            (band, tails, spacing),
             config,
             &mut profile,
         );

@@ -36,5 +36,6 @@ pub use landmarks_file::{
 };
 pub use plausible::{camera_warnings, geometry_warnings};
 pub use record::{
-    EllipseRecord, ErrorRecord, ErrorsRecord, MeasurementRecord, PositionErrorRecord,
+    ContourRecord, ContourSource, ContoursRecord, EllipseRecord, ErrorRecord, ErrorsRecord,
+    MeasurementRecord, PositionErrorRecord,
 };

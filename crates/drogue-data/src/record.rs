@@ -99,6 +99,54 @@ pub struct ErrorsRecord {
     pub yin: Option<PositionErrorRecord>,
 }
 
+/// Where a contour's points came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ContourSource {
+    /// The image's edge, measured at full resolution (the contour stage).
+    Refined,
+    /// The landmark network's landmarks (the stage off, or its checks failed).
+    Network,
+}
+
+impl ContourSource {
+    /// The name in records: `refined` or `network`.
+    ///
+    /// ```
+    /// assert_eq!(drogue_data::ContourSource::Refined.name(), "refined");
+    /// ```
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Refined => "refined",
+            Self::Network => "network",
+        }
+    }
+}
+
+/// One contour of a measured frame (DESIGN §7).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ContourRecord {
+    /// Where its points came from.
+    pub source: ContourSource,
+    /// Points looked for: the normals searched, or the network's landmarks.
+    pub points: usize,
+    /// Points used by the geometry.
+    pub inliers: usize,
+    /// RMS distance of the used points to their ellipse, pixels.
+    pub rms_px: f64,
+    /// The arc of the contour the used points cover, degrees.
+    pub arc_deg: f64,
+}
+
+/// The hub's and the rim's contours of a measured frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ContoursRecord {
+    /// The hub's.
+    pub inner: ContourRecord,
+    /// The rim's.
+    pub outer: ContourRecord,
+}
+
 /// One measured frame.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MeasurementRecord {
@@ -147,6 +195,9 @@ pub struct MeasurementRecord {
     pub outer_failure: Option<String>,
     /// Fallbacks, unresolved ambiguities, head-on views.
     pub notes: Vec<String>,
+    /// Where each contour's points came from, for frames measured in their image.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub contours: Option<ContoursRecord>,
     /// Errors against the ground truth, when the input carried it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub errors: Option<ErrorsRecord>,
@@ -216,6 +267,7 @@ impl MeasurementRecord {
             inner_failure: m.inner.as_ref().err().map(ToString::to_string),
             outer_failure: m.outer.as_ref().err().map(ToString::to_string),
             notes: m.notes.clone(),
+            contours: None,
             errors,
         }
     }

@@ -4,13 +4,14 @@
 use drogue_geometry::nalgebra::Point2;
 use drogue_geometry::{
     Baselines, BoundingBox, Camera, DrogueGeometry, DrogueLandmarks, DrogueMeasurement, Ellipse,
-    INNER_LANDMARKS, MeasureConfig, baselines, measure,
+    INNER_LANDMARKS, MeasureConfig, baselines, measure, measure_contours,
 };
 use drogue_landmarks::{Network, Workspace, denormalise};
 use drogue_nn::box_input;
 use image::GrayImage;
 use thiserror::Error;
 
+mod contours;
 mod detect;
 mod experiments;
 mod find_config;
@@ -20,6 +21,7 @@ mod snap;
 mod track;
 mod washed;
 
+pub use contours::{Contour, Contours};
 pub use detect::{Finder, FinderWorkspace, Finding, Found, NoDrogue};
 pub use find_config::{FindConfig, GivenBoxes};
 pub use refinement::{
@@ -90,6 +92,9 @@ pub struct Pipeline {
     geometry: DrogueGeometry,
     config: MeasureConfig,
     drogue_check: Option<DrogueCheck>,
+    /// The full-resolution contour stage's settings; `None`: the network's landmarks are
+    /// the contours ([`Pipeline::with_contours`]).
+    contours: Option<drogue_contour::ContourConfig>,
 }
 
 /// The image evidence a box must show to count as a drogue. The network draws a drogue in
@@ -148,6 +153,9 @@ pub struct FrameMeasurement {
     /// The hub's ellipse (pixels) when the canopy was washed out and the box measured in
     /// is the rim drawn from it ([`Refinement::washed_canopy`]); `None` otherwise.
     pub washed_hub: Option<Ellipse>,
+    /// The points each contour was measured from: refined in the image, or the
+    /// network's landmarks ([`Pipeline::with_contours`]).
+    pub contours: Contours,
 }
 
 impl Pipeline {
@@ -179,7 +187,30 @@ impl Pipeline {
             geometry,
             config,
             drogue_check: Some(DrogueCheck::default()),
+            contours: Some(drogue_contour::ContourConfig::default()),
         })
+    }
+
+    /// A copy that measures each contour in the full-resolution image with `contours`'
+    /// settings ([`drogue_contour::refine_contour`], the default), or with `None` from the
+    /// network's landmarks alone (the paper's method).
+    ///
+    /// ```
+    /// # let net = drogue_landmarks::Network::new(drogue_landmarks::NetConfig::preset(drogue_landmarks::Arch::Mpdcnn)).unwrap();
+    /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
+    /// assert!(p.contours().is_some());
+    /// assert!(p.with_contours(None).contours().is_none());
+    /// ```
+    pub fn with_contours(&self, contours: Option<drogue_contour::ContourConfig>) -> Self {
+        Self {
+            contours,
+            ..self.clone()
+        }
+    }
+
+    /// The contour stage's settings ([`Pipeline::with_contours`]).
+    pub fn contours(&self) -> Option<&drogue_contour::ContourConfig> {
+        self.contours.as_ref()
     }
 
     /// A copy with another image-evidence check, or none (`None`: every box is taken to
@@ -427,6 +458,42 @@ impl Pipeline {
                 }
             }
         }
+        // The contours measured in the image, once the network's prediction passed the
+        // check: the geometry again on their points.
+        let network = Contours::network(&landmarks, &measurement);
+        let (measurement, contours) = match &self.contours {
+            None => (measurement, network),
+            Some(config) => {
+                let refined = contours::refine(
+                    image,
+                    &self.camera,
+                    &landmarks,
+                    &measurement,
+                    config,
+                    &mut notes,
+                );
+                if refined.any_refined() {
+                    match measure_contours(
+                        &self.camera,
+                        &self.geometry,
+                        &self.config,
+                        &refined.inner.points,
+                        &refined.outer.points,
+                        bbox,
+                    ) {
+                        Ok(m) => (m, refined),
+                        Err(e) => {
+                            notes.push(format!(
+                                "the refined contours gave no measurement ({e}): measured from the network's landmarks"
+                            ));
+                            (measurement, network)
+                        }
+                    }
+                } else {
+                    (measurement, refined)
+                }
+            }
+        };
         let baselines = baselines(&self.camera, &self.geometry, &measurement);
         Ok(FrameMeasurement {
             landmarks,
@@ -434,6 +501,7 @@ impl Pipeline {
             baselines,
             notes,
             washed_hub: None,
+            contours,
         })
     }
 }
