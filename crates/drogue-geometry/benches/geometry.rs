@@ -6,7 +6,9 @@
 //!
 //! The frame: the full-size drogue 10 m ahead, tilted 25°, half-pixel landmark noise, the
 //! paper's platform camera. `measure_frame` is the whole per-frame geometry: two direct
-//! fits, two Chen–Huang poses, the coaxial choice and the fusion.
+//! fits, two Chen–Huang poses, the coaxial choice and the fusion. `joint_fit` is the joint
+//! pose fit from both branches' starts on the 48 landmarks (16 + 32) and on 500 points
+//! (160 + 340, the density of full-resolution edge points), half-pixel noise.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 #[path = "../tests/support/mod.rs"]
@@ -14,11 +16,13 @@ mod support;
 
 use divan::{Bencher, black_box};
 use drogue_geometry::{
-    Camera, DrogueGeometry, DroguePose, FitMethod, LandmarkScheme, MeasureConfig, RansacConfig,
-    chen_huang, closed_form, fit_ellipse, measure, viewing_cone,
+    Camera, DrogueGeometry, DroguePose, FitMethod, JointFitConfig, LandmarkScheme, MeasureConfig,
+    RansacConfig, chen_huang, closed_form, fit_ellipse, fit_joint, joint_starts, measure,
+    viewing_cone,
 };
-use nalgebra::Vector3;
+use nalgebra::{Point2, Vector2, Vector3};
 use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
 
 fn main() {
     divan::main();
@@ -105,4 +109,84 @@ fn circle_pose_closed_form(bencher: Bencher) {
     let (camera, geometry, landmarks, _) = frame();
     let cone = viewing_cone(&camera, &fit_ellipse(landmarks.outer()).expect("fit").conic);
     bencher.bench(|| closed_form(black_box(&cone), geometry.outer_radius()));
+}
+
+/// Hub and rim points of the benchmark frame's pose: the 48 landmarks, or `n` points spread
+/// over the two circles in proportion to their radii; half-pixel noise either way.
+fn joint_points(n: usize) -> (Vec<Point2<f64>>, Vec<Point2<f64>>) {
+    let (camera, geometry, landmarks, _) = frame();
+    if n == 48 {
+        return (landmarks.inner().to_vec(), landmarks.outer().to_vec());
+    }
+    let tilt = 25f64.to_radians();
+    let pose = DroguePose::new(
+        Vector3::new(0.4, -0.3, 10.0),
+        Vector3::new(tilt.sin(), 0.0, -tilt.cos()),
+    )
+    .expect("valid pose");
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+    let noise = Normal::new(0.0, 0.5).expect("valid sigma");
+    let mut sample = |circle: drogue_geometry::Circle3, count: usize| -> Vec<Point2<f64>> {
+        circle
+            .project_points(&camera, count, 0.05)
+            .expect("in view")
+            .into_iter()
+            .map(|p| p + Vector2::new(noise.sample(&mut rng), noise.sample(&mut rng)))
+            .collect()
+    };
+    let hub_count = n * 8 / 25;
+    (
+        sample(pose.inner_circle(&geometry), hub_count),
+        sample(pose.outer_circle(&geometry), n - hub_count),
+    )
+}
+
+#[divan::bench(args = [48, 500])]
+fn joint_fit(bencher: Bencher, n: usize) {
+    let (camera, geometry, landmarks, bbox) = frame();
+    let m = measure(
+        &camera,
+        &geometry,
+        &MeasureConfig::default(),
+        &landmarks,
+        &bbox,
+    )
+    .expect("measured");
+    let starts = joint_starts(&m, &geometry);
+    let (hub, rim) = joint_points(n);
+    let config = JointFitConfig::default();
+    bencher.bench(|| {
+        fit_joint(
+            black_box(&camera),
+            &geometry,
+            black_box(&hub),
+            black_box(&rim),
+            &starts,
+            &config,
+        )
+        .expect("fitted")
+    });
+}
+
+#[divan::bench]
+fn tmp_eigen5(bencher: Bencher) {
+    let m = nalgebra::Matrix5::<f64>::from_fn(|i, j| 1.0 / (1.0 + i as f64 + j as f64))
+        + nalgebra::Matrix5::identity();
+    bencher.bench(|| nalgebra::SymmetricEigen::new(black_box(m)));
+}
+#[divan::bench]
+fn tmp_eigen3(bencher: Bencher) {
+    let m = nalgebra::Matrix3::<f64>::from_fn(|i, j| 1.0 / (1.0 + i as f64 + j as f64))
+        + nalgebra::Matrix3::identity();
+    bencher.bench(|| nalgebra::SymmetricEigen::new(black_box(m)));
+}
+#[divan::bench]
+fn tmp_chol5(bencher: Bencher) {
+    let m = nalgebra::Matrix5::<f64>::from_fn(|i, j| 1.0 / (1.0 + i as f64 + j as f64))
+        + nalgebra::Matrix5::identity();
+    bencher.bench(|| {
+        black_box(m)
+            .cholesky()
+            .map(|c| c.solve(&nalgebra::Vector5::repeat(1.0)))
+    });
 }

@@ -88,6 +88,20 @@ pub enum GeometryError {
     /// A computation produced a non-finite value (guarded so that no NaN reaches an output).
     #[error("numerical failure: {0} is not finite")]
     NonFiniteResult(&'static str),
+    /// An iterative fit stopped at its iteration limit before its steps became negligible.
+    #[error(
+        "the fit did not converge in {iterations} iterations (last relative step {last_step:.3e})"
+    )]
+    NotConverged {
+        /// How many iterations were run.
+        iterations: usize,
+        /// The size of the last step, relative to the parameters.
+        last_step: f64,
+    },
+    /// A least-squares problem's normal matrix is (numerically) singular: the points do not
+    /// determine every parameter, so no covariance can be given.
+    #[error("singular normal matrix: {0}")]
+    SingularNormalMatrix(String),
 }
 
 /// Shorthand for results in this crate.

@@ -12,6 +12,8 @@
 //! tested alone: [`Camera`] (pinhole + OpenCV distortion), [`fit_ellipse`] and
 //! [`fit_ellipse_ransac`], [`LandmarkScheme`] and [`auto_label`], [`chen_huang`] and the
 //! independent [`closed_form`], the baselines [`martinez`] and [`yin`], and the metrics.
+//! [`fit_joint`] fits both circles' points together to one pose with a calibrated
+//! covariance (DESIGN §7, `joint-fit`), started from [`joint_starts`] of a measurement.
 //! Conventions (frames, units, schemes) are those of the project's `DESIGN.md`.
 //!
 //! The crate has no image or ML dependencies and no `unwrap` in library code: every
@@ -42,6 +44,7 @@ mod camera;
 mod conic;
 mod error;
 mod fit;
+mod joint;
 mod measure;
 mod metrics;
 mod pose;
@@ -56,6 +59,10 @@ pub use camera::{Camera, Distortion, Intrinsics};
 pub use conic::{Conic, Ellipse};
 pub use error::{GeometryError, Result};
 pub use fit::{EllipseFit, RansacConfig, RobustFit, fit_ellipse, fit_ellipse_ransac};
+pub use joint::{
+    BRANCH_MARGIN_CAP, CircleFitStats, JointFit, JointFitConfig, JointFitMode, RobustLoss,
+    fit_joint, joint_starts,
+};
 pub use measure::{
     BoundingBox, COAXIAL_OFFSET_WEIGHT, CircleMeasurement, CoaxialResidual, DrogueGeometry,
     DrogueLandmarks, DrogueMeasurement, FitMethod, FusionCase, MeasureConfig, fusion_case, measure,
