@@ -167,26 +167,3 @@ fn joint_fit(bencher: Bencher, n: usize) {
         .expect("fitted")
     });
 }
-
-#[divan::bench]
-fn tmp_eigen5(bencher: Bencher) {
-    let m = nalgebra::Matrix5::<f64>::from_fn(|i, j| 1.0 / (1.0 + i as f64 + j as f64))
-        + nalgebra::Matrix5::identity();
-    bencher.bench(|| nalgebra::SymmetricEigen::new(black_box(m)));
-}
-#[divan::bench]
-fn tmp_eigen3(bencher: Bencher) {
-    let m = nalgebra::Matrix3::<f64>::from_fn(|i, j| 1.0 / (1.0 + i as f64 + j as f64))
-        + nalgebra::Matrix3::identity();
-    bencher.bench(|| nalgebra::SymmetricEigen::new(black_box(m)));
-}
-#[divan::bench]
-fn tmp_chol5(bencher: Bencher) {
-    let m = nalgebra::Matrix5::<f64>::from_fn(|i, j| 1.0 / (1.0 + i as f64 + j as f64))
-        + nalgebra::Matrix5::identity();
-    bencher.bench(|| {
-        black_box(m)
-            .cholesky()
-            .map(|c| c.solve(&nalgebra::Vector5::repeat(1.0)))
-    });
-}
