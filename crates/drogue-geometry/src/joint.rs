@@ -65,7 +65,9 @@
 //! 5–30 px), so a start there does not reach the truth. [`joint_starts`] gives the coaxial
 //! pair of equation 11's choice and the other pair; [`fit_joint`] fits from every start,
 //! keeps the lowest cost and reports how much worse the best *distinct* other minimum is
-//! ([`JointFit::branch_margin`]). A later start is abandoned once it is nearly stationary
+//! ([`JointFit::branch_margin`]). Costs within the noise of each other (σ̂², one unit of
+//! ½χ²) are a tie, which the earlier start wins: with one circle the two branches always
+//! tie, and the caller's order (equation 11's single-circle prior first) decides. A later start is abandoned once it is nearly stationary
 //! (the Gauss–Newton model gives less than 0.1 % of its cost to gain) at a cost more than
 //! 1 % above the best's: its cost, and so the margin, is then known to about 0.1 %, and the
 //! wrong branch, which converges only linearly (a large-residual minimum), costs a few
@@ -120,7 +122,8 @@ pub enum RobustLoss {
     /// Plain least squares: every point counts fully, however far it is.
     Squared,
     /// Huber's loss with the threshold `k·σ̂`, `σ̂ = 1.4826·median|r|` of the current
-    /// residuals (at least [`JointFitConfig::min_sigma_px`]), re-estimated every iteration.
+    /// residuals (at least [`JointFitConfig::min_sigma_px`]), re-estimated every iteration
+    /// until an iteration changes it by less than 2 %, then held.
     Huber {
         /// Threshold in units of the noise estimate; 1.345 gives 95 % efficiency at Gaussian
         /// noise.
@@ -334,9 +337,11 @@ pub struct JointFit {
     /// Index (into the starts given) of the start that gave this fit.
     pub best_start: usize,
     /// The cost of the best *distinct* other minimum reached from the other starts over this
-    /// fit's cost, both at one threshold (the smaller of the two): ≥ 1, near 1 when the data
-    /// cannot tell the two branches apart (always so with one circle), capped at
-    /// [`BRANCH_MARGIN_CAP`]. `None` when every start that converged reached this same pose.
+    /// fit's cost, both at one threshold (the smallest of the fits'): ≥ 1, near 1 when the
+    /// data cannot tell the two branches apart (always so with one circle), capped at
+    /// [`BRANCH_MARGIN_CAP`]. A start abandoned as a worse minimum, or stopped nearly
+    /// stationary at the iteration limit, counts with its last cost (known to about 0.1 %).
+    /// `None` when no other start reached a distinct minimum.
     pub branch_margin: Option<f64>,
 }
 
@@ -409,8 +414,9 @@ pub fn joint_starts(measurement: &DrogueMeasurement, geometry: &DrogueGeometry) 
 /// `hub_points` and `rim_points` are observed (distorted) pixels, any number of each (the 16
 /// and 32 landmarks, or a few hundred edge points); they are undistorted with `camera` and
 /// the distances measured in ideal pixels. `starts` are initial poses (from
-/// [`joint_starts`], or a tracker's prediction); the fit runs from each and keeps the lowest
-/// cost. A non-finite point is an error (its index counts the hub's points first, then the
+/// [`joint_starts`], or a tracker's prediction); the fit runs from each in turn and keeps the
+/// lowest cost, except that a later start must beat an earlier one by more than the noise
+/// (σ̂², one unit of ½χ²), so put the preferred start first. A non-finite point is an error (its index counts the hub's points first, then the
 /// rim's); a circle with too few points or all its points on a line is left out
 /// ([`JointFitMode`]); no usable circle, no converged start, or a singular normal matrix is
 /// an error.
@@ -492,7 +498,6 @@ pub fn fit_joint(
 
     // Each start in turn; a later one is abandoned once it is clearly a worse minimum than
     // the best so far (see `fit_from`).
-    let floor = count as f64 * 1e-20;
     let mut fits: Vec<(usize, StartFit)> = Vec::with_capacity(starts.len());
     let mut rival: Option<usize> = None;
     let mut first_error = None;
@@ -566,6 +571,8 @@ pub fn fit_joint(
         .map(|(_, f)| f.threshold)
         .fold(fits[best].1.threshold, min_threshold);
     let best_cost = robust_cost(&fits[best].1.residuals, common);
+    // Costs below this are rounding (exact points): the ratio is taken against it.
+    let floor = count as f64 * 1e-20;
     let branch_margin = fits
         .iter()
         .enumerate()
