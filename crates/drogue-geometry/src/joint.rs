@@ -416,10 +416,12 @@ pub fn joint_starts(measurement: &DrogueMeasurement, geometry: &DrogueGeometry) 
 /// the distances measured in ideal pixels. `starts` are initial poses (from
 /// [`joint_starts`], or a tracker's prediction); the fit runs from each in turn and keeps the
 /// lowest cost, except that a later start must beat an earlier one by more than the noise
-/// (σ̂², one unit of ½χ²), so put the preferred start first. A non-finite point is an error (its index counts the hub's points first, then the
-/// rim's); a circle with too few points or all its points on a line is left out
-/// ([`JointFitMode`]); no usable circle, no converged start, or a singular normal matrix is
-/// an error.
+/// (σ̂², one unit of ½χ²), so put the preferred start first.
+///
+/// A non-finite point is an error (its index counts the hub's points first, then the rim's),
+/// and so is a point the lens model cannot undistort; a circle with too few points or all
+/// its points on a line is left out ([`JointFitMode`]); no usable circle, no valid or
+/// converged start, a singular normal matrix or an undetermined axis is an error.
 ///
 /// ```
 /// use drogue_geometry::*;
@@ -1658,6 +1660,46 @@ mod tests {
             prop_assert!((f.position - truth.position).norm() < 1e-9 * z, "{f:?} vs {truth:?}");
             prop_assert!((f.axis - truth.axis).norm() < 1e-9, "{f:?} vs {truth:?}");
             assert_sound(&f);
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(32))]
+
+        /// Noise, outliers and dropped points anywhere: an error or a sound fit, never a
+        /// panic or a NaN.
+        #[test]
+        fn noisy_input_gives_a_sound_fit_or_an_error(
+            z in 2.5..25.0f64,
+            fu in -0.4..0.4f64,
+            fv in -0.3..0.3f64,
+            tilt in 0.0..60.0f64,
+            azimuth in 0.0..360.0f64,
+            sigma in 0.05..3.0f64,
+            outliers in 0usize..8,
+            hub_kept in 0usize..17,
+            seed in 0u64..1000,
+        ) {
+            let camera = Camera::platform_default();
+            let truth = tilted_pose([fu * z, fv * z, z], tilt, azimuth);
+            let (hub, rim, starts) = scene(&camera, &truth);
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let hub = jitter(&mut rng, &hub[..hub_kept], sigma);
+            let mut rim = jitter(&mut rng, &rim, sigma);
+            for p in rim.iter_mut().take(outliers) {
+                *p += Vector2::new(25.0, -15.0);
+            }
+            match fit(&camera, &hub, &rim, &starts) {
+                Ok(f) => {
+                    assert_sound(&f);
+                    let expected = if hub_kept >= 5 { JointFitMode::Both } else { JointFitMode::RimOnly };
+                    prop_assert_eq!(f.mode, expected);
+                }
+                Err(e) => prop_assert!(
+                    matches!(e, GeometryError::SingularNormalMatrix(_) | GeometryError::NotConverged { .. }),
+                    "{e}"
+                ),
+            }
         }
     }
 
