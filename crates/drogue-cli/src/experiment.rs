@@ -298,7 +298,14 @@ fn annotated_frames(
     let mut written = Vec::new();
     let mut kinds_done: Vec<&str> = Vec::new();
     for (frame, result) in &landmarks.frames {
-        let Ok((points, bbox)) = result else { continue };
+        let Ok(drogue_pipeline::MeasuredFrame {
+            landmarks: points,
+            bbox,
+            ..
+        }) = result
+        else {
+            continue;
+        };
         if kinds_done.contains(&frame.kind.as_str()) {
             continue;
         }

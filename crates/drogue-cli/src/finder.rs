@@ -94,6 +94,9 @@ pub fn finding_pipeline(model: Option<&Path>, find: &FindConfig) -> Result<Pipel
         Default::default(),
         find.measurement,
     )?;
+    let pipeline = pipeline
+        .with_contours(find.contours)
+        .with_joint_fit(find.joint_fit);
     Ok(if find.drogue_check {
         pipeline
     } else {

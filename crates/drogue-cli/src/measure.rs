@@ -222,9 +222,17 @@ pub fn run(args: &MeasureArgs) -> Result<ExitCode> {
     let (items, id_width): (Box<dyn Iterator<Item = Result<Item>>>, usize) = match &args.landmarks {
         Some(path) => {
             let (camera, geometry, path) = (camera, geometry, path.clone());
+            let joint_fit = args.settings.load()?.joint_fit;
             let lines = drogue_data::landmark_lines(&path)?;
-            let items = lines
-                .map(move |frame| Ok(landmark_item(&path, frame?, &camera, &geometry, &config)));
+            let items = lines.map(move |frame| {
+                Ok(landmark_item(
+                    &path,
+                    frame?,
+                    &camera,
+                    &geometry,
+                    (&config, joint_fit.as_ref()),
+                ))
+            });
             (Box::new(items), 12)
         }
         None => {
@@ -290,6 +298,15 @@ pub fn run(args: &MeasureArgs) -> Result<ExitCode> {
         let mut record = MeasurementRecord::new(frame.id.clone(), m, &base, frame.truth.as_ref());
         record.image_id = frame.image_id.map(Value::from);
         record.file_name = frame.file_name.clone();
+        record.contours = frame_result
+            .contours
+            .as_ref()
+            .map(drogue_pipeline::Contours::record);
+        record.set_headline(
+            &frame_result.headline,
+            frame_result.joint.as_ref(),
+            frame.truth.as_ref(),
+        );
         if let (Some(dir), Some(image)) = (annotate_dir.as_mut(), &frame_result.image) {
             if let Err(e) = annotate(dir, image, &frame_result, &camera, &frame.id) {
                 eprintln!("warning: {}: {e:#}", image.display());
@@ -360,6 +377,12 @@ struct Measured {
     landmarks: drogue_geometry::DrogueLandmarks,
     bbox: drogue_geometry::BoundingBox,
     image: Option<PathBuf>,
+    /// The points each contour was measured from (images only).
+    contours: Option<drogue_pipeline::Contours>,
+    /// The joint fit, when it ran and succeeded.
+    joint: Option<drogue_geometry::JointFit>,
+    /// The position to report.
+    headline: drogue_geometry::Headline,
 }
 
 /// One frame to report: its identity, its truth if known, and the measurement or why not.
@@ -385,8 +408,11 @@ fn load_pipeline(
         .clone()
         .unwrap_or_else(crate::eval::default_model);
     let network = crate::eval::load_network(&model)?;
-    let pipeline = drogue_pipeline::Pipeline::new(network, *camera, *geometry, *config)?;
-    Ok(if args.settings.load()?.drogue_check {
+    let find = args.settings.load()?;
+    let pipeline = drogue_pipeline::Pipeline::new(network, *camera, *geometry, *config)?
+        .with_contours(find.contours)
+        .with_joint_fit(find.joint_fit);
+    Ok(if find.drogue_check {
         pipeline
     } else {
         pipeline.with_drogue_check(None)
@@ -479,6 +505,9 @@ fn detect_and_measure(
         landmarks: fm.landmarks,
         bbox: found.bbox,
         image: Some(path.to_path_buf()),
+        contours: Some(fm.contours),
+        joint: fm.joint,
+        headline: fm.headline,
     })
 }
 
@@ -511,6 +540,9 @@ fn measure_image(
         landmarks: fm.landmarks,
         bbox: *bbox,
         image: Some(path.to_path_buf()),
+        contours: Some(fm.contours),
+        joint: fm.joint,
+        headline: fm.headline,
     })
 }
 
@@ -520,7 +552,7 @@ fn landmark_item(
     frame: std::result::Result<drogue_data::LandmarkFrame, drogue_data::FrameError>,
     camera: &Camera,
     geometry: &DrogueGeometry,
-    config: &MeasureConfig,
+    (config, joint_fit): (&MeasureConfig, Option<&drogue_geometry::JointFitConfig>),
 ) -> Item {
     match frame {
         Err(e) => Item {
@@ -541,12 +573,30 @@ fn landmark_item(
             truth: f.truth.clone(),
             result: measure(camera, geometry, config, &f.landmarks, &f.bbox)
                 .map(|m| {
+                    // The joint fit on the landmarks, from eq. 11's branches.
+                    let joint = joint_fit.map(|c| {
+                        drogue_geometry::fit_joint(
+                            camera,
+                            geometry,
+                            f.landmarks.inner(),
+                            f.landmarks.outer(),
+                            &drogue_geometry::joint_starts(&m, geometry),
+                            c,
+                        )
+                    });
+                    let headline = match &joint {
+                        Some(j) => drogue_geometry::headline(&m, j.as_ref()),
+                        None => drogue_geometry::Headline::eq11(&m),
+                    };
                     (
                         Measured {
                             measurement: m,
                             landmarks: f.landmarks.clone(),
                             bbox: f.bbox,
                             image: None,
+                            contours: None,
+                            joint: joint.and_then(|j| j.ok()),
+                            headline,
                         },
                         *camera,
                     )

@@ -24,8 +24,8 @@ fn both_contours(bencher: divan::Bencher, rim: f64) {
     let image = frame(rim);
     let camera = Camera::platform_default();
     let c = Point2::new(641.5, 479.5);
-    let hub = Ellipse::new(c, 0.41 * rim, 0.4 * rim, 0.2).unwrap_or_else(|e| panic!("{e}"));
-    let outer = Ellipse::new(c, 1.02 * rim, 1.0 * rim, 0.2).unwrap_or_else(|e| panic!("{e}"));
+    let hub = Ellipse::new(c, 0.404 * rim, 0.401 * rim, 0.2).unwrap_or_else(|e| panic!("{e}"));
+    let outer = Ellipse::new(c, 1.005 * rim, 1.002 * rim, 0.2).unwrap_or_else(|e| panic!("{e}"));
     let config = ContourConfig::default();
     bencher.bench_local(|| {
         let a = refine_contour(&image, &camera, &hub, Polarity::DarkInside, &config);

@@ -33,8 +33,8 @@
 //!     image::Luma([(255.0 * (light / 255.0).powf(1.0 / 2.2)).round() as u8])
 //! });
 //! let camera = Camera::platform_default();
-//! // The network's ellipse, 2 px off in centre and size.
-//! let start = Ellipse::new(Point2::new(101.5, 89.2), 42.0, 41.0, 0.0).unwrap();
+//! // The network's ellipse, 2 px off in centre and under a pixel in size.
+//! let start = Ellipse::new(Point2::new(101.5, 89.2), 41.0, 40.6, 0.0).unwrap();
 //! let c = refine_contour(&img, &camera, &start, Polarity::DarkInside, &ContourConfig::default()).unwrap();
 //! assert!((c.ellipse.centre() - Point2::new(100.2, 90.7)).norm() < 0.05, "{:?}", c.ellipse);
 //! assert!((c.ellipse.semi_major() - 40.3).abs() < 0.1);
@@ -46,7 +46,7 @@ pub mod refine;
 
 use serde::{Deserialize, Serialize};
 
-pub use profile::{Edge, LinearLight, Polarity};
+pub use profile::{Edge, LinearLight, Pick, Polarity};
 pub use refine::{RefinedContour, refine_contour};
 
 /// Why a contour could not be refined (the caller keeps the network's, with a note).
@@ -92,6 +92,24 @@ pub enum ContourError {
     MovedTooFar {
         /// How far its centre or a semi-axis moved, pixels.
         moved_px: f64,
+        /// The most allowed, pixels.
+        max_px: f64,
+    },
+    /// A semi-axis of the refined ellipse differs from the start's by more than allowed.
+    #[error(
+        "the refined ellipse's size differs by {changed_px:.2} px from the network's (at most {max_px:.2} px): another edge"
+    )]
+    SizeChanged {
+        /// The larger semi-axis change, pixels.
+        changed_px: f64,
+        /// The most allowed, pixels.
+        max_px: f64,
+    },
+    /// The kept points scatter too much about the fit.
+    #[error("the edge is noisy: {rms_px:.2} px RMS about the fit (at most {max_px:.2} px)")]
+    Noisy {
+        /// Their RMS distance to the fit, pixels.
+        rms_px: f64,
         /// The most allowed, pixels.
         max_px: f64,
     },
@@ -149,8 +167,26 @@ pub struct ContourConfig {
     /// How far the refined centre or a semi-axis may move from the start, as a share of the
     /// start's semi-major axis (plus 2 px). Default 0.2.
     pub max_move_share: f64,
+    /// How much each semi-axis may change from the start's, pixels (or
+    /// `max_axis_change_share` of it, whichever is larger): the network's semi-axes are
+    /// seldom more than a pixel off, its centre more often, and an edge that changes the
+    /// size more is another edge (a painted band inside the rim, the hub's face). Default 2.
+    pub max_axis_change_px: f64,
+    /// See `max_axis_change_px`; a share of the start's semi-axis. Default 0.04.
+    pub max_axis_change_share: f64,
+    /// The smallest semi-minor axis refined, pixels: smaller contours' edges are too few
+    /// pixels from their neighbours' (the hub's face, the band) to tell apart, and the
+    /// network's are kept. Default 12.
+    pub min_semi_minor_px: f64,
+    /// The largest RMS distance of the kept points to the fit, pixels: a noisier edge (heavy
+    /// noise, blur, glare) is no better than the network's. Default 0.5.
+    pub max_rms_px: f64,
     /// Correct the inward bias of a blurred curved edge (σ² / 2R). Default true.
     pub curvature_correction: bool,
+    /// On a contour of either polarity (the rim, a silhouette), the edge is the outermost
+    /// gradient peak of at least this share of the strongest on its normal: the rim's
+    /// painted band, just inside it, is often the stronger edge. Default 0.3.
+    pub silhouette_share: f64,
 }
 
 impl Default for ContourConfig {
@@ -174,7 +210,12 @@ impl Default for ContourConfig {
             min_inliers: 20,
             min_arc_deg: 90.0,
             max_move_share: 0.2,
+            max_axis_change_px: 2.0,
+            max_axis_change_share: 0.04,
+            min_semi_minor_px: 12.0,
+            max_rms_px: 0.5,
             curvature_correction: true,
+            silhouette_share: 0.3,
         }
     }
 }
@@ -211,7 +252,14 @@ impl ContourConfig {
         positive("inlier_sigmas", self.inlier_sigmas)?;
         positive("inlier_min_px", self.inlier_min_px)?;
         positive("max_move_share", self.max_move_share)?;
+        positive("max_axis_change_px", self.max_axis_change_px)?;
+        positive("max_axis_change_share", self.max_axis_change_share)?;
+        positive("min_semi_minor_px", self.min_semi_minor_px)?;
+        positive("max_rms_px", self.max_rms_px)?;
         let bad = |field, expected| Err(ContourError::Setting { field, expected });
+        if !(self.silhouette_share.is_finite() && (0.0..=1.0).contains(&self.silhouette_share)) {
+            return bad("silhouette_share", "0 to 1");
+        }
         if !(self.min_gradient.is_finite() && self.min_gradient >= 0.0) {
             return bad("min_gradient", "a number ≥ 0");
         }

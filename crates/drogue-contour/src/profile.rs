@@ -85,6 +85,25 @@ impl<'a> LinearLight<'a> {
     }
 }
 
+/// Which of a normal's gradient peaks is the edge.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Pick {
+    /// The strongest.
+    Strongest,
+    /// The outermost of at least `share` of the strongest: a silhouette (the rim against
+    /// the background) with a painted band just inside it.
+    Outermost {
+        /// The least strength, as a share of the strongest peak's.
+        share: f64,
+    },
+    /// The nearest the normal's origin of at least `share` of the strongest: once the
+    /// ellipse is close, the edge it follows.
+    Nearest {
+        /// The least strength, as a share of the strongest peak's.
+        share: f64,
+    },
+}
+
 /// An edge found on a normal.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Edge {
@@ -186,6 +205,19 @@ impl Profile {
         step: f64,
         min_gradient: f64,
     ) -> Option<Edge> {
+        self.edge_picked(sign, band, search, step, min_gradient, Pick::Strongest)
+    }
+
+    /// [`Profile::edge`] at the peak `pick` chooses among the gradient's peaks.
+    pub fn edge_picked(
+        &self,
+        sign: f64,
+        band: f64,
+        search: f64,
+        step: f64,
+        min_gradient: f64,
+        pick: Pick,
+    ) -> Option<Edge> {
         let g = &self.gradient;
         let n = g.len();
         if n < 5 {
@@ -193,9 +225,30 @@ impl Profile {
         }
         let middle = (n - 1) / 2;
         let reach = ((search / step).round() as usize).min(middle - 1);
-        let (peak_at, peak) = (middle - reach..=middle + reach)
+        let range = middle - reach..=middle + reach;
+        let (strongest_at, strongest) = range
+            .clone()
             .map(|i| (i, sign * g[i]))
             .max_by(|a, b| a.1.total_cmp(&b.1))?;
+        let (peak_at, peak) = match pick {
+            Pick::Strongest => (strongest_at, strongest),
+            // The outermost local peak of at least `share` of the strongest.
+            Pick::Outermost { share } => range
+                .rev()
+                .map(|i| (i, sign * g[i]))
+                .find(|&(i, v)| {
+                    v >= share * strongest && v >= sign * g[i - 1] && v >= sign * g[i + 1]
+                })
+                .unwrap_or((strongest_at, strongest)),
+            // The local peak of at least `share` of the strongest nearest the middle.
+            Pick::Nearest { share } => range
+                .map(|i| (i, sign * g[i]))
+                .filter(|&(i, v)| {
+                    v >= share * strongest && v >= sign * g[i - 1] && v >= sign * g[i + 1]
+                })
+                .min_by_key(|&(i, _)| i.abs_diff(middle))
+                .unwrap_or((strongest_at, strongest)),
+        };
         // A peak at the search's end may be the flank of a stronger edge beyond it.
         let beyond = |i: usize| i > 0 && i < n - 1 && sign * g[i] > peak;
         if !(peak >= min_gradient)

@@ -5,7 +5,7 @@ use drogue_geometry::nalgebra::{Point2, Vector2};
 use drogue_geometry::{Camera, Ellipse, fit_ellipse_weighted};
 use image::GrayImage;
 
-use crate::profile::{LinearLight, Polarity, Profile};
+use crate::profile::{LinearLight, Pick, Polarity, Profile};
 use crate::{ContourConfig, ContourError};
 
 /// A contour measured in the image.
@@ -79,7 +79,7 @@ fn search(
     camera: &Camera,
     ellipse: &Ellipse,
     polarity: Polarity,
-    (band, tails, spacing): (f64, f64, f64),
+    (band, tails, spacing, first): (f64, f64, f64, bool),
     config: &ContourConfig,
     profile: &mut Profile,
 ) -> (usize, Vec<Found>) {
@@ -106,9 +106,18 @@ fn search(
             edges.push(None);
             continue;
         }
+        // The rim is the drogue's silhouette: its outermost strong edge (a painted band
+        // often runs just inside it); the hub's opening its strongest.
+        // After the first round, the edge nearest the fit (the one it follows).
+        let share = config.silhouette_share;
+        let pick = match (polarity, first) {
+            (Polarity::Either, true) => Pick::Outermost { share },
+            (_, true) => Pick::Strongest,
+            (_, false) => Pick::Nearest { share },
+        };
         let at = |sign: f64| {
             profile
-                .edge(sign, reach, band, config.step_px, config.min_gradient)
+                .edge_picked(sign, reach, band, config.step_px, config.min_gradient, pick)
                 .map(|mut e| {
                     if config.curvature_correction {
                         // The blurred curved edge's gradient sits σ²/2R towards the
@@ -125,32 +134,44 @@ fn search(
         };
         edges.push(Some((t, pair)));
     }
-    // The rim's polarity, decided per arc of 16 sectors: the sign whose edges are stronger.
-    let sectors = 16;
-    let mut choice = [0usize; 16];
-    if polarity == Polarity::Either {
-        let mut strength = [[0.0f64; 2]; 16];
-        for (k, e) in edges.iter().enumerate() {
-            if let Some((_, pair)) = e {
-                let sector = k * sectors / normals;
-                for (sign, edge) in pair.iter().enumerate() {
-                    if let Some(edge) = edge {
-                        strength[sector][sign] += edge.strength.abs();
-                    }
-                }
-            }
-        }
-        for (c, s) in choice.iter_mut().zip(strength) {
-            *c = usize::from(s[1] > s[0]);
-        }
-    } else if polarity == Polarity::BrightInside {
-        choice = [1; 16];
-    }
+    // Of the two polarities the edge is, on a silhouette (either polarity: the rim),
+    // the outer one when it is at least `silhouette_share` of the stronger: a painted band
+    // just inside the rim steps the other way from the rim against the background, and
+    // is often the stronger edge in grey. Otherwise the one of the contour's polarity.
     let mut found = Vec::with_capacity(normals);
-    for (k, e) in edges.iter().enumerate() {
-        if let Some((t, pair)) = e
-            && let Some(edge) = pair[choice[k * sectors / normals]]
-        {
+    for (t, pair) in edges.iter().flatten() {
+        let edge = match (polarity, pair) {
+            (Polarity::Either, [Some(a), Some(b)]) if first => {
+                let strongest = a.strength.abs().max(b.strength.abs());
+                let (outer, inner) = if a.offset >= b.offset { (a, b) } else { (b, a) };
+                Some(
+                    if outer.strength.abs() >= config.silhouette_share * strongest {
+                        *outer
+                    } else {
+                        *inner
+                    },
+                )
+            }
+            (Polarity::Either, [Some(a), Some(b)]) => {
+                // The nearer the fit, of either polarity, when strong enough.
+                let strongest = a.strength.abs().max(b.strength.abs());
+                let (near, far) = if a.offset.abs() <= b.offset.abs() {
+                    (a, b)
+                } else {
+                    (b, a)
+                };
+                Some(
+                    if near.strength.abs() >= config.silhouette_share * strongest {
+                        *near
+                    } else {
+                        *far
+                    },
+                )
+            }
+            (_, [Some(a), None]) | (_, [None, Some(a)]) => Some(*a),
+            _ => None,
+        };
+        if let Some(edge) = edge {
             let (origin, normal, _) = frame_at(ellipse, *t);
             found.push(Found {
                 ideal: origin + normal * edge.offset,
@@ -236,10 +257,14 @@ pub fn refine_contour(
 ) -> Result<RefinedContour, ContourError> {
     config.validate()?;
     let (a, b) = (start.semi_major(), start.semi_minor());
-    if !(b >= 2.0 && a.is_finite() && start.centre().x.is_finite() && start.centre().y.is_finite())
+    if !(b >= config.min_semi_minor_px
+        && a.is_finite()
+        && start.centre().x.is_finite()
+        && start.centre().y.is_finite())
     {
         return Err(ContourError::Start(format!(
-            "an ellipse of semi-axes {a:.1} × {b:.1} px (at least 2 px)"
+            "an ellipse of semi-axes {a:.1} × {b:.1} px (at least {} px)",
+            config.min_semi_minor_px
         )));
     }
     if image.width() < 4 || image.height() < 4 {
@@ -270,7 +295,7 @@ pub fn refine_contour(
             camera,
             &ellipse,
             polarity,
-            (band, tails, spacing),
+            (band, tails, spacing, round == 0),
             config,
             &mut profile,
         );
@@ -332,6 +357,29 @@ pub fn refine_contour(
         });
     }
     let rms = (kept.iter().map(|&i| residuals[i].powi(2)).sum::<f64>() / kept.len() as f64).sqrt();
+    if !(rms <= config.max_rms_px) {
+        return Err(ContourError::Noisy {
+            rms_px: rms,
+            max_px: config.max_rms_px,
+        });
+    }
+    let allowed = |axis: f64| {
+        config
+            .max_axis_change_px
+            .max(config.max_axis_change_share * axis)
+    };
+    let changes = [
+        ((ellipse.semi_major() - a).abs(), allowed(a)),
+        ((ellipse.semi_minor() - b).abs(), allowed(b)),
+    ];
+    for (changed, max_px) in changes {
+        if !(changed <= max_px) {
+            return Err(ContourError::SizeChanged {
+                changed_px: changed,
+                max_px,
+            });
+        }
+    }
     Ok(RefinedContour {
         ellipse,
         points: kept.iter().map(|&i| observed(camera, points[i])).collect(),

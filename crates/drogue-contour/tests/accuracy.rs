@@ -52,11 +52,11 @@ fn a_disc_and_a_ring_are_recovered_to_two_hundredths_of_a_pixel() {
     for (k, blur) in [0.0, 0.7, 1.4].into_iter().enumerate() {
         let centre = (80.37 + k as f64 * 0.11, 79.71 - k as f64 * 0.07);
         let scene = drogue(160, centre, 24.63, 61.28, blur);
-        // Starting 2–3 px off, as the network's ellipses are.
+        // Starting 1.5–2 px off in centre and under a pixel in size, as the network's ellipses are.
         let hub_start =
-            Ellipse::new(Point2::new(centre.0 + 1.5, centre.1 - 1.0), 26.0, 25.0, 0.4).unwrap();
+            Ellipse::new(Point2::new(centre.0 + 1.5, centre.1 - 1.0), 25.3, 24.9, 0.4).unwrap();
         let rim_start =
-            Ellipse::new(Point2::new(centre.0 - 2.0, centre.1 + 1.0), 59.0, 58.5, 1.1).unwrap();
+            Ellipse::new(Point2::new(centre.0 - 2.0, centre.1 + 1.0), 60.6, 60.9, 1.1).unwrap();
         let (hub_c, hub_r) = errors(&scene, &hub_start, 24.63, Polarity::DarkInside);
         let (rim_c, rim_r) = errors(&scene, &rim_start, 61.28, Polarity::Either);
         assert!(
@@ -77,7 +77,7 @@ fn a_probe_across_the_rim_moves_the_fit_by_less_than_a_tenth_of_a_pixel() {
     let mut probed = drogue(200, centre, 30.0, 75.3, 0.8);
     // A dark probe from the frame's right edge across the rim to the hub.
     probed.bars.push((105.0, 93.0, 200.0, 106.0, 30.0));
-    let start = circle((101.5, 98.0), 77.0);
+    let start = circle((101.5, 98.0), 76.0);
     let (c0, r0) = errors(&clear, &start, 75.3, Polarity::Either);
     let (c1, r1) = errors(&probed, &start, 75.3, Polarity::Either);
     assert!(
@@ -92,7 +92,7 @@ fn a_rim_clipped_by_the_frame_is_fitted_from_its_arc() {
     let centre = (30.3, 90.8);
     let scene = drogue(180, centre, 25.0, 60.4, 0.8);
     let image = scene.render();
-    let start = circle((31.5, 92.0), 62.0);
+    let start = circle((31.5, 92.0), 61.0);
     let c = refine_contour(
         &image,
         &camera(),
@@ -107,6 +107,62 @@ fn a_rim_clipped_by_the_frame_is_fitted_from_its_arc() {
     assert!(
         (c.ellipse.semi_major() - 60.4).abs() < 0.05
             && (c.ellipse.semi_minor() - 60.4).abs() < 0.05
+    );
+}
+
+#[test]
+fn an_edge_of_another_size_than_the_networks_is_refused() {
+    // A rim with a dark painted band 4 px wide inside it, on a sky as dark as the band:
+    // only the band's inner edge shows, 4 px inside the rim.
+    let scene = Discs {
+        background: 40.0,
+        discs: vec![(60.0, 40.0), (56.0, 200.0), (20.0, 8.0)],
+        ..drogue(160, (80.0, 80.0), 20.0, 60.0, 0.7)
+    };
+    let e = refine_contour(
+        &scene.render(),
+        &camera(),
+        &circle((80.5, 79.5), 59.8),
+        Polarity::Either,
+        &ContourConfig::default(),
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("size differs"), "{e}");
+}
+
+#[test]
+fn small_or_noisy_contours_are_left_to_the_network() {
+    let scene = drogue(120, (60.0, 60.0), 8.0, 30.0, 0.7);
+    let e = refine_contour(
+        &scene.render(),
+        &camera(),
+        &circle((60.0, 60.0), 8.2),
+        Polarity::DarkInside,
+        &ContourConfig::default(),
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("at least 12 px"), "{e}");
+    // Heavy noise on the rim.
+    let mut image = scene.render();
+    let mut rng = 7u64;
+    for p in image.pixels_mut() {
+        rng = rng
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        let n = ((rng >> 33) % 121) as i32 - 60;
+        p.0[0] = (i32::from(p.0[0]) + n).clamp(0, 255) as u8;
+    }
+    let e = refine_contour(
+        &image,
+        &camera(),
+        &circle((60.3, 59.8), 30.2),
+        Polarity::Either,
+        &ContourConfig::default(),
+    )
+    .unwrap_err();
+    assert!(
+        e.to_string().contains("noisy") || e.to_string().contains("too few"),
+        "{e}"
     );
 }
 

@@ -1,7 +1,11 @@
 //! Measurement output records (DESIGN §6): one JSON object per frame.
 
+use drogue_geometry::nalgebra::Matrix3;
 use drogue_geometry::nalgebra::Vector3;
-use drogue_geometry::{Baselines, CircleMeasurement, DrogueMeasurement, PositionError, axis_angle};
+use drogue_geometry::{
+    Baselines, CircleMeasurement, DrogueMeasurement, Headline, JointFit, JointFitMode,
+    PositionError, PositionMethod, axis_angle,
+};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
@@ -97,6 +101,39 @@ pub struct ErrorsRecord {
     /// Yin.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub yin: Option<PositionErrorRecord>,
+    /// The joint fit of both circles.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub joint_fit: Option<PositionErrorRecord>,
+}
+
+/// The joint fit of a measured frame ([`drogue_geometry::fit_joint`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct JointFitRecord {
+    /// Its hub centre, metres.
+    pub position: [f64; 3],
+    /// Its unit axis.
+    pub axis: [f64; 3],
+    /// The per-point noise estimated from its residuals, pixels.
+    pub sigma_px: f64,
+    /// Levenberg–Marquardt iterations.
+    pub iterations: usize,
+    /// Which circles it used: `both`, `hub-only` or `rim-only`.
+    pub mode: JointFitMode,
+    /// The other branch's cost over the best's (how clearly the branch was chosen).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub branch_margin: Option<f64>,
+}
+
+fn rows(m: &Matrix3<f64>) -> [[f64; 3]; 3] {
+    [
+        [m[(0, 0)], m[(0, 1)], m[(0, 2)]],
+        [m[(1, 0)], m[(1, 1)], m[(1, 2)]],
+        [m[(2, 0)], m[(2, 1)], m[(2, 2)]],
+    ]
+}
+
+fn eq11_method() -> PositionMethod {
+    PositionMethod::Eq11
 }
 
 /// Where a contour's points came from.
@@ -158,10 +195,23 @@ pub struct MeasurementRecord {
     /// Dataset image file, for frames from a dataset.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub file_name: Option<String>,
-    /// The drogue position O (hub centre), metres, camera frame.
+    /// The drogue position O (hub centre), metres, camera frame: the joint fit's or eq. 11's
+    /// (`method`).
     pub position: [f64; 3],
-    /// The drogue axis n, unit.
+    /// The drogue axis n, unit (the same method's).
     pub axis: [f64; 3],
+    /// The method behind `position` and `axis` (DESIGN §7): `eq11` or `joint-fit`.
+    #[serde(default = "eq11_method")]
+    pub method: PositionMethod,
+    /// `position`'s covariance, m², rows (the joint fit's; absent for eq. 11's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub covariance: Option<[[f64; 3]; 3]>,
+    /// `axis`' covariance, rows (rank 2; the joint fit's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub axis_covariance: Option<[[f64; 3]; 3]>,
+    /// The paper's fused position (equation 11), whatever `method` is.
+    #[serde(default)]
+    pub fused_position: [f64; 3],
     /// Which case of equation 11 gave the position: `average`, `inner`, `outer`,
     /// `inner-fallback` or `outer-fallback`.
     pub fusion: drogue_geometry::FusionCase,
@@ -198,6 +248,9 @@ pub struct MeasurementRecord {
     /// Where each contour's points came from, for frames measured in their image.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub contours: Option<ContoursRecord>,
+    /// The joint fit, when it ran.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub joint_fit: Option<JointFitRecord>,
     /// Errors against the ground truth, when the input carried it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub errors: Option<ErrorsRecord>,
@@ -244,6 +297,7 @@ impl MeasurementRecord {
                 yin: baselines
                     .yin
                     .and_then(|p| PositionErrorRecord::new(&p, None, t)),
+                joint_fit: None,
             })
         });
         Self {
@@ -252,6 +306,10 @@ impl MeasurementRecord {
             file_name: None,
             position: array(&m.position),
             axis: array(&m.axis),
+            method: PositionMethod::Eq11,
+            covariance: None,
+            axis_covariance: None,
+            fused_position: array(&m.position),
             fusion: m.case,
             inner_position: m.inner_position.as_ref().map(array),
             inner_from_outer: m.inner_from_outer.as_ref().map(array),
@@ -268,7 +326,55 @@ impl MeasurementRecord {
             outer_failure: m.outer.as_ref().err().map(ToString::to_string),
             notes: m.notes.clone(),
             contours: None,
+            joint_fit: None,
             errors,
+        }
+    }
+
+    /// Report `headline` as the position (its method and covariances), with the joint fit
+    /// that ran (and its errors against `truth`); a note where the headline is not the
+    /// joint fit's.
+    ///
+    /// ```
+    /// use drogue_geometry::*;
+    /// use drogue_geometry::nalgebra::Vector3;
+    /// let cam = Camera::platform_default();
+    /// let g = DrogueGeometry::default();
+    /// let pose = DroguePose::new(Vector3::new(0.1, 0.0, 8.0), Vector3::new(0.2, 0.0, -1.0)).unwrap();
+    /// let p = pose.project(&cam, &g, LandmarkScheme::MajorAxis).unwrap();
+    /// let m = measure(&cam, &g, &MeasureConfig::default(), &p.landmarks, &p.bbox).unwrap();
+    /// let joint = fit_joint(&cam, &g, p.landmarks.inner(), p.landmarks.outer(), &joint_starts(&m, &g), &Default::default());
+    /// let h = headline(&m, joint.as_ref());
+    /// let mut r = drogue_data::MeasurementRecord::new(1.into(), &m, &baselines(&cam, &g, &m), None);
+    /// r.set_headline(&h, joint.as_ref().ok(), None);
+    /// assert_eq!(r.method, PositionMethod::JointFit);
+    /// assert!(r.covariance.is_some() && r.joint_fit.is_some());
+    /// ```
+    pub fn set_headline(
+        &mut self,
+        headline: &Headline,
+        joint: Option<&JointFit>,
+        truth: Option<&DrogueTruth>,
+    ) {
+        let array = |v: &Vector3<f64>| -> [f64; 3] { (*v).into() };
+        self.position = array(&headline.position);
+        self.axis = array(&headline.axis);
+        self.method = headline.method;
+        self.covariance = headline.covariance.as_ref().map(rows);
+        self.axis_covariance = headline.axis_covariance.as_ref().map(rows);
+        if let Some(note) = &headline.note {
+            self.notes.push(note.clone());
+        }
+        self.joint_fit = joint.map(|j| JointFitRecord {
+            position: array(&j.position),
+            axis: array(&j.axis),
+            sigma_px: j.sigma_px,
+            iterations: j.iterations,
+            mode: j.mode,
+            branch_margin: j.branch_margin,
+        });
+        if let (Some(errors), Some(j), Some(t)) = (self.errors.as_mut(), joint, truth) {
+            errors.joint_fit = PositionErrorRecord::new(&j.position, Some(&j.axis), t);
         }
     }
 }

@@ -44,6 +44,7 @@ mod camera;
 mod conic;
 mod error;
 mod fit;
+mod headline;
 mod joint;
 mod measure;
 mod metrics;
@@ -61,6 +62,7 @@ pub use error::{GeometryError, Result};
 pub use fit::{
     EllipseFit, RansacConfig, RobustFit, fit_ellipse, fit_ellipse_ransac, fit_ellipse_weighted,
 };
+pub use headline::{Headline, MAX_JOINT_SHIFT, PositionMethod, headline};
 pub use joint::{
     BRANCH_MARGIN_CAP, CircleFitStats, JointFit, JointFitConfig, JointFitMode, RobustLoss,
     fit_joint, joint_starts,

@@ -7,7 +7,8 @@ use std::path::Path;
 use drogue_data::Dataset;
 use drogue_geometry::nalgebra::Vector3;
 use drogue_geometry::{
-    DrogueLandmarks, FusionCase, MeasureConfig, PositionError, baselines, measure,
+    DrogueLandmarks, FusionCase, JointFitConfig, MeasureConfig, PositionError, baselines,
+    fit_joint, joint_starts, measure, measure_contours,
 };
 use drogue_landmarks::Workspace;
 use serde::{Deserialize, Serialize};
@@ -28,6 +29,12 @@ pub enum Method {
     OuterOnly,
     /// The paper's fusion (equation 11).
     Fused,
+    /// The paper's fusion on the full-resolution contours (the contour stage's edge points
+    /// where refinement succeeded, the network's landmarks elsewhere).
+    FusedRefined,
+    /// Both circles fitted together ([`drogue_geometry::fit_joint`]) to the same points as
+    /// [`Method::FusedRefined`].
+    JointFit,
 }
 
 impl Method {
@@ -43,6 +50,8 @@ impl Method {
             Method::InnerOnly => "inner_only",
             Method::OuterOnly => "outer_only",
             Method::Fused => "fused",
+            Method::FusedRefined => "eq11_refined",
+            Method::JointFit => "joint_fit",
         }
     }
 
@@ -58,17 +67,21 @@ impl Method {
             Method::InnerOnly => "inner ellipse only",
             Method::OuterOnly => "outer ellipse only",
             Method::Fused => "fused (eq. 11)",
+            Method::FusedRefined => "fused (eq. 11), refined contours",
+            Method::JointFit => "joint fit, refined contours",
         }
     }
 }
 
-/// The methods compared, in Table IV's order.
-pub const METHODS: [Method; 5] = [
+/// The methods compared, in Table IV's order: the paper's five, then this project's.
+pub const METHODS: [Method; 7] = [
     Method::Martinez,
     Method::Yin,
     Method::InnerOnly,
     Method::OuterOnly,
     Method::Fused,
+    Method::FusedRefined,
+    Method::JointFit,
 ];
 
 /// Every method's position for one measurement (metres, camera frame).
@@ -90,6 +103,12 @@ pub struct MethodPositions {
     pub e1: Option<f64>,
     /// See `e1`.
     pub e2: Option<f64>,
+    /// The paper's fusion on the full-resolution contours.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fused_refined: Option<[f64; 3]>,
+    /// The joint fit on the same points.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub joint_fit: Option<[f64; 3]>,
 }
 
 impl MethodPositions {
@@ -97,7 +116,7 @@ impl MethodPositions {
     ///
     /// ```
     /// use drogue_pipeline::Method;
-    /// # let m = drogue_pipeline::MethodPositions { fused: [0.0, 0.0, 1.0], inner_only: None, outer_only: None, martinez: None, yin: None, fusion: drogue_geometry::FusionCase::Average, e1: None, e2: None };
+    /// # let m = drogue_pipeline::MethodPositions { fused: [0.0, 0.0, 1.0], inner_only: None, outer_only: None, martinez: None, yin: None, fusion: drogue_geometry::FusionCase::Average, e1: None, e2: None, fused_refined: None, joint_fit: None };
     /// assert_eq!(m.get(Method::Fused), Some([0.0, 0.0, 1.0]));
     /// assert_eq!(m.get(Method::Yin), None);
     /// ```
@@ -108,6 +127,8 @@ impl MethodPositions {
             Method::OuterOnly => self.outer_only,
             Method::Martinez => self.martinez,
             Method::Yin => self.yin,
+            Method::FusedRefined => self.fused_refined,
+            Method::JointFit => self.joint_fit,
         }
     }
 }
@@ -197,16 +218,39 @@ pub fn method_errors(
 fn positions(
     pipeline_config: &MeasureConfig,
     pipeline: &Pipeline,
-    landmarks: &DrogueLandmarks,
-    bbox: &drogue_geometry::BoundingBox,
+    measured: &MeasuredFrame,
 ) -> Result<MethodPositions> {
-    let m = measure(
-        pipeline.camera(),
-        pipeline.geometry(),
-        pipeline_config,
+    let MeasuredFrame {
         landmarks,
         bbox,
-    )?;
+        contours,
+    } = measured;
+    let (camera, geometry) = (pipeline.camera(), pipeline.geometry());
+    let m = measure(camera, geometry, pipeline_config, landmarks, bbox)?;
+    let refined = contours.as_ref().and_then(|c| {
+        measure_contours(
+            camera,
+            geometry,
+            pipeline_config,
+            &c.inner.points,
+            &c.outer.points,
+            bbox,
+        )
+        .ok()
+    });
+    // The joint fit from eq. 11's branches on the same points.
+    let joint = match (contours, &refined) {
+        (Some(c), Some(r)) => fit_joint(
+            camera,
+            geometry,
+            &c.inner.points,
+            &c.outer.points,
+            &joint_starts(r, geometry),
+            &JointFitConfig::default(),
+        )
+        .ok(),
+        _ => None,
+    };
     let b = baselines(pipeline.camera(), pipeline.geometry(), &m);
     let a = |v: Vector3<f64>| -> [f64; 3] { v.into() };
     Ok(MethodPositions {
@@ -218,12 +262,25 @@ fn positions(
         fusion: m.case,
         e1: m.e1,
         e2: m.e2,
+        fused_refined: refined.map(|r| a(r.position)),
+        joint_fit: joint.map(|j| a(j.position)),
     })
 }
 
-/// The network's landmarks and the box they were detected in, or why there are none.
-pub type FrameLandmarks =
-    std::result::Result<(DrogueLandmarks, drogue_geometry::BoundingBox), String>;
+/// What the pipeline measured a frame from: the network's landmarks, the box they were
+/// detected in, and the full-resolution contours (when the pipeline refines them).
+#[derive(Debug, Clone, PartialEq)]
+pub struct MeasuredFrame {
+    /// The network's 48 landmarks.
+    pub landmarks: DrogueLandmarks,
+    /// The box.
+    pub bbox: drogue_geometry::BoundingBox,
+    /// The contours' points ([`Pipeline::with_contours`]).
+    pub contours: Option<crate::Contours>,
+}
+
+/// A frame's [`MeasuredFrame`], or why there is none.
+pub type FrameLandmarks = std::result::Result<MeasuredFrame, String>;
 
 /// Predicted landmarks per frame of a platform dataset (the network runs once per frame).
 pub struct SequenceLandmarks {
@@ -287,7 +344,11 @@ pub fn sequence_landmarks(dir: &Path, pipeline: &Pipeline) -> Result<SequenceLan
                 let fm = pipeline
                     .measure(&grey, &bbox, &mut workspace)
                     .map_err(|e| e.to_string())?;
-                Ok((fm.landmarks, bbox))
+                Ok(MeasuredFrame {
+                    landmarks: fm.landmarks,
+                    bbox,
+                    contours: pipeline.contours().map(|_| fm.contours),
+                })
             })();
             frames.push((frame, result));
         }
@@ -311,7 +372,9 @@ impl SequenceLandmarks {
             .map(|(frame, landmarks)| {
                 let mut f = frame.clone();
                 f.positions = match landmarks {
-                    Ok((l, b)) => positions(config, pipeline, l, b).map_err(|e| e.to_string()),
+                    Ok(measured) => {
+                        positions(config, pipeline, measured).map_err(|e| e.to_string())
+                    }
                     Err(e) => Err(e.clone()),
                 };
                 f

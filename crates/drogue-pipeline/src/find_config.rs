@@ -39,6 +39,10 @@ use crate::{PipelineError, Refinement, Result, TrackerConfig};
 /// // The check and the given boxes' snap.
 /// let g = FindConfig::from_json(r#"{"drogue_check": false, "given_boxes": {"snap": true}}"#).unwrap();
 /// assert!(!g.drogue_check && g.given_boxes.snap && FindConfig::default().drogue_check);
+/// // The paper's contours (the network's landmarks) instead of the image's edges.
+/// assert!(FindConfig::from_json(r#"{"contours": null}"#).unwrap().contours.is_none());
+/// let bad = FindConfig::from_json(r#"{"contours": {"rounds": 0}}"#).unwrap_err();
+/// assert!(bad.to_string().contains("contours") && bad.to_string().contains("rounds"), "{bad}");
 /// ```
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -70,6 +74,14 @@ pub struct FindConfig {
     /// How the boxes given to `drogue measure` (`--boxes`, a dataset's annotations) are
     /// used.
     pub given_boxes: GivenBoxes,
+    /// The full-resolution contour stage: each contour's edge measured in the image from
+    /// the network's ellipse (`drogue_contour::ContourConfig`: normals, bands, the robust
+    /// refit's checks); `null`: the contours are the network's landmarks, as in the paper.
+    pub contours: Option<drogue_contour::ContourConfig>,
+    /// The joint fit of both circles for the reported position and its covariance
+    /// (`drogue_geometry::JointFitConfig`: iterations, tolerance, robust loss); `null`:
+    /// the reported position is eq. 11's.
+    pub joint_fit: Option<drogue_geometry::JointFitConfig>,
 }
 
 impl Default for FindConfig {
@@ -82,6 +94,8 @@ impl Default for FindConfig {
             measurement: MeasureConfig::default(),
             drogue_check: true,
             given_boxes: GivenBoxes::default(),
+            contours: Some(drogue_contour::ContourConfig::default()),
+            joint_fit: Some(drogue_geometry::JointFitConfig::default()),
         }
     }
 }
@@ -271,6 +285,14 @@ impl FindConfig {
                 &format!("at most {MAX_RANSAC_ITERATIONS}"),
             ));
         }
+        if let Some(c) = &self.contours {
+            c.validate()
+                .map_err(|e| PipelineError::Config(format!("contours: {e}")))?;
+        }
+        if let Some(j) = &self.joint_fit {
+            j.validate()
+                .map_err(|e| PipelineError::Config(format!("joint_fit: {e}")))?;
+        }
         let t = &self.tracking;
         refinement("tracking.track_refinement", &t.track_refinement)?;
         positive("tracking.region_input", t.region_input)?;
@@ -285,6 +307,9 @@ impl FindConfig {
         positive("tracking.filter.depth_noise", f.depth_noise)?;
         positive("tracking.filter.initial_speed", f.initial_speed)?;
         positive("tracking.filter.gate", f.gate)?;
+        if !(f.covariance_floor.is_finite() && f.covariance_floor >= 0.0) {
+            return Err(bad("tracking.filter.covariance_floor", "a number ≥ 0"));
+        }
         Ok(())
     }
 

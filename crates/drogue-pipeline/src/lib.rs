@@ -34,8 +34,8 @@ pub use track::{
 pub use washed::{WashedCanopy, rim_from_hub, washed_out_hub};
 
 pub use experiments::{
-    METHODS, Method, MethodErrors, MethodPositions, PlatformFrame, PlatformRun, SWEEP_CASES,
-    SequenceLandmarks, best_threshold_range, method_errors, sequence_landmarks,
+    METHODS, MeasuredFrame, Method, MethodErrors, MethodPositions, PlatformFrame, PlatformRun,
+    SWEEP_CASES, SequenceLandmarks, best_threshold_range, method_errors, sequence_landmarks,
 };
 
 /// Why a frame could not be measured (the other frames of a batch still are).
@@ -95,6 +95,9 @@ pub struct Pipeline {
     /// The full-resolution contour stage's settings; `None`: the network's landmarks are
     /// the contours ([`Pipeline::with_contours`]).
     contours: Option<drogue_contour::ContourConfig>,
+    /// The joint fit's settings; `None`: eq. 11's position is the headline
+    /// ([`Pipeline::with_joint_fit`]).
+    joint_fit: Option<drogue_geometry::JointFitConfig>,
 }
 
 /// The image evidence a box must show to count as a drogue. The network draws a drogue in
@@ -156,6 +159,11 @@ pub struct FrameMeasurement {
     /// The points each contour was measured from: refined in the image, or the
     /// network's landmarks ([`Pipeline::with_contours`]).
     pub contours: Contours,
+    /// The joint fit of both circles to those points, when it ran and succeeded.
+    pub joint: Option<drogue_geometry::JointFit>,
+    /// The position to report: the joint fit's, or eq. 11's with why
+    /// ([`drogue_geometry::headline`]).
+    pub headline: drogue_geometry::Headline,
 }
 
 impl Pipeline {
@@ -188,7 +196,30 @@ impl Pipeline {
             config,
             drogue_check: Some(DrogueCheck::default()),
             contours: Some(drogue_contour::ContourConfig::default()),
+            joint_fit: Some(drogue_geometry::JointFitConfig::default()),
         })
+    }
+
+    /// A copy that fits both circles together ([`drogue_geometry::fit_joint`], to the
+    /// contours' points, from eq. 11's branches) for the headline position and its
+    /// covariance with `joint_fit`'s settings (the default), or with `None` reports eq. 11's.
+    ///
+    /// ```
+    /// # let net = drogue_landmarks::Network::new(drogue_landmarks::NetConfig::preset(drogue_landmarks::Arch::Mpdcnn)).unwrap();
+    /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
+    /// assert!(p.joint_fit().is_some());
+    /// assert!(p.with_joint_fit(None).joint_fit().is_none());
+    /// ```
+    pub fn with_joint_fit(&self, joint_fit: Option<drogue_geometry::JointFitConfig>) -> Self {
+        Self {
+            joint_fit,
+            ..self.clone()
+        }
+    }
+
+    /// The joint fit's settings ([`Pipeline::with_joint_fit`]).
+    pub fn joint_fit(&self) -> Option<&drogue_geometry::JointFitConfig> {
+        self.joint_fit.as_ref()
     }
 
     /// A copy that measures each contour in the full-resolution image with `contours`'
@@ -495,6 +526,7 @@ impl Pipeline {
             }
         };
         let baselines = baselines(&self.camera, &self.geometry, &measurement);
+        let (joint, headline) = self.headline(&measurement, &contours);
         Ok(FrameMeasurement {
             landmarks,
             measurement,
@@ -502,7 +534,33 @@ impl Pipeline {
             notes,
             washed_hub: None,
             contours,
+            joint,
+            headline,
         })
+    }
+}
+
+impl Pipeline {
+    /// The joint fit of `contours` from `measurement`'s branches, and the headline it
+    /// gives (eq. 11's, with a note, without a joint fit).
+    pub(crate) fn headline(
+        &self,
+        measurement: &DrogueMeasurement,
+        contours: &Contours,
+    ) -> (Option<drogue_geometry::JointFit>, drogue_geometry::Headline) {
+        let Some(config) = &self.joint_fit else {
+            return (None, drogue_geometry::Headline::eq11(measurement));
+        };
+        let joint = drogue_geometry::fit_joint(
+            &self.camera,
+            &self.geometry,
+            &contours.inner.points,
+            &contours.outer.points,
+            &drogue_geometry::joint_starts(measurement, &self.geometry),
+            config,
+        );
+        let headline = drogue_geometry::headline(measurement, joint.as_ref());
+        (joint.ok(), headline)
     }
 }
 

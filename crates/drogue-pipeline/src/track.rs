@@ -40,6 +40,13 @@ pub struct FilterConfig {
     /// before, the filter restarts from the last (the drogue really moved, e.g. under the
     /// bow wave; outliers that scatter are bad measurements, not a new place). Default 3.
     pub restart_after_outliers: usize,
+    /// Use a measurement's own covariance (the joint fit's) as its noise where it has one,
+    /// instead of `lateral_noise` and `depth_noise`. Default true.
+    pub measured_covariance: bool,
+    /// Added to a measured covariance in quadrature: a standard deviation, as a share of
+    /// Z, for what the covariance does not know (the contours' own bias, the landmark
+    /// network's). Default 0.002.
+    pub covariance_floor: f64,
 }
 
 impl Default for FilterConfig {
@@ -52,6 +59,8 @@ impl Default for FilterConfig {
             initial_speed: 5.0,
             gate: 16.27,
             restart_after_outliers: 3,
+            measured_covariance: true,
+            covariance_floor: 0.002,
         }
     }
 }
@@ -189,6 +198,14 @@ impl PositionFilter {
         }
     }
 
+    /// The filtered position's covariance (m², the state's 3 × 3 position block), once
+    /// started.
+    pub fn position_covariance(&self) -> Option<Matrix3<f64>> {
+        self.state
+            .as_ref()
+            .map(|(_, p, _)| p.fixed_view::<3, 3>(0, 0).into_owned())
+    }
+
     /// The state and covariance predicted for time `t` (no earlier than the state's).
     fn predicted_state(&self, t: f64) -> Option<(Vector6<f64>, Matrix6<f64>)> {
         let (lateral, along) = (
@@ -311,12 +328,47 @@ impl PositionFilter {
     /// assert!(matches!(f.update(0.066, &Vector3::new(3.0, 0.0, 10.0)), FilterOutcome::Rejected(_)));
     /// ```
     pub fn update(&mut self, t: f64, z: &Vector3<f64>) -> FilterOutcome {
+        self.update_with(t, z, None)
+    }
+
+    /// [`PositionFilter::update`] with the measurement's own covariance (m², e.g. the joint
+    /// fit's) as its noise, plus the floor ([`FilterConfig::covariance_floor`]); without
+    /// one, or one that is not finite and positive definite, the fixed noise model.
+    ///
+    /// ```
+    /// use drogue_geometry::nalgebra::{Matrix3, Vector3};
+    /// use drogue_pipeline::{FilterOutcome, PositionFilter};
+    /// let mut f = PositionFilter::new(Default::default());
+    /// let tight = Matrix3::identity() * 1e-6;
+    /// f.update_with(0.0, &Vector3::new(0.0, 0.0, 10.0), Some(&tight));
+    /// f.update_with(0.033, &Vector3::new(0.0, 0.0, 10.0), Some(&tight));
+    /// // A 10 cm jump is an outlier for a millimetre-sure measurement.
+    /// assert!(matches!(f.update_with(0.066, &Vector3::new(0.1, 0.0, 10.0), Some(&tight)), FilterOutcome::Rejected(_)));
+    /// assert!(f.position_covariance().unwrap()[(0, 0)] > 0.0);
+    /// ```
+    pub fn update_with(
+        &mut self,
+        t: f64,
+        z: &Vector3<f64>,
+        covariance: Option<&Matrix3<f64>>,
+    ) -> FilterOutcome {
         if self.state.is_none() {
             self.start(t, z);
             return FilterOutcome::Started;
         }
         self.predict(t);
-        let r = self.measurement_noise(z);
+        let measured = covariance.filter(|c| {
+            self.config.measured_covariance
+                && c.iter().all(|v| v.is_finite())
+                && c.cholesky().is_some()
+        });
+        let r = match measured {
+            Some(c) => {
+                let floor = (self.config.covariance_floor * z.z.abs().max(0.1)).max(1e-4);
+                c + Matrix3::identity() * floor * floor
+            }
+            None => self.measurement_noise(z),
+        };
         let Some((x, p, _)) = self.state.as_mut() else {
             return FilterOutcome::Started;
         };
@@ -445,6 +497,8 @@ pub struct TrackFrame {
     pub measurement: Option<FrameMeasurement>,
     /// The filtered position (the prediction when the frame was lost or an outlier).
     pub filtered: Option<Vector3<f64>>,
+    /// The filtered position's covariance, m².
+    pub filtered_covariance: Option<Matrix3<f64>>,
     /// What the filter did with the measurement.
     pub filter: Option<FilterOutcome>,
     /// Notes: restarts, gaps, why a look failed.
@@ -557,6 +611,7 @@ impl Tracker {
             score: None,
             measurement: None,
             filtered: self.filter.position(),
+            filtered_covariance: self.filter.position_covariance(),
             filter: None,
             notes,
         }
@@ -670,7 +725,11 @@ impl Tracker {
         }
         let (bbox, measurement, outcome) = match result {
             Some((b, m)) => {
-                let outcome = self.filter.update(t, &m.measurement.position);
+                let outcome = self.filter.update_with(
+                    t,
+                    &m.headline.position,
+                    m.headline.covariance.as_ref(),
+                );
                 self.last_box = Some(b);
                 self.last_washed = m.washed_hub.is_some();
                 self.lost = 0;
@@ -693,6 +752,7 @@ impl Tracker {
             score,
             measurement,
             filtered: self.filter.position(),
+            filtered_covariance: self.filter.position_covariance(),
             filter: outcome,
             notes,
         }
@@ -753,6 +813,8 @@ mod tests {
         initial_speed: 2.0,
         gate: 16.27,
         restart_after_outliers: 3,
+        measured_covariance: true,
+        covariance_floor: 0.002,
     };
 
     /// A drogue approaching at 2 m/s with a lateral swing, measured with noise of the

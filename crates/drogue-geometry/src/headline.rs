@@ -1,0 +1,136 @@
+//! The position a measurement reports (DESIGN §7): the joint fit of both circles
+//! ([`crate::fit_joint`]) when it converged and agrees with equation 11's, otherwise
+//! equation 11's (the paper's fusion), with a note saying why.
+
+use nalgebra::{Matrix3, Vector3};
+
+use crate::error::GeometryError;
+use crate::joint::JointFit;
+use crate::measure::DrogueMeasurement;
+
+/// The method behind a reported position.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub enum PositionMethod {
+    /// The paper's fusion (equation 11).
+    #[cfg_attr(feature = "serde", serde(rename = "eq11"))]
+    Eq11,
+    /// Both circles fitted together.
+    #[cfg_attr(feature = "serde", serde(rename = "joint-fit"))]
+    JointFit,
+}
+
+impl PositionMethod {
+    /// The name in records: `eq11` or `joint-fit`.
+    ///
+    /// ```
+    /// assert_eq!(drogue_geometry::PositionMethod::JointFit.name(), "joint-fit");
+    /// ```
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Eq11 => "eq11",
+            Self::JointFit => "joint-fit",
+        }
+    }
+}
+
+/// The reported position, its axis, the method behind them and their covariances (the
+/// joint fit's; none for equation 11's).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Headline {
+    /// The method.
+    pub method: PositionMethod,
+    /// The hub centre, metres, camera frame.
+    pub position: Vector3<f64>,
+    /// The unit axis.
+    pub axis: Vector3<f64>,
+    /// The position's covariance, m² (the joint fit's).
+    pub covariance: Option<Matrix3<f64>>,
+    /// The unit axis' covariance (rank 2; the joint fit's).
+    pub axis_covariance: Option<Matrix3<f64>>,
+    /// Why the joint fit was not taken, when it was not.
+    pub note: Option<String>,
+}
+
+impl Headline {
+    /// Equation 11's position as the headline, without a note (no joint fit was asked
+    /// for).
+    ///
+    /// ```
+    /// use drogue_geometry::*;
+    /// use nalgebra::Vector3;
+    /// let cam = Camera::platform_default();
+    /// let g = DrogueGeometry::default();
+    /// let pose = DroguePose::new(Vector3::new(0.1, 0.0, 8.0), Vector3::new(0.2, 0.0, -1.0)).unwrap();
+    /// let p = pose.project(&cam, &g, LandmarkScheme::MajorAxis).unwrap();
+    /// let m = measure(&cam, &g, &MeasureConfig::default(), &p.landmarks, &p.bbox).unwrap();
+    /// let h = Headline::eq11(&m);
+    /// assert_eq!((h.method, h.position), (PositionMethod::Eq11, m.position));
+    /// ```
+    pub fn eq11(m: &DrogueMeasurement) -> Self {
+        Self {
+            method: PositionMethod::Eq11,
+            position: m.position,
+            axis: m.axis,
+            covariance: None,
+            axis_covariance: None,
+            note: None,
+        }
+    }
+}
+
+/// How far the joint fit may land from equation 11's position, as a share of its range:
+/// further, it found another minimum than the one its start was in (a wrong branch or a
+/// contour of something else), and equation 11's position is kept.
+pub const MAX_JOINT_SHIFT: f64 = 0.1;
+
+/// The headline of measurement `m` given its joint fit (or why there is none).
+///
+/// ```
+/// use drogue_geometry::*;
+/// use nalgebra::Vector3;
+/// let cam = Camera::platform_default();
+/// let g = DrogueGeometry::default();
+/// let pose = DroguePose::new(Vector3::new(0.1, 0.0, 8.0), Vector3::new(0.2, 0.0, -1.0)).unwrap();
+/// let p = pose.project(&cam, &g, LandmarkScheme::MajorAxis).unwrap();
+/// let m = measure(&cam, &g, &MeasureConfig::default(), &p.landmarks, &p.bbox).unwrap();
+/// let joint = fit_joint(&cam, &g, p.landmarks.inner(), p.landmarks.outer(), &joint_starts(&m, &g), &Default::default());
+/// let h = headline(&m, joint.as_ref());
+/// assert_eq!(h.method, PositionMethod::JointFit);
+/// assert!(h.covariance.is_some() && h.note.is_none());
+/// // Without a joint fit: equation 11's, with the reason.
+/// let none = headline(&m, Err(&GeometryError::NotConverged { iterations: 30, last_step: 1.0 }));
+/// assert_eq!(none.method, PositionMethod::Eq11);
+/// assert!(none.note.unwrap().contains("joint fit"));
+/// ```
+pub fn headline(m: &DrogueMeasurement, joint: Result<&JointFit, &GeometryError>) -> Headline {
+    let eq11 = |note: String| Headline {
+        note: Some(note),
+        ..Headline::eq11(m)
+    };
+    match joint {
+        Err(e) => eq11(format!("no joint fit ({e}): the position is eq. 11's")),
+        Ok(j) if !j.converged => eq11(format!(
+            "the joint fit did not converge in {} iterations: the position is eq. 11's",
+            j.iterations
+        )),
+        Ok(j) => {
+            let shift = (j.position - m.position).norm();
+            let range = m.position.norm();
+            if !(shift <= MAX_JOINT_SHIFT * range) {
+                return eq11(format!(
+                    "the joint fit landed {shift:.3} m from eq. 11's position (more than {:.0} % of the range): the position is eq. 11's",
+                    100.0 * MAX_JOINT_SHIFT
+                ));
+            }
+            Headline {
+                method: PositionMethod::JointFit,
+                position: j.position,
+                axis: j.axis,
+                covariance: Some(j.covariance),
+                axis_covariance: Some(j.axis_covariance),
+                note: None,
+            }
+        }
+    }
+}
