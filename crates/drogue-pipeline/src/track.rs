@@ -338,12 +338,18 @@ impl PositionFilter {
     /// ```
     /// use drogue_geometry::nalgebra::{Matrix3, Vector3};
     /// use drogue_pipeline::{FilterOutcome, PositionFilter};
-    /// let mut f = PositionFilter::new(Default::default());
     /// let tight = Matrix3::identity() * 1e-6;
-    /// f.update_with(0.0, &Vector3::new(0.0, 0.0, 10.0), Some(&tight));
-    /// f.update_with(0.033, &Vector3::new(0.0, 0.0, 10.0), Some(&tight));
-    /// // A 10 cm jump is an outlier for a millimetre-sure measurement.
-    /// assert!(matches!(f.update_with(0.066, &Vector3::new(0.1, 0.0, 10.0), Some(&tight)), FilterOutcome::Rejected(_)));
+    /// let (mut sure, mut unsure) = (PositionFilter::new(Default::default()), PositionFilter::new(Default::default()));
+    /// for k in 0..30 {
+    ///     let t = k as f64 / 30.0;
+    ///     sure.update_with(t, &Vector3::new(0.0, 0.0, 10.0), Some(&tight));
+    ///     unsure.update_with(t, &Vector3::new(0.0, 0.0, 10.0), None);
+    /// }
+    /// // A 25 cm jump is an outlier for millimetre-sure measurements, not for the fixed model's.
+    /// let jump = Vector3::new(0.25, 0.0, 10.0);
+    /// assert!(matches!(sure.update_with(1.0, &jump, Some(&tight)), FilterOutcome::Rejected(_)));
+    /// assert!(matches!(unsure.update_with(1.0, &jump, None), FilterOutcome::Accepted(_)));
+    /// let f = sure;
     /// assert!(f.position_covariance().unwrap()[(0, 0)] > 0.0);
     /// ```
     pub fn update_with(
