@@ -96,7 +96,8 @@ pub fn finding_pipeline(model: Option<&Path>, find: &FindConfig) -> Result<Pipel
     )?;
     let pipeline = pipeline
         .with_contours(find.contours)
-        .with_joint_fit(find.joint_fit);
+        .with_joint_fit(find.joint_fit)
+        .with_calibration(find.covariance);
     Ok(if find.drogue_check {
         pipeline
     } else {

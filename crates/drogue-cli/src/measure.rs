@@ -222,7 +222,9 @@ pub fn run(args: &MeasureArgs) -> Result<ExitCode> {
     let (items, id_width): (Box<dyn Iterator<Item = Result<Item>>>, usize) = match &args.landmarks {
         Some(path) => {
             let (camera, geometry, path) = (camera, geometry, path.clone());
-            let joint_fit = args.settings.load()?.joint_fit;
+            let settings = args.settings.load()?;
+            // A file's landmarks err as the network's do (the settings' `network_px`).
+            let (joint_fit, systematic_px) = (settings.joint_fit, settings.covariance.network_px);
             let lines = drogue_data::landmark_lines(&path)?;
             let items = lines.map(move |frame| {
                 Ok(landmark_item(
@@ -230,7 +232,7 @@ pub fn run(args: &MeasureArgs) -> Result<ExitCode> {
                     frame?,
                     &camera,
                     &geometry,
-                    (&config, joint_fit.as_ref()),
+                    (&config, joint_fit.as_ref(), systematic_px),
                 ))
             });
             (Box::new(items), 12)
@@ -552,7 +554,11 @@ fn landmark_item(
     frame: std::result::Result<drogue_data::LandmarkFrame, drogue_data::FrameError>,
     camera: &Camera,
     geometry: &DrogueGeometry,
-    (config, joint_fit): (&MeasureConfig, Option<&drogue_geometry::JointFitConfig>),
+    (config, joint_fit, systematic_px): (
+        &MeasureConfig,
+        Option<&drogue_geometry::JointFitConfig>,
+        f64,
+    ),
 ) -> Item {
     match frame {
         Err(e) => Item {
@@ -583,6 +589,9 @@ fn landmark_item(
                             &drogue_geometry::joint_starts(&m, geometry),
                             c,
                         )
+                        .map(|j| {
+                            drogue_geometry::with_systematic_error(&j, systematic_px, systematic_px)
+                        })
                     });
                     let headline = match &joint {
                         Some(j) => drogue_geometry::headline(&m, j.as_ref()),

@@ -79,6 +79,39 @@ impl Headline {
     }
 }
 
+/// The joint fit's covariance with each circle's systematic error added: the residuals
+/// measure how the points scatter about the fitted ellipses, not how far a whole contour
+/// is off (the network's landmarks of a frame err together; a refined edge can sit a
+/// fraction of a pixel off the true one all round). Each point's variance becomes
+/// `σ² + N·s²` for a circle of `N` points with a systematic error `s` (pixels), as if the
+/// circle's offset were spread over its points, which scales the covariances by
+/// `1 + (N_hub·s_hub² + N_rim·s_rim²) / σ²` (the calibration: docs/CONTOURS.md).
+///
+/// ```
+/// use drogue_geometry::*;
+/// use nalgebra::Vector3;
+/// let cam = Camera::platform_default();
+/// let g = DrogueGeometry::default();
+/// let pose = DroguePose::new(Vector3::new(0.1, 0.0, 8.0), Vector3::new(0.2, 0.0, -1.0)).unwrap();
+/// let p = pose.project(&cam, &g, LandmarkScheme::MajorAxis).unwrap();
+/// let m = measure(&cam, &g, &MeasureConfig::default(), &p.landmarks, &p.bbox).unwrap();
+/// let j = fit_joint(&cam, &g, p.landmarks.inner(), p.landmarks.outer(), &joint_starts(&m, &g), &Default::default()).unwrap();
+/// let wider = with_systematic_error(&j, 0.6, 0.6);
+/// assert!(wider.covariance[(2, 2)] > 100.0 * j.covariance[(2, 2)]);
+/// assert_eq!(with_systematic_error(&j, 0.0, 0.0).covariance, j.covariance);
+/// ```
+pub fn with_systematic_error(joint: &JointFit, hub_px: f64, rim_px: f64) -> JointFit {
+    let points = |c: Option<crate::joint::CircleFitStats>| c.map_or(0.0, |c| c.inliers as f64);
+    let sigma2 = joint.sigma_px.max(1e-6).powi(2);
+    let added = points(joint.hub) * hub_px * hub_px + points(joint.rim) * rim_px * rim_px;
+    let factor = 1.0 + added / sigma2;
+    JointFit {
+        covariance: joint.covariance * factor,
+        axis_covariance: joint.axis_covariance * factor,
+        ..*joint
+    }
+}
+
 /// How far the joint fit may land from equation 11's position, as a share of its range:
 /// further, it found another minimum than the one its start was in (a wrong branch or a
 /// contour of something else), and equation 11's position is kept.

@@ -49,6 +49,7 @@ fn main() {
     let mut errs: [[(Vec<f64>, Vec<f64>); 2]; 2] = Default::default();
     let mut refined_share = [0usize; 2];
     let (mut eq11_net, mut eq11_ref, mut joint) = (Vec::new(), Vec::new(), Vec::new());
+    let mut nees = Vec::new();
     let mut total = 0usize;
     for dir in &args[1..] {
         let dataset = drogue_data::Dataset::open(std::path::Path::new(dir)).unwrap();
@@ -183,6 +184,23 @@ fn main() {
                 }
                 if let Some(j) = &fm.joint {
                     joint.push(rel(&j.position));
+                    // The normalised estimation error squared (3 dof) of the joint fit.
+                    let e = j.position - truth_position;
+                    if let Some(inv) = j.covariance.try_inverse() {
+                        let d = (e.transpose() * inv * e)[(0, 0)];
+                        nees.push(d);
+                        if std::env::var("STUDY_NEES").is_ok() {
+                            println!(
+                                "nees {d:.2} rim {:?} hub {:?} n {} sigma {:.3} nh {} nr {}",
+                                fm.contours.outer.source,
+                                fm.contours.inner.source,
+                                fm.contours.outer.points.len() + fm.contours.inner.points.len(),
+                                j.sigma_px,
+                                j.hub.map_or(0, |h| h.inliers),
+                                j.rim.map_or(0, |r| r.inliers)
+                            );
+                        }
+                    }
                 }
             }
         }
@@ -208,5 +226,13 @@ fn main() {
         100.0 * mean(&eq11_ref),
         100.0 * mean(&joint),
         joint.len()
+    );
+    let inside = nees.iter().filter(|&&d| d <= 7.815).count();
+    println!(
+        "joint fit covariance: mean NEES {:.2} (3 if calibrated), median {:.2}, {:.1} % inside the 95 % ellipsoid (n {})",
+        mean(&nees),
+        median(nees.clone()),
+        100.0 * inside as f64 / nees.len().max(1) as f64,
+        nees.len()
     );
 }

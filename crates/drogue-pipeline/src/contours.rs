@@ -9,6 +9,43 @@ use drogue_geometry::nalgebra::Point2;
 use drogue_geometry::{Camera, CircleMeasurement, DrogueLandmarks, DrogueMeasurement, Result};
 use image::GrayImage;
 
+/// The systematic error of a contour by where its points came from, pixels: what the
+/// joint fit's residuals cannot see (a contour off as a whole), added to its covariance
+/// ([`drogue_geometry::with_systematic_error`]). The defaults were calibrated on held-out
+/// `platform`, `flight` and `hard` frames (docs/CONTOURS.md, "Covariance").
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CovarianceCalibration {
+    /// A refined contour's, pixels. Default 0.2.
+    pub refined_px: f64,
+    /// The network's landmarks', pixels. Default 0.6.
+    pub network_px: f64,
+}
+
+impl Default for CovarianceCalibration {
+    fn default() -> Self {
+        Self {
+            refined_px: 0.2,
+            network_px: 0.6,
+        }
+    }
+}
+
+impl CovarianceCalibration {
+    /// The systematic error of a contour from `source`, pixels.
+    ///
+    /// ```
+    /// let c = drogue_pipeline::CovarianceCalibration::default();
+    /// assert_eq!(c.of(drogue_data::ContourSource::Network), 0.6);
+    /// ```
+    pub fn of(&self, source: ContourSource) -> f64 {
+        match source {
+            ContourSource::Refined => self.refined_px,
+            ContourSource::Network => self.network_px,
+        }
+    }
+}
+
 /// One contour's points, as the geometry measures them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Contour {

@@ -82,6 +82,9 @@ pub struct FindConfig {
     /// (`drogue_geometry::JointFitConfig`: iterations, tolerance, robust loss); `null`:
     /// the reported position is eq. 11's.
     pub joint_fit: Option<drogue_geometry::JointFitConfig>,
+    /// The contours' systematic errors added to the joint fit's covariance, pixels, by
+    /// where their points came from (`refined_px`, `network_px`).
+    pub covariance: crate::CovarianceCalibration,
 }
 
 impl Default for FindConfig {
@@ -96,6 +99,7 @@ impl Default for FindConfig {
             given_boxes: GivenBoxes::default(),
             contours: Some(drogue_contour::ContourConfig::default()),
             joint_fit: Some(drogue_geometry::JointFitConfig::default()),
+            covariance: crate::CovarianceCalibration::default(),
         }
     }
 }
@@ -292,6 +296,14 @@ impl FindConfig {
         if let Some(j) = &self.joint_fit {
             j.validate()
                 .map_err(|e| PipelineError::Config(format!("joint_fit: {e}")))?;
+        }
+        for (field, v) in [
+            ("covariance.refined_px", self.covariance.refined_px),
+            ("covariance.network_px", self.covariance.network_px),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(bad(field, &format!("a number ≥ 0 (pixels), got {v}")));
+            }
         }
         let t = &self.tracking;
         refinement("tracking.track_refinement", &t.track_refinement)?;

@@ -21,7 +21,7 @@ mod snap;
 mod track;
 mod washed;
 
-pub use contours::{Contour, Contours};
+pub use contours::{Contour, Contours, CovarianceCalibration};
 pub use detect::{Finder, FinderWorkspace, Finding, Found, NoDrogue};
 pub use find_config::{FindConfig, GivenBoxes};
 pub use refinement::{
@@ -98,6 +98,8 @@ pub struct Pipeline {
     /// The joint fit's settings; `None`: eq. 11's position is the headline
     /// ([`Pipeline::with_joint_fit`]).
     joint_fit: Option<drogue_geometry::JointFitConfig>,
+    /// The contours' systematic errors added to the joint fit's covariance.
+    calibration: CovarianceCalibration,
 }
 
 /// The image evidence a box must show to count as a drogue. The network draws a drogue in
@@ -197,7 +199,28 @@ impl Pipeline {
             drogue_check: Some(DrogueCheck::default()),
             contours: Some(drogue_contour::ContourConfig::default()),
             joint_fit: Some(drogue_geometry::JointFitConfig::default()),
+            calibration: CovarianceCalibration::default(),
         })
+    }
+
+    /// A copy whose joint-fit covariances carry `calibration`'s systematic contour errors.
+    ///
+    /// ```
+    /// # let net = drogue_landmarks::Network::new(drogue_landmarks::NetConfig::preset(drogue_landmarks::Arch::Mpdcnn)).unwrap();
+    /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
+    /// let c = drogue_pipeline::CovarianceCalibration { refined_px: 0.1, network_px: 1.0 };
+    /// assert_eq!(p.with_calibration(c).calibration(), c);
+    /// ```
+    pub fn with_calibration(&self, calibration: CovarianceCalibration) -> Self {
+        Self {
+            calibration,
+            ..self.clone()
+        }
+    }
+
+    /// The covariance calibration ([`Pipeline::with_calibration`]).
+    pub fn calibration(&self) -> CovarianceCalibration {
+        self.calibration
     }
 
     /// A copy that fits both circles together ([`drogue_geometry::fit_joint`], to the
@@ -559,6 +582,13 @@ impl Pipeline {
             &drogue_geometry::joint_starts(measurement, &self.geometry),
             config,
         );
+        let joint = joint.map(|j| {
+            drogue_geometry::with_systematic_error(
+                &j,
+                self.calibration.of(contours.inner.source),
+                self.calibration.of(contours.outer.source),
+            )
+        });
         let headline = drogue_geometry::headline(measurement, joint.as_ref());
         (joint.ok(), headline)
     }
