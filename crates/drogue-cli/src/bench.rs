@@ -390,11 +390,65 @@ pub fn run(args: &BenchArgs) -> Result<ExitCode> {
             drogue_geometry::measure(&camera, &geometry, pipeline.config(), &landmarks, &bbox).ok(),
         );
     });
-    pipeline
+    let measured = pipeline
         .measure(&frame, &bbox, &mut ws)
         .context("measuring the benchmark frame")?;
     let pipeline_t = time(runs, || {
         std::hint::black_box(pipeline.measure(&frame, &bbox, &mut ws).ok());
+    });
+    // The full-resolution contours (both, from the network's ellipses) and the joint fit
+    // (to the frame's contour points, from eq. 11's branches), alone.
+    let network_m =
+        drogue_geometry::measure(&camera, &geometry, pipeline.config(), &landmarks, &bbox)?;
+    let contour_config = drogue_contour::ContourConfig::default();
+    let ellipses =
+        [&network_m.inner, &network_m.outer].map(|c| c.as_ref().ok().map(|c| c.fit.ellipse));
+    let contour_t = time(runs, || {
+        for (e, polarity) in ellipses.iter().zip([
+            drogue_contour::Polarity::DarkInside,
+            drogue_contour::Polarity::Either,
+        ]) {
+            if let Some(e) = e {
+                std::hint::black_box(
+                    drogue_contour::refine_contour(&frame, &camera, e, polarity, &contour_config)
+                        .ok(),
+                );
+            }
+        }
+    });
+    let starts = drogue_geometry::joint_starts(&measured.measurement, &geometry);
+    let joint_config = drogue_geometry::JointFitConfig::default();
+    let joint_t = time(runs, || {
+        std::hint::black_box(
+            drogue_geometry::fit_joint(
+                &camera,
+                &geometry,
+                &measured.contours.inner.points,
+                &measured.contours.outer.points,
+                &starts,
+                &joint_config,
+            )
+            .ok(),
+        );
+    });
+    let joint_landmarks_t = time(runs, || {
+        std::hint::black_box(
+            drogue_geometry::fit_joint(
+                &camera,
+                &geometry,
+                landmarks.inner(),
+                landmarks.outer(),
+                &drogue_geometry::joint_starts(&network_m, &geometry),
+                &joint_config,
+            )
+            .ok(),
+        );
+    });
+    let contour_points =
+        measured.contours.inner.points.len() + measured.contours.outer.points.len();
+    let paper = pipeline.with_contours(None).with_joint_fit(None);
+    let paper_t = time(runs, || {
+        std::hint::black_box(paper.measure(&frame, &bbox, &mut ws).ok());
     });
     // Throughput on 1 and 2 threads: a batch of frames, one workspace per thread.
     let mut scaling = Vec::new();
@@ -433,6 +487,12 @@ pub fn run(args: &BenchArgs) -> Result<ExitCode> {
             "tract_crops_per_s": tract_per_s,
             "onnxruntime_crops_per_s": ort_per_s,
             "pipeline_frames_per_s": 1.0 / pipeline_t[0],
+            "pipeline_network_contours_frames_per_s": 1.0 / paper_t[0],
+            "contour_refinement_us": 1e6 * contour_t[0],
+            "joint_fit_us": 1e6 * joint_t[0],
+            "joint_fit_landmarks_us": 1e6 * joint_landmarks_t[0],
+            "contour_points": contour_points,
+            "rim_px": bbox.width.max(bbox.height),
             "kernels": format!("{kernels:?}"),
             "training_path": stage("landmark network, training path", portable_t),
             "max_difference_to_training_path": difference,
@@ -441,6 +501,10 @@ pub fn run(args: &BenchArgs) -> Result<ExitCode> {
                 stage("landmark network", net_t),
                 stage("fits, poses and fusion", geometry_t),
                 stage("whole pipeline", pipeline_t),
+                stage("contour refinement (both)", contour_t),
+                stage("joint fit (contour points)", joint_t),
+                stage("joint fit (48 landmarks)", joint_landmarks_t),
+                stage("pipeline, network contours, eq. 11", paper_t),
             ],
             "threads": scaling,
             "tract": tract.as_ref().err(),
@@ -500,6 +564,18 @@ pub fn run(args: &BenchArgs) -> Result<ExitCode> {
     row(&mut out, "  (training path, for scale)", portable_t)?;
     row(&mut out, "fits, poses and fusion", geometry_t)?;
     row(&mut out, "whole pipeline", pipeline_t)?;
+    row(
+        &mut out,
+        &format!("  (contours, rim {:.0} px)", bbox.width.max(bbox.height)),
+        contour_t,
+    )?;
+    row(
+        &mut out,
+        &format!("  (joint fit, {contour_points} pts)"),
+        joint_t,
+    )?;
+    row(&mut out, "  (joint fit, 48 landmarks)", joint_landmarks_t)?;
+    row(&mut out, "pipeline as in the paper", paper_t)?;
     match &tract {
         Ok(t) => row(&mut out, "tract (same ONNX weights)", *t)?,
         Err(why) => writeln!(out, "{:<28} skipped: {why}", "tract")?,

@@ -166,8 +166,21 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
         } else {
             lost_run = 0;
         }
-        let raw = frame.measurement.as_ref().map(|m| m.measurement.position);
-        let axis = frame.measurement.as_ref().map(|m| m.measurement.axis);
+        // The frame's reported position (the joint fit's, or eq. 11's).
+        let raw = frame.measurement.as_ref().map(|m| m.headline.position);
+        let axis = frame.measurement.as_ref().map(|m| m.headline.axis);
+        let method = frame.measurement.as_ref().map(|m| m.headline.method.name());
+        let rows = |c: &drogue_geometry::nalgebra::Matrix3<f64>| {
+            json!([
+                [c[(0, 0)], c[(0, 1)], c[(0, 2)]],
+                [c[(1, 0)], c[(1, 1)], c[(1, 2)]],
+                [c[(2, 0)], c[(2, 1)], c[(2, 2)]]
+            ])
+        };
+        let raw_covariance = frame
+            .measurement
+            .as_ref()
+            .and_then(|m| m.headline.covariance.as_ref().map(rows));
         let truth = by_image
             .get(&image.id)
             .and_then(|a| a.first())
@@ -200,7 +213,10 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
                     "box": frame.bbox.map(|b| json!([b.x, b.y, b.width, b.height])),
                     "score": frame.score,
                     "raw_position": raw.as_ref().map(xyz),
+                    "method": method,
+                    "raw_covariance": raw_covariance,
                     "filtered_position": frame.filtered.as_ref().map(xyz),
+                    "filtered_covariance": frame.filtered_covariance.as_ref().map(rows),
                     "axis": axis.as_ref().map(xyz),
                     "truth_position": truth.as_ref().map(xyz),
                     "raw_relative_error": raw_error,

@@ -959,3 +959,68 @@ fn dataset_images_without_a_camera_are_named() {
         assert!(stderr.contains(needle), "{stderr}");
     }
 }
+
+/// A measurement line says where each contour's points came from and which method gave
+/// the position; the joint fit's comes with a covariance, and with the contour stage and
+/// the joint fit off the line is the paper's (eq. 11 on the network's landmarks).
+#[test]
+fn measure_reports_the_contours_the_method_and_the_covariance() {
+    let (dir, data) = rendered("platform", 4, 61);
+    let d = data.to_str().unwrap_or_default();
+    let lines = |extra: &[&str]| {
+        let mut args = vec!["measure", "--data", d, "--json"];
+        args.extend_from_slice(extra);
+        let out = drogue(&args);
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        json_lines(&out.stdout)
+    };
+    let records = lines(&[]);
+    assert_eq!(records.len(), 4);
+    let mut refined = 0;
+    for r in &records {
+        for contour in ["inner", "outer"] {
+            let c = &r["contours"][contour];
+            let source = c["source"].as_str().unwrap_or_default();
+            assert!(source == "refined" || source == "network", "{r}");
+            refined += usize::from(source == "refined");
+            assert!(c["inliers"].as_u64() <= c["points"].as_u64(), "{c}");
+        }
+        match r["method"].as_str() {
+            Some("joint-fit") => {
+                let cov = &r["covariance"];
+                for i in 0..3 {
+                    assert!(cov[i][i].as_f64().is_some_and(|v| v > 0.0), "{cov}");
+                    for j in 0..3 {
+                        let (a, b) = (cov[i][j].as_f64(), cov[j][i].as_f64());
+                        assert!(
+                            a.zip(b)
+                                .is_some_and(|(a, b)| (a - b).abs() <= 1e-12 * a.abs().max(1e-30)),
+                            "{cov}"
+                        );
+                    }
+                }
+                assert_eq!(r["position"], r["joint_fit"]["position"], "{r}");
+                assert!(r["errors"]["joint_fit"]["euclidean_mm"].is_number(), "{r}");
+            }
+            Some("eq11") => assert_eq!(r["position"], r["fused_position"], "{r}"),
+            other => panic!("method {other:?}: {r}"),
+        }
+    }
+    assert!(
+        refined > 0,
+        "no contour refined on clear platform frames: {records:?}"
+    );
+    // The paper's pipeline: the network's landmarks, eq. 11's position.
+    let paper = settings(
+        dir.path(),
+        "paper.json",
+        r#"{"contours": null, "joint_fit": null}"#,
+    );
+    for r in lines(&["--config", &paper]) {
+        assert_eq!(r["method"], "eq11", "{r}");
+        assert_eq!(r["position"], r["fused_position"], "{r}");
+        assert_eq!(r["contours"]["outer"]["source"], "network", "{r}");
+        assert_eq!(r["contours"]["outer"]["points"], 32, "{r}");
+        assert!(r.get("covariance").is_none(), "{r}");
+    }
+}

@@ -67,8 +67,8 @@ impl Method {
             Method::InnerOnly => "inner ellipse only",
             Method::OuterOnly => "outer ellipse only",
             Method::Fused => "fused (eq. 11)",
-            Method::FusedRefined => "fused (eq. 11), refined contours",
-            Method::JointFit => "joint fit, refined contours",
+            Method::FusedRefined => "eq. 11, refined",
+            Method::JointFit => "joint fit, refined",
         }
     }
 }
