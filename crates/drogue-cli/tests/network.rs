@@ -430,7 +430,14 @@ fn bench_reports_every_stage_and_says_which_engines_it_skipped() {
     let v: Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!(v["landmark_net_crops_per_s"].as_f64().unwrap() > 0.0);
     assert!(v["pipeline_frames_per_s"].as_f64().unwrap() > 0.0);
-    assert_eq!(v["stages"].as_array().unwrap().len(), 4);
+    assert_eq!(v["stages"].as_array().unwrap().len(), 8);
+    for key in [
+        "contour_refinement_us",
+        "joint_fit_us",
+        "joint_fit_landmarks_us",
+    ] {
+        assert!(v[key].as_f64().is_some_and(|t| t > 0.0), "{key}: {v}");
+    }
     assert_eq!(v["threads"].as_array().unwrap().len(), 2);
     // This build has no tract: the figure is null and the reason is given.
     if v["tract_crops_per_s"].is_null() {

@@ -98,6 +98,14 @@ impl Pipeline {
             hub.semi_major()
         ));
         m.washed_hub = Some(*hub);
+        // The rim is drawn, not seen: the joint fit would fit the hub to a guess.
+        if m.joint.take().is_some() {
+            m.notes.push(
+                "the rim is drawn from the hub: the position is eq. 11's, not the joint fit's"
+                    .into(),
+            );
+        }
+        m.headline = drogue_geometry::Headline::eq11(&m.measurement);
         Some((rim_box, m))
     }
 }
