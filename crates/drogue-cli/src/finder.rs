@@ -94,15 +94,7 @@ pub fn finding_pipeline(model: Option<&Path>, find: &FindConfig) -> Result<Pipel
         Default::default(),
         find.measurement,
     )?;
-    let pipeline = pipeline
-        .with_contours(find.contours)
-        .with_joint_fit(find.joint_fit)
-        .with_calibration(find.covariance);
-    Ok(if find.drogue_check {
-        pipeline
-    } else {
-        pipeline.with_drogue_check(None)
-    })
+    Ok(find.configure(&pipeline))
 }
 
 /// What a finder's thresholds are.

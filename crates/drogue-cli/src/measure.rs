@@ -410,15 +410,8 @@ fn load_pipeline(
         .clone()
         .unwrap_or_else(crate::eval::default_model);
     let network = crate::eval::load_network(&model)?;
-    let find = args.settings.load()?;
-    let pipeline = drogue_pipeline::Pipeline::new(network, *camera, *geometry, *config)?
-        .with_contours(find.contours)
-        .with_joint_fit(find.joint_fit);
-    Ok(if find.drogue_check {
-        pipeline
-    } else {
-        pipeline.with_drogue_check(None)
-    })
+    let pipeline = drogue_pipeline::Pipeline::new(network, *camera, *geometry, *config)?;
+    Ok(args.settings.load()?.configure(&pipeline))
 }
 
 /// The drogue's geometry: `--geometry`'s file, else what the dataset's annotations state

@@ -178,13 +178,13 @@ impl Profile {
 
     /// The edge of `sign` (+1: brighter outward, −1: darker outward) of the sampled
     /// profile ([`Profile::sample`], with its `band` and `step`): the centroid of the
-    /// gradient around its strongest peak of that sign within `search` of the middle
-    /// (the rest of the band is the blurred edge's tails), down to a fifth of the peak or the
-    /// nearest valley. `None` when the peak is below `min_gradient` or at the band's end
-    /// (the edge may lie beyond).
+    /// gradient over ±2σ about the peak of that sign that `pick` chooses within `search`
+    /// of the middle (the rest of the band is the blurred edge's tails), bounded by the
+    /// valleys to the next edges. `None` when the strongest peak is below `min_gradient`
+    /// or the chosen one at the band's end (the edge may lie beyond).
     ///
     /// ```
-    /// use drogue_contour::{LinearLight, profile::Profile};
+    /// use drogue_contour::{LinearLight, Pick, profile::Profile};
     /// use drogue_geometry::nalgebra::{Point2, Vector2};
     /// // A vertical edge at x = 10.3: dark left, bright right, a 1-pixel ramp.
     /// let img = image::GrayImage::from_fn(20, 5, |x, _| {
@@ -193,23 +193,11 @@ impl Profile {
     /// let light = LinearLight::new(&img, 1.0);
     /// let mut p = Profile::default();
     /// assert!(p.sample(&light, Point2::new(9.0, 2.0), Vector2::new(1.0, 0.0), 4.0, 0.5, None));
-    /// let e = p.edge(1.0, 4.0, 3.0, 0.5, 3.0).unwrap();
+    /// let e = p.edge(1.0, 4.0, 3.0, 0.5, 3.0, Pick::Strongest).unwrap();
     /// assert!((9.0 + e.offset - 10.3).abs() < 0.05, "{e:?}");
-    /// assert!(p.edge(-1.0, 4.0, 3.0, 0.5, 3.0).is_none()); // no darkening step
+    /// assert!(p.edge(-1.0, 4.0, 3.0, 0.5, 3.0, Pick::Strongest).is_none()); // no darkening step
     /// ```
     pub fn edge(
-        &self,
-        sign: f64,
-        band: f64,
-        search: f64,
-        step: f64,
-        min_gradient: f64,
-    ) -> Option<Edge> {
-        self.edge_picked(sign, band, search, step, min_gradient, Pick::Strongest)
-    }
-
-    /// [`Profile::edge`] at the peak `pick` chooses among the gradient's peaks.
-    pub fn edge_picked(
         &self,
         sign: f64,
         band: f64,
@@ -230,25 +218,21 @@ impl Profile {
             .clone()
             .map(|i| (i, sign * g[i]))
             .max_by(|a, b| a.1.total_cmp(&b.1))?;
-        let (peak_at, peak) = match pick {
-            Pick::Strongest => (strongest_at, strongest),
-            // The outermost local peak of at least `share` of the strongest.
-            Pick::Outermost { share } => range
-                .rev()
+        // The local peaks of at least `share` of the strongest.
+        let peaks = |share: f64| {
+            range
+                .clone()
                 .map(|i| (i, sign * g[i]))
-                .find(|&(i, v)| {
+                .filter(move |&(i, v)| {
                     v >= share * strongest && v >= sign * g[i - 1] && v >= sign * g[i + 1]
                 })
-                .unwrap_or((strongest_at, strongest)),
-            // The local peak of at least `share` of the strongest nearest the middle.
-            Pick::Nearest { share } => range
-                .map(|i| (i, sign * g[i]))
-                .filter(|&(i, v)| {
-                    v >= share * strongest && v >= sign * g[i - 1] && v >= sign * g[i + 1]
-                })
-                .min_by_key(|&(i, _)| i.abs_diff(middle))
-                .unwrap_or((strongest_at, strongest)),
         };
+        let (peak_at, peak) = match pick {
+            Pick::Strongest => None,
+            Pick::Outermost { share } => peaks(share).last(),
+            Pick::Nearest { share } => peaks(share).min_by_key(|&(i, _)| i.abs_diff(middle)),
+        }
+        .unwrap_or((strongest_at, strongest));
         // A peak at the search's end may be the flank of a stronger edge beyond it.
         let beyond = |i: usize| i > 0 && i < n - 1 && sign * g[i] > peak;
         if !(peak >= min_gradient)

@@ -117,7 +117,7 @@ fn search(
         };
         let at = |sign: f64| {
             profile
-                .edge_picked(sign, reach, band, config.step_px, config.min_gradient, pick)
+                .edge(sign, reach, band, config.step_px, config.min_gradient, pick)
                 .map(|mut e| {
                     if config.curvature_correction {
                         // The blurred curved edge's gradient sits σ²/2R towards the

@@ -13,6 +13,15 @@ fn camera() -> Camera {
     Camera::platform_default()
 }
 
+/// The contour near `start` in `image`, default settings.
+fn refine(
+    image: &image::GrayImage,
+    start: &Ellipse,
+    polarity: Polarity,
+) -> Result<drogue_contour::RefinedContour, drogue_contour::ContourError> {
+    refine_contour(image, &camera(), start, polarity, &ContourConfig::default())
+}
+
 /// A dark hub (radius `hub`) in a bright canopy (radius `rim`) on a mid-grey sky.
 fn drogue(size: u32, centre: (f64, f64), hub: f64, rim: f64, blur: f64) -> Discs {
     Discs {
@@ -34,14 +43,7 @@ fn circle(c: (f64, f64), r: f64) -> Ellipse {
 /// The refined contour's centre and mean-radius errors, pixels.
 fn errors(scene: &Discs, start: &Ellipse, radius: f64, polarity: Polarity) -> (f64, f64) {
     let image = scene.render();
-    let c = refine_contour(
-        &image,
-        &camera(),
-        start,
-        polarity,
-        &ContourConfig::default(),
-    )
-    .unwrap_or_else(|e| panic!("{e}"));
+    let c = refine(&image, start, polarity).unwrap_or_else(|e| panic!("{e}"));
     let centre = (c.ellipse.centre() - Point2::new(scene.centre.0, scene.centre.1)).norm();
     let r = 0.5 * (c.ellipse.semi_major() + c.ellipse.semi_minor());
     (centre, r - radius)
@@ -93,14 +95,7 @@ fn a_rim_clipped_by_the_frame_is_fitted_from_its_arc() {
     let scene = drogue(180, centre, 25.0, 60.4, 0.8);
     let image = scene.render();
     let start = circle((31.5, 92.0), 61.0);
-    let c = refine_contour(
-        &image,
-        &camera(),
-        &start,
-        Polarity::Either,
-        &ContourConfig::default(),
-    )
-    .unwrap_or_else(|e| panic!("{e}"));
+    let c = refine(&image, &start, Polarity::Either).unwrap_or_else(|e| panic!("{e}"));
     assert!(c.arc_deg < 300.0 && c.arc_deg > 180.0, "arc {}", c.arc_deg);
     let err = (c.ellipse.centre() - Point2::new(centre.0, centre.1)).norm();
     assert!(err < 0.05, "centre off by {err}: {:?}", c.ellipse);
@@ -119,12 +114,10 @@ fn an_edge_of_another_size_than_the_networks_is_refused() {
         discs: vec![(60.0, 40.0), (56.0, 200.0), (20.0, 8.0)],
         ..drogue(160, (80.0, 80.0), 20.0, 60.0, 0.7)
     };
-    let e = refine_contour(
+    let e = refine(
         &scene.render(),
-        &camera(),
         &circle((80.5, 79.5), 59.8),
         Polarity::Either,
-        &ContourConfig::default(),
     )
     .unwrap_err();
     assert!(e.to_string().contains("size differs"), "{e}");
@@ -133,12 +126,10 @@ fn an_edge_of_another_size_than_the_networks_is_refused() {
 #[test]
 fn small_or_noisy_contours_are_left_to_the_network() {
     let scene = drogue(120, (60.0, 60.0), 8.0, 30.0, 0.7);
-    let e = refine_contour(
+    let e = refine(
         &scene.render(),
-        &camera(),
         &circle((60.0, 60.0), 8.2),
         Polarity::DarkInside,
-        &ContourConfig::default(),
     )
     .unwrap_err();
     assert!(e.to_string().contains("at least 12 px"), "{e}");
@@ -152,14 +143,7 @@ fn small_or_noisy_contours_are_left_to_the_network() {
         let n = ((rng >> 33) % 121) as i32 - 60;
         p.0[0] = (i32::from(p.0[0]) + n).clamp(0, 255) as u8;
     }
-    let e = refine_contour(
-        &image,
-        &camera(),
-        &circle((60.3, 59.8), 30.2),
-        Polarity::Either,
-        &ContourConfig::default(),
-    )
-    .unwrap_err();
+    let e = refine(&image, &circle((60.3, 59.8), 30.2), Polarity::Either).unwrap_err();
     assert!(
         e.to_string().contains("noisy") || e.to_string().contains("too few"),
         "{e}"
@@ -172,12 +156,10 @@ fn no_edge_is_an_error_not_a_wrong_contour() {
         discs: Vec::new(),
         ..drogue(120, (60.0, 60.0), 10.0, 40.0, 1.0)
     };
-    let e = refine_contour(
+    let e = refine(
         &blank.render(),
-        &camera(),
         &circle((60.0, 60.0), 40.0),
         Polarity::Either,
-        &ContourConfig::default(),
     )
     .unwrap_err();
     assert!(e.to_string().contains("too few edge points"), "{e}");
@@ -188,23 +170,19 @@ fn no_edge_is_an_error_not_a_wrong_contour() {
         ..drogue(120, (60.0, 60.0), 10.0, 40.0, 1.0)
     };
     assert!(
-        refine_contour(
+        refine(
             &inverted.render(),
-            &camera(),
             &circle((60.0, 60.0), 30.0),
-            Polarity::DarkInside,
-            &ContourConfig::default()
+            Polarity::DarkInside
         )
         .is_err()
     );
     // An ellipse outside the image finds nothing.
     assert!(
-        refine_contour(
+        refine(
             &blank.render(),
-            &camera(),
             &circle((500.0, 500.0), 30.0),
-            Polarity::Either,
-            &ContourConfig::default()
+            Polarity::Either
         )
         .is_err()
     );

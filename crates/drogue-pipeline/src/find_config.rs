@@ -339,6 +339,29 @@ impl FindConfig {
         }
     }
 
+    /// `pipeline` with these settings' measuring stages: the contour stage, the joint fit,
+    /// the covariance calibration and the no-drogue check (its measurement settings are
+    /// the pipeline's own, given to [`crate::Pipeline::new`]).
+    ///
+    /// ```
+    /// # let net = drogue_landmarks::Network::new(drogue_landmarks::NetConfig::preset(drogue_landmarks::Arch::Mpdcnn)).unwrap();
+    /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
+    /// let c = drogue_pipeline::FindConfig::from_json(r#"{"contours": null, "drogue_check": false}"#).unwrap();
+    /// let q = c.configure(&p);
+    /// assert!(q.contours().is_none() && q.drogue_check().is_none() && q.joint_fit().is_some());
+    /// ```
+    pub fn configure(&self, pipeline: &crate::Pipeline) -> crate::Pipeline {
+        let configured = pipeline
+            .with_contours(self.contours)
+            .with_joint_fit(self.joint_fit)
+            .with_calibration(self.covariance);
+        if self.drogue_check {
+            configured
+        } else {
+            configured.with_drogue_check(None)
+        }
+    }
+
     /// The configuration as pretty JSON (what `--print-config` prints; a file of it reads
     /// back to the same configuration).
     ///
