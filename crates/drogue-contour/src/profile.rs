@@ -229,7 +229,7 @@ impl Profile {
         };
         let (peak_at, peak) = match pick {
             Pick::Strongest => None,
-            Pick::Outermost { share } => peaks(share).last(),
+            Pick::Outermost { share } => peaks(share).next_back(),
             Pick::Nearest { share } => peaks(share).min_by_key(|&(i, _)| i.abs_diff(middle)),
         }
         .unwrap_or((strongest_at, strongest));
