@@ -19,9 +19,9 @@ use crate::{Pipeline, PipelineError, Result};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Method {
-    /// Martinez et al. [3].
+    /// Martinez et al. \[3\].
     Martinez,
-    /// Yin [37].
+    /// Yin \[37\].
     Yin,
     /// The hub's own measurement 1O.
     InnerOnly,

@@ -110,7 +110,7 @@ impl Default for FindConfig {
 pub struct GivenBoxes {
     /// Snap each given box to the drogue's rim before measuring: one landmark-network pass
     /// in the box, its rim ellipse snapped to the image's edge, and the measurement in the
-    /// snapped rim's tight box ([`crate::Pipeline::refine_box`]). For boxes from another
+    /// snapped rim's tight box ([`crate::Pipeline::snap_box`]). For boxes from another
     /// detector: the network places the rim where the box says it is, so a box's scale
     /// error otherwise becomes the depth's (docs/DETECTION.md). Where the rim shows no
     /// edge the measurement is in the network pass's box. Default `false` (the detector's

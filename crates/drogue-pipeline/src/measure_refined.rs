@@ -12,9 +12,9 @@ use crate::{
 };
 
 impl Pipeline {
-    /// Measure the drogue in a refined box ([`Pipeline::refine_box`]); with `washed`, the
+    /// Measure the drogue in a refined box ([`crate::Finder::refine_box`]); with `washed`, the
     /// box (and, when the no-drogue check rejects it, its middle) is tried as the hub of a
-    /// washed-out canopy ([`Refinement::washed_canopy`]), and the box measured is then the
+    /// washed-out canopy ([`crate::Refinement::washed_canopy`]), and the box measured is then the
     /// rim drawn from the hub, with a note saying so. Gives the box measured and the
     /// measurement.
     ///

@@ -15,7 +15,7 @@ use crate::{Evidence, Result, RimSnap, WashedCanopy};
 pub const MAX_STAGES: usize = 4;
 
 /// How many passes each refinement stage makes, in the order of the pipeline's box
-/// refiners ([`crate::Pipeline::with_refiners`]): at most [`MAX_STAGES`], a stage left
+/// refiners ([`crate::Finder::with_refiners`]): at most [`MAX_STAGES`], a stage left
 /// out makes none. In JSON a list, e.g. `[1, 2, 2]`.
 ///
 /// ```
@@ -108,32 +108,32 @@ pub struct Refinement {
     /// precise once the box is close), when the pipeline has a refiner.
     pub polish: bool,
     /// Before all that, for a small drogue, a second look by the detector at the region
-    /// around its first box at a finer scale (`None`: none). Used by [`Pipeline::find`].
+    /// around its first box at a finer scale (`None`: none). Used by [`crate::Finder::find`].
     /// It makes the detector's boxes much better but not the refined ones, which the
     /// refiners had already made as good: worth it without refinement (docs/CHOICES.md).
     pub closer_look: Option<CloserLook>,
     /// Last, the rim ellipse of the last pass snapped to the image's edge, and the box
-    /// made its tight box ([`snap_rim`]; `None`: no snap). The networks place the rim
+    /// made its tight box ([`crate::snap_rim`]; `None`: no snap). The networks place the rim
     /// where the box says it is, so a box that settles a few per cent too large or small
     /// (scene-dependent) gives a depth as many per cent off; the image's edge does not
     /// share that error.
     pub snap: Option<RimSnap>,
     /// Try the refined box as the hub of a drogue whose canopy is washed out
-    /// ([`washed_out_hub`]) before measuring it, and, when the no-drogue check rejects it,
+    /// ([`crate::washed_out_hub`]) before measuring it, and, when the no-drogue check rejects it,
     /// its middle (a track's rim-sized box): a hub found becomes the rim drawn from it
-    /// ([`rim_from_hub`]), measured without the rim-edge check (`None`: no such try).
+    /// ([`crate::rim_from_hub`]), measured without the rim-edge check (`None`: no such try).
     /// Against the sun the canopy clips to the sky's white and the networks box the hub
     /// alone.
     pub washed_canopy: Option<WashedCanopy>,
     /// When the no-drogue check rejects the refined box of a confident detection, refine
     /// the detector's box again with the chain's precise end alone (its last stage's
     /// passes, polish and snap) and measure that (`None`: no second try). Used by
-    /// [`Pipeline::find`]. The loose stages sometimes pull a good coarse box off a faint
+    /// [`crate::Finder::find`]. The loose stages sometimes pull a good coarse box off a faint
     /// or dark canopy (onto the hose, the probe, a wing edge), and the check then rejects
     /// a drogue the detector had found.
     pub coarse_retry: Option<CoarseRetry>,
-    /// How a pipeline with a verifier ([`Pipeline::with_verifier`]) uses it (`None`: it
-    /// does not). Used by [`Pipeline::find`].
+    /// How a pipeline with a verifier ([`crate::Finder::with_verifier`]) uses it (`None`: it
+    /// does not). Used by [`crate::Finder::find`].
     pub verification: Option<Verification>,
 }
 
@@ -159,7 +159,7 @@ pub fn verified_score(detector: f32, verifier: f32) -> f32 {
     odds / (odds + against)
 }
 
-/// How [`Pipeline::find`] uses a verifier: detections from `min_detector_score` (instead
+/// How [`crate::Finder::find`] uses a verifier: detections from `min_detector_score` (instead
 /// of the detector's threshold) are refined and measured, and the verifier looks at the
 /// region around the box measured. Its best cell's score, when its box overlaps the
 /// measured one by at least `min_iou`, combined with the detector's ([`verified_score`]),
