@@ -5,7 +5,7 @@ use drogue_geometry::nalgebra::{Point2, Vector2};
 use drogue_geometry::{Camera, Ellipse, fit_ellipse_weighted};
 use image::GrayImage;
 
-use crate::profile::{LinearLight, Pick, Polarity, Profile};
+use crate::profile::{Edge, LinearLight, Pick, Polarity, Profile};
 use crate::{ContourConfig, ContourError};
 
 /// A contour measured in the image.
@@ -64,12 +64,32 @@ fn median(v: &mut [f64]) -> f64 {
     *m
 }
 
-/// One edge point of a round: where, the parameter of its normal, and its polarity.
+/// One edge point of a round: where, the parameter of its normal, and the edge's blur.
 #[derive(Debug, Clone, Copy)]
 struct Found {
     ideal: Point2<f64>,
     t: f64,
     sigma: f64,
+}
+
+/// Of a silhouette's two edges on a normal (brighter and darker outward), the one to
+/// follow: in the first round the outer one, later the one nearer the fit, when it is at
+/// least `share` of the stronger; otherwise the other. A painted band just inside the rim
+/// steps the other way from the rim against the background, and is often the stronger
+/// edge in grey.
+fn either(a: Edge, b: Edge, first: bool, share: f64) -> Edge {
+    let preferred_is_a = if first {
+        a.offset >= b.offset
+    } else {
+        a.offset.abs() <= b.offset.abs()
+    };
+    let (preferred, other) = if preferred_is_a { (a, b) } else { (b, a) };
+    let strongest = a.strength.abs().max(b.strength.abs());
+    if preferred.strength.abs() >= share * strongest {
+        preferred
+    } else {
+        other
+    }
 }
 
 /// Search the normals of `ellipse`, `spacing` apart, within `band` for the edge of
@@ -94,27 +114,24 @@ fn search(
         Some(_) => Some(&map),
         None => None,
     };
-    // Per normal the best edge of each sign (brighter outward, darker outward).
-    let mut edges: Vec<Option<(f64, [Option<crate::Edge>; 2])>> = Vec::with_capacity(normals);
+    // The rim is the drogue's silhouette: its outermost strong edge; the hub's opening its
+    // strongest. After the first round, the edge nearest the fit (the one it follows).
+    let share = config.silhouette_share;
+    let pick = match (polarity, first) {
+        (Polarity::Either, true) => Pick::Outermost { share },
+        (_, true) => Pick::Strongest,
+        (_, false) => Pick::Nearest { share },
+    };
+    // The peak is looked for within the band; the samples reach past it by the blurred
+    // edge's tails, so that its centroid is whole wherever the peak lies.
+    let reach = band + tails;
+    let mut found = Vec::with_capacity(normals);
     for k in 0..normals {
         let t = k as f64 * std::f64::consts::TAU / normals as f64;
         let (origin, normal, radius) = frame_at(ellipse, t);
-        // The peak is looked for within the band; the samples reach past it by the
-        // blurred edge's tails, so that its centroid is whole wherever the peak lies.
-        let reach = band + tails;
         if !profile.sample(light, origin, normal, reach, config.step_px, to_image) {
-            edges.push(None);
             continue;
         }
-        // The rim is the drogue's silhouette: its outermost strong edge (a painted band
-        // often runs just inside it); the hub's opening its strongest.
-        // After the first round, the edge nearest the fit (the one it follows).
-        let share = config.silhouette_share;
-        let pick = match (polarity, first) {
-            (Polarity::Either, true) => Pick::Outermost { share },
-            (_, true) => Pick::Strongest,
-            (_, false) => Pick::Nearest { share },
-        };
         let at = |sign: f64| {
             profile
                 .edge(sign, reach, band, config.step_px, config.min_gradient, pick)
@@ -127,55 +144,18 @@ fn search(
                     e
                 })
         };
-        let pair = match polarity {
-            Polarity::DarkInside => [at(1.0), None],
-            Polarity::BrightInside => [None, at(-1.0)],
-            Polarity::Either => [at(1.0), at(-1.0)],
-        };
-        edges.push(Some((t, pair)));
-    }
-    // Of the two polarities the edge is, on a silhouette (either polarity: the rim),
-    // the outer one when it is at least `silhouette_share` of the stronger: a painted band
-    // just inside the rim steps the other way from the rim against the background, and
-    // is often the stronger edge in grey. Otherwise the one of the contour's polarity.
-    let mut found = Vec::with_capacity(normals);
-    for (t, pair) in edges.iter().flatten() {
-        let edge = match (polarity, pair) {
-            (Polarity::Either, [Some(a), Some(b)]) if first => {
-                let strongest = a.strength.abs().max(b.strength.abs());
-                let (outer, inner) = if a.offset >= b.offset { (a, b) } else { (b, a) };
-                Some(
-                    if outer.strength.abs() >= config.silhouette_share * strongest {
-                        *outer
-                    } else {
-                        *inner
-                    },
-                )
-            }
-            (Polarity::Either, [Some(a), Some(b)]) => {
-                // The nearer the fit, of either polarity, when strong enough.
-                let strongest = a.strength.abs().max(b.strength.abs());
-                let (near, far) = if a.offset.abs() <= b.offset.abs() {
-                    (a, b)
-                } else {
-                    (b, a)
-                };
-                Some(
-                    if near.strength.abs() >= config.silhouette_share * strongest {
-                        *near
-                    } else {
-                        *far
-                    },
-                )
-            }
-            (_, [Some(a), None]) | (_, [None, Some(a)]) => Some(*a),
-            _ => None,
+        let edge = match polarity {
+            Polarity::DarkInside => at(1.0),
+            Polarity::BrightInside => at(-1.0),
+            Polarity::Either => match (at(1.0), at(-1.0)) {
+                (Some(a), Some(b)) => Some(either(a, b, first, share)),
+                (a, b) => a.or(b),
+            },
         };
         if let Some(edge) = edge {
-            let (origin, normal, _) = frame_at(ellipse, *t);
             found.push(Found {
                 ideal: origin + normal * edge.offset,
-                t: *t,
+                t,
                 sigma: edge.sigma,
             });
         }
