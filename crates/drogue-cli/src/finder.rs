@@ -81,8 +81,8 @@ pub fn default_verifier() -> PathBuf {
 }
 
 /// The pipeline that measures the drogues a finder finds ([`build_finder`]): the landmark
-/// model, the measurement's settings (`--config`'s `measurement`) and its no-drogue
-/// check (`drogue_check`).
+/// model, the measurement's settings (`--config`'s `measurement`) and the settings'
+/// measuring stages ([`FindConfig::configure`]).
 pub fn finding_pipeline(model: Option<&Path>, find: &FindConfig) -> Result<Pipeline> {
     let model = model
         .map(Path::to_path_buf)

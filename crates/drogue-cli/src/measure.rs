@@ -573,23 +573,14 @@ fn landmark_item(
             result: measure(camera, geometry, config, &f.landmarks, &f.bbox)
                 .map(|m| {
                     // The joint fit on the landmarks, from eq. 11's branches.
-                    let joint = joint_fit.map(|c| {
-                        drogue_geometry::fit_joint(
-                            camera,
-                            geometry,
-                            f.landmarks.inner(),
-                            f.landmarks.outer(),
-                            &drogue_geometry::joint_starts(&m, geometry),
-                            c,
-                        )
-                        .map(|j| {
-                            drogue_geometry::with_systematic_error(&j, systematic_px, systematic_px)
-                        })
-                    });
-                    let headline = match &joint {
-                        Some(j) => drogue_geometry::headline(&m, j.as_ref()),
-                        None => drogue_geometry::Headline::eq11(&m),
-                    };
+                    let (joint, headline) = drogue_geometry::joint_headline(
+                        camera,
+                        geometry,
+                        &m,
+                        (f.landmarks.inner(), f.landmarks.outer()),
+                        joint_fit,
+                        [systematic_px; 2],
+                    );
                     (
                         Measured {
                             measurement: m,
@@ -597,7 +588,7 @@ fn landmark_item(
                             bbox: f.bbox,
                             image: None,
                             contours: None,
-                            joint: joint.and_then(|j| j.ok()),
+                            joint,
                             headline,
                         },
                         *camera,

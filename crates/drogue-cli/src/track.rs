@@ -170,17 +170,10 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
         let raw = frame.measurement.as_ref().map(|m| m.headline.position);
         let axis = frame.measurement.as_ref().map(|m| m.headline.axis);
         let method = frame.measurement.as_ref().map(|m| m.headline.method.name());
-        let rows = |c: &drogue_geometry::nalgebra::Matrix3<f64>| {
-            json!([
-                [c[(0, 0)], c[(0, 1)], c[(0, 2)]],
-                [c[(1, 0)], c[(1, 1)], c[(1, 2)]],
-                [c[(2, 0)], c[(2, 1)], c[(2, 2)]]
-            ])
-        };
         let raw_covariance = frame
             .measurement
             .as_ref()
-            .and_then(|m| m.headline.covariance.as_ref().map(rows));
+            .and_then(|m| m.headline.covariance.as_ref().map(drogue_data::matrix_rows));
         let truth = by_image
             .get(&image.id)
             .and_then(|a| a.first())
@@ -216,7 +209,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
                     "method": method,
                     "raw_covariance": raw_covariance,
                     "filtered_position": frame.filtered.as_ref().map(xyz),
-                    "filtered_covariance": frame.filtered_covariance.as_ref().map(rows),
+                    "filtered_covariance": frame.filtered_covariance.as_ref().map(drogue_data::matrix_rows),
                     "axis": axis.as_ref().map(xyz),
                     "truth_position": truth.as_ref().map(xyz),
                     "raw_relative_error": raw_error,

@@ -37,5 +37,5 @@ pub use landmarks_file::{
 pub use plausible::{camera_warnings, geometry_warnings};
 pub use record::{
     ContourRecord, ContourSource, ContoursRecord, EllipseRecord, ErrorRecord, ErrorsRecord,
-    JointFitRecord, MeasurementRecord, PositionErrorRecord,
+    JointFitRecord, MeasurementRecord, PositionErrorRecord, matrix_rows,
 };

@@ -124,7 +124,14 @@ pub struct JointFitRecord {
     pub branch_margin: Option<f64>,
 }
 
-fn rows(m: &Matrix3<f64>) -> [[f64; 3]; 3] {
+/// A 3 × 3 matrix as its rows (DESIGN §7: covariances as nested lists, row-major).
+///
+/// ```
+/// use drogue_geometry::nalgebra::Matrix3;
+/// let m = Matrix3::new(1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0);
+/// assert_eq!(drogue_data::matrix_rows(&m)[1], [4.0, 5.0, 6.0]);
+/// ```
+pub fn matrix_rows(m: &Matrix3<f64>) -> [[f64; 3]; 3] {
     [
         [m[(0, 0)], m[(0, 1)], m[(0, 2)]],
         [m[(1, 0)], m[(1, 1)], m[(1, 2)]],
@@ -360,8 +367,8 @@ impl MeasurementRecord {
         self.position = array(&headline.position);
         self.axis = array(&headline.axis);
         self.method = headline.method;
-        self.covariance = headline.covariance.as_ref().map(rows);
-        self.axis_covariance = headline.axis_covariance.as_ref().map(rows);
+        self.covariance = headline.covariance.as_ref().map(matrix_rows);
+        self.axis_covariance = headline.axis_covariance.as_ref().map(matrix_rows);
         if let Some(note) = &headline.note {
             self.notes.push(note.clone());
         }

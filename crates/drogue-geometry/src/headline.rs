@@ -2,11 +2,12 @@
 //! ([`crate::fit_joint`]) when it converged and agrees with equation 11's, otherwise
 //! equation 11's (the paper's fusion), with a note saying why.
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, Point2, Vector3};
 
+use crate::camera::Camera;
 use crate::error::GeometryError;
-use crate::joint::JointFit;
-use crate::measure::DrogueMeasurement;
+use crate::joint::{JointFit, JointFitConfig, fit_joint, joint_starts};
+use crate::measure::{DrogueGeometry, DrogueMeasurement};
 
 /// The method behind a reported position.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -166,4 +167,46 @@ pub fn headline(m: &DrogueMeasurement, joint: Result<&JointFit, &GeometryError>)
             }
         }
     }
+}
+
+/// The joint fit of the hub's and the rim's points (observed pixels) from `m`'s branches,
+/// with each circle's systematic error (`systematic_px`: hub, rim) added to its covariance,
+/// and the headline it gives; with no `config`, no joint fit and eq. 11's headline.
+///
+/// ```
+/// use drogue_geometry::*;
+/// use nalgebra::Vector3;
+/// let cam = Camera::platform_default();
+/// let g = DrogueGeometry::default();
+/// let pose = DroguePose::new(Vector3::new(0.1, 0.0, 8.0), Vector3::new(0.2, 0.0, -1.0)).unwrap();
+/// let p = pose.project(&cam, &g, LandmarkScheme::MajorAxis).unwrap();
+/// let m = measure(&cam, &g, &MeasureConfig::default(), &p.landmarks, &p.bbox).unwrap();
+/// let points = (p.landmarks.inner(), p.landmarks.outer());
+/// let (j, h) = joint_headline(&cam, &g, &m, points, Some(&Default::default()), [0.6, 0.6]);
+/// assert!(j.is_some() && h.method == PositionMethod::JointFit);
+/// let (none, h) = joint_headline(&cam, &g, &m, points, None, [0.6, 0.6]);
+/// assert!(none.is_none() && h == Headline::eq11(&m));
+/// ```
+pub fn joint_headline(
+    camera: &Camera,
+    geometry: &DrogueGeometry,
+    m: &DrogueMeasurement,
+    (hub_points, rim_points): (&[Point2<f64>], &[Point2<f64>]),
+    config: Option<&JointFitConfig>,
+    systematic_px: [f64; 2],
+) -> (Option<JointFit>, Headline) {
+    let Some(config) = config else {
+        return (None, Headline::eq11(m));
+    };
+    let joint = fit_joint(
+        camera,
+        geometry,
+        hub_points,
+        rim_points,
+        &joint_starts(m, geometry),
+        config,
+    )
+    .map(|j| with_systematic_error(&j, systematic_px[0], systematic_px[1]));
+    let headline = headline(m, joint.as_ref());
+    (joint.ok(), headline)
 }

@@ -62,7 +62,9 @@ pub use error::{GeometryError, Result};
 pub use fit::{
     EllipseFit, RansacConfig, RobustFit, fit_ellipse, fit_ellipse_ransac, fit_ellipse_weighted,
 };
-pub use headline::{Headline, MAX_JOINT_SHIFT, PositionMethod, headline, with_systematic_error};
+pub use headline::{
+    Headline, MAX_JOINT_SHIFT, PositionMethod, headline, joint_headline, with_systematic_error,
+};
 pub use joint::{
     BRANCH_MARGIN_CAP, CircleFitStats, JointFit, JointFitConfig, JointFitMode, RobustLoss,
     fit_joint, joint_starts,

@@ -7,8 +7,8 @@ use std::path::Path;
 use drogue_data::Dataset;
 use drogue_geometry::nalgebra::Vector3;
 use drogue_geometry::{
-    DrogueLandmarks, FusionCase, JointFitConfig, MeasureConfig, PositionError, baselines,
-    fit_joint, joint_starts, measure, measure_contours,
+    DrogueLandmarks, FusionCase, MeasureConfig, PositionError, baselines, fit_joint, joint_starts,
+    measure, measure_contours,
 };
 use drogue_landmarks::Workspace;
 use serde::{Deserialize, Serialize};
@@ -238,15 +238,16 @@ fn positions(
         )
         .ok()
     });
-    // The joint fit from eq. 11's branches on the same points.
-    let joint = match (contours, &refined) {
-        (Some(c), Some(r)) => fit_joint(
+    // The joint fit from eq. 11's branches on the same points, with the pipeline's
+    // settings (none when it has the joint fit off).
+    let joint = match (contours, &refined, pipeline.joint_fit()) {
+        (Some(c), Some(r), Some(config)) => fit_joint(
             camera,
             geometry,
             &c.inner.points,
             &c.outer.points,
             &joint_starts(r, geometry),
-            &JointFitConfig::default(),
+            config,
         )
         .ok(),
         _ => None,

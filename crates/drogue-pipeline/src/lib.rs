@@ -514,9 +514,11 @@ impl Pipeline {
         }
         // The contours measured in the image, once the network's prediction passed the
         // check: the geometry again on their points.
-        let network = Contours::network(&landmarks, &measurement);
         let (measurement, contours) = match &self.contours {
-            None => (measurement, network),
+            None => {
+                let network = Contours::network(&landmarks, &measurement);
+                (measurement, network)
+            }
             Some(config) => {
                 let refined = contours::refine(
                     image,
@@ -540,6 +542,7 @@ impl Pipeline {
                             notes.push(format!(
                                 "the refined contours gave no measurement ({e}): measured from the network's landmarks"
                             ));
+                            let network = Contours::network(&landmarks, &measurement);
                             (measurement, network)
                         }
                     }
@@ -571,26 +574,17 @@ impl Pipeline {
         measurement: &DrogueMeasurement,
         contours: &Contours,
     ) -> (Option<drogue_geometry::JointFit>, drogue_geometry::Headline) {
-        let Some(config) = &self.joint_fit else {
-            return (None, drogue_geometry::Headline::eq11(measurement));
-        };
-        let joint = drogue_geometry::fit_joint(
+        drogue_geometry::joint_headline(
             &self.camera,
             &self.geometry,
-            &contours.inner.points,
-            &contours.outer.points,
-            &drogue_geometry::joint_starts(measurement, &self.geometry),
-            config,
-        );
-        let joint = joint.map(|j| {
-            drogue_geometry::with_systematic_error(
-                &j,
+            measurement,
+            (&contours.inner.points, &contours.outer.points),
+            self.joint_fit.as_ref(),
+            [
                 self.calibration.of(contours.inner.source),
                 self.calibration.of(contours.outer.source),
-            )
-        });
-        let headline = drogue_geometry::headline(measurement, joint.as_ref());
-        (joint.ok(), headline)
+            ],
+        )
     }
 }
 
