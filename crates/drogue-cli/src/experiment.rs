@@ -9,8 +9,8 @@ use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use drogue_geometry::{Camera, DrogueGeometry, MeasureConfig};
 use drogue_pipeline::{
-    METHODS, Method, MethodErrors, Pipeline, PlatformRun, SequenceLandmarks, best_threshold_range,
-    sequence_landmarks,
+    CLOSE_RANGE_M, METHODS, Method, MethodErrors, Pipeline, PlatformRun, SequenceLandmarks,
+    best_threshold_range, sequence_landmarks,
 };
 use drogue_report::{Figure, Page, Panel, Series, Table, colours, write_figure, write_table};
 use drogue_synth::{DatasetSpec, Framing, HandEyeError, SampleOptions, Scenario};
@@ -124,10 +124,17 @@ fn table_iv(run: &PlatformRun) -> Table {
         ) else {
             continue;
         };
+        let by_distance = |list: &[MethodErrors]| {
+            find(list, m)
+                .filter(|e| e.measurements > 0)
+                .map_or("–".to_string(), |e| pct(e.average_relative_error))
+        };
         rows.push(vec![
             m.label().to_string(),
             pct(r.average_relative_error),
             pct(t.average_relative_error),
+            by_distance(&run.close),
+            by_distance(&run.far),
             pct(r.relative[0]),
             pct(r.relative[1]),
             pct(r.relative[2]),
@@ -149,6 +156,8 @@ fn table_iv(run: &PlatformRun) -> Table {
             "method",
             "all",
             "tilted (≥ 10°)",
+            &format!("Z < {CLOSE_RANGE_M} m"),
+            &format!("Z ≥ {CLOSE_RANGE_M} m"),
             "X",
             "Y",
             "Z",
@@ -437,24 +446,26 @@ fn write_report(
         run,
         dir,
         "fig8",
-        "Fig. 8: Martinez, Yin and the fused method",
+        "Fig. 8: Martinez, Yin and the fused method (and this project's joint fit)",
         &[
             (Line::Reference, colours::REFERENCE),
             (Line::Of(Method::Martinez), colours::MARTINEZ),
             (Line::Of(Method::Yin), colours::YIN),
             (Line::Of(Method::Fused), colours::FUSED),
+            (Line::Of(Method::JointFit), colours::JOINT),
         ],
     )?;
     let fig9 = position_figures(
         run,
         dir,
         "fig9",
-        "Fig. 9: inner ellipse, outer ellipse and both",
+        "Fig. 9: inner ellipse, outer ellipse and both (and this project's joint fit)",
         &[
             (Line::Reference, colours::REFERENCE),
             (Line::Of(Method::InnerOnly), colours::INNER),
             (Line::Of(Method::OuterOnly), colours::OUTER),
             (Line::Of(Method::Fused), colours::FUSED),
+            (Line::Of(Method::JointFit), colours::JOINT),
         ],
     )?;
     let order = Table {
@@ -599,6 +610,9 @@ pub fn platform(args: &PlatformArgs, main_job: bool) -> Result<ExitCode> {
             "orderings": orderings(&run).into_iter().map(|(t, h)| serde_json::json!({"ordering": t, "holds": h})).collect::<Vec<_>>(),
             "average_relative_error": map(&run.against_reference),
             "tilted_average_relative_error": map(&run.tilted),
+            "close_range_m": CLOSE_RANGE_M,
+            "close_average_relative_error": map(&run.close),
+            "far_average_relative_error": map(&run.far),
             "against_truth_average_relative_error": map(&run.against_truth),
             "methods": run.against_reference,
             "measurements": run.frames.len(),
@@ -609,22 +623,7 @@ pub fn platform(args: &PlatformArgs, main_job: bool) -> Result<ExitCode> {
         });
         writeln!(out, "{}", serde_json::to_string(&value)?)?;
     } else {
-        let t = table_iv(&run);
-        writeln!(out, "{}", t.title)?;
-        writeln!(out)?;
-        writeln!(
-            out,
-            "{:<20} {:>9} {:>15} {:>9} {:>9} {:>9} {:>14} {:>15}",
-            "method", "all", "tilted (≥ 10°)", "X", "Y", "Z", "‖mean abs‖ mm", "vs exact truth"
-        )?;
-        for r in &t.rows {
-            writeln!(
-                out,
-                "{:<20} {:>9} {:>15} {:>9} {:>9} {:>9} {:>14} {:>15}",
-                r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7]
-            )?;
-        }
-        writeln!(out)?;
+        crate::landmarks::print_table(&mut out, &table_iv(&run))?;
         writeln!(
             out,
             "(The paper's bench: Martinez 2.46 %, Yin 5.25 %, inner 2.40 %, outer 2.29 %, fused 1.50 %.)"

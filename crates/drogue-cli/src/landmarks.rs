@@ -227,7 +227,7 @@ fn conditions_table(evaluations: &[(PathBuf, Evaluation)]) -> Table {
     }
 }
 
-fn print_table(out: &mut impl Write, t: &Table) -> Result<()> {
+pub(crate) fn print_table(out: &mut impl Write, t: &Table) -> Result<()> {
     writeln!(out, "{}", t.title)?;
     writeln!(out)?;
     let widths: Vec<usize> = (0..t.header.len())

@@ -334,6 +334,16 @@ pub fn run(args: &MeasureArgs) -> Result<ExitCode> {
             );
             summary.push(3, "Martinez [3]", base.martinez, None, t);
             summary.push(4, "Yin [37]", base.yin, None, t);
+            let joint = frame_result.joint.as_ref().filter(|j| j.converged);
+            summary.push(
+                5,
+                "joint fit",
+                joint.map(|j| j.position),
+                joint.map(|j| j.axis),
+                t,
+            );
+            let h = &frame_result.headline;
+            summary.push(6, "reported (position)", Some(h.position), Some(h.axis), t);
         }
         if args.json {
             writeln!(out, "{}", serde_json::to_string(&record)?)?;

@@ -40,6 +40,8 @@ fn the_readme_sample_is_measured_with_a_summary() {
         "outer only (eq. 9)",
         "Martinez [3]",
         "Yin [37]",
+        "joint fit",
+        "reported (position)",
     ] {
         assert!(stdout.contains(method), "{method} missing from\n{stdout}");
     }

@@ -53,6 +53,21 @@ fn shipped_platform_model_meets_the_targets_on_the_platform_sequence() {
     assert!(error("outer_only") < error("inner_only"));
     assert!(error("martinez") > 2.0 * error("fused"));
     assert_eq!(v["orderings"][0]["holds"], true);
+    // The breakdown by range splits the measurements: the close and the far errors
+    // bracket the whole's (a mean of the two parts).
+    assert_eq!(v["close_range_m"], 1.2);
+    for m in ["fused", "joint_fit"] {
+        let part = |key: &str| v[key][m].as_f64().unwrap();
+        let (close, far) = (
+            part("close_average_relative_error"),
+            part("far_average_relative_error"),
+        );
+        assert!(
+            close.min(far) <= error(m) && error(m) <= close.max(far),
+            "{m}: {close} {far} {}",
+            error(m)
+        );
+    }
     for f in [
         "index.html",
         "table4.md",

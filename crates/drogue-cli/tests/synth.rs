@@ -105,11 +105,16 @@ fn bad_requests_are_refused_clearly() {
     let root = tempfile::tempdir().unwrap();
     let out_dir = root.path().join("x");
     let o = out_dir.to_str().unwrap();
-    let cases: [(&[&str], i32, &str); 5] = [
+    let cases: [(&[&str], i32, &str); 6] = [
         (
             &["synth", "--preset", "night", "--count", "2", "--out", o],
             1,
-            "unknown preset `night` (expected one of: flight, platform, hard)",
+            "unknown preset `night` (expected one of: flight, platform, hard, docking)",
+        ),
+        (
+            &["synth", "--preset", "docking", "--count", "2", "--out", o],
+            1,
+            "render it with --full-frame",
         ),
         (
             &["synth", "--preset", "flight", "--count", "0", "--out", o],

@@ -1,6 +1,8 @@
 //! Edge samples along one normal: the grey image in light, sampled bilinearly, and the
 //! sub-pixel place of its edge.
 
+use std::cell::Cell;
+
 use drogue_geometry::nalgebra::{Point2, Vector2};
 use image::GrayImage;
 
@@ -33,11 +35,10 @@ impl<'a> LinearLight<'a> {
     /// assert!(light.sample(3.5, 0.0).is_none()); // outside the last pixel centre
     /// ```
     pub fn new(image: &'a GrayImage, gamma: f64) -> Self {
-        let mut table = [0.0f32; 256];
-        for (v, t) in table.iter_mut().enumerate() {
-            *t = (255.0 * (v as f64 / 255.0).powf(gamma)) as f32;
+        Self {
+            image,
+            table: light_table(gamma),
         }
-        Self { image, table }
     }
 
     /// The image's width and height.
@@ -45,14 +46,21 @@ impl<'a> LinearLight<'a> {
         self.image.dimensions()
     }
 
+    /// Whether `(x, y)` lies within the image's pixel centres.
+    #[inline]
+    fn contains(&self, x: f64, y: f64) -> bool {
+        let (w, h) = self.image.dimensions();
+        x >= 0.0 && y >= 0.0 && x <= f64::from(w) - 1.0 && y <= f64::from(h) - 1.0
+    }
+
     /// Bilinear value in light at `(x, y)` (pixel centres at integers), `None` outside the
     /// image's pixel centres.
     #[inline]
     pub fn sample(&self, x: f64, y: f64) -> Option<f64> {
-        let (w, h) = self.image.dimensions();
-        if !(x >= 0.0 && y >= 0.0 && x <= f64::from(w) - 1.0 && y <= f64::from(h) - 1.0) {
+        if !self.contains(x, y) {
             return None;
         }
+        let (w, h) = self.image.dimensions();
         // Non-negative: truncation is the floor.
         let (xi, yi) = (x as u32, y as u32);
         let (fx, fy) = ((x - f64::from(xi)) as f32, (y - f64::from(yi)) as f32);
@@ -65,24 +73,86 @@ impl<'a> LinearLight<'a> {
         Some(f64::from(top + (bottom - top) * fy))
     }
 
-    /// [`LinearLight::sample`] at a point known to be inside the image's pixel centres.
-    #[inline]
-    fn sample_inside(&self, x: f64, y: f64) -> f64 {
+    /// The samples of [`LinearLight::sample`] at `first + k · delta`, `k = 0, 1, …`, one
+    /// per entry of `out`, for a segment whose ends lie inside the image's pixel centres.
+    fn sample_segment(&self, first: Point2<f64>, delta: Vector2<f64>, out: &mut [f64]) {
         let (w, h) = self.image.dimensions();
-        let (xi, yi) = (x as u32, y as u32);
-        let (fx, fy) = ((x - f64::from(xi)) as f32, (y - f64::from(yi)) as f32);
-        let raw = self.image.as_raw();
-        let i = (yi * w + xi) as usize;
-        // At the last column or row the neighbour is the pixel itself (its weight is 0).
-        let right = usize::from(xi + 1 < w);
-        let down = if yi + 1 < h { w as usize } else { 0 };
-        let at = |j: usize| raw.get(j).map_or(0.0, |v| self.table[usize::from(*v)]);
-        let (a, b) = (at(i), at(i + right));
-        let (c, d) = (at(i + down), at(i + down + right));
-        let top = a + (b - a) * fx;
-        let bottom = c + (d - c) * fx;
-        f64::from(top + (bottom - top) * fy)
+        let (w, h) = (w as usize, h as usize);
+        let raw = self.image.as_raw().as_slice();
+        let table = &self.table;
+        let at = |j: usize| raw.get(j).map_or(0.0, |v| table[usize::from(*v)]);
+        for (k, out) in out.iter_mut().enumerate() {
+            let k = k as f64;
+            let (x, y) = (first.x + k * delta.x, first.y + k * delta.y);
+            // Non-negative (up to rounding): truncation is the floor.
+            let (xi, yi) = (x as u32, y as u32);
+            let (fx, fy) = ((x - f64::from(xi)) as f32, (y - f64::from(yi)) as f32);
+            let (xi, yi) = (xi as usize, yi as usize);
+            let i = yi * w + xi;
+            // At the last column or row the neighbour is the pixel itself (its weight is 0).
+            let right = usize::from(xi + 1 < w);
+            let down = if yi + 1 < h { w } else { 0 };
+            let (a, b, c, d) = match raw.get(i..=i + down + right) {
+                // One bounds check for the four pixels.
+                Some(q) => (
+                    table[usize::from(q[0])],
+                    table[usize::from(q[right])],
+                    table[usize::from(q[down])],
+                    table[usize::from(q[down + right])],
+                ),
+                None => (at(i), at(i + right), at(i + down), at(i + down + right)),
+            };
+            let top = a + (b - a) * fx;
+            let bottom = c + (d - c) * fx;
+            *out = f64::from(top + (bottom - top) * fy);
+        }
     }
+}
+
+/// `x.round() as usize` (halves away from zero, 0 below zero), without a library call.
+#[inline]
+pub(crate) fn round_index(x: f64) -> usize {
+    // Below 2³¹ the truncation and the fraction are exact.
+    if (0.0..2_147_483_648.0).contains(&x) {
+        let t = x as usize;
+        t + usize::from(x - t as f64 >= 0.5)
+    } else {
+        x.round() as usize
+    }
+}
+
+/// `x.ceil() as usize` (0 below zero), without a library call.
+#[inline]
+fn ceil_index(x: f64) -> usize {
+    if (0.0..2_147_483_648.0).contains(&x) {
+        let t = x as usize;
+        t + usize::from((t as f64) < x)
+    } else {
+        x.ceil() as usize
+    }
+}
+
+/// Whether `x` is a positive normal power of two.
+fn is_power_of_two(x: f64) -> bool {
+    x > 0.0 && x.is_normal() && x.to_bits() & ((1 << 52) - 1) == 0
+}
+
+/// Grey level → light for display gamma `gamma`, on the 0–255 scale. The table of the
+/// last gamma asked for on this thread is kept.
+fn light_table(gamma: f64) -> [f32; 256] {
+    thread_local! {
+        static LAST: Cell<Option<(u64, [f32; 256])>> = const { Cell::new(None) };
+    }
+    let key = gamma.to_bits();
+    if let Some((_, table)) = LAST.with(Cell::get).filter(|(k, _)| *k == key) {
+        return table;
+    }
+    let mut table = [0.0f32; 256];
+    for (v, t) in table.iter_mut().enumerate() {
+        *t = (255.0 * (v as f64 / 255.0).powf(gamma)) as f32;
+    }
+    LAST.with(|last| last.set(Some((key, table))));
+    table
 }
 
 /// Which of a normal's gradient peaks is the edge.
@@ -136,7 +206,7 @@ impl Profile {
         step: f64,
         to_image: Option<&dyn Fn(Point2<f64>) -> Point2<f64>>,
     ) -> bool {
-        let n = (2.0 * band / step).round() as usize;
+        let n = round_index(2.0 * band / step);
         self.values.clear();
         match to_image {
             Some(map) => {
@@ -152,25 +222,24 @@ impl Profile {
                 // A straight segment: inside when both its ends are.
                 let first = origin - direction * band;
                 let last = origin + direction * (-band + n as f64 * step);
-                if light.sample(first.x, first.y).is_none()
-                    || light.sample(last.x, last.y).is_none()
-                {
+                if !light.contains(first.x, first.y) || !light.contains(last.x, last.y) {
                     return false;
                 }
-                let (dx, dy) = (direction.x * step, direction.y * step);
-                for i in 0..=n {
-                    let k = i as f64;
-                    self.values
-                        .push(light.sample_inside(first.x + k * dx, first.y + k * dy));
-                }
+                self.values.resize(n + 1, 0.0);
+                light.sample_segment(first, direction * step, &mut self.values);
             }
         }
-        // Central differences, grey levels per pixel.
+        // Central differences, grey levels per pixel. Dividing by a power of two is
+        // multiplying by its inverse, exactly.
+        let twice = 2.0 * step;
+        let inverse = 1.0 / twice;
+        let differences = self.values.windows(3).map(|v| v[2] - v[0]);
         self.gradient.clear();
         self.gradient.push(0.0);
-        for i in 1..n {
-            self.gradient
-                .push((self.values[i + 1] - self.values[i - 1]) / (2.0 * step));
+        if is_power_of_two(twice) && is_power_of_two(inverse) {
+            self.gradient.extend(differences.map(|d| d * inverse));
+        } else {
+            self.gradient.extend(differences.map(|d| d / twice));
         }
         self.gradient.push(0.0);
         true
@@ -206,33 +275,75 @@ impl Profile {
         min_gradient: f64,
         pick: Pick,
     ) -> Option<Edge> {
-        let g = &self.gradient;
-        let n = g.len();
+        let range = self.search_range(search, step)?;
+        let strongest = strongest(&self.gradient, range, sign);
+        self.edge_at(sign, band, step, min_gradient, pick, range, strongest)
+    }
+
+    /// [`Profile::edge`] of both signs, +1 then −1, in fewer passes over the profile.
+    pub(crate) fn edges(
+        &self,
+        band: f64,
+        search: f64,
+        step: f64,
+        min_gradient: f64,
+        pick: Pick,
+    ) -> (Option<Edge>, Option<Edge>) {
+        let Some(range) = self.search_range(search, step) else {
+            return (None, None);
+        };
+        let (brighter, darker) = strongest_both(&self.gradient, range);
+        (
+            self.edge_at(1.0, band, step, min_gradient, pick, range, brighter),
+            self.edge_at(-1.0, band, step, min_gradient, pick, range, darker),
+        )
+    }
+
+    /// The indices searched for the peak (within `search` of the middle, inside the
+    /// profile's ends), `None` for a profile too short.
+    fn search_range(&self, search: f64, step: f64) -> Option<SearchRange> {
+        let n = self.gradient.len();
         if n < 5 {
             return None;
         }
         let middle = (n - 1) / 2;
-        let reach = ((search / step).round() as usize).min(middle - 1);
-        let range = middle - reach..=middle + reach;
-        let (strongest_at, strongest) = range
-            .clone()
-            .map(|i| (i, sign * g[i]))
-            .max_by(|a, b| a.1.total_cmp(&b.1))?;
-        // The local peaks of at least `share` of the strongest.
-        let peaks = |share: f64| {
-            range
-                .clone()
-                .map(|i| (i, sign * g[i]))
-                .filter(move |&(i, v)| {
-                    v >= share * strongest && v >= sign * g[i - 1] && v >= sign * g[i + 1]
-                })
+        let reach = round_index(search / step).min(middle - 1);
+        Some(SearchRange { middle, reach })
+    }
+
+    /// [`Profile::edge`] given its search range and the strongest peak of `sign` in it.
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    fn edge_at(
+        &self,
+        sign: f64,
+        band: f64,
+        step: f64,
+        min_gradient: f64,
+        pick: Pick,
+        range: SearchRange,
+        (strongest_at, strongest): (usize, f64),
+    ) -> Option<Edge> {
+        let g = self.gradient.as_slice();
+        let n = g.len();
+        let SearchRange { middle, reach } = range;
+        // A local peak of at least `share` of the strongest.
+        let peak = |share: f64| {
+            move |&i: &usize| {
+                let v = sign * g[i];
+                v >= share * strongest && v >= sign * g[i - 1] && v >= sign * g[i + 1]
+            }
         };
-        let (peak_at, peak) = match pick {
+        let chosen = match pick {
             Pick::Strongest => None,
-            Pick::Outermost { share } => peaks(share).next_back(),
-            Pick::Nearest { share } => peaks(share).min_by_key(|&(i, _)| i.abs_diff(middle)),
-        }
-        .unwrap_or((strongest_at, strongest));
+            Pick::Outermost { share } => (middle - reach..=middle + reach).rev().find(peak(share)),
+            // The nearest the middle; of two as near, the inner.
+            Pick::Nearest { share } => {
+                let is_peak = peak(share);
+                (0..=reach).find_map(|d| [middle - d, middle + d].into_iter().find(&is_peak))
+            }
+        };
+        let (peak_at, peak) = chosen.map_or((strongest_at, strongest), |i| (i, sign * g[i]));
         // A peak at the search's end may be the flank of a stronger edge beyond it.
         let beyond = |i: usize| i > 0 && i < n - 1 && sign * g[i] > peak;
         if !(peak >= min_gradient)
@@ -278,23 +389,31 @@ impl Profile {
         while run_hi < hi && above(run_hi + 1) {
             run_hi += 1;
         }
-        let step_height: f64 = (run_lo..=run_hi).map(|i| sign * g[i]).sum::<f64>() * step;
+        let step_height: f64 = g[run_lo..=run_hi].iter().map(|v| sign * v).sum::<f64>() * step;
         // The blur: a Gaussian's σ with the same step and peak.
         let sigma = step_height / (peak * (2.0 * std::f64::consts::PI).sqrt());
         // The centroid over a window of ±2σ about the centre, found again about the last
         // centroid: cut where the gradient ends instead, the tails would be cut unevenly
         // (grey levels are coarser on the bright side of an edge).
-        let half = ((2.0 * sigma).max(1.5) / step).ceil() as usize;
+        let half = ceil_index((2.0 * sigma).max(1.5) / step);
         let mut centre = peak_at as f64;
+        let mut last = None;
         for _ in 0..2 {
-            let c = centre.round() as usize;
+            let c = round_index(centre);
+            if last == Some(c) {
+                // The same window: the same centroid.
+                break;
+            }
+            last = Some(c);
             let from = c.saturating_sub(half).max(lo);
-            let to = (c + half).min(hi);
+            let to = c.saturating_add(half).min(hi);
             let (mut weight, mut moment) = (0.0, 0.0);
-            for (i, gi) in g.iter().enumerate().take(to + 1).skip(from) {
-                let w = sign * gi;
-                weight += w;
-                moment += w * i as f64;
+            if from <= to {
+                for (i, gi) in (from..).zip(&g[from..=to]) {
+                    let w = sign * gi;
+                    weight += w;
+                    moment += w * i as f64;
+                }
             }
             if !(weight > 0.0) {
                 return None;
@@ -308,4 +427,40 @@ impl Profile {
             sigma,
         })
     }
+}
+
+/// The indices of a profile searched for an edge's peak: `middle ± reach`.
+#[derive(Debug, Clone, Copy)]
+struct SearchRange {
+    middle: usize,
+    reach: usize,
+}
+
+/// The strongest of `sign · g` over `range` (the last of equals) and where.
+fn strongest(g: &[f64], range: SearchRange, sign: f64) -> (usize, f64) {
+    let from = range.middle - range.reach;
+    let mut best = (from, sign * g[from]);
+    for (i, v) in (from..).zip(&g[from..=range.middle + range.reach]) {
+        let v = sign * v;
+        if v.total_cmp(&best.1).is_ge() {
+            best = (i, v);
+        }
+    }
+    best
+}
+
+/// [`strongest`] of both signs, +1 then −1, in one pass.
+fn strongest_both(g: &[f64], range: SearchRange) -> ((usize, f64), (usize, f64)) {
+    let from = range.middle - range.reach;
+    let mut up = (from, g[from]);
+    let mut down = (from, -g[from]);
+    for (i, &v) in (from..).zip(&g[from..=range.middle + range.reach]) {
+        if v.total_cmp(&up.1).is_ge() {
+            up = (i, v);
+        }
+        if (-v).total_cmp(&down.1).is_ge() {
+            down = (i, -v);
+        }
+    }
+    (up, down)
 }

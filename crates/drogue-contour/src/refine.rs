@@ -5,7 +5,7 @@ use drogue_geometry::nalgebra::{Point2, Vector2};
 use drogue_geometry::{Camera, Ellipse, fit_ellipse_weighted};
 use image::GrayImage;
 
-use crate::profile::{Edge, LinearLight, Pick, Polarity, Profile};
+use crate::profile::{Edge, LinearLight, Pick, Polarity, Profile, round_index};
 use crate::{ContourConfig, ContourError};
 
 /// A contour measured in the image.
@@ -33,18 +33,42 @@ fn observed(camera: &Camera, ideal: Point2<f64>) -> Point2<f64> {
     }
 }
 
-/// A point of the ellipse at parameter `t`, its outward unit normal and its radius of
-/// curvature.
-fn frame_at(e: &Ellipse, t: f64) -> (Point2<f64>, Vector2<f64>, f64) {
-    let (a, b) = (e.semi_major(), e.semi_minor());
-    let (s, c) = t.sin_cos();
-    let (sa, ca) = e.angle().sin_cos();
-    let rotate = |x: f64, y: f64| Vector2::new(ca * x - sa * y, sa * x + ca * y);
-    let point = e.centre() + rotate(a * c, b * s);
-    let normal = rotate(b * c, a * s);
-    let length = normal.norm();
-    let radius = (a * a * s * s + b * b * c * c).powf(1.5) / (a * b);
-    (point, normal / length, radius)
+/// An ellipse's points, outward normals and radii of curvature by parameter.
+#[derive(Debug, Clone, Copy)]
+struct Frames {
+    centre: Point2<f64>,
+    a: f64,
+    b: f64,
+    /// The sine and cosine of the ellipse's angle.
+    sa: f64,
+    ca: f64,
+}
+
+impl Frames {
+    fn new(e: &Ellipse) -> Self {
+        let (sa, ca) = e.angle().sin_cos();
+        Self {
+            centre: e.centre(),
+            a: e.semi_major(),
+            b: e.semi_minor(),
+            sa,
+            ca,
+        }
+    }
+
+    /// The point at parameter `t`, its outward unit normal and its radius of curvature.
+    #[inline]
+    fn at(&self, t: f64) -> (Point2<f64>, Vector2<f64>, f64) {
+        let Self { a, b, sa, ca, .. } = *self;
+        let (s, c) = t.sin_cos();
+        let rotate = |x: f64, y: f64| Vector2::new(ca * x - sa * y, sa * x + ca * y);
+        let point = self.centre + rotate(a * c, b * s);
+        let normal = rotate(b * c, a * s);
+        let length = normal.norm();
+        let q = a * a * s * s + b * b * c * c;
+        let radius = q.powf(1.5) / (a * b);
+        (point, normal / length, radius)
+    }
 }
 
 /// The ellipse's perimeter (Ramanujan's second approximation).
@@ -54,14 +78,22 @@ fn perimeter(e: &Ellipse) -> f64 {
     std::f64::consts::PI * (a + b) * (1.0 + 3.0 * h / (10.0 + (4.0 - 3.0 * h).sqrt()))
 }
 
-/// The median of `v` (reordered), 0 for none.
-fn median(v: &mut [f64]) -> f64 {
+/// The median of `v` (the upper of the middle two), 0 for none; `keys` is scratch.
+fn median(v: &[f64], keys: &mut Vec<i64>) -> f64 {
     if v.is_empty() {
         return 0.0;
     }
-    let mid = v.len() / 2;
-    let (_, m, _) = v.select_nth_unstable_by(mid, f64::total_cmp);
-    *m
+    // `f64::total_cmp`'s order, as integers.
+    let key = |x: f64| {
+        let bits = x.to_bits() as i64;
+        bits ^ (((bits >> 63) as u64) >> 1) as i64
+    };
+    let unkey = |k: i64| f64::from_bits((k ^ (((k >> 63) as u64) >> 1) as i64) as u64);
+    keys.clear();
+    keys.extend(v.iter().map(|&x| key(x)));
+    let mid = keys.len() / 2;
+    let (_, m, _) = keys.select_nth_unstable(mid);
+    unkey(*m)
 }
 
 /// One edge point of a round: where, the parameter of its normal, and the edge's blur.
@@ -93,7 +125,8 @@ fn either(a: Edge, b: Edge, first: bool, share: f64) -> Edge {
 }
 
 /// Search the normals of `ellipse`, `spacing` apart, within `band` for the edge of
-/// `polarity`, sampling `tails` further for the blurred edge's gradient.
+/// `polarity`, sampling `tails` further for the blurred edge's gradient: the number of
+/// normals, the edges found in `found`.
 fn search(
     light: &LinearLight,
     camera: &Camera,
@@ -101,10 +134,10 @@ fn search(
     polarity: Polarity,
     (band, tails, spacing, first): (f64, f64, f64, bool),
     config: &ContourConfig,
-    profile: &mut Profile,
-) -> (usize, Vec<Found>) {
-    let normals = ((perimeter(ellipse) / spacing).round() as usize)
-        .clamp(config.min_normals, config.max_normals);
+    (profile, found): (&mut Profile, &mut Vec<Found>),
+) -> usize {
+    let normals =
+        round_index(perimeter(ellipse) / spacing).clamp(config.min_normals, config.max_normals);
     let distortion = camera.distortion();
     let map = |p: Point2<f64>| match &distortion {
         Some(d) => camera.ideal_from_normalized(d.distort(camera.normalize_ideal(p))),
@@ -125,32 +158,39 @@ fn search(
     // The peak is looked for within the band; the samples reach past it by the blurred
     // edge's tails, so that its centroid is whole wherever the peak lies.
     let reach = band + tails;
-    let mut found = Vec::with_capacity(normals);
+    let (step, min_gradient) = (config.step_px, config.min_gradient);
+    let frames = Frames::new(ellipse);
+    found.clear();
     for k in 0..normals {
         let t = k as f64 * std::f64::consts::TAU / normals as f64;
-        let (origin, normal, radius) = frame_at(ellipse, t);
-        if !profile.sample(light, origin, normal, reach, config.step_px, to_image) {
+        let (origin, normal, radius) = frames.at(t);
+        if !profile.sample(light, origin, normal, reach, step, to_image) {
             continue;
         }
-        let at = |sign: f64| {
-            profile
-                .edge(sign, reach, band, config.step_px, config.min_gradient, pick)
-                .map(|mut e| {
-                    if config.curvature_correction {
-                        // The blurred curved edge's gradient sits σ²/2R towards the
-                        // centre of curvature.
-                        e.offset += e.sigma * e.sigma / (2.0 * radius.max(1.0));
-                    }
-                    e
-                })
+        let correct = |e: Option<Edge>| {
+            e.map(|mut e| {
+                if config.curvature_correction {
+                    // The blurred curved edge's gradient sits σ²/2R towards the
+                    // centre of curvature.
+                    e.offset += e.sigma * e.sigma / (2.0 * radius.max(1.0));
+                }
+                e
+            })
         };
         let edge = match polarity {
-            Polarity::DarkInside => at(1.0),
-            Polarity::BrightInside => at(-1.0),
-            Polarity::Either => match (at(1.0), at(-1.0)) {
-                (Some(a), Some(b)) => Some(either(a, b, first, share)),
-                (a, b) => a.or(b),
-            },
+            Polarity::DarkInside => {
+                correct(profile.edge(1.0, reach, band, step, min_gradient, pick))
+            }
+            Polarity::BrightInside => {
+                correct(profile.edge(-1.0, reach, band, step, min_gradient, pick))
+            }
+            Polarity::Either => {
+                let (a, b) = profile.edges(reach, band, step, min_gradient, pick);
+                match (correct(a), correct(b)) {
+                    (Some(a), Some(b)) => Some(either(a, b, first, share)),
+                    (a, b) => a.or(b),
+                }
+            }
         };
         if let Some(edge) = edge {
             found.push(Found {
@@ -160,43 +200,55 @@ fn search(
             });
         }
     }
-    (normals, found)
+    normals
+}
+
+/// Buffers of the robust fit, reused between rounds.
+#[derive(Debug, Default)]
+struct FitBuffers {
+    weights: Vec<f64>,
+    keys: Vec<i64>,
 }
 
 /// Tukey-weighted refits of an ellipse to `points`, starting from `start`'s distances:
-/// the fit, each point's distance to it and the robust standard deviation.
+/// the fit and the robust standard deviation, each point's distance to the fit in
+/// `residuals`.
 fn robust_fit(
     points: &[Point2<f64>],
     start: &Ellipse,
     config: &ContourConfig,
-) -> Result<(Ellipse, Vec<f64>, f64), ContourError> {
+    residuals: &mut Vec<f64>,
+    buffers: &mut FitBuffers,
+) -> Result<(Ellipse, f64), ContourError> {
     let mut conic = start.conic();
     let mut ellipse = *start;
-    let mut weights = vec![1.0; points.len()];
-    let mut residuals = vec![0.0; points.len()];
+    let weights = &mut buffers.weights;
+    weights.clear();
+    weights.resize(points.len(), 1.0);
+    residuals.clear();
+    residuals.resize(points.len(), 0.0);
     let mut sigma = f64::INFINITY;
     for _ in 0..4 {
         for (r, p) in residuals.iter_mut().zip(points) {
             *r = conic.sampson_distance(*p);
         }
-        let mut sorted = residuals.clone();
         // Robust σ from the median distance (1.4826 × MAD of a distance centred on 0),
         // never below a hundredth of a pixel (exact points).
-        sigma = (1.4826 * median(&mut sorted)).max(0.01);
+        sigma = (1.4826 * median(residuals, &mut buffers.keys)).max(0.01);
         let c = config.tukey * sigma;
-        for (w, r) in weights.iter_mut().zip(&residuals) {
+        for (w, r) in weights.iter_mut().zip(residuals.iter()) {
             let u = r / c;
             *w = if u < 1.0 { (1.0 - u * u).powi(2) } else { 0.0 };
         }
         let fit =
-            fit_ellipse_weighted(points, &weights).map_err(|e| ContourError::Fit(e.to_string()))?;
+            fit_ellipse_weighted(points, weights).map_err(|e| ContourError::Fit(e.to_string()))?;
         conic = fit.conic;
         ellipse = fit.ellipse;
     }
     for (r, p) in residuals.iter_mut().zip(points) {
         *r = conic.sampson_distance(*p);
     }
-    Ok((ellipse, residuals, sigma))
+    Ok((ellipse, sigma))
 }
 
 /// The arc covered by points at parameters `t` (radians, any order): 360° less the widest
@@ -256,9 +308,15 @@ pub fn refine_contour(
     }
     let light = LinearLight::new(image, config.gamma);
     let mut profile = Profile::default();
+    let mut found = Vec::new();
+    let mut points = Vec::new();
+    let mut residuals = Vec::new();
+    let mut kept: Vec<usize> = Vec::new();
+    let mut scratch = Vec::new();
+    let mut buffers = FitBuffers::default();
     let mut band = (config.band_share * a).clamp(config.band_min_px, config.band_max_px);
     let mut ellipse = *start;
-    let mut last = None;
+    let mut last_normals = None;
     // How far a blurred edge's gradient reaches past its peak: 3 of its σ (from the
     // round before; at first a blur of 1 px), at least 1.5 px.
     let mut tails = 3.0;
@@ -270,14 +328,14 @@ pub fn refine_contour(
         } else {
             config.spacing_px
         };
-        let (normals, found) = search(
+        let normals = search(
             &light,
             camera,
             &ellipse,
             polarity,
             (band, tails, spacing, round == 0),
             config,
-            &mut profile,
+            (&mut profile, &mut found),
         );
         if found.len() < config.min_inliers {
             return Err(ContourError::TooFewPoints {
@@ -287,12 +345,12 @@ pub fn refine_contour(
                 needed: config.min_inliers,
             });
         }
-        let points: Vec<Point2<f64>> = found.iter().map(|f| f.ideal).collect();
-        let (fit, residuals, sigma) = robust_fit(&points, &ellipse, config)?;
+        points.clear();
+        points.extend(found.iter().map(|f| f.ideal));
+        let (fit, sigma) = robust_fit(&points, &ellipse, config, &mut residuals, &mut buffers)?;
         let keep = (config.inlier_sigmas * sigma).max(config.inlier_min_px);
-        let kept: Vec<usize> = (0..points.len())
-            .filter(|&i| residuals[i] <= keep)
-            .collect();
+        kept.clear();
+        kept.extend((0..points.len()).filter(|&i| residuals[i] <= keep));
         if kept.len() < config.min_inliers {
             return Err(ContourError::TooFewPoints {
                 normals,
@@ -304,12 +362,14 @@ pub fn refine_contour(
         band = (config.narrow_sigmas * sigma)
             .max(config.narrow_min_px)
             .min(band);
-        let mut blur: Vec<f64> = kept.iter().map(|&i| found[i].sigma).collect();
-        tails = (3.0 * median(&mut blur)).clamp(1.5, 12.0);
+        scratch.clear();
+        scratch.extend(kept.iter().map(|&i| found[i].sigma));
+        tails = (3.0 * median(&scratch, &mut buffers.keys)).clamp(1.5, 12.0);
         ellipse = fit;
-        last = Some((normals, found, points, residuals, kept));
+        last_normals = Some(normals);
     }
-    let Some((normals, found, points, residuals, kept)) = last else {
+    // The buffers hold the last round's normals, points and distances.
+    let Some(normals) = last_normals else {
         return Err(ContourError::Setting {
             field: "rounds",
             expected: "at least 1",
@@ -379,7 +439,7 @@ mod tests {
         let e =
             Ellipse::new(Point2::new(10.0, 20.0), 5.0, 5.0, 0.7).unwrap_or_else(|e| panic!("{e}"));
         for t in [0.0, 1.0, 2.5, 4.0] {
-            let (p, n, r) = frame_at(&e, t);
+            let (p, n, r) = Frames::new(&e).at(t);
             assert!(((p - e.centre()).norm() - 5.0).abs() < 1e-12);
             assert!(((p - e.centre()).normalize() - n).norm() < 1e-12);
             assert!((r - 5.0).abs() < 1e-12);
@@ -387,8 +447,8 @@ mod tests {
         // An ellipse's curvature radius: b²/a at the major axis' end, a²/b at the minor's.
         let e =
             Ellipse::new(Point2::new(0.0, 0.0), 4.0, 2.0, 0.0).unwrap_or_else(|e| panic!("{e}"));
-        assert!((frame_at(&e, 0.0).2 - 1.0).abs() < 1e-12);
-        assert!((frame_at(&e, std::f64::consts::FRAC_PI_2).2 - 8.0).abs() < 1e-12);
+        assert!((Frames::new(&e).at(0.0).2 - 1.0).abs() < 1e-12);
+        assert!((Frames::new(&e).at(std::f64::consts::FRAC_PI_2).2 - 8.0).abs() < 1e-12);
         assert!((perimeter(&e) - 19.376_8).abs() < 1e-3);
     }
 

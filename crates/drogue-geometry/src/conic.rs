@@ -117,6 +117,7 @@ impl Conic {
     /// let c = Conic::from_coefficients([1.0, 0.0, 1.0, 0.0, 0.0, -100.0]); // radius 10
     /// assert!((c.sampson_distance(Point2::new(10.1, 0.0)) - 0.1).abs() < 1e-3);
     /// ```
+    #[inline]
     pub fn sampson_distance(&self, point: Point2<f64>) -> f64 {
         let p = Vector3::new(point.x, point.y, 1.0);
         let g = self.matrix * p;

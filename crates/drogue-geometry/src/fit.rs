@@ -62,7 +62,13 @@ impl Normalization {
 
 /// Check a point set for fitting: finite, at least five distinct points, not collinear.
 fn validate(points: &[Point2<f64>]) -> Result<Normalization> {
-    for (index, p) in points.iter().enumerate() {
+    validate_iter(points.iter().copied())
+}
+
+/// [`validate`] of the points `points` yields (it is iterated more than once).
+fn validate_iter(points: impl Iterator<Item = Point2<f64>> + Clone) -> Result<Normalization> {
+    let (mut n, mut sum) = (0, nalgebra::Vector2::zeros());
+    for (index, p) in points.clone().enumerate() {
         if !(p.x.is_finite() && p.y.is_finite()) {
             return Err(GeometryError::NonFinitePoint {
                 index,
@@ -70,19 +76,15 @@ fn validate(points: &[Point2<f64>]) -> Result<Normalization> {
                 y: p.y,
             });
         }
+        n += 1;
+        sum += p.coords;
     }
-    let n = points.len();
     if n < 5 {
         return Err(GeometryError::TooFewPoints { needed: 5, got: n });
     }
-    let centroid = Point2::from(
-        points
-            .iter()
-            .fold(nalgebra::Vector2::zeros(), |acc, p| acc + p.coords)
-            / n as f64,
-    );
+    let centroid = Point2::from(sum / n as f64);
     let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
-    for p in points {
+    for p in points.clone() {
         let d = p - centroid;
         sxx += d.x * d.x;
         sxy += d.x * d.y;
@@ -98,7 +100,7 @@ fn validate(points: &[Point2<f64>]) -> Result<Normalization> {
     let mut distinct: Vec<Point2<f64>> = Vec::with_capacity(5);
     for p in points {
         if distinct.iter().all(|q| (p - q).norm() > tolerance) {
-            distinct.push(*p);
+            distinct.push(p);
             if distinct.len() == 5 {
                 break;
             }
@@ -166,37 +168,43 @@ pub fn fit_ellipse_weighted(points: &[Point2<f64>], weights: &[f64]) -> Result<E
             points.len()
         )));
     }
-    if let Some(w) = weights.iter().find(|w| !(w.is_finite() && **w >= 0.0)) {
-        return Err(GeometryError::InvalidParameter {
-            name: "weight",
-            value: *w,
-            expected: "a finite number ≥ 0",
-        });
+    let valid = |w: &f64| w.is_finite() && *w >= 0.0;
+    // A branch-free pass first; the search for the culprit only when there is one.
+    if !weights
+        .iter()
+        .fold(true, |all, w| all & w.is_finite() & (*w >= 0.0))
+    {
+        if let Some(w) = weights.iter().find(|w| !valid(w)) {
+            return Err(GeometryError::InvalidParameter {
+                name: "weight",
+                value: *w,
+                expected: "a finite number ≥ 0",
+            });
+        }
     }
-    let kept: Vec<Point2<f64>> = points
+    let kept = points
         .iter()
         .zip(weights)
         .filter(|(_, w)| **w > 0.0)
-        .map(|(p, _)| *p)
-        .collect();
-    let norm = validate(&kept)?;
-    let conic_normalised = direct_fit_weighted(
-        points
-            .iter()
-            .zip(weights)
-            .filter(|(_, w)| **w > 0.0)
-            .map(|(p, w)| (norm.apply(*p), *w)),
-    )?;
-    let mut fit = finish(&kept, &conic_normalised, &norm)?;
-    let (mut sum, mut total) = (0.0, 0.0);
-    for (p, w) in points.iter().zip(weights) {
-        if *w > 0.0 {
-            sum += w * fit.conic.sampson_distance(*p).powi(2);
-            total += w;
-        }
+        .map(|(p, w)| (*p, *w));
+    let norm = validate_iter(kept.clone().map(|(p, _)| p))?;
+    let conic_normalised = direct_fit_weighted(kept.clone().map(|(p, w)| (norm.apply(p), w)))?;
+    let (ellipse, conic) = finish_conic(&conic_normalised, &norm)?;
+    // The plain and the weighted sums of squared distances, in one pass.
+    let (mut count, mut sum_sq, mut sum, mut total) = (0usize, 0.0, 0.0, 0.0);
+    for (p, w) in kept {
+        let d2 = conic.sampson_distance(p).powi(2);
+        count += 1;
+        sum_sq += d2;
+        sum += w * d2;
+        total += w;
     }
-    fit.rms_residual = (sum / total).sqrt();
-    Ok(fit)
+    check_residual((sum_sq / count as f64).sqrt())?;
+    Ok(EllipseFit {
+        ellipse,
+        conic,
+        rms_residual: (sum / total).sqrt(),
+    })
 }
 
 /// Ellipse, conic and residual in the original coordinates from the normalised solution.
@@ -205,6 +213,21 @@ pub fn fit_ellipse_weighted(points: &[Point2<f64>], weights: &[f64]) -> Result<E
 /// back by the similarity; converting the pixel-coordinate conic instead would lose digits
 /// to cancellation for small ellipses far from the origin.
 fn finish(points: &[Point2<f64>], normalised: &Conic, norm: &Normalization) -> Result<EllipseFit> {
+    let (ellipse, conic) = finish_conic(normalised, norm)?;
+    let sum_sq: f64 = points
+        .iter()
+        .map(|p| conic.sampson_distance(*p).powi(2))
+        .sum();
+    let rms_residual = check_residual((sum_sq / points.len() as f64).sqrt())?;
+    Ok(EllipseFit {
+        ellipse,
+        conic,
+        rms_residual,
+    })
+}
+
+/// [`finish`]'s ellipse and conic, without the residual.
+fn finish_conic(normalised: &Conic, norm: &Normalization) -> Result<(Ellipse, Conic)> {
     let local = normalised.to_ellipse().map_err(|e| match e {
         GeometryError::DegenerateConic(why) => GeometryError::NotAnEllipse(why),
         other => other,
@@ -216,21 +239,18 @@ fn finish(points: &[Point2<f64>], normalised: &Conic, norm: &Normalization) -> R
         local.angle(),
     )?;
     let conic = normalised.pull_back(&norm.matrix()).normalized();
-    let sum_sq: f64 = points
-        .iter()
-        .map(|p| conic.sampson_distance(*p).powi(2))
-        .sum();
-    let rms_residual = (sum_sq / points.len() as f64).sqrt();
-    if !rms_residual.is_finite() {
-        return Err(GeometryError::NotAnEllipse(
+    Ok((ellipse, conic))
+}
+
+/// `rms_residual` when finite; a conic without gradient at some point is no ellipse fit.
+fn check_residual(rms_residual: f64) -> Result<f64> {
+    if rms_residual.is_finite() {
+        Ok(rms_residual)
+    } else {
+        Err(GeometryError::NotAnEllipse(
             "the fitted conic has no gradient at some point".into(),
-        ));
+        ))
     }
-    Ok(EllipseFit {
-        ellipse,
-        conic,
-        rms_residual,
-    })
 }
 
 /// The Halíř–Flusser solve on already normalised points.
@@ -240,16 +260,22 @@ fn direct_fit_normalised(points: impl Iterator<Item = Point2<f64>>) -> Result<Co
 
 /// The Halíř–Flusser solve on already normalised, weighted points.
 fn direct_fit_weighted(points: impl Iterator<Item = (Point2<f64>, f64)>) -> Result<Conic> {
-    let mut s1 = Matrix3::zeros();
-    let mut s2 = Matrix3::zeros();
-    let mut s3 = Matrix3::zeros();
+    // Entry by entry: s1 += d1 (w d1)ᵀ, s2 += d1 (w d2)ᵀ, s3 += d2 (w d2)ᵀ.
+    let (mut a1, mut a2, mut a3) = ([[0.0; 3]; 3], [[0.0; 3]; 3], [[0.0; 3]; 3]);
     for (p, w) in points {
-        let d1 = Vector3::new(p.x * p.x, p.x * p.y, p.y * p.y);
-        let d2 = Vector3::new(p.x, p.y, 1.0);
-        s1 += d1 * (w * d1).transpose();
-        s2 += d1 * (w * d2).transpose();
-        s3 += d2 * (w * d2).transpose();
+        let d1 = [p.x * p.x, p.x * p.y, p.y * p.y];
+        let d2 = [p.x, p.y, 1.0];
+        let (wd1, wd2) = (d1.map(|v| w * v), d2.map(|v| w * v));
+        for i in 0..3 {
+            for j in 0..3 {
+                a1[i][j] += d1[i] * wd1[j];
+                a2[i][j] += d1[i] * wd2[j];
+                a3[i][j] += d2[i] * wd2[j];
+            }
+        }
     }
+    let matrix = |a: [[f64; 3]; 3]| Matrix3::from_fn(|i, j| a[i][j]);
+    let (s1, s2, s3) = (matrix(a1), matrix(a2), matrix(a3));
     let s3_inverse = s3.try_inverse().ok_or(GeometryError::CollinearPoints)?;
     let t = -s3_inverse * s2.transpose();
     let reduced = s1 + s2 * t;

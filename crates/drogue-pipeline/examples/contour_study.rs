@@ -8,7 +8,12 @@
 //! For every annotated drogue with its pose (`drogue synth`), the exact hub and rim
 //! ellipses are projected from the pose and compared (centre, semi-axes, pixels) with the
 //! ellipses fitted to the network's landmarks and to the refined contours' points, and the
-//! position errors of eq. 11 on each and of the joint fit are summed. Prints medians.
+//! position errors of eq. 11 on each and of the joint fit are summed. Prints medians, and
+//! the mean errors by rim whole or clipped and by range. Environment switches print more:
+//! `STUDY_NOTES` (the contours' notes), `STUDY_VERBOSE` (each refined ellipse and the
+//! exact one), `STUDY_WORSE` (drogues the contours made worse), `STUDY_NEES` and
+//! `STUDY_JOINT` (each joint fit); `STUDY_CALIBRATION=REFINED_PX,RMS_SHARE,NETWORK_PX`
+//! sets the covariance calibration.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::path::PathBuf;
@@ -41,6 +46,21 @@ fn ellipse_errors(fit: &Ellipse, truth: &Ellipse) -> (f64, f64) {
     (c, a.max(b))
 }
 
+/// Which rows a summary line takes.
+type Group = fn(&Row) -> bool;
+
+/// One measured drogue's relative errors, and where it was.
+struct Row {
+    /// Its rim box runs past the frame's edge.
+    clipped: bool,
+    /// The exact depth, metres.
+    z: f64,
+    /// Eq. 11 on the network's landmarks.
+    eq11_network: f64,
+    /// The position `measure` reports (the joint fit or eq. 11 on the contours).
+    headline: f64,
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let network = drogue_landmarks::load_model(&PathBuf::from(&args[0])).unwrap();
@@ -51,6 +71,8 @@ fn main() {
     let (mut eq11_net, mut eq11_ref, mut joint) = (Vec::new(), Vec::new(), Vec::new());
     let mut nees = Vec::new();
     let mut total = 0usize;
+    let mut refused = 0usize;
+    let mut rows: Vec<Row> = Vec::new();
     for dir in &args[1..] {
         let dataset = drogue_data::Dataset::open(std::path::Path::new(dir)).unwrap();
         let by_image = dataset.coco.annotations_by_image();
@@ -75,11 +97,29 @@ fn main() {
                     continue;
                 };
                 let Ok(bbox) = a.bounding_box() else { continue };
-                let pipeline =
+                let mut pipeline =
                     Pipeline::new(network.clone(), camera, geometry, MeasureConfig::default())
                         .unwrap();
-                let Ok(fm) = pipeline.measure(&grey, &bbox, &mut workspace) else {
-                    continue;
+                // STUDY_CALIBRATION=REFINED_PX,RMS_SHARE,NETWORK_PX: another covariance calibration.
+                if let Ok(c) = std::env::var("STUDY_CALIBRATION") {
+                    let v: Vec<f64> = c.split(',').map(|x| x.parse().unwrap()).collect();
+                    pipeline = pipeline.with_calibration(drogue_pipeline::CovarianceCalibration {
+                        refined_px: v[0],
+                        refined_rms_share: v[1],
+                        network_px: v[2],
+                    });
+                }
+                let clipped = bbox.x < 0.0
+                    || bbox.y < 0.0
+                    || bbox.x + bbox.width > f64::from(grey.width())
+                    || bbox.y + bbox.height > f64::from(grey.height());
+                let fm = match pipeline.measure(&grey, &bbox, &mut workspace) {
+                    Ok(fm) => fm,
+                    Err(e) => {
+                        println!("refused: {} (rim clipped: {clipped}): {e}", image.file_name);
+                        refused += 1;
+                        continue;
+                    }
                 };
                 total += 1;
                 if std::env::var("STUDY_NOTES").is_ok() {
@@ -108,8 +148,10 @@ fn main() {
                                 let e = &f.ellipse;
                                 let t = &exact[k];
                                 println!(
-                                    "{} {k}: refined ({:.2},{:.2}) {:.2}x{:.2} truth ({:.2},{:.2}) {:.2}x{:.2}",
+                                    "{} {k}: rms {:.3} n {} refined ({:.2},{:.2}) {:.2}x{:.2} truth ({:.2},{:.2}) {:.2}x{:.2}",
                                     image.file_name,
+                                    contours[k].rms_px,
+                                    contours[k].points.len(),
                                     e.centre().x,
                                     e.centre().y,
                                     e.semi_major(),
@@ -140,6 +182,12 @@ fn main() {
                     &bbox,
                 )
                 .unwrap();
+                rows.push(Row {
+                    clipped,
+                    z: truth_position.z,
+                    eq11_network: rel(&net.position),
+                    headline: rel(&fm.headline.position),
+                });
                 eq11_net.push(rel(&net.position));
                 eq11_ref.push(rel(&fm.measurement.position));
                 if std::env::var("STUDY_WORSE").is_ok()
@@ -183,6 +231,29 @@ fn main() {
                     );
                 }
                 if let Some(j) = &fm.joint {
+                    if std::env::var("STUDY_JOINT").is_ok() {
+                        println!(
+                            "joint {} case {:?} hub {:?} rim {:?} e1 {:?} e2 {:?}: eq11 {:.3} % joint {:.3} % tilt {:.0} start {} margin {:?} sigma {:.2} hub {:?} rim {:?}",
+                            image.file_name,
+                            fm.measurement.case,
+                            fm.contours.inner.source,
+                            fm.contours.outer.source,
+                            fm.measurement.e1.map(|v| (v * 1000.0).round() / 1000.0),
+                            fm.measurement.e2.map(|v| (v * 1000.0).round() / 1000.0),
+                            100.0 * rel(&net.position),
+                            100.0 * rel(&j.position),
+                            d.axis.map_or(0.0, |a| {
+                                let a = Vector3::from(a).normalize();
+                                let p = Vector3::from(d.position).normalize();
+                                a.dot(&-p).acos().to_degrees()
+                            }),
+                            j.best_start,
+                            j.branch_margin,
+                            j.sigma_px,
+                            j.hub,
+                            j.rim
+                        );
+                    }
                     joint.push(rel(&j.position));
                     // The normalised estimation error squared (3 dof) of the joint fit.
                     let e = j.position - truth_position;
@@ -206,8 +277,32 @@ fn main() {
         }
     }
     println!(
-        "{total} drogues measured; refined hub {} / rim {}",
+        "{total} drogues measured, {refused} refused; refined hub {} / rim {}",
         refined_share[0], refined_share[1]
+    );
+    let groups: [(&str, Group); 4] = [
+        ("rim whole", |r| !r.clipped),
+        ("rim clipped", |r| r.clipped),
+        ("Z < 1.2 m", |r| r.z < 1.2),
+        ("Z ≥ 1.2 m", |r| r.z >= 1.2),
+    ];
+    for (name, keep) in groups {
+        let chosen: Vec<&Row> = rows.iter().filter(|r| keep(r)).collect();
+        if chosen.is_empty() || chosen.len() == rows.len() {
+            continue;
+        }
+        let of =
+            |f: fn(&Row) -> f64| 100.0 * mean(&chosen.iter().map(|r| f(r)).collect::<Vec<_>>());
+        println!(
+            "{name:12}: eq. 11 network {:.3} %, headline {:.3} % (n {})",
+            of(|r| r.eq11_network),
+            of(|r| r.headline),
+            chosen.len()
+        );
+    }
+    println!(
+        "headline (the position `measure` reports): {:.3} %",
+        100.0 * mean(&rows.iter().map(|r| r.headline).collect::<Vec<_>>())
     );
     for (k, name) in ["hub", "rim"].iter().enumerate() {
         for (s, source) in ["network", "refined"].iter().enumerate() {

@@ -178,7 +178,17 @@ pub struct PlatformRun {
     pub against_truth: Vec<MethodErrors>,
     /// Errors against the reference on tilted poses (tilt ≥ 10°).
     pub tilted: Vec<MethodErrors>,
+    /// Errors against the reference at close range (reference Z < [`CLOSE_RANGE_M`]).
+    #[serde(default)]
+    pub close: Vec<MethodErrors>,
+    /// Errors against the reference beyond close range (reference Z ≥ [`CLOSE_RANGE_M`]).
+    #[serde(default)]
+    pub far: Vec<MethodErrors>,
 }
+
+/// Where Table IV's breakdown by distance splits, metres of the reference's Z: the bench's
+/// closest measurements, where the paper's error is worst (docs/EXPERIMENTS.md).
+pub const CLOSE_RANGE_M: f64 = 1.2;
 
 /// Per-method errors of `frames` against `target` (the reference or the truth).
 pub fn method_errors(
@@ -383,10 +393,14 @@ impl SequenceLandmarks {
             .collect();
         let all: Vec<&PlatformFrame> = frames.iter().collect();
         let tilted: Vec<&PlatformFrame> = frames.iter().filter(|f| f.tilt_deg >= 10.0).collect();
+        let (close, far): (Vec<&PlatformFrame>, Vec<&PlatformFrame>) =
+            frames.iter().partition(|f| f.reference[2] < CLOSE_RANGE_M);
         PlatformRun {
             against_reference: method_errors(&all, |f| f.reference),
             against_truth: method_errors(&all, |f| f.truth),
             tilted: method_errors(&tilted, |f| f.reference),
+            close: method_errors(&close, |f| f.reference),
+            far: method_errors(&far, |f| f.reference),
             frames,
         }
     }

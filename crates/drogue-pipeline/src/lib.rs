@@ -34,8 +34,9 @@ pub use track::{
 pub use washed::{WashedCanopy, rim_from_hub, washed_out_hub};
 
 pub use experiments::{
-    METHODS, MeasuredFrame, Method, MethodErrors, MethodPositions, PlatformFrame, PlatformRun,
-    SWEEP_CASES, SequenceLandmarks, best_threshold_range, method_errors, sequence_landmarks,
+    CLOSE_RANGE_M, METHODS, MeasuredFrame, Method, MethodErrors, MethodPositions, PlatformFrame,
+    PlatformRun, SWEEP_CASES, SequenceLandmarks, best_threshold_range, method_errors,
+    sequence_landmarks,
 };
 
 /// Why a frame could not be measured (the other frames of a batch still are).
@@ -81,6 +82,11 @@ pub type Result<T> = std::result::Result<T, PipelineError>;
 
 /// Smallest box side the network can read, pixels.
 pub const MIN_BOX_PX: f64 = 8.0;
+
+/// The least share of a box inside the image. In the last metres the rim runs past the
+/// frame's edge while the hub is still inside: a hub box just inside a corner leaves about
+/// half of the rim's box inside, a little less with tilt (`docking` frames down to 48 %).
+pub const MIN_INSIDE_SHARE: f64 = 0.25;
 
 /// Everything needed to measure frames: the landmark network, the camera, the drogue's
 /// geometry and the measurement settings. The networks are shared (`Arc`): a copy with
@@ -208,7 +214,7 @@ impl Pipeline {
     /// ```
     /// # let net = drogue_landmarks::Network::new(drogue_landmarks::NetConfig::preset(drogue_landmarks::Arch::Mpdcnn)).unwrap();
     /// # let p = drogue_pipeline::Pipeline::new(net, drogue_geometry::Camera::platform_default(), Default::default(), Default::default()).unwrap();
-    /// let c = drogue_pipeline::CovarianceCalibration { refined_px: 0.1, network_px: 1.0 };
+    /// let c = drogue_pipeline::CovarianceCalibration { refined_px: 0.1, refined_rms_share: 0.5, network_px: 1.0 };
     /// assert_eq!(p.with_calibration(c).calibration(), c);
     /// ```
     pub fn with_calibration(&self, calibration: CovarianceCalibration) -> Self {
@@ -362,7 +368,7 @@ impl Pipeline {
     }
 
     /// Check a box against the image: finite, at least [`MIN_BOX_PX`] on each side, and at
-    /// least half of it inside the image. A box partly outside is allowed with a note (its
+    /// least [`MIN_INSIDE_SHARE`] of it inside the image. A box partly outside is allowed with a note (its
     /// outside pixels repeat the image's edge).
     fn check_box(image: &GrayImage, b: &BoundingBox) -> Result<Vec<String>> {
         let fail = |why: String| PipelineError::Box {
@@ -384,7 +390,7 @@ impl Pipeline {
         if inside <= 0.0 {
             return Err(fail(format!("entirely outside the {w}×{h} image")));
         }
-        if inside < 0.5 {
+        if inside < MIN_INSIDE_SHARE {
             return Err(fail(format!(
                 "only {:.0} % inside the {w}×{h} image",
                 100.0 * inside
@@ -523,6 +529,7 @@ impl Pipeline {
                 let refined = contours::refine(
                     image,
                     &self.camera,
+                    &self.geometry,
                     &landmarks,
                     &measurement,
                     config,
@@ -581,8 +588,8 @@ impl Pipeline {
             (&contours.inner.points, &contours.outer.points),
             self.joint_fit.as_ref(),
             [
-                self.calibration.of(contours.inner.source),
-                self.calibration.of(contours.outer.source),
+                self.calibration.of(&contours.inner),
+                self.calibration.of(&contours.outer),
             ],
         )
     }
@@ -783,6 +790,27 @@ mod tests {
         let b = a * rng.random_range(0.2..1.0);
         let centre = Point2::new(rng.random_range(0.0..size), rng.random_range(0.0..size));
         Ellipse::new(centre, a, b, rng.random_range(-3.2..3.2)).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    #[test]
+    fn a_box_is_measured_down_to_a_quarter_inside_the_image() {
+        let image = GrayImage::new(1280, 960);
+        // A docking frame's rim box: the hub inside near a corner, half the rim box out.
+        let half = BoundingBox::new(-300.0, -250.0, 700.0, 650.0).unwrap_or_else(|e| panic!("{e}"));
+        let notes = Pipeline::check_box(&image, &half).unwrap_or_else(|e| panic!("{e}"));
+        assert!(notes[0].contains("% inside the image"), "{notes:?}");
+        let sliver =
+            BoundingBox::new(-500.0, -400.0, 700.0, 650.0).unwrap_or_else(|e| panic!("{e}"));
+        let e = Pipeline::check_box(&image, &sliver)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("only 11 % inside"), "{e}");
+        let whole = BoundingBox::new(100.0, 100.0, 300.0, 300.0).unwrap_or_else(|e| panic!("{e}"));
+        assert!(
+            Pipeline::check_box(&image, &whole)
+                .unwrap_or_else(|e| panic!("{e}"))
+                .is_empty()
+        );
     }
 
     #[test]

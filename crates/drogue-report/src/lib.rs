@@ -84,6 +84,8 @@ pub mod colours {
     pub const INNER: (u8, u8, u8) = (204, 121, 167);
     /// Rim only.
     pub const OUTER: (u8, u8, u8) = (86, 180, 233);
+    /// The joint fit of both contours (Okabe–Ito yellow, darkened to read on white).
+    pub const JOINT: (u8, u8, u8) = (200, 160, 0);
 }
 
 /// An axis label: whole numbers without decimals, others with as few as they need.

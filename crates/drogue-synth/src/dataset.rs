@@ -111,6 +111,13 @@ impl DatasetSpec {
                 "drogue-free frames are whole frames of independent samples (not crops, not the platform sequence)".into(),
             ));
         }
+        if self.scenario.clipped_probability > 0.0 && self.options.framing != Framing::FullFrame {
+            // A crop around a rim past the frame's edge would show what the camera cannot see.
+            return Err(SynthError::Invalid(format!(
+                "scenario `{}` runs the rim past the frame's edge (clipped_probability {}): render it with --full-frame",
+                self.scenario.name, self.scenario.clipped_probability
+            )));
+        }
         self.options.validate()
     }
 }

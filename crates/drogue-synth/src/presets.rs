@@ -54,8 +54,14 @@ pub struct Scenario {
     pub tilt: [f64; 2],
     /// Rotation of the drogue about its axis (where the ribs lie).
     pub roll: [f64; 2],
-    /// Fraction of the image border kept free: the whole rim box lies this far inside.
+    /// Fraction of the image border kept free: the whole rim box lies this far inside
+    /// (the hub's box only, in a frame whose rim is clipped).
     pub border: f64,
+    /// Probability that the rim runs past the frame's edge, as in the last metres of an
+    /// approach: the hub's box lies inside the border, the rim's box not wholly inside the
+    /// image. 0 (absent from a scenario file) in every preset but `docking`.
+    #[serde(default)]
+    pub clipped_probability: f64,
     /// Camera roll about the optical axis (turns the horizon).
     pub camera_roll: [f64; 2],
     /// Camera pitch above the horizon (positive: looking up, the horizon lower in view).
@@ -264,6 +270,7 @@ impl Scenario {
             ("hose_probability", self.hose_probability),
             ("motion_probability", self.motion_probability),
             ("jpeg_probability", self.jpeg_probability),
+            ("clipped_probability", self.clipped_probability),
         ] {
             check_probability(name, p)?;
         }
@@ -312,18 +319,18 @@ impl Scenario {
     /// Names of the built-in presets.
     ///
     /// ```
-    /// assert_eq!(drogue_synth::Scenario::preset_names(), ["flight", "platform", "hard"]);
+    /// assert_eq!(drogue_synth::Scenario::preset_names(), ["flight", "platform", "hard", "docking"]);
     /// ```
-    pub fn preset_names() -> [&'static str; 3] {
-        ["flight", "platform", "hard"]
+    pub fn preset_names() -> [&'static str; 4] {
+        ["flight", "platform", "hard", "docking"]
     }
 
-    /// A built-in preset by name: `flight`, `platform` or `hard`.
+    /// A built-in preset by name: `flight`, `platform`, `hard` or `docking`.
     ///
     /// ```
     /// assert!(drogue_synth::Scenario::preset("hard").is_ok());
     /// let e = drogue_synth::Scenario::preset("night").unwrap_err().to_string();
-    /// assert!(e.contains("flight, platform, hard"));
+    /// assert!(e.contains("flight, platform, hard, docking"));
     /// ```
     pub fn preset(name: &str) -> Result<Self> {
         let platform_camera = CameraSpec::from_camera(&Camera::platform_default());
@@ -342,6 +349,7 @@ impl Scenario {
             tilt: [0.0, 35.0],
             roll: [0.0, 360.0],
             border: 0.02,
+            clipped_probability: 0.0,
             camera_roll: [-15.0, 15.0],
             camera_pitch: [-3.0, 12.0],
             setting: Setting::Sky,
@@ -426,6 +434,20 @@ impl Scenario {
                 jpeg_quality: [75, 95],
                 ..flight
             }),
+            "docking" => Ok(Scenario {
+                name: "docking".into(),
+                description: "The last metres of an approach: the full-size drogue 1–4 m ahead, tilted \
+                    up to 20°, the probe always in view and reaching close to the hub, the rim running \
+                    past the frame's edge in 30 % of the images (the hub always inside), the tanker in \
+                    40 %, glare in 10 %, low light in 10 %, the flight preset's sensor."
+                    .into(),
+                distance: [1.0, 4.0],
+                tilt: [0.0, 20.0],
+                clipped_probability: 0.3,
+                probe_probability: 1.0,
+                probe_reach: [0.6, 0.95],
+                ..flight
+            }),
             other => Err(SynthError::Invalid(format!(
                 "unknown preset `{other}` (expected one of: {})",
                 Self::preset_names().join(", ")
@@ -482,6 +504,10 @@ impl Scenario {
             let tilt = axis.dot(&(-position.normalize())).clamp(-1.0, 1.0).acos();
             (position, axis, tilt)
         } else {
+            // Drawn only where clipping is possible, so that the other scenarios' streams
+            // (and every dataset rendered before) stay as they were.
+            let clipped =
+                self.clipped_probability > 0.0 && chance(&mut rng, self.clipped_probability);
             let mut attempt = 0;
             loop {
                 attempt += 1;
@@ -498,7 +524,11 @@ impl Scenario {
                 let tilt = uniform(&mut rng, self.tilt).to_radians();
                 let axis = tilted(&(-direction), tilt, rng.random_range(0.0..TAU));
                 let pose = drogue_geometry::DroguePose::new(position, axis)?;
-                let inside = pose
+                let (w, h) = (width as f64, height as f64);
+                let within = |x0: f64, y0: f64, x1: f64, y1: f64, m: f64| {
+                    x0 >= m && y0 >= m && x1 <= w - m && y1 <= h - m
+                };
+                let fits = pose
                     .project(
                         &camera,
                         &geometry,
@@ -506,16 +536,26 @@ impl Scenario {
                     )
                     .map(|p| {
                         let b = p.bbox;
-                        b.x >= margin
-                            && b.y >= margin
-                            && b.x + b.width <= width as f64 - margin
-                            && b.y + b.height <= height as f64 - margin
+                        let rim_inside = within(b.x, b.y, b.x + b.width, b.y + b.height, margin);
+                        if clipped {
+                            let c = p.inner_ellipse.centre();
+                            let [hx, hy] = p.inner_ellipse.half_extents();
+                            within(c.x - hx, c.y - hy, c.x + hx, c.y + hy, margin)
+                                && !within(b.x, b.y, b.x + b.width, b.y + b.height, 0.0)
+                        } else {
+                            rim_inside
+                        }
                     })
                     .unwrap_or(false);
-                if inside || attempt > 200 {
-                    if !inside {
+                if fits || attempt > 200 {
+                    if !fits {
+                        let wanted = if clipped {
+                            "the hub inside the image and the rim past its edge"
+                        } else {
+                            "the rim inside the image"
+                        };
                         return Err(SynthError::Invalid(format!(
-                            "scenario `{}`: no pose found with the rim inside the image (distance {:?} too short for this camera?)",
+                            "scenario `{}`: no pose found with {wanted} (distance {:?} wrong for this camera?)",
                             self.name, self.distance
                         )));
                     }

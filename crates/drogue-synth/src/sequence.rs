@@ -237,21 +237,22 @@ impl SequenceSpec {
     /// Names of the built-in sequence presets (one per scenario preset).
     ///
     /// ```
-    /// assert_eq!(drogue_synth::SequenceSpec::preset_names(), ["flight", "platform", "hard"]);
+    /// assert_eq!(drogue_synth::SequenceSpec::preset_names(), ["flight", "platform", "hard", "docking"]);
     /// ```
-    pub fn preset_names() -> [&'static str; 3] {
-        ["flight", "platform", "hard"]
+    pub fn preset_names() -> [&'static str; 4] {
+        ["flight", "platform", "hard", "docking"]
     }
 
     /// A built-in sequence by name: `flight` (the default), `hard` (a longer, rougher
-    /// approach whose rim may leave the frame near contact) or `platform` (robot 2
-    /// approaching the 1/3-scale drogue that robot 1 swings, indoors).
+    /// approach whose rim may leave the frame near contact), `platform` (robot 2
+    /// approaching the 1/3-scale drogue that robot 1 swings, indoors) or `docking` (the
+    /// last metres, the rim leaving the frame near contact).
     ///
     /// ```
     /// use drogue_synth::SequenceSpec;
     /// let s = SequenceSpec::preset("flight").unwrap();
     /// assert_eq!((s.fps, s.frames), (30.0, 300));
-    /// assert!(SequenceSpec::preset("night").unwrap_err().to_string().contains("flight, platform, hard"));
+    /// assert!(SequenceSpec::preset("night").unwrap_err().to_string().contains("flight, platform, hard, docking"));
     /// ```
     pub fn preset(name: &str) -> Result<Self> {
         let flight = Self::default();
@@ -314,6 +315,39 @@ impl SequenceSpec {
                 }),
                 probe: None,
                 shutter: Some(0.002),
+                ..flight
+            }),
+            "docking" => Ok(Self {
+                name: "docking".into(),
+                description: "The last metres: 6 s at 30 fps, the full-size drogue from 8 m to contact \
+                    at 1 m (fast far away, slow near), swinging up to 0.25 m sideways and 0.15 m \
+                    vertically with periods of 1–3 s, pushed 0.1–0.2 m by the bow wave in the last \
+                    1–1.5 s, the probe in view from the start and reaching close to the hub; near \
+                    contact the rim leaves the 1280×960 frame."
+                    .into(),
+                frames: 180,
+                start_distance: 8.0,
+                end_distance: 1.0,
+                start_offset: [0.4, -0.25],
+                end_offset: [0.0, 0.05],
+                swing_lateral: 0.25,
+                swing_vertical: 0.15,
+                swing_period: [1.0, 3.0],
+                wobble_length: 1.0,
+                bow_wave: Some(BowWave {
+                    onset_before_end: [1.0, 1.5],
+                    duration: 0.3,
+                    sideways: [0.1, 0.2],
+                    direction: [-150.0, -30.0],
+                    push: 0.05,
+                }),
+                probe: Some(ProbeSpec {
+                    base: [0.15, 0.5, 0.6],
+                    extend_before_end: 6.0,
+                    extend_duration: 1.0,
+                    reach: 0.95,
+                    radius: 0.05,
+                }),
                 ..flight
             }),
             other => Err(SynthError::Invalid(format!(

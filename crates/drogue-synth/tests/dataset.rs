@@ -236,3 +236,61 @@ fn drogue_free_frames_have_images_and_no_annotations() {
     crops.drogue_free = true;
     assert!(crops.validate().is_err());
 }
+
+#[test]
+fn docking_frames_clip_the_rim_at_the_stated_rate_and_keep_the_hub_inside() {
+    let s = Scenario::preset("docking").unwrap();
+    let camera = s.camera().unwrap();
+    let geometry = s.drogue().unwrap();
+    let [w, h] = camera.image_size().unwrap().map(f64::from);
+    let margin = s.border * w.min(h);
+    let inside = |x0: f64, y0: f64, x1: f64, y1: f64, m: f64| {
+        x0 >= m && y0 >= m && x1 <= w - m && y1 <= h - m
+    };
+    let mut clipped = 0;
+    let n = 80;
+    for index in 0..n {
+        let (scene, c) = s.sample(5, index).unwrap();
+        assert!((1.0..=4.0).contains(&c.distance_m), "{}", c.distance_m);
+        assert!(c.probe, "the probe is always in view");
+        let p = DroguePose::new(scene.position, scene.axis)
+            .unwrap()
+            .project(&camera, &geometry, LandmarkScheme::MajorAxis)
+            .unwrap();
+        let b = p.bbox;
+        let c = p.inner_ellipse.centre();
+        let [hx, hy] = p.inner_ellipse.half_extents();
+        assert!(
+            inside(c.x - hx, c.y - hy, c.x + hx, c.y + hy, margin),
+            "sample {index}: the hub leaves the frame"
+        );
+        if !inside(b.x, b.y, b.x + b.width, b.y + b.height, 0.0) {
+            clipped += 1;
+        } else {
+            assert!(inside(b.x, b.y, b.x + b.width, b.y + b.height, margin));
+        }
+    }
+    // 30 % of the frames, within the binomial spread of 80 draws.
+    assert!((12..=36).contains(&clipped), "{clipped} of {n} clipped");
+    // Crops of a rim past the frame's edge would show what the camera cannot see.
+    let mut crops = spec("docking", 2, 4);
+    crops.options.framing = Framing::Crop {
+        size: 96,
+        margin: 0.25,
+    };
+    let e = crops.validate().unwrap_err().to_string();
+    assert!(e.contains("--full-frame"), "{e}");
+    // A scenario file written before the field existed reads as no clipping.
+    let mut old = serde_json::to_value(Scenario::preset("flight").unwrap()).unwrap();
+    old.as_object_mut().unwrap().remove("clipped_probability");
+    let read: Scenario = serde_json::from_value(old).unwrap();
+    assert_eq!(read.clipped_probability, 0.0);
+    let mut bad = Scenario::preset("docking").unwrap();
+    bad.clipped_probability = 1.5;
+    assert!(
+        bad.validate()
+            .unwrap_err()
+            .to_string()
+            .contains("clipped_probability")
+    );
+}
