@@ -29,7 +29,8 @@ use crate::finder::{
 #[derive(Debug, Args)]
 pub struct DetectArgs {
     /// Full-frame dataset folders (DIR/annotations.json, DIR/images/; repeat to pool them,
-    /// e.g. frames with drogues and drogue-free frames).
+    /// e.g. frames with drogues and drogue-free frames), or folders of PNG or JPEG frames
+    /// without annotations (no truth to score against).
     #[arg(long, value_name = "DIR")]
     data: Vec<PathBuf>,
 
@@ -153,8 +154,10 @@ fn items(args: &DetectArgs) -> Result<Vec<Item>> {
 }
 
 fn dataset_items(dir: &Path) -> Result<Vec<Item>> {
-    let dataset = drogue_data::Dataset::open(dir)
-        .with_context(|| format!("reading the dataset {}", dir.display()))?;
+    let opened = crate::images::open_data(dir)?;
+    // A folder of frames has no annotations: whether a drogue is there is unknown, not no.
+    let annotated = opened.skipped.is_none();
+    let dataset = opened.dataset;
     let by_image = dataset.coco.annotations_by_image();
     let mut out = Vec::new();
     for image in &dataset.coco.images {
@@ -177,7 +180,7 @@ fn dataset_items(dir: &Path) -> Result<Vec<Item>> {
         out.push(Item {
             image_id: image.id,
             file: dataset.image_path(image),
-            truth: Some(truth),
+            truth: annotated.then_some(truth),
             hidden,
         });
     }

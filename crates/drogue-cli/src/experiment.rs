@@ -281,6 +281,7 @@ fn position_figures(
                     .filter(|(m, _)| *suffix == "positions" || *m != Line::Reference)
                     .map(|(m, c)| series(run, *m, *c, |f, v| value(a, f, v)))
                     .collect(),
+                bands: Vec::new(),
             })
             .collect();
         let figure = Figure {
@@ -495,6 +496,7 @@ fn write_report(
                     colour: colours::FUSED,
                     markers: false,
                 }],
+                bands: Vec::new(),
             }],
         };
         write_figure(&figure, &dir.join("fig10_threshold"), 1000, 420)?;

@@ -41,6 +41,37 @@ fn why(error: image::ImageError) -> String {
     }
 }
 
+/// The `--data` folder `dir`: its `annotations.json`, or, without one, its PNG and JPEG
+/// files as frames in natural order of their names (a note on standard error says so and
+/// counts the other files skipped). `skipped` is `None` for an annotated dataset.
+pub fn open_data(dir: &Path) -> anyhow::Result<drogue_data::OpenedData> {
+    use anyhow::Context;
+    let opened = drogue_data::Dataset::open_data(dir)
+        .with_context(|| format!("reading the data folder {}", dir.display()))?;
+    if let Some(skipped) = &opened.skipped {
+        let others = match skipped.len() {
+            0 => String::new(),
+            n => format!(
+                "; {n} other file(s) skipped ({}{})",
+                skipped
+                    .iter()
+                    .take(3)
+                    .cloned()
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                if n > 3 { ", …" } else { "" }
+            ),
+        };
+        eprintln!(
+            "note: {} has no {}: its {} image file(s) are read as frames in the order of their names, without annotations or cameras{others}",
+            dir.display(),
+            drogue_data::ANNOTATIONS_FILE,
+            opened.dataset.coco.images.len()
+        );
+    }
+    Ok(opened)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

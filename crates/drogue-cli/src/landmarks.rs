@@ -340,6 +340,7 @@ fn per_landmark_figure(evaluations: &[(PathBuf, Evaluation)]) -> Figure {
                 markers: true,
             })
             .collect(),
+        bands: Vec::new(),
     };
     Figure {
         title: "Table II as a figure: error of each landmark".into(),

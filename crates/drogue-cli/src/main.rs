@@ -16,6 +16,7 @@ mod output;
 mod show;
 mod synth;
 mod track;
+mod track_report;
 mod train;
 mod train_detector;
 

@@ -41,7 +41,8 @@ pub struct MeasureArgs {
 
     /// A dataset folder (annotations.json and images): every annotated drogue, boxes from the
     /// annotations, cameras from the images' `camera` (else --camera), errors against the
-    /// ground truth where the annotations carry it.
+    /// ground truth where the annotations carry it. A folder of PNG or JPEG frames without
+    /// annotations.json is measured with --detect.
     #[arg(long, value_name = "DIR", group = "source", conflicts_with_all = ["images", "boxes"])]
     data: Option<PathBuf>,
 
@@ -191,7 +192,7 @@ pub fn run(args: &MeasureArgs) -> Result<ExitCode> {
         None => Camera::platform_default(),
     };
     let dataset = match &args.data {
-        Some(dir) => Some(drogue_data::Dataset::open(dir)?),
+        Some(dir) => Some(crate::images::open_data(dir)?.dataset),
         None => None,
     };
     let geometry = geometry_for(
@@ -633,7 +634,8 @@ fn collect_items(
         let refinement = find.refinement;
         let mut fws = drogue_pipeline::FinderWorkspace::default();
         if let Some(dir) = &args.data {
-            let dataset = drogue_data::Dataset::open(dir)?;
+            // Read (and noted) once already, above.
+            let dataset = drogue_data::Dataset::open_data(dir)?.dataset;
             let by_image = dataset.coco.annotations_by_image();
             let mut per_camera: Option<drogue_pipeline::Finder> = None;
             for image in &dataset.coco.images {
@@ -680,6 +682,13 @@ fn collect_items(
         return Ok(items);
     }
     if let Some(dir) = &args.data {
+        if !dir.join(drogue_data::ANNOTATIONS_FILE).exists() {
+            anyhow::bail!(
+                "{} has no {}: its frames have no boxes to measure in; give --detect to find the drogue in each",
+                dir.display(),
+                drogue_data::ANNOTATIONS_FILE
+            );
+        }
         let dataset = drogue_data::Dataset::open(dir)?;
         let by_image = dataset.coco.annotations_by_image();
         for image in &dataset.coco.images {

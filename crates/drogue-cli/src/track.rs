@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use clap::Args;
 use drogue_geometry::nalgebra::Vector3;
 use drogue_geometry::{Camera, PositionError};
@@ -12,7 +12,8 @@ use drogue_pipeline::{Finder, FinderWorkspace, TrackStatus, Tracker};
 use serde_json::json;
 
 /// Track the drogue through an image sequence (a dataset whose images carry `timestamp`
-/// and `frame`, as `drogue synth --sequence` writes): detect in the first frame, then look
+/// and `frame`, as `drogue synth --sequence` writes, or a plain folder of PNG or JPEG
+/// frames, in the order of their names, timed by `--fps`): detect in the first frame, then look
 /// where the drogue is predicted, re-detect when that fails, and smooth the 3-D position
 /// with a constant-velocity Kalman filter that rejects outlying measurements.
 ///
@@ -23,7 +24,7 @@ use serde_json::json;
 /// and the track goes on or restarts.
 #[derive(Debug, Args)]
 pub struct TrackArgs {
-    /// The sequence's dataset folder.
+    /// The sequence: a dataset folder, or a folder of frames without annotations.
     #[arg(long, value_name = "DIR", required_unless_present = "print_config")]
     data: Option<PathBuf>,
 
@@ -47,12 +48,29 @@ pub struct TrackArgs {
     #[arg(long, default_value_t = 30.0, value_parser = positive)]
     fps: f64,
 
+    /// Camera file for images without their own `camera` (a folder of frames): the
+    /// project's JSON or a ROS camera_info YAML, as `measure --camera` [default: the paper's
+    /// platform camera, 1280×960, fx = fy = 1333.33]
+    #[arg(long, value_name = "FILE")]
+    camera: Option<PathBuf>,
+
     #[command(flatten)]
     settings: crate::config::ConfigArgs,
 
     /// Print one JSON object per frame and a summary object instead of a table.
     #[arg(long)]
     json: bool,
+
+    /// Also write a report into DIR: the position against time (per frame, filtered with
+    /// its ±2σ band, the truth where known), the status of every frame, the error against
+    /// time, the summary; PNG and SVG figures and an index.html. A folder that holds files
+    /// is refused unless --force.
+    #[arg(long, value_name = "DIR")]
+    report: Option<PathBuf>,
+
+    /// Write into a --report folder that holds files (the report's own are replaced).
+    #[arg(long, requires = "report")]
+    force: bool,
 }
 
 fn positive(s: &str) -> std::result::Result<f64, String> {
@@ -78,6 +96,16 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
     let Some(data) = &args.data else {
         bail!("give the sequence: --data DIR");
     };
+    let default_camera = match &args.camera {
+        Some(path) => {
+            let camera = drogue_data::load_camera(path)?;
+            for w in drogue_data::camera_warnings(&camera) {
+                eprintln!("warning: {}: {w}", path.display());
+            }
+            camera
+        }
+        None => Camera::platform_default(),
+    };
     let pipeline = crate::finder::finding_pipeline(args.model.as_deref(), &find)?;
     let base = crate::finder::build_finder(
         pipeline,
@@ -86,8 +114,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
         &find,
         crate::finder::Thresholds::Configured,
     )?;
-    let dataset = drogue_data::Dataset::open(data)
-        .with_context(|| format!("reading the sequence {}", data.display()))?;
+    let dataset = crate::images::open_data(data)?.dataset;
     if dataset.coco.images.is_empty() {
         bail!("{}: the sequence has no images", data.display());
     }
@@ -115,6 +142,23 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
     let mut counts = std::collections::BTreeMap::<&str, usize>::new();
     let (mut lost_run, mut longest_lost) = (0usize, 0usize);
     let mut previous_time: Option<f64> = None;
+    let mut report_frames = Vec::new();
+    if let Some(dir) = &args.report {
+        let same = |a: &std::path::Path, b: &std::path::Path| matches!((a.canonicalize(), b.canonicalize()), (Ok(x), Ok(y)) if x == y);
+        if same(dir, data) {
+            bail!(
+                "{}: is the --data folder; the report is not written among its frames, even with --force (choose another --report)",
+                dir.display()
+            );
+        }
+        // Before the work: a folder the report may not write into fails now, not at the end.
+        if dir.is_dir() && std::fs::read_dir(dir)?.next().is_some() && !args.force {
+            bail!(
+                "{}: exists and is not empty (use --force to write the report into it)",
+                dir.display()
+            );
+        }
+    }
     let mut finder: Option<Finder> = None;
     if !args.json {
         println!(
@@ -140,7 +184,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
         }
         previous_time = Some(t);
         let path = dataset.image_path(image);
-        let camera = crate::measure::image_camera(data, image, &Camera::platform_default())?;
+        let camera = crate::measure::image_camera(data, image, &default_camera)?;
         // One finder per camera (a copy shares the networks).
         if finder.as_ref().map(|f: &Finder| *f.pipeline().camera()) != Some(camera) {
             finder = Some(base.with_camera(camera));
@@ -195,12 +239,25 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
         if let Some(f) = filtered_error {
             filtered_all.push(f);
         }
+        if args.report.is_some() {
+            report_frames.push(crate::track_report::ReportFrame {
+                time: t,
+                status: frame.status,
+                raw,
+                filtered: frame.filtered,
+                filtered_covariance: frame.filtered_covariance,
+                truth,
+                raw_error,
+                filtered_error,
+            });
+        }
         if args.json {
             println!(
                 "{}",
                 json!({
                     "frame": index,
                     "image_id": image.id,
+                    "file_name": image.file_name,
                     "timestamp": t,
                     "status": frame.status.name(),
                     "box": frame.bbox.map(|b| json!([b.x, b.y, b.width, b.height])),
@@ -256,6 +313,33 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
         "filtered_mean_relative_error": mean(&filtered_errors),
         "filtered_mean_relative_error_all_frames": mean(&filtered_all),
     });
+    if let Some(dir) = &args.report {
+        let pct = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{:.3} %", 100.0 * v));
+        let mut rows = vec![("frames".to_string(), images.len().to_string())];
+        rows.extend(counts.iter().map(|(k, v)| (k.to_string(), v.to_string())));
+        rows.extend([
+            (
+                "longest run of lost frames".into(),
+                longest_lost.to_string(),
+            ),
+            (
+                "measured frames with truth".into(),
+                raw_errors.len().to_string(),
+            ),
+            (
+                "mean relative error, per frame".into(),
+                pct(mean(&raw_errors)),
+            ),
+            (
+                "mean relative error, filtered".into(),
+                pct(mean(&filtered_errors)),
+            ),
+        ]);
+        let inputs: Vec<PathBuf> = images.iter().map(|i| dataset.image_path(i)).collect();
+        let index =
+            crate::track_report::write(dir, args.force, &inputs, data, &report_frames, &rows)?;
+        eprintln!("report written to {}", index.display());
+    }
     if args.json {
         println!("{}", json!({ "summary": summary }));
     } else {

@@ -1024,3 +1024,140 @@ fn measure_reports_the_contours_the_method_and_the_covariance() {
         assert!(r.get("covariance").is_none(), "{r}");
     }
 }
+
+#[test]
+fn a_plain_folder_of_frames_is_tracked_detected_and_measured_in_name_order() {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let seq = dir.path().join("seq");
+    let s = seq.to_str().unwrap_or_default();
+    synth(&[
+        "--sequence",
+        "--preset",
+        "platform",
+        "--frames",
+        "12",
+        "--seed",
+        "4",
+        "--out",
+        s,
+    ]);
+    // The same frames as a recorder exports them: no annotations, names whose text order
+    // is not their time order (f10 before f2), and a stray file.
+    let frames = dir.path().join("frames");
+    std::fs::create_dir_all(&frames).unwrap_or_else(|e| panic!("{e}"));
+    for k in 0..12 {
+        std::fs::copy(
+            seq.join(format!("images/{k:06}.png")),
+            frames.join(format!("f{k}.png")),
+        )
+        .unwrap_or_else(|e| panic!("{e}"));
+    }
+    std::fs::write(frames.join("notes.txt"), "flight 7").unwrap_or_else(|e| panic!("{e}"));
+    let f = frames.to_str().unwrap_or_default();
+
+    let annotated = drogue(&["track", "--data", s, "--json"]);
+    assert!(annotated.status.success(), "{}", text(&annotated.stderr));
+    // The 1/3-scale bench drogue, which the sequence's annotations carry.
+    let geometry = dir.path().join("drogue.json");
+    let depth = 0.25f64 / 3.0;
+    std::fs::write(
+        &geometry,
+        format!(r#"{{"inner_radius": 0.04, "outer_radius": 0.1, "depth": {depth}}}"#),
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    let g = geometry.to_str().unwrap_or_default();
+    let out = drogue(&[
+        "track",
+        "--data",
+        f,
+        "--json",
+        "--fps",
+        "30",
+        "--geometry",
+        g,
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let stderr = text(&out.stderr);
+    assert!(
+        stderr.contains("12 image file(s) are read as frames")
+            && stderr.contains("1 other file(s) skipped (notes.txt)"),
+        "{stderr}"
+    );
+    let (with_truth, plain) = (json_lines(&annotated.stdout), json_lines(&out.stdout));
+    assert_eq!(plain.len(), 13);
+    for (k, (a, b)) in with_truth[..12].iter().zip(&plain[..12]).enumerate() {
+        assert_eq!(b["file_name"], format!("f{k}.png"));
+        assert_eq!(b["frame"], k);
+        // Timed by --fps as the sequence's own timestamps are: the same track.
+        assert!((b["timestamp"].as_f64().unwrap_or(-1.0) - k as f64 / 30.0).abs() < 1e-9);
+        // (The sequence's timestamps are written as computed by the renderer: the filter
+        // may differ in the last digit.)
+        let near = |key: &str| {
+            let v = |r: &Value, i: usize| r[key][i].as_f64().unwrap_or(f64::NAN);
+            (0..3).all(|i| (v(a, i) - v(b, i)).abs() <= 1e-9 * v(a, 2).abs())
+        };
+        assert!(near("raw_position"), "frame {k}: {a} vs {b}");
+        assert!(near("filtered_position"), "frame {k}: {a} vs {b}");
+        assert!(b["truth_position"].is_null());
+    }
+
+    // The track report: figures, the summary and a page; a second run needs --force.
+    let report = dir.path().join("report");
+    let r = report.to_str().unwrap_or_default();
+    let out = drogue(&["track", "--data", s, "--report", r]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    for file in [
+        "index.html",
+        "position.png",
+        "position.svg",
+        "status.png",
+        "error.png",
+        "summary.md",
+        "summary.csv",
+    ] {
+        assert!(report.join(file).is_file(), "{file} missing");
+    }
+    let summary = std::fs::read_to_string(report.join("summary.md")).unwrap_or_default();
+    assert!(
+        summary.contains("mean relative error, filtered"),
+        "{summary}"
+    );
+    let out = drogue(&["track", "--data", s, "--report", r]);
+    refused(&out, &["not empty", "--force"]);
+    let out = drogue(&["track", "--data", s, "--report", r, "--force"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    // Not into the data folder, even with --force: its figures would be frames next time.
+    let out = drogue(&["track", "--data", f, "--report", f, "--force"]);
+    refused(&out, &["is the --data folder"]);
+    assert!(!frames.join("index.html").exists());
+    // Without truth there is no error figure.
+    let plain_report = dir.path().join("plain");
+    let out = drogue(&[
+        "track",
+        "--data",
+        f,
+        "--report",
+        plain_report.to_str().unwrap_or_default(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(plain_report.join("position.png").is_file());
+    assert!(!plain_report.join("error.png").exists());
+
+    // detect: the frames scored against nothing (no truth is not "no drogue").
+    let out = drogue(&["detect", "--data", f, "--json"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let records = json_lines(&out.stdout);
+    let found = records.iter().filter(|r| r["box"].is_array()).count();
+    assert!(found >= 10, "{found} of 12 found");
+    assert!(
+        records.iter().all(|r| r.get("iou").is_none()),
+        "{records:?}"
+    );
+
+    // measure: the frames have no boxes; --detect finds them.
+    let out = drogue(&["measure", "--data", f]);
+    refused(&out, &["has no annotations.json", "--detect"]);
+    let out = drogue(&["measure", "--data", f, "--detect", "--json"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert_eq!(json_lines(&out.stdout).len(), 12);
+}

@@ -16,6 +16,7 @@ mod boxes_file;
 mod camera_file;
 mod coco;
 mod error;
+mod frames;
 mod geometry_file;
 mod landmarks_file;
 mod parse;
@@ -30,6 +31,7 @@ pub use coco::{
     write_bytes_atomic, write_json_atomic,
 };
 pub use error::{DataError, Result};
+pub use frames::{FRAME_EXTENSIONS, OpenedData, natural_order};
 pub use geometry_file::{GeometrySpec, load_geometry};
 pub use landmarks_file::{
     DrogueTruth, FrameError, LandmarkFrame, LandmarkLines, landmark_lines, read_landmark_lines,

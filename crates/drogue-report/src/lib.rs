@@ -40,12 +40,23 @@ fn register_font() {
 pub struct Series {
     /// Legend name.
     pub name: String,
-    /// `(x, y)` points; non-finite ones are skipped.
+    /// `(x, y)` points; a non-finite one breaks the line (a frame without a value).
     pub points: Vec<(f64, f64)>,
     /// Colour (RGB).
     pub colour: (u8, u8, u8),
     /// Draw markers as well as the line.
     pub markers: bool,
+}
+
+/// A shaded band of a panel, e.g. an estimate's ±2σ.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Band {
+    /// Legend name.
+    pub name: String,
+    /// `(x, lower, upper)`; a non-finite one breaks the band.
+    pub points: Vec<(f64, f64, f64)>,
+    /// Colour (RGB), drawn translucent.
+    pub colour: (u8, u8, u8),
 }
 
 /// One panel of a figure.
@@ -57,6 +68,24 @@ pub struct Panel {
     pub y_label: String,
     /// Series.
     pub series: Vec<Series>,
+    /// Bands, drawn under the series.
+    pub bands: Vec<Band>,
+}
+
+/// The runs of consecutive finite items of `points` (split where one is not finite).
+fn finite_runs<T: Copy>(points: &[T], finite: impl Fn(&T) -> bool) -> Vec<Vec<T>> {
+    let mut runs = vec![Vec::new()];
+    for p in points {
+        if finite(p) {
+            if let Some(run) = runs.last_mut() {
+                run.push(*p);
+            }
+        } else if runs.last().is_some_and(|r| !r.is_empty()) {
+            runs.push(Vec::new());
+        }
+    }
+    runs.retain(|r| !r.is_empty());
+    runs
 }
 
 /// A figure: panels stacked vertically, sharing the x axis.
@@ -111,30 +140,29 @@ fn draw<DB: DrawingBackend>(
     for (i, (area, panel)) in areas.iter().zip(&figure.panels).enumerate() {
         // Each panel spans its own x range (panels of one figure may plot different things).
         let (mut x0, mut x1) = (f64::INFINITY, f64::NEG_INFINITY);
+        let (mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY);
+        let mut extend = |x: f64, y: f64| {
+            if x.is_finite() && y.is_finite() {
+                (x0, x1) = (x0.min(x), x1.max(x));
+                (y0, y1) = (y0.min(y), y1.max(y));
+            }
+        };
         for s in &panel.series {
-            for (x, _) in s
-                .points
-                .iter()
-                .filter(|(x, y)| x.is_finite() && y.is_finite())
-            {
-                x0 = x0.min(*x);
-                x1 = x1.max(*x);
+            for &(x, y) in &s.points {
+                extend(x, y);
+            }
+        }
+        for b in &panel.bands {
+            for &(x, lo, hi) in &b.points {
+                if lo.is_finite() && hi.is_finite() {
+                    extend(x, lo);
+                    extend(x, hi);
+                }
             }
         }
         if !(x0.is_finite() && x1 > x0) {
             x0 = 0.0;
             x1 = 1.0;
-        }
-        let (mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY);
-        for s in &panel.series {
-            for (_, y) in s
-                .points
-                .iter()
-                .filter(|(x, y)| x.is_finite() && y.is_finite())
-            {
-                y0 = y0.min(*y);
-                y1 = y1.max(*y);
-            }
         }
         if !(y0.is_finite() && y1.is_finite()) {
             y0 = 0.0;
@@ -160,33 +188,58 @@ fn draw<DB: DrawingBackend>(
             mesh.x_desc(figure.x_label.as_str());
         }
         mesh.draw().map_err(|e| e.to_string())?;
+        for b in &panel.bands {
+            let colour = RGBColor(b.colour.0, b.colour.1, b.colour.2);
+            let fill = colour.mix(0.25).filled();
+            let runs = finite_runs(&b.points, |(x, lo, hi)| {
+                x.is_finite() && lo.is_finite() && hi.is_finite()
+            });
+            for run in &runs {
+                // The upper edge forward, the lower edge back: one polygon per run.
+                let outline: Vec<(f64, f64)> = run
+                    .iter()
+                    .map(|&(x, _, hi)| (x, hi))
+                    .chain(run.iter().rev().map(|&(x, lo, _)| (x, lo)))
+                    .collect();
+                chart
+                    .draw_series(std::iter::once(Polygon::new(outline, fill)))
+                    .map_err(|e| e.to_string())?;
+            }
+            if !runs.is_empty() {
+                // A legend entry without drawing anything more.
+                chart
+                    .draw_series(std::iter::empty::<Polygon<(f64, f64)>>())
+                    .map_err(|e| e.to_string())?
+                    .label(b.name.as_str())
+                    .legend(move |(x, y)| {
+                        Rectangle::new([(x, y - 5), (x + 18, y + 5)], colour.mix(0.25).filled())
+                    });
+            }
+        }
         for s in &panel.series {
             let colour = RGBColor(s.colour.0, s.colour.1, s.colour.2);
-            let points: Vec<(f64, f64)> = s
-                .points
-                .iter()
-                .copied()
-                .filter(|(x, y)| x.is_finite() && y.is_finite())
-                .collect();
             let style = ShapeStyle::from(&colour).stroke_width(2);
-            chart
-                .draw_series(LineSeries::new(points.clone(), style))
-                .map_err(|e| e.to_string())?
-                .label(s.name.as_str())
-                .legend(move |(x, y)| {
-                    PathElement::new(
-                        vec![(x, y), (x + 18, y)],
-                        ShapeStyle::from(&colour).stroke_width(2),
-                    )
-                });
-            if s.markers {
-                chart
-                    .draw_series(
-                        points
-                            .iter()
-                            .map(|p| Circle::new(*p, 3, ShapeStyle::from(&colour).filled())),
-                    )
+            let runs = finite_runs(&s.points, |(x, y)| x.is_finite() && y.is_finite());
+            for (k, run) in runs.iter().enumerate() {
+                let drawn = chart
+                    .draw_series(LineSeries::new(run.clone(), style))
                     .map_err(|e| e.to_string())?;
+                if k == 0 {
+                    drawn.label(s.name.as_str()).legend(move |(x, y)| {
+                        PathElement::new(
+                            vec![(x, y), (x + 18, y)],
+                            ShapeStyle::from(&colour).stroke_width(2),
+                        )
+                    });
+                }
+                if s.markers {
+                    chart
+                        .draw_series(
+                            run.iter()
+                                .map(|p| Circle::new(*p, 3, ShapeStyle::from(&colour).filled())),
+                        )
+                        .map_err(|e| e.to_string())?;
+                }
             }
         }
         chart
@@ -204,13 +257,16 @@ fn draw<DB: DrawingBackend>(
 /// Write `figure` as `STEM.png` and `STEM.svg`; returns both paths.
 ///
 /// ```
-/// use drogue_report::{write_figure, Figure, Panel, Series};
+/// use drogue_report::{write_figure, Band, Figure, Panel, Series};
 /// let dir = tempfile::tempdir().unwrap();
 /// let figure = Figure {
 ///     title: "test".into(),
 ///     x_label: "x".into(),
 ///     panels: vec![Panel { title: "p".into(), y_label: "y".into(), series: vec![Series {
-///         name: "a".into(), points: vec![(0.0, 1.0), (1.0, 2.0)], colour: (200, 0, 0), markers: true }] }],
+///         name: "a".into(), points: vec![(0.0, 1.0), (1.0, 2.0), (2.0, f64::NAN), (3.0, 1.5)],
+///         colour: (200, 0, 0), markers: true }],
+///         bands: vec![Band { name: "±2σ".into(), points: vec![(0.0, 0.5, 1.5), (1.0, 1.5, 2.5)],
+///         colour: (200, 0, 0) }] }],
 /// };
 /// let (png, svg) = write_figure(&figure, &dir.path().join("fig"), 600, 300).unwrap();
 /// assert!(png.is_file() && svg.is_file());
@@ -410,7 +466,15 @@ impl Page {
 
 #[cfg(test)]
 mod tests {
-    use super::tick;
+    use super::{finite_runs, tick};
+
+    #[test]
+    fn a_non_finite_point_breaks_a_line_into_runs() {
+        let p = [1.0, f64::NAN, 2.0, 3.0, f64::INFINITY, f64::NAN, 4.0];
+        let runs = finite_runs(&p, |v| v.is_finite());
+        assert_eq!(runs, vec![vec![1.0], vec![2.0, 3.0], vec![4.0]]);
+        assert!(finite_runs(&[f64::NAN], |v: &f64| v.is_finite()).is_empty());
+    }
 
     #[test]
     fn ticks_are_short_and_never_negative_zero() {
