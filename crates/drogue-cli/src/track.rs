@@ -68,9 +68,48 @@ pub struct TrackArgs {
     #[arg(long, value_name = "DIR")]
     report: Option<PathBuf>,
 
-    /// Write into a --report folder that holds files (the report's own are replaced).
-    #[arg(long, requires = "report")]
+    /// Draw every frame into DIR as `NAME_tracked.png`: the box, both contours' points and
+    /// ellipses (the refined edge where there is one) and the measured position's image.
+    /// A folder that holds files is refused unless --force.
+    #[arg(long, value_name = "DIR")]
+    annotate: Option<PathBuf>,
+
+    /// Write into a --report or --annotate folder that holds files (the run's own names
+    /// are replaced; the frames never).
+    #[arg(long)]
     force: bool,
+}
+
+/// Draw `frame`'s finding on the image at `path` into `dir` as `STEM_tracked.png`.
+fn annotate_frame(
+    dir: &mut crate::output::OutputDir,
+    path: &std::path::Path,
+    frame: &drogue_pipeline::TrackFrame,
+    camera: &Camera,
+) -> Result<()> {
+    let pixels = image::open(path)?.to_rgb8();
+    let mut overlay = drogue_viz::Overlay {
+        bbox: frame.bbox,
+        inner: Vec::new(),
+        outer: Vec::new(),
+        inner_ellipse: None,
+        outer_ellipse: None,
+        marks: Vec::new(),
+    };
+    if let Some(m) = &frame.measurement {
+        overlay.inner = m.contours.inner.points.iter().map(|p| (*p, 2)).collect();
+        overlay.outer = m.contours.outer.points.iter().map(|p| (*p, 2)).collect();
+        overlay.inner_ellipse = m.measurement.inner.as_ref().ok().map(|c| c.fit.ellipse);
+        overlay.outer_ellipse = m.measurement.outer.as_ref().ok().map(|c| c.fit.ellipse);
+        overlay.marks.extend(camera.project(&m.headline.position));
+    }
+    let drawn = drogue_viz::draw(&pixels, &overlay, 1)?;
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let out = dir.path(std::path::Path::new(&format!("{stem}_tracked.png")))?;
+    Ok(drogue_report::write_png(&drawn, &out)?)
 }
 
 fn positive(s: &str) -> std::result::Result<f64, String> {
@@ -143,14 +182,16 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
     let (mut lost_run, mut longest_lost) = (0usize, 0usize);
     let mut previous_time: Option<f64> = None;
     let mut report_frames = Vec::new();
-    if let Some(dir) = &args.report {
-        let same = |a: &std::path::Path, b: &std::path::Path| matches!((a.canonicalize(), b.canonicalize()), (Ok(x), Ok(y)) if x == y);
-        if same(dir, data) {
+    let same = |a: &std::path::Path, b: &std::path::Path| matches!((a.canonicalize(), b.canonicalize()), (Ok(x), Ok(y)) if x == y);
+    for (flag, dir) in [("--report", &args.report), ("--annotate", &args.annotate)] {
+        if let Some(dir) = dir.as_ref().filter(|d| same(d, data)) {
             bail!(
-                "{}: is the --data folder; the report is not written among its frames, even with --force (choose another --report)",
+                "{}: is the --data folder; {flag} does not write among its frames, even with --force (choose another {flag})",
                 dir.display()
             );
         }
+    }
+    if let Some(dir) = &args.report {
         // Before the work: a folder the report may not write into fails now, not at the end.
         if dir.is_dir() && std::fs::read_dir(dir)?.next().is_some() && !args.force {
             bail!(
@@ -159,6 +200,16 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
             );
         }
     }
+    let mut annotate_dir = match &args.annotate {
+        Some(dir) => {
+            let mut out = crate::output::OutputDir::create(dir, args.force)?;
+            for image in &images {
+                out.protect(&dataset.image_path(image));
+            }
+            Some(out)
+        }
+        None => None,
+    };
     let mut finder: Option<Finder> = None;
     if !args.json {
         println!(
@@ -192,10 +243,18 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
         let Some(finder) = finder.as_ref() else {
             continue;
         };
-        let frame = match crate::images::open_grey(&path) {
-            Ok(img) => tracker.track(finder, &img, t, &mut ws),
-            Err(e) => tracker.missing_frame(t, format!("{}: {e}", path.display())),
+        let (frame, readable) = match crate::images::open_grey(&path) {
+            Ok(img) => (tracker.track(finder, &img, t, &mut ws), true),
+            Err(e) => (
+                tracker.missing_frame(t, format!("{}: {e}", path.display())),
+                false,
+            ),
         };
+        if let (Some(dir), true) = (annotate_dir.as_mut(), readable) {
+            if let Err(e) = annotate_frame(dir, &path, &frame, &camera) {
+                eprintln!("warning: {}: not drawn: {e:#}", path.display());
+            }
+        }
         notes.extend(frame.notes.iter().cloned());
         notes.extend(
             frame

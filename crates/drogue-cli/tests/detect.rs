@@ -1128,8 +1128,25 @@ fn a_plain_folder_of_frames_is_tracked_detected_and_measured_in_name_order() {
     assert!(out.status.success(), "{}", text(&out.stderr));
     // Not into the data folder, even with --force: its figures would be frames next time.
     let out = drogue(&["track", "--data", f, "--report", f, "--force"]);
-    refused(&out, &["is the --data folder"]);
-    assert!(!frames.join("index.html").exists());
+    refused(&out, &["is the --data folder", "--report"]);
+    let out = drogue(&["track", "--data", f, "--annotate", f, "--force"]);
+    refused(&out, &["is the --data folder", "--annotate"]);
+    assert!(!frames.join("index.html").exists() && !frames.join("f0_tracked.png").exists());
+    // Every frame drawn.
+    let drawn = dir.path().join("drawn");
+    let out = drogue(&[
+        "track",
+        "--data",
+        f,
+        "--annotate",
+        drawn.to_str().unwrap_or_default(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    for k in 0..12 {
+        let d = image::open(drawn.join(format!("f{k}_tracked.png")))
+            .unwrap_or_else(|e| panic!("frame {k}: {e}"));
+        assert_eq!((d.width(), d.height()), (1280, 960));
+    }
     // Without truth there is no error figure.
     let plain_report = dir.path().join("plain");
     let out = drogue(&[
