@@ -19,13 +19,18 @@ use rand::SeedableRng;
 ///
 /// Reads a COCO file whose annotations carry either "contours": {"inner": [[u, v], …],
 /// "outer": [[u, v], …]} (five or more points per contour, spread around it) or "ellipses":
-/// {"inner": {"centre", "semi_major", "semi_minor", "angle_deg"}, "outer": {…}}; writes the
+/// {"inner": {"centre", "semi_major", "semi_minor", "angle_deg"}, "outer": {…}}, or what a
+/// labelling tool exports with the hub and the rim drawn as ellipses, polygons, polylines
+/// or points: CVAT for images 1.1 XML, Label Studio JSON, COCO with `hub` and `rim`
+/// segmentation polygons (labels `hub`/`inner`/`opening` and `rim`/`outer`/`canopy`, or a
+/// CVAT attribute `contour` naming one; docs/SYNTH.md, "Your own images"); writes the
 /// same file with "keypoints" (48 × [u, v, 2]), "ellipses" and, where none was given,
 /// "bbox" (the rim ellipse's tight box). An annotation that cannot be labelled is reported
 /// and left out; the others are written, and the exit status is then 1.
 #[derive(Debug, Args)]
 pub struct LabelArgs {
-    /// The COCO annotation file, or a dataset folder holding annotations.json.
+    /// The COCO annotation file, a dataset folder holding annotations.json, or a CVAT XML,
+    /// Label Studio JSON or COCO-polygon export.
     #[arg(long, value_name = "FILE")]
     input: PathBuf,
 
@@ -75,15 +80,35 @@ pub fn run(args: &LabelArgs) -> Result<ExitCode> {
     if args.out.exists() && !args.force {
         bail!("{}: exists (use --force to replace it)", args.out.display());
     }
-    let text = std::fs::read_to_string(&input)
-        .with_context(|| format!("{}: cannot read", input.display()))?;
-    let mut coco: CocoDataset = serde_json::from_str(&text)
-        .with_context(|| format!("{}: not a COCO file", input.display()))?;
+    // What a tool's file held that could not be read as a drogue counts as a failure.
+    let mut left_out = 0usize;
+    let mut coco: CocoDataset = match drogue_data::read_tool_labels(&input)? {
+        Some(tool) => {
+            eprintln!(
+                "note: {}: read as {}: {} drogue(s) on {} image(s)",
+                input.display(),
+                tool.format.name(),
+                tool.dataset.annotations.len(),
+                tool.dataset.images.len()
+            );
+            for why in &tool.skipped {
+                eprintln!("error: {}: left out: {why}", input.display());
+            }
+            left_out = tool.skipped.len();
+            tool.dataset
+        }
+        None => {
+            let text = std::fs::read_to_string(&input)
+                .with_context(|| format!("{}: cannot read", input.display()))?;
+            serde_json::from_str(&text)
+                .with_context(|| format!("{}: not a COCO file", input.display()))?
+        }
+    };
     let problems = coco.problems();
     if !problems.is_empty() {
         bail!("{}: {}", input.display(), problems.join("; "));
     }
-    let mut failures = 0usize;
+    let mut failures = left_out;
     let mut labelled = Vec::new();
     for mut a in std::mem::take(&mut coco.annotations) {
         let result = (|| -> Result<(), String> {

@@ -104,3 +104,68 @@ fn clicked_contours_are_labelled_and_bad_ones_reported() {
         "annotations 2 and 4 still fail"
     );
 }
+
+/// The worked example of docs/SYNTH.md: the same drogue (platform seed 601, frame 0) drawn
+/// in CVAT, in Label Studio and as COCO polygons gives the same landmarks as its exact
+/// ellipses, and what does not fit is left out with a note.
+#[test]
+fn labels_from_cvat_label_studio_and_coco_polygons_match_the_exact_ellipses() {
+    let samples = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../samples/labels");
+    let dir = tempfile::tempdir().unwrap();
+    // The exact ellipses the samples were drawn from (centre-based pixels).
+    let hub = ([713.4993388487816, 315.2819215778818], 32.739273791134984);
+    let rim = ([712.2225335745943, 306.69545895502483], 86.23973063432273);
+    for file in ["cvat.xml", "label_studio.json", "coco_polygons.json"] {
+        let out = dir.path().join(format!("{file}.labelled.json"));
+        let run = Command::new(env!("CARGO_BIN_EXE_drogue"))
+            .args(["label", "--input"])
+            .arg(samples.join(file))
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&run.stderr);
+        assert!(run.status.success(), "{file}: {stderr}");
+        assert!(
+            stderr.contains("read as") && stderr.contains("1 drogue(s)"),
+            "{stderr}"
+        );
+        let coco: CocoDataset =
+            serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+        assert!(coco.images[0].file_name.ends_with("frame_0001.png"));
+        let a = &coco.annotations[0];
+        assert_eq!(a.keypoints.len(), 144, "{file}");
+        let e = a.ellipses.unwrap();
+        for (got, (centre, semi_major)) in [(e.inner, hub), (e.outer, rim)] {
+            let off = (got.centre[0] - centre[0]).hypot(got.centre[1] - centre[1]);
+            // The samples round to 0.001 px (CVAT) or 1e-5 % (Label Studio).
+            assert!(off < 0.01, "{file}: centre {off} px off");
+            assert!(
+                (got.semi_major - semi_major).abs() < 0.01,
+                "{file}: {got:?}"
+            );
+        }
+    }
+    // A CVAT file with one contour missing: nothing to label, a note, a non-zero exit.
+    let half = dir.path().join("half.xml");
+    std::fs::write(
+        &half,
+        r#"<annotations><image id="0" name="a.png" width="64" height="48">
+             <ellipse label="hub" cx="30" cy="20" rx="5" ry="4"/></image></annotations>"#,
+    )
+    .unwrap();
+    let run = Command::new(env!("CARGO_BIN_EXE_drogue"))
+        .args(["label", "--input"])
+        .arg(&half)
+        .arg("--out")
+        .arg(dir.path().join("half.json"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        stderr.contains("a.png: 1 hub and 0 rim shape(s)"),
+        "{stderr}"
+    );
+    assert!(stderr.contains("0 drogue(s)"), "{stderr}");
+    assert_eq!(run.status.code(), Some(1), "{stderr}");
+}

@@ -22,6 +22,7 @@ mod landmarks_file;
 mod parse;
 mod plausible;
 mod record;
+mod tool_labels;
 
 pub use boxes_file::{BoxLine, read_box_lines};
 pub use camera_file::{CameraSpec, load_camera};
@@ -41,3 +42,4 @@ pub use record::{
     ContourRecord, ContourSource, ContoursRecord, EllipseRecord, ErrorRecord, ErrorsRecord,
     JointFitRecord, MeasurementRecord, PositionErrorRecord, matrix_rows,
 };
+pub use tool_labels::{LabelFormat, ToolLabels, read_tool_labels};
