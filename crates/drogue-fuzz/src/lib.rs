@@ -36,11 +36,14 @@ pub enum Target {
     Settings,
     /// An image file (PNG or JPEG), decoded and cut to the network's input.
     Image,
+    /// A labelling tool's export (CVAT XML, Label Studio JSON, COCO polygons) read by
+    /// `drogue label`, each drogue's contours fitted.
+    ToolLabels,
 }
 
 impl Target {
     /// Every target.
-    pub const ALL: [Target; 12] = [
+    pub const ALL: [Target; 13] = [
         Target::Landmarks,
         Target::Boxes,
         Target::CameraJson,
@@ -53,6 +56,7 @@ impl Target {
         Target::DetectorWeights,
         Target::Settings,
         Target::Image,
+        Target::ToolLabels,
     ];
 
     /// The name of its corpus folder.
@@ -70,6 +74,7 @@ impl Target {
             Target::DetectorWeights => "detector_weights",
             Target::Settings => "settings",
             Target::Image => "image",
+            Target::ToolLabels => "tool_labels",
         }
     }
 
@@ -188,6 +193,27 @@ pub fn run(target: Target, bytes: &[u8], scratch: &Scratch) -> anyhow::Result<Ou
             outcome
         }
         Target::Boxes => Outcome::of(&drogue_data::read_box_lines(&file("boxes.jsonl")?)),
+        Target::ToolLabels => {
+            let labels = drogue_data::read_tool_labels(&file("labels")?);
+            if let Ok(Some(l)) = &labels {
+                for a in l.dataset.annotations.iter().take(100) {
+                    if let Some(c) = &a.contours {
+                        for points in [&c.inner, &c.outer] {
+                            let p: Vec<_> = points
+                                .iter()
+                                .take(10_000)
+                                .map(|q| drogue_geometry::nalgebra::Point2::new(q[0], q[1]))
+                                .collect();
+                            let _ = drogue_geometry::fit_ellipse(&p);
+                        }
+                    }
+                    if let Some(e) = &a.ellipses {
+                        let _ = (e.inner.to_ellipse(), e.outer.to_ellipse());
+                    }
+                }
+            }
+            Outcome::of(&labels)
+        }
         Target::CameraJson => Outcome::of(&drogue_data::load_camera(&file("camera.json")?)),
         Target::CameraYaml => Outcome::of(&drogue_data::load_camera(&file("camera.yaml")?)),
         Target::Geometry => Outcome::of(&drogue_data::load_geometry(&file("drogue.json")?)),
