@@ -16,7 +16,12 @@ const DECODE_LIMIT: u64 = 512 * 1024 * 1024;
 /// 512 MiB: up to about 23000 × 23000 grey or 13000 × 13000 RGB pixels)
 /// ```
 pub fn open_grey(path: &Path) -> Result<GrayImage, String> {
-    image::open(path).map(|i| i.to_luma8()).map_err(why)
+    open(path).map(|i| i.to_luma8())
+}
+
+/// `path` decoded as it is stored (grey or colour), the error as [`open_grey`]'s.
+pub fn open(path: &Path) -> Result<image::DynamicImage, String> {
+    image::open(path).map_err(why)
 }
 
 /// Why an image cannot be read, with the bound where it is too large.

@@ -181,26 +181,18 @@ pub fn run(args: &MeasureArgs) -> Result<ExitCode> {
         println!("{}", args.settings.load()?.to_json());
         return Ok(ExitCode::SUCCESS);
     }
-    let camera = match &args.camera {
-        Some(path) => {
-            let camera = load_camera(path)?;
-            for w in drogue_data::camera_warnings(&camera) {
-                eprintln!("warning: {}: {w}", path.display());
-            }
-            camera
-        }
-        None => Camera::platform_default(),
-    };
-    let dataset = match &args.data {
-        Some(dir) => Some(crate::images::open_data(dir)?.dataset),
+    let camera = camera_or_default(args.camera.as_deref())?;
+    let opened = match &args.data {
+        Some(dir) => Some(crate::images::open_data(dir)?),
         None => None,
     };
+    let dataset = opened.as_ref().map(|o| &o.dataset);
     let geometry = geometry_for(
         args.geometry.as_deref(),
-        dataset.as_ref(),
+        dataset,
         args.data.as_deref().unwrap_or(Path::new(".")),
     )?;
-    if let (Some(d), Some(dir)) = (&dataset, &args.data) {
+    if let (Some(d), Some(dir)) = (dataset, &args.data) {
         let without = d.coco.images.iter().filter(|i| i.camera.is_none()).count();
         if without > 0 {
             eprintln!(
@@ -239,7 +231,7 @@ pub fn run(args: &MeasureArgs) -> Result<ExitCode> {
             (Box::new(items), 12)
         }
         None => {
-            let items = collect_items(args, &camera, &geometry, &config)?;
+            let items = collect_items(args, opened.as_ref(), &camera, &geometry, &config)?;
             if let Some(dir) = &args.annotate {
                 let mut o = crate::output::OutputDir::create(dir, args.force)?;
                 for f in &items {
@@ -610,8 +602,24 @@ fn landmark_item(
     }
 }
 
+/// The camera of `path` (a camera file, its warnings printed), or the paper's platform
+/// camera without one.
+pub(crate) fn camera_or_default(path: Option<&Path>) -> Result<Camera> {
+    let Some(path) = path else {
+        return Ok(Camera::platform_default());
+    };
+    let camera = load_camera(path)?;
+    for w in drogue_data::camera_warnings(&camera) {
+        eprintln!("warning: {}: {w}", path.display());
+    }
+    Ok(camera)
+}
+
+/// What to measure: from `--data` (`opened`, read once by the caller), `--image` or the
+/// boxes file.
 fn collect_items(
     args: &MeasureArgs,
+    opened: Option<&drogue_data::OpenedData>,
     camera: &Camera,
     geometry: &DrogueGeometry,
     config: &MeasureConfig,
@@ -633,9 +641,8 @@ fn collect_items(
         )?;
         let refinement = find.refinement;
         let mut fws = drogue_pipeline::FinderWorkspace::default();
-        if let Some(dir) = &args.data {
-            // Read (and noted) once already, above.
-            let dataset = drogue_data::Dataset::open_data(dir)?.dataset;
+        if let (Some(dir), Some(opened)) = (&args.data, opened) {
+            let dataset = &opened.dataset;
             let by_image = dataset.coco.annotations_by_image();
             let mut per_camera: Option<drogue_pipeline::Finder> = None;
             for image in &dataset.coco.images {
@@ -681,15 +688,16 @@ fn collect_items(
         }
         return Ok(items);
     }
-    if let Some(dir) = &args.data {
-        if !dir.join(drogue_data::ANNOTATIONS_FILE).exists() {
+    if let (Some(dir), Some(opened)) = (&args.data, opened) {
+        // A folder of frames (read without annotations) has no boxes.
+        if opened.skipped.is_some() {
             anyhow::bail!(
                 "{} has no {}: its frames have no boxes to measure in; give --detect to find the drogue in each",
                 dir.display(),
                 drogue_data::ANNOTATIONS_FILE
             );
         }
-        let dataset = drogue_data::Dataset::open(dir)?;
+        let dataset = &opened.dataset;
         let by_image = dataset.coco.annotations_by_image();
         for image in &dataset.coco.images {
             let path = dataset.image_path(image);

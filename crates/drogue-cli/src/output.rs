@@ -31,13 +31,17 @@ fn resolved(path: &Path) -> PathBuf {
     }
 }
 
+/// Whether `a` and `b` name the same place (each made absolute, `.` and `..` resolved).
+pub fn same_place(a: &Path, b: &Path) -> bool {
+    resolved(a) == resolved(b)
+}
+
 /// Refuse to write `output` where it is one of `inputs` (files the run reads), with
 /// `--force` or not: an input is never written over.
 ///
 /// `flag` names the option that chose `output`.
 pub fn refuse_input(output: &Path, inputs: &[PathBuf], flag: &str) -> Result<()> {
-    let out = resolved(output);
-    if inputs.iter().any(|i| resolved(i) == out) {
+    if inputs.iter().any(|i| same_place(i, output)) {
         bail!(
             "{}: is an input of this run; it is not written over, even with --force (choose another {flag})",
             output.display()

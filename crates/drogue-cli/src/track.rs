@@ -80,14 +80,14 @@ pub struct TrackArgs {
     force: bool,
 }
 
-/// Draw `frame`'s finding on the image at `path` into `dir` as `STEM_tracked.png`.
+/// Draw `frame`'s finding on `pixels` (the image at `path`) into `dir` as
+/// `STEM_tracked.png`.
 fn annotate_frame(
     dir: &mut crate::output::OutputDir,
-    path: &std::path::Path,
+    (path, pixels): (&std::path::Path, &image::RgbImage),
     frame: &drogue_pipeline::TrackFrame,
     camera: &Camera,
 ) -> Result<()> {
-    let pixels = image::open(path)?.to_rgb8();
     let mut overlay = drogue_viz::Overlay {
         bbox: frame.bbox,
         inner: Vec::new(),
@@ -103,7 +103,7 @@ fn annotate_frame(
         overlay.outer_ellipse = m.measurement.outer.as_ref().ok().map(|c| c.fit.ellipse);
         overlay.marks.extend(camera.project(&m.headline.position));
     }
-    let drawn = drogue_viz::draw(&pixels, &overlay, 1)?;
+    let drawn = drogue_viz::draw(pixels, &overlay, 1)?;
     let stem = path
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
@@ -135,16 +135,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
     let Some(data) = &args.data else {
         bail!("give the sequence: --data DIR");
     };
-    let default_camera = match &args.camera {
-        Some(path) => {
-            let camera = drogue_data::load_camera(path)?;
-            for w in drogue_data::camera_warnings(&camera) {
-                eprintln!("warning: {}: {w}", path.display());
-            }
-            camera
-        }
-        None => Camera::platform_default(),
-    };
+    let default_camera = crate::measure::camera_or_default(args.camera.as_deref())?;
     let pipeline = crate::finder::finding_pipeline(args.model.as_deref(), &find)?;
     let base = crate::finder::build_finder(
         pipeline,
@@ -182,34 +173,26 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
     let (mut lost_run, mut longest_lost) = (0usize, 0usize);
     let mut previous_time: Option<f64> = None;
     let mut report_frames = Vec::new();
-    let same = |a: &std::path::Path, b: &std::path::Path| matches!((a.canonicalize(), b.canonicalize()), (Ok(x), Ok(y)) if x == y);
+    // The output folders, before any work: never among the frames (its figures would be
+    // frames the next time), refused where they hold files without --force; the frames are
+    // never written over.
     for (flag, dir) in [("--report", &args.report), ("--annotate", &args.annotate)] {
-        if let Some(dir) = dir.as_ref().filter(|d| same(d, data)) {
+        if let Some(dir) = dir.as_ref().filter(|d| crate::output::same_place(d, data)) {
             bail!(
                 "{}: is the --data folder; {flag} does not write among its frames, even with --force (choose another {flag})",
                 dir.display()
             );
         }
     }
-    if let Some(dir) = &args.report {
-        // Before the work: a folder the report may not write into fails now, not at the end.
-        if dir.is_dir() && std::fs::read_dir(dir)?.next().is_some() && !args.force {
-            bail!(
-                "{}: exists and is not empty (use --force to write the report into it)",
-                dir.display()
-            );
+    let open_output = |dir: &PathBuf| -> Result<crate::output::OutputDir> {
+        let mut out = crate::output::OutputDir::create(dir, args.force)?;
+        for image in &images {
+            out.protect(&dataset.image_path(image));
         }
-    }
-    let mut annotate_dir = match &args.annotate {
-        Some(dir) => {
-            let mut out = crate::output::OutputDir::create(dir, args.force)?;
-            for image in &images {
-                out.protect(&dataset.image_path(image));
-            }
-            Some(out)
-        }
-        None => None,
+        Ok(out)
     };
+    let mut report_dir = args.report.as_ref().map(open_output).transpose()?;
+    let mut annotate_dir = args.annotate.as_ref().map(open_output).transpose()?;
     let mut finder: Option<Finder> = None;
     if !args.json {
         println!(
@@ -243,18 +226,20 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
         let Some(finder) = finder.as_ref() else {
             continue;
         };
-        let (frame, readable) = match crate::images::open_grey(&path) {
-            Ok(img) => (tracker.track(finder, &img, t, &mut ws), true),
-            Err(e) => (
-                tracker.missing_frame(t, format!("{}: {e}", path.display())),
-                false,
-            ),
-        };
-        if let (Some(dir), true) = (annotate_dir.as_mut(), readable) {
-            if let Err(e) = annotate_frame(dir, &path, &frame, &camera) {
-                eprintln!("warning: {}: not drawn: {e:#}", path.display());
+        // Decoded once: grey for the tracker, and in colour for the drawing.
+        let frame = match crate::images::open(&path) {
+            Ok(decoded) => {
+                let frame = tracker.track(finder, &decoded.to_luma8(), t, &mut ws);
+                if let Some(dir) = annotate_dir.as_mut() {
+                    let drawn = annotate_frame(dir, (&path, &decoded.to_rgb8()), &frame, &camera);
+                    if let Err(e) = drawn {
+                        eprintln!("warning: {}: not drawn: {e:#}", path.display());
+                    }
+                }
+                frame
             }
-        }
+            Err(e) => tracker.missing_frame(t, format!("{}: {e}", path.display())),
+        };
         notes.extend(frame.notes.iter().cloned());
         notes.extend(
             frame
@@ -298,7 +283,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
         if let Some(f) = filtered_error {
             filtered_all.push(f);
         }
-        if args.report.is_some() {
+        if report_dir.is_some() {
             report_frames.push(crate::track_report::ReportFrame {
                 time: t,
                 status: frame.status,
@@ -372,7 +357,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
         "filtered_mean_relative_error": mean(&filtered_errors),
         "filtered_mean_relative_error_all_frames": mean(&filtered_all),
     });
-    if let Some(dir) = &args.report {
+    if let Some(out) = report_dir.as_mut() {
         let pct = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{:.3} %", 100.0 * v));
         let mut rows = vec![("frames".to_string(), images.len().to_string())];
         rows.extend(counts.iter().map(|(k, v)| (k.to_string(), v.to_string())));
@@ -394,9 +379,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
                 pct(mean(&filtered_errors)),
             ),
         ]);
-        let inputs: Vec<PathBuf> = images.iter().map(|i| dataset.image_path(i)).collect();
-        let index =
-            crate::track_report::write(dir, args.force, &inputs, data, &report_frames, &rows)?;
+        let index = crate::track_report::write(out, data, &report_frames, &rows)?;
         eprintln!("report written to {}", index.display());
     }
     if args.json {

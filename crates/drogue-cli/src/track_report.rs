@@ -199,31 +199,24 @@ fn summary_table(rows: &[(String, String)]) -> Table {
     }
 }
 
-/// Write the report of `frames` (tracked from `data`) into `root`: refused where `root`
-/// holds files, unless `force`; never onto one of `inputs`. Returns the index page.
+/// Write the report of `frames` (tracked from `data`) into `out` (opened by the caller
+/// before the work, the frames protected). Returns the index page.
 pub fn write(
-    root: &Path,
-    force: bool,
-    inputs: &[PathBuf],
+    out: &mut OutputDir,
     data: &Path,
     frames: &[ReportFrame],
     summary: &[(String, String)],
 ) -> Result<PathBuf> {
-    let mut out = OutputDir::create(root, force)?;
-    for input in inputs {
-        out.protect(input);
-    }
     let title = format!("Tracked: {}", data.display());
     let mut sections = Vec::new();
     let table = summary_table(summary);
     // Every file a figure or a table writes is checked before it is written.
-    let stem = |out: &mut OutputDir, name: &str, extensions: [&str; 2]| -> Result<PathBuf> {
-        for ext in extensions {
-            out.path(Path::new(&format!("{name}.{ext}")))?;
-        }
-        Ok(root.join(name))
+    let stem = |out: &mut OutputDir, name: &str, [first, second]: [&str; 2]| -> Result<PathBuf> {
+        let path = out.path(Path::new(&format!("{name}.{first}")))?;
+        out.path(Path::new(&format!("{name}.{second}")))?;
+        Ok(path.with_extension(""))
     };
-    write_table(&table, &stem(&mut out, "summary", ["md", "csv"])?)?;
+    write_table(&table, &stem(out, "summary", ["md", "csv"])?)?;
     sections.push(("Summary".to_string(), vec![table], Vec::new()));
     let mut figures = vec![
         ("Position", "position", position_figure(frames, &title), 760),
@@ -233,12 +226,7 @@ pub fn write(
         figures.push(("Error", "error", error_figure(frames, &title), 320));
     }
     for (heading, name, figure, height) in figures {
-        write_figure(
-            &figure,
-            &stem(&mut out, name, ["png", "svg"])?,
-            1100,
-            height,
-        )?;
+        write_figure(&figure, &stem(out, name, ["png", "svg"])?, 1100, height)?;
         sections.push((heading.to_string(), Vec::new(), vec![format!("{name}.png")]));
     }
     let page = Page {

@@ -13,6 +13,22 @@ fn synth(args: &[&str]) {
     assert!(out.status.success(), "synth: {}", text(&out.stderr));
 }
 
+/// A `platform` approach of `frames` frames (grey, seed `seed`) into `out`.
+fn platform_sequence(frames: u32, seed: u32, out: &str) {
+    let (frames, seed) = (frames.to_string(), seed.to_string());
+    synth(&[
+        "--sequence",
+        "--preset",
+        "platform",
+        "--frames",
+        &frames,
+        "--seed",
+        &seed,
+        "--out",
+        out,
+    ]);
+}
+
 /// `count` full frames of `preset` (grey, seed `seed`) into `out`.
 fn full_frames(preset: &str, count: u32, seed: u32, out: &str) {
     let (count, seed) = (count.to_string(), seed.to_string());
@@ -648,17 +664,7 @@ fn track_follows_a_sequence_and_states_a_broken_frame() {
     let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
     let seq = dir.path().join("seq");
     let s = seq.to_str().unwrap_or_default();
-    synth(&[
-        "--sequence",
-        "--preset",
-        "platform",
-        "--frames",
-        "6",
-        "--seed",
-        "3",
-        "--out",
-        s,
-    ]);
+    platform_sequence(6, 3, s);
     // Frame 3 cannot be read.
     std::fs::write(seq.join("images/000003.png"), b"broken").unwrap_or_else(|e| panic!("{e}"));
     let out = drogue(&["track", "--data", s, "--json"]);
@@ -1030,17 +1036,7 @@ fn a_plain_folder_of_frames_is_tracked_detected_and_measured_in_name_order() {
     let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
     let seq = dir.path().join("seq");
     let s = seq.to_str().unwrap_or_default();
-    synth(&[
-        "--sequence",
-        "--preset",
-        "platform",
-        "--frames",
-        "12",
-        "--seed",
-        "4",
-        "--out",
-        s,
-    ]);
+    platform_sequence(12, 4, s);
     // The same frames as a recorder exports them: no annotations, names whose text order
     // is not their time order (f10 before f2), and a stray file.
     let frames = dir.path().join("frames");
