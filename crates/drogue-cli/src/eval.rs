@@ -6,7 +6,9 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
-use drogue_landmarks::{Evaluation, LabelledDrogue, Split, evaluate, load_labelled, load_model};
+use drogue_landmarks::{
+    Evaluation, LabelledDrogue, LandmarkModel, Split, load_labelled, load_model,
+};
 
 /// Which images of the datasets to evaluate on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -58,9 +60,28 @@ pub fn default_model() -> PathBuf {
     crate::models::shipped(crate::models::Shipped::Landmarks)
 }
 
-/// Load a landmark model folder, with an error that names it and says what to do.
+/// Load a landmark network's folder, with an error that names it and says what to do.
 pub fn load_network(dir: &Path) -> Result<drogue_landmarks::Network> {
+    if drogue_landmarks::is_lbf(dir) {
+        bail!(
+            "{}: is an LBF model; this command runs a landmark network (LBF models are for \
+             `drogue eval` and `drogue experiment landmarks`)",
+            dir.display()
+        );
+    }
     load_model(dir).with_context(|| {
+        format!(
+            "loading the landmark model {} (train one with `drogue train`, or pass --model; {})",
+            dir.display(),
+            crate::models::searched(crate::models::Shipped::Landmarks)
+        )
+    })
+}
+
+/// Load a landmark model folder of any kind (a network or LBF), with an error that names
+/// it and says what to do.
+pub fn load_landmark_model(dir: &Path) -> Result<LandmarkModel> {
+    LandmarkModel::load(dir).with_context(|| {
         format!(
             "loading the landmark model {} (train one with `drogue train`, or pass --model; {})",
             dir.display(),
@@ -103,8 +124,8 @@ pub fn evaluate_models(
 ) -> Result<Vec<(PathBuf, Evaluation)>> {
     let mut evaluations: Vec<(PathBuf, Evaluation)> = Vec::new();
     for dir in models {
-        let network = load_network(dir)?;
-        let scheme = network.config().scheme;
+        let model = load_landmark_model(dir)?;
+        let scheme = model.scheme();
         if drogues.iter().any(|d| d.scheme != scheme) {
             eprintln!(
                 "warning: {} was trained on `{scheme}` labels, some images are labelled in another scheme: \
@@ -112,7 +133,7 @@ pub fn evaluate_models(
                 dir.display()
             );
         }
-        evaluations.push((dir.clone(), evaluate(&network, drogues)?));
+        evaluations.push((dir.clone(), model.evaluate(drogues)?));
     }
     let find = |arch: &str| {
         evaluations

@@ -8,7 +8,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::Args;
-use drogue_landmarks::{Evaluation, LabelledDrogue, predict_all};
+use drogue_landmarks::{Evaluation, LabelledDrogue};
 use drogue_report::{Figure, Page, Panel, Series, Table, write_figure, write_table};
 use drogue_synth::{DatasetSpec, Framing, SampleOptions, Scenario};
 
@@ -272,10 +272,10 @@ fn annotated_sheet(
     count: usize,
     path: &Path,
 ) -> Result<()> {
-    let network = crate::eval::load_network(model)?;
+    let model = crate::eval::load_landmark_model(model)?;
     let step = (drogues.len() / count.max(1)).max(1);
     let picked: Vec<LabelledDrogue> = drogues.iter().step_by(step).take(count).cloned().collect();
-    let predicted = predict_all(&network, &picked)?;
+    let predicted = model.predict_all(&picked)?;
     let mut tiles = Vec::new();
     for (d, (points, bbox)) in picked.iter().zip(&predicted) {
         let (inner, outer): (Vec<_>, Vec<_>) = match points.len() {
@@ -421,9 +421,9 @@ pub fn run(args: &LandmarksArgs) -> Result<ExitCode> {
         args.models.clone()
     };
     let (data, split) = if args.data.is_empty() {
-        let first = crate::eval::load_network(&models[0])?;
+        let first = crate::eval::load_landmark_model(&models[0])?;
         (
-            held_out_sets(args.held_out, first.config().scheme)?,
+            held_out_sets(args.held_out, first.scheme())?,
             args.split.unwrap_or(Which::All),
         )
     } else {

@@ -25,10 +25,15 @@ pub struct TrainArgs {
     #[arg(long = "data", value_name = "DIR", required = true)]
     data: Vec<PathBuf>,
 
-    /// Architecture: mpdcnn, sc1, sc2, flownet, smnet, svnet, smcnet, tnet or sdn
-    /// (docs/NETWORK.md).
-    #[arg(long, default_value = "mpdcnn", value_parser = |s: &str| s.parse::<Arch>().map_err(|e| e.to_string()))]
-    arch: Arch,
+    /// Method: the networks mpdcnn, sc1, sc2, flownet, smnet, svnet, smcnet, tnet, sdn, or
+    /// the non-deep LBF cascade, lbf (docs/NETWORK.md).
+    #[arg(long, default_value = "mpdcnn", value_parser = |s: &str| s.parse::<Method>())]
+    arch: Method,
+
+    /// LBF's settings (--arch lbf): a JSON file naming only what it changes, e.g.
+    /// {"stages": 6, "ridge": 0.1}; fields and defaults in docs/NETWORK.md, "LBF".
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
 
     /// Output folder (the model, its config, the optimiser state and the training record).
     #[arg(long, value_name = "DIR")]
@@ -39,26 +44,26 @@ pub struct TrainArgs {
     three_step: bool,
 
     /// Steps (batches) to train [default: 6000; with --three-step each single network gets
-    /// half as many].
-    #[arg(long, default_value_t = 6000, value_parser = clap::value_parser!(u64).range(1..))]
-    iterations: u64,
+    /// half as many]. Networks only.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    iterations: Option<u64>,
 
-    /// Samples per step (1–4096).
-    #[arg(long, default_value_t = 128, value_parser = clap::value_parser!(u64).range(1..=4096))]
-    batch: u64,
+    /// Samples per step (1–4096) [default: 128]. Networks only.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=4096))]
+    batch: Option<u64>,
 
-    /// Initial learning rate of Adam.
-    #[arg(long, value_name = "RATE", default_value_t = 1e-3)]
-    lr: f32,
+    /// Initial learning rate of Adam [default: 0.001]. Networks only.
+    #[arg(long, value_name = "RATE")]
+    lr: Option<f32>,
 
     /// Multiply the learning rate by --gamma every this many steps [default: a third of the
     /// iterations; with --resume, the interrupted run's].
     #[arg(long, value_name = "STEPS")]
     step_every: Option<u64>,
 
-    /// Factor of the step schedule.
-    #[arg(long, default_value_t = 0.1)]
-    gamma: f32,
+    /// Factor of the step schedule [default: 0.1]. Networks only.
+    #[arg(long)]
+    gamma: Option<f32>,
 
     /// Side of the network's square input, pixels (16–256; the layer sizes scale with it).
     #[arg(long, value_name = "PX", default_value_t = 64, value_parser = clap::value_parser!(u64).range(16..=256))]
@@ -84,9 +89,10 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 0.05, value_parser = jitter_share)]
     jitter: f64,
 
-    /// Validate (and write a checkpoint) every this many steps.
-    #[arg(long, value_name = "STEPS", default_value_t = 250)]
-    validate_every: u64,
+    /// Validate (and write a checkpoint) every this many steps [default: 250]. Networks
+    /// only (LBF validates and writes a checkpoint after every stage).
+    #[arg(long, value_name = "STEPS")]
+    validate_every: Option<u64>,
 
     /// Continue an interrupted run in OUT.
     #[arg(long, conflicts_with = "force")]
@@ -95,6 +101,45 @@ pub struct TrainArgs {
     /// Train into a non-empty OUT (its model files are replaced).
     #[arg(long)]
     force: bool,
+}
+
+/// What `--arch` names: a network architecture or LBF.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Method {
+    /// A landmark network.
+    Network(Arch),
+    /// The LBF cascade.
+    Lbf,
+}
+
+impl std::str::FromStr for Method {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        if s == "lbf" {
+            return Ok(Method::Lbf);
+        }
+        s.parse::<Arch>()
+            .map(Method::Network)
+            .map_err(|e| format!("{e}, or lbf"))
+    }
+}
+
+impl TrainArgs {
+    fn iterations(&self) -> u64 {
+        self.iterations.unwrap_or(6000)
+    }
+    fn batch(&self) -> u64 {
+        self.batch.unwrap_or(128)
+    }
+    fn lr(&self) -> f32 {
+        self.lr.unwrap_or(1e-3)
+    }
+    fn gamma(&self) -> f32 {
+        self.gamma.unwrap_or(0.1)
+    }
+    fn validate_every(&self) -> u64 {
+        self.validate_every.unwrap_or(250)
+    }
 }
 
 fn jitter_share(s: &str) -> std::result::Result<f64, String> {
@@ -153,13 +198,13 @@ fn run_one(
         })
         .unwrap_or((iterations / 3).max(1));
     let config = TrainConfig {
-        batch: args.batch as usize,
-        learning_rate: args.lr,
+        batch: args.batch() as usize,
+        learning_rate: args.lr(),
         step_every,
-        gamma: args.gamma,
+        gamma: args.gamma(),
         iterations,
-        validate_every: args.validate_every,
-        checkpoint_every: args.validate_every,
+        validate_every: args.validate_every(),
+        checkpoint_every: args.validate_every(),
         seed: args.seed,
         ..TrainConfig::paper(network_config(arch, args.input as usize, args.seed, scheme))
     };
@@ -205,15 +250,15 @@ fn run_one(
         "training_samples": train_set.len(),
         "validation_samples": validation.len(),
         "iterations": iterations,
-        "batch": args.batch,
-        "learning_rate": args.lr,
+        "batch": args.batch(),
+        "learning_rate": args.lr(),
         "step_every": step_every,
-        "gamma": args.gamma,
+        "gamma": args.gamma(),
         "final_validation_landmark_error": validation_error,
         "steps_this_run": steps_this_run,
         "resumed_at_step": first_step.resumed_at(),
         "seconds_this_run": seconds,
-        "samples_per_second_this_run": (steps_this_run as f64 * args.batch as f64) / seconds.max(1e-9),
+        "samples_per_second_this_run": (steps_this_run as f64 * args.batch() as f64) / seconds.max(1e-9),
     });
     // A resumed run that had nothing left to do keeps the record of the run that did it.
     let record_file = out.join("training.json");
@@ -307,9 +352,18 @@ pub fn run(args: &TrainArgs) -> Result<ExitCode> {
             }
         }
     }
-    if args.three_step && args.arch != Arch::Mpdcnn {
+    let arch = match args.arch {
+        Method::Lbf => None,
+        Method::Network(arch) => Some(arch),
+    };
+    check_flags(args)?;
+    if args.three_step && arch != Some(Arch::Mpdcnn) {
         bail!("--three-step trains MPDCNN (use --arch mpdcnn)");
     }
+    let lbf_config = match arch {
+        None => Some(lbf_config(args)?),
+        Some(_) => None,
+    };
     let mut train_set = Vec::new();
     let mut validation = Vec::new();
     for dir in &args.data {
@@ -333,9 +387,14 @@ pub fn run(args: &TrainArgs) -> Result<ExitCode> {
         args.data.len()
     );
     let (train_set, validation) = in_one_scheme(train_set, validation, args.fine_tune.as_deref())?;
+    let arch = match (arch, lbf_config) {
+        (Some(arch), _) => arch,
+        (None, Some(config)) => return run_lbf(args, config, &train_set, &validation),
+        (None, None) => bail!("no method to train"),
+    };
     let (arch, start) = if args.three_step {
         let steps = args.out.join("steps");
-        let single = (args.iterations / 2).max(1);
+        let single = (args.iterations() / 2).max(1);
         let sc1 = steps.join("sc1");
         let sc2 = steps.join("sc2");
         if args.resume && ![&sc1, &sc2, &args.out].iter().any(|d| has_state(d)) {
@@ -375,17 +434,151 @@ pub fn run(args: &TrainArgs) -> Result<ExitCode> {
             branches: Vec::new(),
             transfer_heads: false,
         };
-        (args.arch, start)
+        (arch, start)
     };
     run_one(
         args,
         arch,
-        args.iterations,
+        args.iterations(),
         &args.out,
         &start,
         &train_set,
         &validation,
     )?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Refuse flags the chosen method does not use, rather than ignore them.
+fn check_flags(args: &TrainArgs) -> Result<()> {
+    let given = |name: &str, set: bool| set.then(|| name.to_string());
+    let network_only = [
+        given("--iterations", args.iterations.is_some()),
+        given("--batch", args.batch.is_some()),
+        given("--lr", args.lr.is_some()),
+        given("--step-every", args.step_every.is_some()),
+        given("--gamma", args.gamma.is_some()),
+        given("--validate-every", args.validate_every.is_some()),
+        given("--three-step", args.three_step),
+        given("--transfer-heads", args.transfer_heads),
+        given("--fine-tune", args.fine_tune.is_some()),
+    ];
+    match args.arch {
+        Method::Lbf => {
+            let used: Vec<String> = network_only.into_iter().flatten().collect();
+            if !used.is_empty() {
+                bail!(
+                    "{} train networks: LBF takes its settings from --config (docs/NETWORK.md, \"LBF\")",
+                    used.join(", ")
+                );
+            }
+        }
+        Method::Network(arch) => {
+            if args.config.is_some() {
+                bail!(
+                    "--config holds LBF's settings (--arch lbf); {} takes flags",
+                    arch.name()
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+/// LBF's settings: the defaults, the --config file's changes, then --input, --seed and
+/// --jitter.
+fn lbf_config(args: &TrainArgs) -> Result<drogue_landmarks::LbfConfig> {
+    let mut config = match &args.config {
+        None => drogue_landmarks::LbfConfig::default(),
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading the LBF settings {}", path.display()))?;
+            serde_json::from_str(&text).map_err(|e| {
+                anyhow::anyhow!(
+                    "{}: not LBF settings: {e} (fields and defaults: docs/NETWORK.md, \"LBF\")",
+                    path.display()
+                )
+            })?
+        }
+    };
+    config.input = args.input as usize;
+    config.seed = args.seed;
+    config.augmentation.jitter = args.jitter;
+    config.validate().map_err(|e| match &args.config {
+        Some(path) => anyhow::anyhow!("{}: {e}", path.display()),
+        None => anyhow::anyhow!("{e}"),
+    })?;
+    Ok(config)
+}
+
+/// Train LBF into `args.out`, a stage at a time (each stage a checkpoint).
+fn run_lbf(
+    args: &TrainArgs,
+    config: drogue_landmarks::LbfConfig,
+    train_set: &[LabelledDrogue],
+    validation: &[LabelledDrogue],
+) -> Result<ExitCode> {
+    let scheme = train_set.first().map(|d| d.scheme).unwrap_or_default();
+    if scheme != drogue_geometry::LandmarkScheme::ImageAxis {
+        eprintln!(
+            "warning: the labels are in the {scheme} scheme: LBF starts every crop from the mean \
+             shape, which only means something in the image-axis scheme (drogue synth --scheme \
+             image-axis, or relabel with drogue label)"
+        );
+    }
+    let config = drogue_landmarks::LbfConfig { scheme, ..config };
+    let bar = ProgressBar::new((config.stages * 48) as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{prefix:>8} [{bar:30}] stage {msg}, eta {eta}")
+            .map_err(|e| anyhow::anyhow!("{e}"))?
+            .progress_chars("=> "),
+    );
+    bar.set_prefix("lbf");
+    let started = std::time::Instant::now();
+    let last = std::sync::Mutex::new(String::new());
+    let (lbf, state) = drogue_landmarks::train_lbf(
+        &config,
+        train_set,
+        validation,
+        &args.out,
+        args.resume,
+        |p| {
+            bar.set_position(((p.stage - 1) * 48 + p.forests_done) as u64);
+            let mut text = last.lock().unwrap_or_else(|e| e.into_inner());
+            if let (Some(t), Some(v)) = (p.train_error, p.validation_error) {
+                *text = format!(
+                    ", after stage {}: e {:.2} % training, {:.2} % validation",
+                    p.stage,
+                    100.0 * t,
+                    100.0 * v
+                );
+            }
+            bar.set_message(format!("{}/{}{}", p.stage, p.stages, text));
+        },
+    )?;
+    bar.finish_and_clear();
+    let seconds = started.elapsed().as_secs_f64();
+    let validation_error = state.errors.last().map(|e| e.2).unwrap_or(f64::NAN);
+    let record = json!({
+        "arch": "lbf",
+        "command": std::env::args().collect::<Vec<_>>().join(" "),
+        "seed": args.seed,
+        "data": args.data,
+        "training_samples": train_set.len(),
+        "training_rows": state.training_rows,
+        "validation_samples": validation.len(),
+        "stages": lbf.config().stages,
+        "errors_by_stage": state.errors,
+        "stage_seconds": state.stage_seconds,
+        "final_validation_landmark_error": validation_error,
+        "seconds_this_run": seconds,
+    });
+    drogue_data::write_json_atomic(&args.out.join("training.json"), &record)?;
+    eprintln!(
+        "lbf: {} stages, validation landmark error e = {:.2} % → {}",
+        lbf.config().stages,
+        100.0 * validation_error,
+        args.out.display()
+    );
     Ok(ExitCode::SUCCESS)
 }
 

@@ -228,6 +228,110 @@ fn train_resume_eval_and_the_landmarks_experiment_on_a_tiny_set() {
 }
 
 #[test]
+fn lbf_trains_from_a_settings_file_resumes_and_is_evaluated() {
+    let root = tempfile::tempdir().unwrap();
+    let data = root.path().join("data");
+    let model = root.path().join("lbf");
+    common::synth(
+        &data,
+        "--preset flight --count 30 --seed 9 --grey --scheme image-axis",
+    );
+    let small = |stages: usize| {
+        common::settings(
+            root.path(),
+            &format!("lbf{stages}.json"),
+            &format!(
+                r#"{{"stages": {stages}, "trees": 2, "depth": 2, "candidates": [20], "radii": [0.3, 0.2]}}"#
+            ),
+        )
+    };
+    let train = |config: &str, extra: &[&str]| {
+        let mut args = vec![
+            "train",
+            "--data",
+            s(&data),
+            "--arch",
+            "lbf",
+            "--input",
+            "32",
+            "--config",
+            config,
+            "--seed",
+            "2",
+            "--out",
+            s(&model),
+        ];
+        args.extend_from_slice(extra);
+        drogue(&args)
+    };
+    let out = train(&small(1), &[]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let out = train(&small(2), &["--resume"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let record: Value =
+        serde_json::from_slice(&std::fs::read(model.join("training.json")).unwrap()).unwrap();
+    assert_eq!(record["stages"], 2);
+    assert_eq!(record["errors_by_stage"].as_array().unwrap().len(), 3);
+    let config: Value =
+        serde_json::from_slice(&std::fs::read(model.join("config.json")).unwrap()).unwrap();
+    assert_eq!(
+        (&config["arch"], &config["input"], &config["seed"]),
+        (&"lbf".into(), &32.into(), &2.into())
+    );
+
+    // Evaluated beside a network like any model; a network's commands refuse it clearly.
+    let out = drogue(&[
+        "eval",
+        "--data",
+        s(&data),
+        "--model",
+        s(&model),
+        "--split",
+        "all",
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["models"][0]["evaluation"]["arch"], "lbf");
+    let e = v["landmark_error"].as_f64().unwrap();
+    assert!(e.is_finite() && e > 0.0 && e < 0.5, "{e}");
+    common::refused(
+        &drogue(&[
+            "export",
+            "--model",
+            s(&model),
+            "--onnx",
+            s(&root.path().join("m.onnx")),
+        ]),
+        &["is an LBF model"],
+    );
+
+    // Network flags are refused for LBF, LBF's settings for a network, bad settings by field.
+    common::refused(
+        &train(&small(3), &["--resume", "--iterations", "5"]),
+        &["--iterations", "--config"],
+    );
+    let bad = common::settings(root.path(), "bad.json", r#"{"depth": 0}"#);
+    common::refused(&train(&bad, &["--force"]), &["bad.json", "depth"]);
+    let typo = common::settings(root.path(), "typo.json", r#"{"treez": 3}"#);
+    common::refused(&train(&typo, &["--force"]), &["typo.json", "treez"]);
+    common::refused(
+        &drogue(&[
+            "train",
+            "--data",
+            s(&data),
+            "--arch",
+            "sc1",
+            "--config",
+            &small(1),
+            "--out",
+            s(&root.path().join("sc1")),
+        ]),
+        &["--config", "LBF"],
+    );
+}
+
+#[test]
 fn measure_images_reports_bad_ones_and_measures_the_rest() {
     let root = tempfile::tempdir().unwrap();
     let data = root.path().join("frames");

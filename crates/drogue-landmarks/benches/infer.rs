@@ -62,6 +62,43 @@ fn inference(bencher: Bencher, arch: &str) {
     bench_inference(bencher, arch, Kernels::detect());
 }
 
+/// LBF at its default size (5 stages, 6 trees of 16 leaves per landmark) with random
+/// splits and weights: the cost of walking the trees and summing the weights does not
+/// depend on the values.
+#[divan::bench(sample_count = 300)]
+fn inference_lbf(bencher: Bencher) {
+    use drogue_landmarks::{Lbf, LbfConfig};
+    let config = LbfConfig::default();
+    let mut state = 12345u64;
+    let mut next = move || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((state >> 40) as f32 / (1u64 << 24) as f32) - 0.5
+    };
+    let nodes = (1 << config.depth) - 1;
+    let stages = (0..config.stages)
+        .map(|_| {
+            let splits: Vec<f32> = (0..48 * config.trees * nodes * 5)
+                .map(|i| {
+                    if i % 5 == 4 {
+                        0.2 * next()
+                    } else {
+                        0.3 * next()
+                    }
+                })
+                .collect();
+            let weights: Vec<f32> = (0..config.columns() * 96).map(|_| 1e-3 * next()).collect();
+            (splits, weights)
+        })
+        .collect();
+    let lbf = Lbf::from_parts(config, vec![0.5; 96], stages).unwrap();
+    let image = images(64, 1);
+    bencher
+        .counter(divan::counter::ItemsCount::new(1usize))
+        .bench_local(|| lbf.predict(divan::black_box(&image)).map(|o| o[0]).unwrap());
+}
+
 #[divan::bench(args = ["mpdcnn"], sample_count = 100)]
 fn inference_portable(bencher: Bencher, arch: &str) {
     bench_inference(bencher, arch, Kernels::Portable);

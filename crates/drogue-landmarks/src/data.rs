@@ -201,9 +201,9 @@ pub fn load_labelled(dir: &Path) -> Result<(Vec<LabelledDrogue>, Vec<String>)> {
     Ok((out, skipped))
 }
 
-/// Augmentation settings.
+/// Augmentation settings (a field left out of a JSON file takes its default).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct Augmentation {
     /// Largest rotation, whole degrees (drawn in 1° steps from −max to max).
     pub max_rotation_deg: i32,

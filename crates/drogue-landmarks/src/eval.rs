@@ -3,7 +3,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use drogue_geometry::INNER_LANDMARKS;
+use drogue_geometry::nalgebra::Point2;
+use drogue_geometry::{BoundingBox, INNER_LANDMARKS};
 
 use crate::data::LabelledDrogue;
 use crate::net::Network;
@@ -120,16 +121,46 @@ fn groups(conditions: &serde_json::Value) -> Vec<(&'static str, String)> {
 pub fn evaluate(network: &Network, drogues: &[LabelledDrogue]) -> Result<Evaluation> {
     let arch = network.config().arch;
     let predictions = predict_all(network, drogues)?;
+    evaluate_predictions(
+        arch.name(),
+        [arch.predicts_inner(), arch.predicts_outer()],
+        &predictions,
+        drogues,
+    )
+}
+
+/// Evaluate any detector's predictions (48 points in pixels and the box they are
+/// normalised by, one per drogue, as [`predict_all`] gives them) against `drogues`' labels.
+/// `predicts` says whether the hub's and the rim's landmarks are predicted.
+///
+/// ```
+/// # use drogue_landmarks::evaluate_predictions;
+/// let e = evaluate_predictions("none", [true, true], &[], &[]).unwrap_err();
+/// assert!(e.to_string().contains("0 predictions"));
+/// ```
+pub fn evaluate_predictions(
+    name: &str,
+    predicts: [bool; 2],
+    predictions: &[(Vec<Point2<f64>>, BoundingBox)],
+    drogues: &[LabelledDrogue],
+) -> Result<Evaluation> {
+    if predictions.is_empty() || predictions.len() != drogues.len() {
+        return Err(drogue_nn::NnError::Shape(format!(
+            "{} predictions for {} drogues",
+            predictions.len(),
+            drogues.len()
+        )));
+    }
     let predicted = |i: usize| {
         if i < INNER_LANDMARKS {
-            arch.predicts_inner()
+            predicts[0]
         } else {
-            arch.predicts_outer()
+            predicts[1]
         }
     };
     let mut sums = [0.0f64; 48];
     let mut per_image: Vec<(f64, f64)> = Vec::with_capacity(drogues.len());
-    for (d, (points, bbox)) in drogues.iter().zip(&predictions) {
+    for (d, (points, bbox)) in drogues.iter().zip(predictions) {
         let (mut lm, mut el, mut n) = (0.0, 0.0, 0usize);
         for (i, (p, l)) in points.iter().zip(&d.landmarks).enumerate() {
             if !predicted(i) {
@@ -184,7 +215,7 @@ pub fn evaluate(network: &Network, drogues: &[LabelledDrogue]) -> Result<Evaluat
     }
     table.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.cmp(&b.1)));
     Ok(Evaluation {
-        arch: arch.name().to_string(),
+        arch: name.to_string(),
         images: drogues.len(),
         landmark_error,
         ellipse_error,

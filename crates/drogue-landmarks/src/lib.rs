@@ -1,5 +1,6 @@
-//! The landmark networks: MPDCNN (section IV) and its baselines (SC1, SC2, FlowNet- and
-//! SMNet-style), one model definition for training and inference on the drogue-nn core:
+//! The landmark detectors: MPDCNN (section IV), its network baselines (SC1, SC2, FlowNet-,
+//! SMNet-, SVNet-, SMCNet-, TNet- and SDN-style) and the non-deep LBF cascade; for the
+//! networks one model definition for training and inference on the drogue-nn core:
 //! configurations, layers, the forward and backward passes, the batch-1 inference path,
 //! model folders, the training data pipeline with augmentation, training, evaluation and
 //! ONNX export.
@@ -10,6 +11,8 @@ mod data;
 mod eval;
 mod infer;
 mod layers;
+mod lbf;
+mod method;
 mod model;
 mod net;
 mod onnx;
@@ -21,9 +24,14 @@ pub use config::{Arch, ConvSpec, NetConfig};
 pub use data::{
     Augmentation, LabelledDrogue, Prepared, Split, denormalise, load_labelled, prepare,
 };
-pub use eval::{Evaluation, GroupErrors, evaluate};
+pub use eval::{Evaluation, GroupErrors, evaluate, evaluate_predictions};
 pub use infer::Inference;
 pub use layers::{Conv, Dense};
+pub use lbf::{
+    Lbf, LbfArch, LbfConfig, LbfProgress, LbfState, MAX_COLUMNS, is_lbf, load_lbf, save_lbf,
+    train_lbf,
+};
+pub use method::LandmarkModel;
 pub use model::{CONFIG_FILE, load_config, load_model, save_model};
 pub use net::{Landmarks, Network, Workspace};
 pub use train::{

@@ -1,0 +1,100 @@
+//! Any landmark detector a model folder can hold — a network or an LBF cascade — behind
+//! one type, for the commands that only need predictions (evaluation, Tables II and III).
+
+use std::path::Path;
+
+use drogue_geometry::nalgebra::Point2;
+use drogue_geometry::{BoundingBox, LandmarkScheme};
+use drogue_nn::Result;
+
+use crate::data::LabelledDrogue;
+use crate::eval::{Evaluation, evaluate_predictions};
+use crate::lbf::{Lbf, is_lbf, load_lbf};
+use crate::model::load_model;
+use crate::net::Network;
+use crate::train::predict_all;
+
+/// A trained landmark detector of any kind.
+#[derive(Debug, Clone, PartialEq)]
+pub enum LandmarkModel {
+    /// A network (MPDCNN or a network baseline).
+    Network(Network),
+    /// An LBF cascade.
+    Lbf(Lbf),
+}
+
+impl LandmarkModel {
+    /// Read a model folder of either kind (an LBF folder's `config.json` says
+    /// `"arch": "lbf"`).
+    ///
+    /// ```
+    /// use drogue_landmarks::{LandmarkModel, Lbf, LbfConfig};
+    /// let dir = tempfile::tempdir().unwrap();
+    /// drogue_landmarks::save_lbf(&Lbf::mean_only(LbfConfig::default(), vec![0.5; 96]).unwrap(), dir.path()).unwrap();
+    /// assert_eq!(LandmarkModel::load(dir.path()).unwrap().name(), "lbf");
+    /// ```
+    pub fn load(dir: &Path) -> Result<Self> {
+        if is_lbf(dir) {
+            load_lbf(dir).map(LandmarkModel::Lbf)
+        } else {
+            load_model(dir).map(LandmarkModel::Network)
+        }
+    }
+
+    /// The method's name (`mpdcnn`, `sc1`, …, `lbf`).
+    pub fn name(&self) -> &'static str {
+        match self {
+            LandmarkModel::Network(n) => n.config().arch.name(),
+            LandmarkModel::Lbf(_) => "lbf",
+        }
+    }
+
+    /// The landmark scheme it was trained on.
+    pub fn scheme(&self) -> LandmarkScheme {
+        match self {
+            LandmarkModel::Network(n) => n.config().scheme,
+            LandmarkModel::Lbf(l) => l.config().scheme,
+        }
+    }
+
+    /// Whether it predicts the hub's and the rim's landmarks.
+    pub fn predicts(&self) -> [bool; 2] {
+        match self {
+            LandmarkModel::Network(n) => {
+                let a = n.config().arch;
+                [a.predicts_inner(), a.predicts_outer()]
+            }
+            LandmarkModel::Lbf(_) => [true, true],
+        }
+    }
+
+    /// The network, if it is one.
+    pub fn network(&self) -> Option<&Network> {
+        match self {
+            LandmarkModel::Network(n) => Some(n),
+            LandmarkModel::Lbf(_) => None,
+        }
+    }
+
+    /// Predicted landmarks (pixels of each drogue's image) for the annotated boxes.
+    pub fn predict_all(
+        &self,
+        drogues: &[LabelledDrogue],
+    ) -> Result<Vec<(Vec<Point2<f64>>, BoundingBox)>> {
+        match self {
+            LandmarkModel::Network(n) => predict_all(n, drogues),
+            LandmarkModel::Lbf(l) => l.predict_all(drogues),
+        }
+    }
+
+    /// Evaluate it on `drogues` (their annotated boxes), as [`crate::evaluate`] does a
+    /// network.
+    pub fn evaluate(&self, drogues: &[LabelledDrogue]) -> Result<Evaluation> {
+        evaluate_predictions(
+            self.name(),
+            self.predicts(),
+            &self.predict_all(drogues)?,
+            drogues,
+        )
+    }
+}
