@@ -295,6 +295,29 @@ fn lbf_trains_from_a_settings_file_resumes_and_is_evaluated() {
     assert_eq!(v["models"][0]["evaluation"]["arch"], "lbf");
     let e = v["landmark_error"].as_f64().unwrap();
     assert!(e.is_finite() && e > 0.0 && e < 0.5, "{e}");
+    let report = root.path().join("report");
+    let out = drogue(&[
+        "experiment",
+        "landmarks",
+        "--data",
+        s(&data),
+        "--model",
+        s(&model),
+        "--split",
+        "all",
+        "--report",
+        s(&report),
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(
+        v["models"][0]["evaluation"]["landmark_error"]
+            .as_f64()
+            .unwrap(),
+        e
+    );
+    assert!(report.join("predicted.png").is_file());
     common::refused(
         &drogue(&[
             "export",

@@ -262,8 +262,9 @@ pub fn run(target: Target, bytes: &[u8], scratch: &Scratch) -> anyhow::Result<Ou
             outcome
         }
         Target::ModelConfig => {
+            // Either kind of landmark model: `"arch": "lbf"` reaches the LBF loader.
             let dir = scratch.folder_with("model_good", "config.json", bytes)?;
-            Outcome::of(&drogue_landmarks::load_model(&dir))
+            Outcome::of(&drogue_landmarks::LandmarkModel::load(&dir))
         }
         Target::ModelWeights => {
             let dir = scratch.folder_with("model_good", "model.safetensors", bytes)?;

@@ -98,3 +98,38 @@ impl LandmarkModel {
         )
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{Arch, NetConfig};
+    use crate::lbf::{LbfConfig, save_lbf};
+    use crate::model::{CONFIG_FILE, save_model};
+
+    #[test]
+    fn a_folder_loads_as_the_kind_its_config_names() {
+        let dir = tempfile::tempdir().unwrap();
+        let net = Network::new(NetConfig::preset(Arch::Sc1)).unwrap();
+        save_model(&net, dir.path()).unwrap();
+        let model = LandmarkModel::load(dir.path()).unwrap();
+        assert_eq!(model.network(), Some(&net));
+        assert_eq!((model.name(), model.predicts()), ("sc1", [true, false]));
+
+        let lbf = Lbf::mean_only(LbfConfig::default(), vec![0.5; 96]).unwrap();
+        save_lbf(&lbf, dir.path()).unwrap();
+        let model = LandmarkModel::load(dir.path()).unwrap();
+        assert_eq!(model, LandmarkModel::Lbf(lbf));
+        assert_eq!((model.name(), model.predicts()), ("lbf", [true, true]));
+        assert!(model.network().is_none());
+
+        // An LBF config beside a network's weights: refused, naming the weights file.
+        save_model(&net, dir.path()).unwrap();
+        std::fs::write(
+            dir.path().join(CONFIG_FILE),
+            br#"{"arch": "lbf", "stages": 1}"#,
+        )
+        .unwrap();
+        let e = LandmarkModel::load(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("model.safetensors"), "{e}");
+    }
+}
