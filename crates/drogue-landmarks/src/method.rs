@@ -42,6 +42,12 @@ impl LandmarkModel {
     }
 
     /// The method's name (`mpdcnn`, `sc1`, …, `lbf`).
+    ///
+    /// ```
+    /// use drogue_landmarks::{LandmarkModel, Lbf, LbfConfig};
+    /// let model = LandmarkModel::Lbf(Lbf::mean_only(LbfConfig::default(), vec![0.5; 96]).unwrap());
+    /// assert_eq!(model.name(), "lbf");
+    /// ```
     pub fn name(&self) -> &'static str {
         match self {
             LandmarkModel::Network(n) => n.config().arch.name(),
@@ -50,6 +56,12 @@ impl LandmarkModel {
     }
 
     /// The landmark scheme it was trained on.
+    ///
+    /// ```
+    /// use drogue_landmarks::{LandmarkModel, Lbf, LbfConfig};
+    /// let model = LandmarkModel::Lbf(Lbf::mean_only(LbfConfig::default(), vec![0.5; 96]).unwrap());
+    /// assert_eq!(model.scheme(), drogue_geometry::LandmarkScheme::MajorAxis);
+    /// ```
     pub fn scheme(&self) -> LandmarkScheme {
         match self {
             LandmarkModel::Network(n) => n.config().scheme,
@@ -58,6 +70,12 @@ impl LandmarkModel {
     }
 
     /// Whether it predicts the hub's and the rim's landmarks.
+    ///
+    /// ```
+    /// use drogue_landmarks::{Arch, LandmarkModel, NetConfig, Network};
+    /// let sc2 = LandmarkModel::Network(Network::new(NetConfig::preset(Arch::Sc2)).unwrap());
+    /// assert_eq!(sc2.predicts(), [false, true]);
+    /// ```
     pub fn predicts(&self) -> [bool; 2] {
         match self {
             LandmarkModel::Network(n) => {
@@ -69,6 +87,12 @@ impl LandmarkModel {
     }
 
     /// The network, if it is one.
+    ///
+    /// ```
+    /// use drogue_landmarks::{LandmarkModel, Lbf, LbfConfig};
+    /// let model = LandmarkModel::Lbf(Lbf::mean_only(LbfConfig::default(), vec![0.5; 96]).unwrap());
+    /// assert!(model.network().is_none());
+    /// ```
     pub fn network(&self) -> Option<&Network> {
         match self {
             LandmarkModel::Network(n) => Some(n),
@@ -77,6 +101,13 @@ impl LandmarkModel {
     }
 
     /// Predicted landmarks (pixels of each drogue's image) for the annotated boxes.
+    ///
+    /// ```no_run
+    /// # let drogues: Vec<drogue_landmarks::LabelledDrogue> = todo!();
+    /// let model = drogue_landmarks::LandmarkModel::load("runs/lbf".as_ref()).unwrap();
+    /// let predicted = model.predict_all(&drogues).unwrap();
+    /// assert_eq!(predicted.len(), drogues.len());
+    /// ```
     pub fn predict_all(
         &self,
         drogues: &[LabelledDrogue],
@@ -89,6 +120,12 @@ impl LandmarkModel {
 
     /// Evaluate it on `drogues` (their annotated boxes), as [`crate::evaluate`] does a
     /// network.
+    ///
+    /// ```no_run
+    /// # let drogues: Vec<drogue_landmarks::LabelledDrogue> = todo!();
+    /// let model = drogue_landmarks::LandmarkModel::load("models/mpdcnn".as_ref()).unwrap();
+    /// println!("e = {:.2} %", 100.0 * model.evaluate(&drogues).unwrap().landmark_error);
+    /// ```
     pub fn evaluate(&self, drogues: &[LabelledDrogue]) -> Result<Evaluation> {
         evaluate_predictions(
             self.name(),

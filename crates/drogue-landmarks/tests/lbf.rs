@@ -103,6 +103,11 @@ fn a_small_cascade_learns_is_reproducible_and_resumes() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("settings differ"), "{e}");
+    // Other data: refused.
+    let e = train_lbf(&config(4), &train_set[1..], &held_out, &b, true, |_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("same --data"), "{e}");
     // Resuming where nothing was begun is refused.
     let e = train_lbf(
         &config(3),

@@ -325,11 +325,23 @@ impl Lbf {
     }
 
     /// The configuration (`stages` counts the stages trained).
+    ///
+    /// ```
+    /// use drogue_landmarks::{Lbf, LbfConfig};
+    /// let lbf = Lbf::mean_only(LbfConfig::default(), vec![0.5; 96]).unwrap();
+    /// assert_eq!((lbf.config().stages, lbf.config().trees), (0, 6));
+    /// ```
     pub fn config(&self) -> &LbfConfig {
         &self.config
     }
 
     /// The mean training shape every prediction starts from (96 box-normalised values).
+    ///
+    /// ```
+    /// use drogue_landmarks::{Lbf, LbfConfig};
+    /// let lbf = Lbf::mean_only(LbfConfig::default(), vec![0.5; 96]).unwrap();
+    /// assert_eq!(lbf.mean_shape(), &[0.5; 96][..]);
+    /// ```
     pub fn mean_shape(&self) -> &[f32] {
         &self.mean_shape
     }
@@ -464,6 +476,14 @@ impl Lbf {
 
     /// Predicted landmarks (pixels of each drogue's image) for the annotated boxes, as
     /// [`crate::predict_all`] gives a network's.
+    ///
+    /// ```no_run
+    /// # let drogues: Vec<drogue_landmarks::LabelledDrogue> = todo!();
+    /// let lbf = drogue_landmarks::load_lbf("runs/lbf".as_ref()).unwrap();
+    /// for (points, bbox) in lbf.predict_all(&drogues).unwrap() {
+    ///     assert_eq!(points.len(), 48);
+    /// }
+    /// ```
     pub fn predict_all(
         &self,
         drogues: &[LabelledDrogue],

@@ -180,6 +180,16 @@ pub fn train_lbf(
         config.seed,
     )?;
     let (mut model, mut state) = match resumed {
+        Some((_, state)) if state.training_rows != rows => {
+            return Err(NnError::Model {
+                path: out.join(STATE_FILE),
+                message: format!(
+                    "--resume: the interrupted run trained on {} rows, these data make {rows}: \
+                     resume with the same --data",
+                    state.training_rows
+                ),
+            });
+        }
         Some(found) => found,
         None => {
             let mut mean = vec![0.0f64; COORDS];
