@@ -25,13 +25,14 @@ pub struct TrainArgs {
     #[arg(long = "data", value_name = "DIR", required = true)]
     data: Vec<PathBuf>,
 
-    /// Method: the networks mpdcnn, sc1, sc2, flownet, smnet, svnet, smcnet, tnet, sdn, or
-    /// the non-deep LBF cascade, lbf (docs/NETWORK.md).
+    /// Method: the networks mpdcnn, sc1, sc2, flownet, smnet, svnet, smcnet, tnet, sdn, the
+    /// cascaded CNN cascnn, or the non-deep LBF cascade lbf (docs/NETWORK.md).
     #[arg(long, default_value = "mpdcnn", value_parser = |s: &str| s.parse::<Method>())]
     arch: Method,
 
-    /// LBF's settings (--arch lbf): a JSON file naming only what it changes, e.g.
-    /// {"stages": 6, "ridge": 0.1}; fields and defaults in docs/NETWORK.md, "LBF".
+    /// The settings of LBF (--arch lbf) or of the cascaded CNN (--arch cascnn): a JSON file
+    /// naming only what it changes, e.g. {"stages": 6, "ridge": 0.1} or {"levels": [{"patch":
+    /// 0.3, "shift": 0.05, "iterations": 2000}]}; fields and defaults in docs/NETWORK.md.
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
 
@@ -110,17 +111,26 @@ pub enum Method {
     Network(Arch),
     /// The LBF cascade.
     Lbf,
+    /// The cascaded CNN.
+    Cascade,
 }
 
 impl std::str::FromStr for Method {
     type Err = String;
     fn from_str(s: &str) -> std::result::Result<Self, String> {
-        if s == "lbf" {
-            return Ok(Method::Lbf);
+        match s {
+            "lbf" => return Ok(Method::Lbf),
+            "cascnn" => return Ok(Method::Cascade),
+            "cascnn-level1" | "cascnn-patch" => {
+                return Err(format!(
+                    "`{s}` is a part of the cascaded CNN: train the cascade with --arch cascnn"
+                ));
+            }
+            _ => {}
         }
         s.parse::<Arch>()
             .map(Method::Network)
-            .map_err(|e| format!("{e}, or lbf"))
+            .map_err(|e| format!("{e}, cascnn or lbf"))
     }
 }
 
@@ -353,16 +363,20 @@ pub fn run(args: &TrainArgs) -> Result<ExitCode> {
         }
     }
     let arch = match args.arch {
-        Method::Lbf => None,
+        Method::Lbf | Method::Cascade => None,
         Method::Network(arch) => Some(arch),
     };
     check_flags(args)?;
     if args.three_step && arch != Some(Arch::Mpdcnn) {
         bail!("--three-step trains MPDCNN (use --arch mpdcnn)");
     }
-    let lbf_config = match arch {
-        None => Some(lbf_config(args)?),
-        Some(_) => None,
+    let lbf_config = match args.arch {
+        Method::Lbf => Some(lbf_config(args)?),
+        _ => None,
+    };
+    let cascade_config = match args.arch {
+        Method::Cascade => Some(cascade_config(args)?),
+        _ => None,
     };
     let mut train_set = Vec::new();
     let mut validation = Vec::new();
@@ -387,10 +401,11 @@ pub fn run(args: &TrainArgs) -> Result<ExitCode> {
         args.data.len()
     );
     let (train_set, validation) = in_one_scheme(train_set, validation, args.fine_tune.as_deref())?;
-    let arch = match (arch, lbf_config) {
-        (Some(arch), _) => arch,
-        (None, Some(config)) => return run_lbf(args, config, &train_set, &validation),
-        (None, None) => bail!("no method to train"),
+    let arch = match (arch, lbf_config, cascade_config) {
+        (Some(arch), _, _) => arch,
+        (None, Some(config), _) => return run_lbf(args, config, &train_set, &validation),
+        (None, None, Some(config)) => return run_cascade(args, config, &train_set, &validation),
+        (None, None, None) => bail!("no method to train"),
     };
     let (arch, start) = if args.three_step {
         let steps = args.out.join("steps");
@@ -463,19 +478,24 @@ fn check_flags(args: &TrainArgs) -> Result<()> {
         given("--fine-tune", args.fine_tune.is_some()),
     ];
     match args.arch {
-        Method::Lbf => {
+        Method::Lbf | Method::Cascade => {
             let used: Vec<String> = network_only.into_iter().flatten().collect();
             if !used.is_empty() {
                 bail!(
-                    "{} train networks: LBF takes its settings from --config (docs/NETWORK.md, \"LBF\")",
-                    used.join(", ")
+                    "{} train networks: {} takes its settings from --config (docs/NETWORK.md)",
+                    used.join(", "),
+                    if args.arch == Method::Lbf {
+                        "LBF"
+                    } else {
+                        "the cascaded CNN"
+                    }
                 );
             }
         }
         Method::Network(arch) => {
             if args.config.is_some() {
                 bail!(
-                    "--config holds LBF's settings (--arch lbf); {} takes flags",
+                    "--config holds the settings of LBF or the cascaded CNN (--arch lbf, cascnn); {} takes flags",
                     arch.name()
                 );
             }
@@ -487,19 +507,7 @@ fn check_flags(args: &TrainArgs) -> Result<()> {
 /// LBF's settings: the defaults, the --config file's changes, then --input, --seed and
 /// --jitter.
 fn lbf_config(args: &TrainArgs) -> Result<drogue_landmarks::LbfConfig> {
-    let mut config = match &args.config {
-        None => drogue_landmarks::LbfConfig::default(),
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("reading the LBF settings {}", path.display()))?;
-            serde_json::from_str(&text).map_err(|e| {
-                anyhow::anyhow!(
-                    "{}: not LBF settings: {e} (fields and defaults: docs/NETWORK.md, \"LBF\")",
-                    path.display()
-                )
-            })?
-        }
-    };
+    let mut config: drogue_landmarks::LbfConfig = settings_file(args, "LBF")?;
     config.input = args.input as usize;
     config.seed = args.seed;
     config.augmentation.jitter = args.jitter;
@@ -508,6 +516,119 @@ fn lbf_config(args: &TrainArgs) -> Result<drogue_landmarks::LbfConfig> {
         None => anyhow::anyhow!("{e}"),
     })?;
     Ok(config)
+}
+
+/// A `--config` settings file of type `T` over `T`'s defaults, its errors naming the file.
+fn settings_file<T: serde::de::DeserializeOwned + Default>(
+    args: &TrainArgs,
+    what: &str,
+) -> Result<T> {
+    match &args.config {
+        None => Ok(T::default()),
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading the {what} settings {}", path.display()))?;
+            serde_json::from_str(&text).map_err(|e| {
+                anyhow::anyhow!(
+                    "{}: not {what} settings: {e} (fields and defaults: docs/NETWORK.md)",
+                    path.display()
+                )
+            })
+        }
+    }
+}
+
+/// The cascaded CNN's settings: the defaults, the --config file's changes, then --input,
+/// --seed and --jitter.
+fn cascade_config(args: &TrainArgs) -> Result<drogue_landmarks::CascadeConfig> {
+    let mut config: drogue_landmarks::CascadeConfig = settings_file(args, "cascaded CNN")?;
+    config.input = args.input as usize;
+    config.seed = args.seed;
+    config.jitter = args.jitter;
+    config.validate().map_err(|e| match &args.config {
+        Some(path) => anyhow::anyhow!("{}: {e}", path.display()),
+        None => anyhow::anyhow!("{e}"),
+    })?;
+    Ok(config)
+}
+
+/// Train the cascaded CNN into `args.out`: its first level (a network run with its own
+/// checkpoints in OUT/level1), then each refinement level (a checkpoint each).
+fn run_cascade(
+    args: &TrainArgs,
+    config: drogue_landmarks::CascadeConfig,
+    train_set: &[LabelledDrogue],
+    validation: &[LabelledDrogue],
+) -> Result<ExitCode> {
+    let scheme = train_set.first().map(|d| d.scheme).unwrap_or_default();
+    let config = drogue_landmarks::CascadeConfig { scheme, ..config };
+    let total = config.level1_iterations + 48 * config.levels.len() as u64;
+    let bar = ProgressBar::new(total);
+    bar.set_style(
+        ProgressStyle::with_template("{prefix:>8} [{bar:30}] {msg}, eta {eta}")
+            .map_err(|e| anyhow::anyhow!("{e}"))?
+            .progress_chars("=> "),
+    );
+    bar.set_prefix("cascnn");
+    let started = std::time::Instant::now();
+    let level1 = config.level1_iterations;
+    let (cascade, state) = drogue_landmarks::train_cascade(
+        &config,
+        train_set,
+        validation,
+        &args.out,
+        args.resume,
+        |p| match p {
+            drogue_landmarks::CascadeProgress::Level1(p) => {
+                bar.set_position(p.step);
+                bar.set_message(format!(
+                    "level 1, step {}/{}{}",
+                    p.step,
+                    p.iterations,
+                    p.validation
+                        .map(|v| format!(", validation e {:.2} %", 100.0 * v))
+                        .unwrap_or_default()
+                ));
+            }
+            drogue_landmarks::CascadeProgress::Refiners {
+                level,
+                done,
+                validation_error,
+            } => {
+                bar.set_position(level1 + 48 * (level as u64 - 2) + done as u64);
+                bar.set_message(format!(
+                    "level {level}, {done}/48 networks{}",
+                    validation_error
+                        .map(|v| format!(", validation e {:.2} %", 100.0 * v))
+                        .unwrap_or_default()
+                ));
+            }
+        },
+    )?;
+    bar.finish_and_clear();
+    let seconds = started.elapsed().as_secs_f64();
+    let validation_error = state.validation.last().map(|e| e.1).unwrap_or(f64::NAN);
+    let record = json!({
+        "arch": "cascnn",
+        "command": std::env::args().collect::<Vec<_>>().join(" "),
+        "seed": args.seed,
+        "data": args.data,
+        "training_samples": train_set.len(),
+        "validation_samples": validation.len(),
+        "levels": 1 + cascade.config().levels.len(),
+        "validation_by_level": state.validation,
+        "level_seconds": state.level_seconds,
+        "final_validation_landmark_error": validation_error,
+        "seconds_this_run": seconds,
+    });
+    drogue_data::write_json_atomic(&args.out.join("training.json"), &record)?;
+    eprintln!(
+        "cascnn: {} levels, validation landmark error e = {:.2} % → {}",
+        1 + cascade.config().levels.len(),
+        100.0 * validation_error,
+        args.out.display()
+    );
+    Ok(ExitCode::SUCCESS)
 }
 
 /// Train LBF into `args.out`, a stage at a time (each stage a checkpoint).

@@ -355,6 +355,86 @@ fn lbf_trains_from_a_settings_file_resumes_and_is_evaluated() {
 }
 
 #[test]
+fn the_cascaded_cnn_trains_from_a_settings_file_and_is_evaluated() {
+    let root = tempfile::tempdir().unwrap();
+    let data = root.path().join("data");
+    let model = root.path().join("cascnn");
+    common::synth(
+        &data,
+        "--preset flight --count 20 --seed 10 --grey --scheme image-axis",
+    );
+    let config = common::settings(
+        root.path(),
+        "cascade.json",
+        r#"{"level1_iterations": 3, "batch": 4, "levels": [{"patch": 0.34, "shift": 0.05, "iterations": 2}]}"#,
+    );
+    let out = drogue(&[
+        "train",
+        "--data",
+        s(&data),
+        "--arch",
+        "cascnn",
+        "--input",
+        "48",
+        "--config",
+        &config,
+        "--out",
+        s(&model),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let record: Value =
+        serde_json::from_slice(&std::fs::read(model.join("training.json")).unwrap()).unwrap();
+    assert_eq!(record["levels"], 2);
+    assert!(model.join("level1/model.safetensors").is_file());
+    let out = drogue(&[
+        "eval",
+        "--data",
+        s(&data),
+        "--model",
+        s(&model),
+        "--split",
+        "all",
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["models"][0]["evaluation"]["arch"], "cascnn");
+    assert!(v["landmark_error"].as_f64().unwrap().is_finite());
+    // Its parts are not methods of their own; a bad level names its field.
+    common::refused(
+        &drogue(&[
+            "train",
+            "--data",
+            s(&data),
+            "--arch",
+            "cascnn-patch",
+            "--out",
+            s(&root.path().join("p")),
+        ]),
+        &["--arch cascnn"],
+    );
+    let bad = common::settings(
+        root.path(),
+        "bad.json",
+        r#"{"levels": [{"patch": 0.3, "shift": 0.2, "iterations": 2}]}"#,
+    );
+    common::refused(
+        &drogue(&[
+            "train",
+            "--data",
+            s(&data),
+            "--arch",
+            "cascnn",
+            "--config",
+            &bad,
+            "--out",
+            s(&root.path().join("q")),
+        ]),
+        &["bad.json", "levels[0].shift"],
+    );
+}
+
+#[test]
 fn measure_images_reports_bad_ones_and_measures_the_rest() {
     let root = tempfile::tempdir().unwrap();
     let data = root.path().join("frames");

@@ -99,6 +99,28 @@ fn inference_lbf(bencher: Bencher) {
         .bench_local(|| lbf.predict(divan::black_box(&image)).map(|o| o[0]).unwrap());
 }
 
+/// The cascaded CNN at its default size (the first level, then 2 × 48 refinement networks,
+/// each at batch 1) on a 200 × 200 image, freshly initialised weights; the crop and the
+/// 96 patches are sampled from the image inside the timed call.
+#[divan::bench(sample_count = 100)]
+fn inference_cascnn(bencher: Bencher) {
+    use drogue_landmarks::{Cascade, CascadeConfig};
+    let cascade = Cascade::new(CascadeConfig::default()).unwrap();
+    let image = image::GrayImage::from_fn(200, 200, |x, y| {
+        image::Luma([((x * 7 + y * 13) % 251) as u8])
+    });
+    let bbox = drogue_geometry::BoundingBox::new(20.0, 20.0, 160.0, 160.0).unwrap();
+    cascade.predict(&image, &bbox).unwrap();
+    bencher
+        .counter(divan::counter::ItemsCount::new(1usize))
+        .bench_local(|| {
+            cascade
+                .predict(divan::black_box(&image), &bbox)
+                .map(|p| p[0].x)
+                .unwrap()
+        });
+}
+
 #[divan::bench(args = ["mpdcnn"], sample_count = 100)]
 fn inference_portable(bencher: Bencher, arch: &str) {
     bench_inference(bencher, arch, Kernels::Portable);

@@ -31,11 +31,19 @@ pub enum Arch {
     /// SDN-style (Table II): one deep network of three groups of three convolutions,
     /// pooled after the first two groups, one head for all 48 landmarks.
     Sdn,
+    /// The cascaded CNN's first level (Table II; Sun et al.'s F1): one trunk of four
+    /// convolutions, its last convolution's features into one head for all 48 landmarks.
+    #[serde(rename = "cascnn-level1")]
+    Cascnn,
+    /// A refinement network of the cascaded CNN's later levels: one small trunk on a patch
+    /// around one landmark, one head for that landmark's position in the patch.
+    #[serde(rename = "cascnn-patch")]
+    CascnnPatch,
 }
 
 impl Arch {
     /// All architectures, MPDCNN first.
-    pub const ALL: [Arch; 9] = [
+    pub const ALL: [Arch; 11] = [
         Arch::Mpdcnn,
         Arch::Sc1,
         Arch::Sc2,
@@ -45,6 +53,8 @@ impl Arch {
         Arch::Smcnet,
         Arch::Tnet,
         Arch::Sdn,
+        Arch::Cascnn,
+        Arch::CascnnPatch,
     ];
 
     /// The name used in files and on the command line.
@@ -63,16 +73,19 @@ impl Arch {
             Arch::Smcnet => "smcnet",
             Arch::Tnet => "tnet",
             Arch::Sdn => "sdn",
+            Arch::Cascnn => "cascnn-level1",
+            Arch::CascnnPatch => "cascnn-patch",
         }
     }
 
-    /// Whether it predicts the 16 hub landmarks.
+    /// Whether it predicts the 16 hub landmarks (a cascade's refinement network predicts
+    /// one landmark in its patch, neither contour).
     ///
     /// ```
     /// assert!(!drogue_landmarks::Arch::Sc2.predicts_inner());
     /// ```
     pub fn predicts_inner(&self) -> bool {
-        *self != Arch::Sc2
+        !matches!(self, Arch::Sc2 | Arch::CascnnPatch)
     }
 
     /// Whether it predicts the 32 rim landmarks.
@@ -81,7 +94,7 @@ impl Arch {
     /// assert!(!drogue_landmarks::Arch::Sc1.predicts_outer());
     /// ```
     pub fn predicts_outer(&self) -> bool {
-        *self != Arch::Sc1
+        !matches!(self, Arch::Sc1 | Arch::CascnnPatch)
     }
 }
 
@@ -239,8 +252,11 @@ impl NetConfig {
     /// 80 3×3 (sides 64 → 60 → 30 → 28 → 14 → 12 → 6 → 4) for the paper's networks and
     /// SVNet; SMCNet keeps its first convolution, TNet its first two (both pooled); SDN is
     /// three groups of three 3×3 convolutions of 12, 24 and 48 channels, pooled after the
-    /// first two groups (64 → 58 → 29 → 23 → 11 → 5). The choices where the papers are
-    /// silent are in docs/NETWORK.md.
+    /// first two groups (64 → 58 → 29 → 23 → 11 → 5); the cascaded CNN's first level is the
+    /// four-convolution trunk with its last convolution's features only (Sun et al.'s fc1
+    /// reads conv4), its refinement networks conv 20 4×4 and 40 3×3, both pooled, on a
+    /// 16 × 16 patch (16 → 13 → 6 → 4 → 2) with 60 hidden units. The choices where the
+    /// papers are silent are in docs/NETWORK.md.
     ///
     /// ```
     /// use drogue_landmarks::{Arch, NetConfig};
@@ -256,6 +272,11 @@ impl NetConfig {
                 vec![ConvSpec::new(20, 5), ConvSpec::new(40, 3).pooled(true)],
                 Features::Last,
             ),
+            Arch::Cascnn => (sun_convs([5, 3, 3, 3]), Features::Last),
+            Arch::CascnnPatch => (
+                vec![ConvSpec::new(20, 4), ConvSpec::new(40, 3).pooled(true)],
+                Features::Last,
+            ),
             Arch::Sdn => (
                 [12, 24, 48]
                     .into_iter()
@@ -268,12 +289,16 @@ impl NetConfig {
             ),
             _ => (sun_convs([5, 3, 3, 3]), Features::LastTwo),
         };
+        let (input, hidden) = match arch {
+            Arch::CascnnPatch => (16, 60),
+            _ => (64, 120),
+        };
         Self {
             arch,
-            input: 64,
+            input,
             convs,
             features,
-            hidden: 120,
+            hidden,
             scheme: LandmarkScheme::MajorAxis,
             seed: 0,
         }
@@ -463,6 +488,8 @@ pub(crate) enum Part {
     Inner,
     Outer,
     All,
+    /// One landmark (a cascade's refinement network), in the first two values.
+    Point,
 }
 
 impl Part {
@@ -471,6 +498,7 @@ impl Part {
             Part::Inner => INNER_LANDMARKS,
             Part::Outer => OUTER_LANDMARKS,
             Part::All => INNER_LANDMARKS + OUTER_LANDMARKS,
+            Part::Point => 1,
         }
     }
 }
@@ -549,9 +577,13 @@ impl Layout {
                 branches: vec!["inner", "outer"],
                 heads: vec![head("head", vec![0, 1], Part::All)],
             },
-            Arch::Sdn => Layout {
+            Arch::Sdn | Arch::Cascnn => Layout {
                 branches: vec!["trunk"],
                 heads: vec![head("head", vec![0], Part::All)],
+            },
+            Arch::CascnnPatch => Layout {
+                branches: vec!["trunk"],
+                heads: vec![head("head", vec![0], Part::Point)],
             },
         }
     }

@@ -350,7 +350,7 @@ pub fn prepare<R: Rng>(
 /// The network input showing `bbox` of `image`: box pixel centres mapped back through an
 /// image transform (`p = inverse·(q − translation)`) and sampled bilinearly; boxes much
 /// larger than the input are averaged over several taps per input pixel.
-fn box_pixels(
+pub(crate) fn box_pixels(
     image: &GrayImage,
     bbox: &BoundingBox,
     size: usize,

@@ -1,11 +1,13 @@
 //! The landmark detectors: MPDCNN (section IV), its network baselines (SC1, SC2, FlowNet-,
-//! SMNet-, SVNet-, SMCNet-, TNet- and SDN-style) and the non-deep LBF cascade; for the
+//! SMNet-, SVNet-, SMCNet-, TNet- and SDN-style), the cascaded CNN and the non-deep LBF
+//! cascade; for the
 //! networks one model definition for training and inference on the drogue-nn core:
 //! configurations, layers, the forward and backward passes, the batch-1 inference path,
 //! model folders, the training data pipeline with augmentation, training, evaluation and
 //! ONNX export.
 
 mod backward;
+mod cascade;
 mod config;
 mod data;
 mod eval;
@@ -20,6 +22,10 @@ mod packed;
 mod train;
 
 pub use backward::loss_and_gradients;
+pub use cascade::{
+    Cascade, CascadeArch, CascadeConfig, CascadeLevel, CascadeProgress, CascadeState, LEVEL1_DIR,
+    is_cascade, load_cascade, train_cascade,
+};
 pub use config::{Arch, ConvSpec, NetConfig};
 pub use data::{
     Augmentation, LabelledDrogue, Prepared, Split, denormalise, load_labelled, prepare,

@@ -1,4 +1,5 @@
-//! Any landmark detector a model folder can hold — a network or an LBF cascade — behind
+//! Any landmark detector a model folder can hold — a network, a cascaded CNN or an LBF
+//! cascade — behind
 //! one type, for the commands that only need predictions (evaluation, Tables II and III).
 
 use std::path::Path;
@@ -7,6 +8,7 @@ use drogue_geometry::nalgebra::Point2;
 use drogue_geometry::{BoundingBox, LandmarkScheme};
 use drogue_nn::Result;
 
+use crate::cascade::{Cascade, is_cascade, load_cascade};
 use crate::data::LabelledDrogue;
 use crate::eval::{Evaluation, evaluate_predictions};
 use crate::lbf::{Lbf, is_lbf, load_lbf};
@@ -21,6 +23,8 @@ pub enum LandmarkModel {
     Network(Network),
     /// An LBF cascade.
     Lbf(Lbf),
+    /// A cascaded CNN.
+    Cascade(Cascade),
 }
 
 impl LandmarkModel {
@@ -36,6 +40,8 @@ impl LandmarkModel {
     pub fn load(dir: &Path) -> Result<Self> {
         if is_lbf(dir) {
             load_lbf(dir).map(LandmarkModel::Lbf)
+        } else if is_cascade(dir) {
+            load_cascade(dir).map(LandmarkModel::Cascade)
         } else {
             load_model(dir).map(LandmarkModel::Network)
         }
@@ -52,6 +58,7 @@ impl LandmarkModel {
         match self {
             LandmarkModel::Network(n) => n.config().arch.name(),
             LandmarkModel::Lbf(_) => "lbf",
+            LandmarkModel::Cascade(_) => "cascnn",
         }
     }
 
@@ -66,6 +73,7 @@ impl LandmarkModel {
         match self {
             LandmarkModel::Network(n) => n.config().scheme,
             LandmarkModel::Lbf(l) => l.config().scheme,
+            LandmarkModel::Cascade(c) => c.config().scheme,
         }
     }
 
@@ -82,7 +90,7 @@ impl LandmarkModel {
                 let a = n.config().arch;
                 [a.predicts_inner(), a.predicts_outer()]
             }
-            LandmarkModel::Lbf(_) => [true, true],
+            LandmarkModel::Lbf(_) | LandmarkModel::Cascade(_) => [true, true],
         }
     }
 
@@ -96,7 +104,7 @@ impl LandmarkModel {
     pub fn network(&self) -> Option<&Network> {
         match self {
             LandmarkModel::Network(n) => Some(n),
-            LandmarkModel::Lbf(_) => None,
+            LandmarkModel::Lbf(_) | LandmarkModel::Cascade(_) => None,
         }
     }
 
@@ -115,6 +123,7 @@ impl LandmarkModel {
         match self {
             LandmarkModel::Network(n) => predict_all(n, drogues),
             LandmarkModel::Lbf(l) => l.predict_all(drogues),
+            LandmarkModel::Cascade(c) => c.predict_all(drogues),
         }
     }
 

@@ -513,17 +513,33 @@ mod tests {
             (Arch::Smcnet, 4_332_776, 7.9),
             (Arch::Tnet, 1_908_856, 16.8),
             (Arch::Sdn, 223_488, 19.8),
+            (Arch::Cascnn, 238_036, 11.4),
+            (Arch::CascnnPatch, 17_362, 0.18),
         ];
         for (arch, parameters, mega_macs) in sizes {
             let config = NetConfig::preset(arch);
             let net = Network::new(config.clone()).unwrap();
             let macs = config.forward_macs().unwrap() as f64 / 1e6;
             assert_eq!(net.parameter_count(), parameters, "{arch:?}");
-            assert!((macs - mega_macs).abs() < 0.05, "{arch:?}: {macs}");
+            assert!(
+                (macs - mega_macs).abs() < 0.05 * mega_macs.min(1.0),
+                "{arch:?}: {macs}"
+            );
         }
         // SDN pools after its third and sixth convolutions only.
         let sdn = NetConfig::preset(Arch::Sdn).shape().unwrap();
         assert_eq!(sdn.sides, [64, 62, 60, 29, 27, 25, 11, 9, 7, 5]);
         assert_eq!(sdn.per_branch, 48 * 25);
+        // A refinement network: 16 → 13 → 6 → 4 → 2, one landmark out.
+        let patch = NetConfig::preset(Arch::CascnnPatch);
+        assert_eq!(patch.shape().unwrap().sides, [16, 6, 2]);
+        let out = Network::new(patch)
+            .unwrap()
+            .forward(&[0.5; 2 * 16 * 16], 2, &mut Workspace::default())
+            .unwrap();
+        for sample in out.values.chunks_exact(96) {
+            assert!(sample[..2].iter().all(|v| v.is_finite()));
+            assert!(sample[2..].iter().all(|v| v.is_nan()));
+        }
     }
 }

@@ -1,0 +1,121 @@
+//! The cascaded CNN end to end on a few generated samples: it trains, loads back as a
+//! landmark model, an interrupted run resumes (and may add a level) to the same cascade,
+//! and other settings are refused.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::Path;
+
+use drogue_geometry::LandmarkScheme;
+use drogue_landmarks::{
+    CascadeConfig, CascadeLevel, LandmarkModel, Split, is_cascade, load_cascade, load_labelled,
+    train_cascade,
+};
+use drogue_synth::{DatasetSpec, Existing, Framing, SampleOptions, Scenario, write_dataset};
+
+fn dataset(dir: &Path) {
+    let spec = DatasetSpec {
+        scenario: Scenario::preset("flight").unwrap(),
+        count: 30,
+        seed: 5,
+        options: SampleOptions {
+            framing: Framing::Crop {
+                size: 48,
+                margin: 0.25,
+            },
+            grey: true,
+            scheme: LandmarkScheme::ImageAxis,
+            ..Default::default()
+        },
+        platform: None,
+        drogue_free: false,
+    };
+    write_dataset(&spec, dir, Existing::Refuse, |_| {}).unwrap();
+}
+
+fn config(levels: usize) -> CascadeConfig {
+    let level = |patch, shift| CascadeLevel {
+        patch,
+        shift,
+        iterations: 3,
+    };
+    CascadeConfig {
+        input: 48,
+        level1_iterations: 4,
+        levels: [level(0.34, 0.05), level(0.23, 0.02)][..levels].to_vec(),
+        batch: 4,
+        seed: 3,
+        ..CascadeConfig::default()
+    }
+}
+
+#[test]
+fn a_tiny_cascade_trains_loads_and_resumes() {
+    let root = tempfile::tempdir().unwrap();
+    dataset(&root.path().join("data"));
+    let (drogues, _) = load_labelled(&root.path().join("data")).unwrap();
+    let (train_set, held_out): (Vec<_>, Vec<_>) = drogues
+        .into_iter()
+        .partition(|d| Split::of(d.image_id) != Split::Test);
+
+    let a = root.path().join("a");
+    let (cascade, state) =
+        train_cascade(&config(2), &train_set, &held_out, &a, false, |_| {}).unwrap();
+    assert_eq!(state.levels, 2);
+    // e after level 1, 2 and 3.
+    assert_eq!(
+        state.validation.iter().map(|v| v.0).collect::<Vec<_>>(),
+        [1, 2, 3]
+    );
+    assert!(is_cascade(&a) && a.join("level1/model.safetensors").is_file());
+    assert_eq!(load_cascade(&a).unwrap(), cascade);
+    let model = LandmarkModel::load(&a).unwrap();
+    assert_eq!(model.name(), "cascnn");
+    let e = model.evaluate(&held_out).unwrap();
+    assert_eq!(e.per_landmark.iter().flatten().count(), 48);
+    assert!(e.landmark_error.is_finite());
+    // The last level's e is the evaluation's.
+    let last = state.validation.last().unwrap().1;
+    assert!(
+        (last - e.landmark_error).abs() < 1e-9,
+        "{last} vs {}",
+        e.landmark_error
+    );
+
+    // One crop at a time (batch 1) gives what the batched evaluation gives.
+    let batched = cascade.predict_all(&held_out[..1]).unwrap();
+    let single = cascade.predict(&held_out[0].image, &held_out[0].bbox).unwrap();
+    for (a, b) in single.iter().zip(&batched[0].0) {
+        assert!((a - b).norm() < 1e-3, "{a} vs {b}");
+    }
+
+    // One level, then resumed with a second: the same cascade as both at once.
+    let b = root.path().join("b");
+    train_cascade(&config(1), &train_set, &held_out, &b, false, |_| {}).unwrap();
+    assert_eq!(load_cascade(&b).unwrap().config().levels.len(), 1);
+    let (resumed, _) = train_cascade(&config(2), &train_set, &held_out, &b, true, |_| {}).unwrap();
+    assert_eq!(resumed, cascade);
+    // Finished, other settings, nothing begun: refused.
+    let e = train_cascade(&config(2), &train_set, &held_out, &b, true, |_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("finished"), "{e}");
+    let other = CascadeConfig {
+        seed: 4,
+        ..config(2)
+    };
+    let e = train_cascade(&other, &train_set, &held_out, &b, true, |_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("settings differ"), "{e}");
+    let e = train_cascade(
+        &config(1),
+        &train_set,
+        &held_out,
+        &root.path().join("c"),
+        true,
+        |_| {},
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("nothing to resume"), "{e}");
+}
