@@ -55,7 +55,7 @@ fn bench_inference(bencher: Bencher, arch: &str, kernels: Kernels) {
 
 /// Every architecture (Tables II and III's speed column: crops/s at batch 1, one core).
 #[divan::bench(
-    args = ["mpdcnn", "sc1", "sc2", "flownet", "smnet", "svnet", "smcnet", "tnet", "sdn"],
+    args = ["mpdcnn", "sc1", "sc2", "flownet", "smnet", "svnet", "smcnet", "tnet", "sdn", "cascnn-level1", "cascnn-patch"],
     sample_count = 300
 )]
 fn inference(bencher: Bencher, arch: &str) {
@@ -126,7 +126,7 @@ fn inference_portable(bencher: Bencher, arch: &str) {
     bench_inference(bencher, arch, Kernels::Portable);
 }
 
-#[divan::bench(args = ["mpdcnn", "sc2"], sample_count = 200)]
+#[divan::bench(args = ["mpdcnn", "sc2", "cascnn-patch"], sample_count = 200)]
 fn forward_batch_1(bencher: Bencher, arch: &str) {
     bench_forward(bencher, arch, 1);
 }
