@@ -83,7 +83,9 @@ fn a_tiny_cascade_trains_loads_and_resumes() {
 
     // One crop at a time (batch 1) gives what the batched evaluation gives.
     let batched = cascade.predict_all(&held_out[..1]).unwrap();
-    let single = cascade.predict(&held_out[0].image, &held_out[0].bbox).unwrap();
+    let single = cascade
+        .predict(&held_out[0].image, &held_out[0].bbox)
+        .unwrap();
     for (a, b) in single.iter().zip(&batched[0].0) {
         assert!((a - b).norm() < 1e-3, "{a} vs {b}");
     }
