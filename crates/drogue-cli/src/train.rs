@@ -152,6 +152,26 @@ impl TrainArgs {
     }
 }
 
+/// A progress bar of `len` units drawn with `template`, labelled `prefix`.
+fn progress_bar(len: u64, template: &str, prefix: &str) -> Result<ProgressBar> {
+    let bar = ProgressBar::new(len);
+    bar.set_style(
+        ProgressStyle::with_template(template)
+            .map_err(|e| anyhow::anyhow!("{e}"))?
+            .progress_chars("=> "),
+    );
+    bar.set_prefix(prefix.to_string());
+    Ok(bar)
+}
+
+/// A settings error, named by the --config file it came from.
+fn in_settings(args: &TrainArgs, e: drogue_nn::NnError) -> anyhow::Error {
+    match &args.config {
+        Some(path) => anyhow::anyhow!("{}: {e}", path.display()),
+        None => anyhow::anyhow!("{e}"),
+    }
+}
+
 fn jitter_share(s: &str) -> std::result::Result<f64, String> {
     let v: f64 = s.parse().map_err(|_| format!("`{s}` is not a number"))?;
     if (0.0..0.5).contains(&v) {
@@ -226,15 +246,11 @@ fn run_one(
         ..config
     };
     config.validate()?;
-    let bar = ProgressBar::new(iterations);
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{prefix:>8} [{bar:30}] {pos}/{len} steps, {per_sec}, eta {eta}  {msg}",
-        )
-        .map_err(|e| anyhow::anyhow!("{e}"))?
-        .progress_chars("=> "),
-    );
-    bar.set_prefix(arch.name());
+    let bar = progress_bar(
+        iterations,
+        "{prefix:>8} [{bar:30}] {pos}/{len} steps, {per_sec}, eta {eta}  {msg}",
+        arch.name(),
+    )?;
     let started = std::time::Instant::now();
     // The first step this process runs (later than 1 when resumed).
     let first_step = FirstStep::default();
@@ -511,10 +527,7 @@ fn lbf_config(args: &TrainArgs) -> Result<drogue_landmarks::LbfConfig> {
     config.input = args.input as usize;
     config.seed = args.seed;
     config.augmentation.jitter = args.jitter;
-    config.validate().map_err(|e| match &args.config {
-        Some(path) => anyhow::anyhow!("{}: {e}", path.display()),
-        None => anyhow::anyhow!("{e}"),
-    })?;
+    config.validate().map_err(|e| in_settings(args, e))?;
     Ok(config)
 }
 
@@ -545,10 +558,7 @@ fn cascade_config(args: &TrainArgs) -> Result<drogue_landmarks::CascadeConfig> {
     config.input = args.input as usize;
     config.seed = args.seed;
     config.jitter = args.jitter;
-    config.validate().map_err(|e| match &args.config {
-        Some(path) => anyhow::anyhow!("{}: {e}", path.display()),
-        None => anyhow::anyhow!("{e}"),
-    })?;
+    config.validate().map_err(|e| in_settings(args, e))?;
     Ok(config)
 }
 
@@ -563,13 +573,7 @@ fn run_cascade(
     let scheme = train_set.first().map(|d| d.scheme).unwrap_or_default();
     let config = drogue_landmarks::CascadeConfig { scheme, ..config };
     let total = config.level1_iterations + 48 * config.levels.len() as u64;
-    let bar = ProgressBar::new(total);
-    bar.set_style(
-        ProgressStyle::with_template("{prefix:>8} [{bar:30}] {msg}, eta {eta}")
-            .map_err(|e| anyhow::anyhow!("{e}"))?
-            .progress_chars("=> "),
-    );
-    bar.set_prefix("cascnn");
+    let bar = progress_bar(total, "{prefix:>8} [{bar:30}] {msg}, eta {eta}", "cascnn")?;
     let started = std::time::Instant::now();
     let level1 = config.level1_iterations;
     let (cascade, state) = drogue_landmarks::train_cascade(
@@ -647,13 +651,11 @@ fn run_lbf(
         );
     }
     let config = drogue_landmarks::LbfConfig { scheme, ..config };
-    let bar = ProgressBar::new((config.stages * 48) as u64);
-    bar.set_style(
-        ProgressStyle::with_template("{prefix:>8} [{bar:30}] stage {msg}, eta {eta}")
-            .map_err(|e| anyhow::anyhow!("{e}"))?
-            .progress_chars("=> "),
-    );
-    bar.set_prefix("lbf");
+    let bar = progress_bar(
+        (config.stages * 48) as u64,
+        "{prefix:>8} [{bar:30}] stage {msg}, eta {eta}",
+        "lbf",
+    )?;
     let started = std::time::Instant::now();
     let last = std::sync::Mutex::new(String::new());
     let (lbf, state) = drogue_landmarks::train_lbf(

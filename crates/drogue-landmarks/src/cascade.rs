@@ -16,7 +16,6 @@
 //! `model.safetensors` with every refinement network (`level2.landmark01.trunk.conv1.weight`,
 //! …). Training adds `train.json` and `state.json`; each refinement level is one checkpoint.
 
-use std::collections::HashMap;
 use std::path::Path;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -24,7 +23,7 @@ use drogue_geometry::nalgebra::{Matrix2, Point2, Vector2};
 use drogue_geometry::{BoundingBox, LandmarkScheme};
 use drogue_nn::{
     Adam, NnError, ParamSet, Result, STATE_FILE, StepDecay, TRAIN_FILE, Tensor, load_weights,
-    read_config, read_state, recover_checkpoint, save_weights, write_checkpoint,
+    read_config, read_state, recover_checkpoint, write_checkpoint,
 };
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -34,7 +33,8 @@ use serde::{Deserialize, Serialize};
 use crate::backward::loss_and_gradients;
 use crate::config::{Arch, NetConfig};
 use crate::data::{LabelledDrogue, box_pixels};
-use crate::model::{CONFIG_FILE, load_model};
+use crate::eval::evaluate_predictions;
+use crate::model::{CONFIG_FILE, config_arch, load_model, save_folder};
 use crate::net::{Network, Workspace};
 use crate::train::{Progress, Start, TrainConfig, TrainState, predict_all, train};
 
@@ -250,9 +250,9 @@ pub struct Cascade {
     refiners: Refiners,
 }
 
-/// The square patch of side `patch × box width` centred on `at`, and its 16 × 16 pixels.
+/// The square patch of side `patch × box width` centred on `at`, and its `side`² pixels.
 fn patch_at(
-    drogue: &LabelledDrogue,
+    image: &image::GrayImage,
     bbox: &BoundingBox,
     at: Point2<f64>,
     patch: f64,
@@ -261,13 +261,22 @@ fn patch_at(
     let width = patch * bbox.width;
     let square = BoundingBox::centred(at, width, width)?;
     let pixels = box_pixels(
-        &drogue.image,
+        image,
         &square,
         side,
         &Matrix2::identity(),
         &Vector2::zeros(),
     );
     Ok((square, pixels))
+}
+
+/// The point a refinement network's two outputs (`values`, patch-normalised) place in
+/// the image.
+fn from_patch(square: &BoundingBox, values: &[f32]) -> Point2<f64> {
+    Point2::new(
+        square.x + f64::from(values[0]) * square.width,
+        square.y + f64::from(values[1]) * square.height,
+    )
 }
 
 impl Cascade {
@@ -336,17 +345,13 @@ impl Cascade {
                     let mut pixels = Vec::with_capacity(chunk.len() * side * side);
                     for &i in chunk {
                         let (square, p) =
-                            patch_at(&drogues[i], &boxes[i], points[i][k], spec.patch, side)?;
+                            patch_at(&drogues[i].image, &boxes[i], points[i][k], spec.patch, side)?;
                         squares.push(square);
                         pixels.extend(p);
                     }
                     let values = nets[k].forward(&pixels, chunk.len(), &mut ws)?.values;
-                    for (n, square) in squares.iter().enumerate() {
-                        let (u, v) = (f64::from(values[n * 96]), f64::from(values[n * 96 + 1]));
-                        out.push(Point2::new(
-                            square.x + u * square.width,
-                            square.y + v * square.height,
-                        ));
+                    for (square, sample) in squares.iter().zip(values.chunks_exact(96)) {
+                        out.push(from_patch(square, sample));
                     }
                 }
                 Ok(out)
@@ -376,23 +381,16 @@ impl Cascade {
         image: &image::GrayImage,
         bbox: &BoundingBox,
     ) -> Result<Vec<Point2<f64>>> {
-        let (identity, zero) = (Matrix2::identity(), Vector2::zeros());
         let size = self.level1.config().input;
-        let crop = box_pixels(image, bbox, size, &identity, &zero);
+        let crop = box_pixels(image, bbox, size, &Matrix2::identity(), &Vector2::zeros());
         let mut ws = Workspace::default();
         let values = self.level1.forward(&crop, 1, &mut ws)?.values;
         let mut points = crate::data::denormalise(&values, bbox);
         for (spec, nets) in self.config.levels.iter().zip(&self.refiners.0) {
             for (point, net) in points.iter_mut().zip(nets) {
-                let side = net.config().input;
-                let width = spec.patch * bbox.width;
-                let square = BoundingBox::centred(*point, width, width)?;
-                let patch = box_pixels(image, &square, side, &identity, &zero);
-                let out = net.forward(&patch, 1, &mut ws)?.values;
-                *point = Point2::new(
-                    square.x + f64::from(out[0]) * square.width,
-                    square.y + f64::from(out[1]) * square.height,
-                );
+                let (square, patch) =
+                    patch_at(image, bbox, *point, spec.patch, net.config().input)?;
+                *point = from_patch(&square, &net.forward(&patch, 1, &mut ws)?.values);
             }
         }
         Ok(points)
@@ -435,22 +433,19 @@ impl Cascade {
 /// assert!(!drogue_landmarks::is_cascade(dir.path()));
 /// ```
 pub fn is_cascade(dir: &Path) -> bool {
-    std::fs::read_to_string(dir.join(CONFIG_FILE))
-        .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        .is_some_and(|v| v.get("arch").and_then(|a| a.as_str()) == Some("cascnn"))
+    config_arch(dir).as_deref() == Some("cascnn")
 }
 
 /// Write the refinement levels and the configuration of `cascade` into `dir` (the first
 /// level's folder is written by its training).
 fn save_levels(cascade: &Cascade, dir: &Path) -> Result<()> {
-    let metadata = HashMap::from([
-        ("arch".to_string(), "cascnn".to_string()),
-        ("format".to_string(), "drogue-cascade 1".to_string()),
-    ]);
-    save_weights(&cascade.refiners, dir, Some(metadata))?;
-    drogue_data::write_json_atomic(&dir.join(CONFIG_FILE), &cascade.config)?;
-    Ok(())
+    save_folder(
+        &cascade.refiners,
+        &cascade.config,
+        dir,
+        "cascnn",
+        "drogue-cascade 1",
+    )
 }
 
 /// Read a cascade's folder: its configuration, the first level's network from `level1/`
@@ -700,15 +695,7 @@ pub fn train_cascade(
 /// e (equation 16) of the cascade's first `levels` refinement levels on `drogues`.
 fn cascade_error(cascade: &Cascade, drogues: &[LabelledDrogue], levels: usize) -> Result<f64> {
     let predicted = cascade.predict_levels(drogues, levels)?;
-    let mut total = 0.0;
-    for (d, (points, bbox)) in drogues.iter().zip(&predicted) {
-        total += points
-            .iter()
-            .zip(&d.landmarks)
-            .map(|(p, l)| (p - l).norm() / bbox.width)
-            .sum::<f64>();
-    }
-    Ok(total / (drogues.len().max(1) * LANDMARKS) as f64)
+    Ok(evaluate_predictions("cascnn", [true, true], &predicted, drogues)?.landmark_error)
 }
 
 /// Train the refinement network of `landmark` at refinement level `level` on patches
@@ -751,7 +738,7 @@ fn train_refiner(
             } else {
                 truth
             };
-            let (square, p) = patch_at(d, &d.bbox, centre, spec.patch, side)?;
+            let (square, p) = patch_at(&d.image, &d.bbox, centre, spec.patch, side)?;
             pixels.extend(p);
             let mut t = [0.0f32; 96];
             t[0] = ((truth.x - square.x) / square.width) as f32;
@@ -884,15 +871,12 @@ mod learning {
                     rng.random_range(-reach..=reach),
                     rng.random_range(-reach..=reach),
                 );
-            let (square, pixels) = patch_at(d, &d.bbox, at, 0.34, 16).unwrap();
+            let (square, pixels) = patch_at(&d.image, &d.bbox, at, 0.34, 16).unwrap();
             let out = net
                 .forward(&pixels, 1, &mut Workspace::default())
                 .unwrap()
                 .values;
-            let p = Point2::new(
-                square.x + f64::from(out[0]) * square.width,
-                square.y + f64::from(out[1]) * square.height,
-            );
+            let p = from_patch(&square, &out);
             refined += d.outer.distance_to(p) / d.bbox.width;
             centre += d.outer.distance_to(at) / d.bbox.width;
         }

@@ -8,11 +8,11 @@ use drogue_geometry::nalgebra::Point2;
 use drogue_geometry::{BoundingBox, LandmarkScheme};
 use drogue_nn::Result;
 
-use crate::cascade::{Cascade, is_cascade, load_cascade};
+use crate::cascade::{Cascade, load_cascade};
 use crate::data::LabelledDrogue;
 use crate::eval::{Evaluation, evaluate_predictions};
-use crate::lbf::{Lbf, is_lbf, load_lbf};
-use crate::model::load_model;
+use crate::lbf::{Lbf, load_lbf};
+use crate::model::{config_arch, load_model};
 use crate::net::Network;
 use crate::train::predict_all;
 
@@ -38,12 +38,11 @@ impl LandmarkModel {
     /// assert_eq!(LandmarkModel::load(dir.path()).unwrap().name(), "lbf");
     /// ```
     pub fn load(dir: &Path) -> Result<Self> {
-        if is_lbf(dir) {
-            load_lbf(dir).map(LandmarkModel::Lbf)
-        } else if is_cascade(dir) {
-            load_cascade(dir).map(LandmarkModel::Cascade)
-        } else {
-            load_model(dir).map(LandmarkModel::Network)
+        // One read of the config picks the loader; each loader reads it in full.
+        match config_arch(dir).as_deref() {
+            Some("lbf") => load_lbf(dir).map(LandmarkModel::Lbf),
+            Some("cascnn") => load_cascade(dir).map(LandmarkModel::Cascade),
+            _ => load_model(dir).map(LandmarkModel::Network),
         }
     }
 

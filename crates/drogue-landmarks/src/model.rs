@@ -5,7 +5,7 @@
 use std::collections::HashMap;
 use std::path::Path;
 
-use drogue_nn::{NnError, Result, load_weights, read_config, save_weights};
+use drogue_nn::{NnError, ParamSet, Result, load_weights, read_config, save_weights};
 
 use crate::config::NetConfig;
 use crate::net::Network;
@@ -24,13 +24,39 @@ pub const CONFIG_FILE: &str = "config.json";
 /// assert_eq!(back, net);
 /// ```
 pub fn save_model(network: &Network, dir: &Path) -> Result<()> {
+    save_folder(
+        network,
+        network.config(),
+        dir,
+        network.config().arch.name(),
+        "drogue-nn 1",
+    )
+}
+
+/// Write any model folder: the weights of `params` (with `arch` and `format` in the
+/// file's metadata) and `config` as `config.json`, each atomically.
+pub(crate) fn save_folder<P: ParamSet, C: serde::Serialize>(
+    params: &P,
+    config: &C,
+    dir: &Path,
+    arch: &str,
+    format: &str,
+) -> Result<()> {
     let metadata = HashMap::from([
-        ("arch".to_string(), network.config().arch.name().to_string()),
-        ("format".to_string(), "drogue-nn 1".to_string()),
+        ("arch".to_string(), arch.to_string()),
+        ("format".to_string(), format.to_string()),
     ]);
-    save_weights(network, dir, Some(metadata))?;
-    drogue_data::write_json_atomic(&dir.join(CONFIG_FILE), network.config())?;
+    save_weights(params, dir, Some(metadata))?;
+    drogue_data::write_json_atomic(&dir.join(CONFIG_FILE), config)?;
     Ok(())
+}
+
+/// The `arch` a model folder's `config.json` names, if it can be read: which kind of
+/// model the folder holds.
+pub(crate) fn config_arch(dir: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(dir.join(CONFIG_FILE)).ok()?;
+    let value: serde_json::Value = serde_json::from_str(&text).ok()?;
+    value.get("arch")?.as_str().map(str::to_string)
 }
 
 /// Read only a model folder's configuration (`config.json`): the architecture, landmark

@@ -3,6 +3,8 @@
 //! and other settings are refused.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod common;
+
 use std::path::Path;
 
 use drogue_geometry::LandmarkScheme;
@@ -10,26 +12,9 @@ use drogue_landmarks::{
     CascadeConfig, CascadeLevel, LandmarkModel, Split, is_cascade, load_cascade, load_labelled,
     train_cascade,
 };
-use drogue_synth::{DatasetSpec, Existing, Framing, SampleOptions, Scenario, write_dataset};
 
 fn dataset(dir: &Path) {
-    let spec = DatasetSpec {
-        scenario: Scenario::preset("flight").unwrap(),
-        count: 30,
-        seed: 5,
-        options: SampleOptions {
-            framing: Framing::Crop {
-                size: 48,
-                margin: 0.25,
-            },
-            grey: true,
-            scheme: LandmarkScheme::ImageAxis,
-            ..Default::default()
-        },
-        platform: None,
-        drogue_free: false,
-    };
-    write_dataset(&spec, dir, Existing::Refuse, |_| {}).unwrap();
+    common::dataset(dir, 30, 5, LandmarkScheme::ImageAxis);
 }
 
 fn config(levels: usize) -> CascadeConfig {

@@ -3,34 +3,19 @@
 //! interrupted run resumes to the same model, and the folder loads back as a landmark model.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod common;
+
 use std::path::Path;
 
 use drogue_geometry::LandmarkScheme;
 use drogue_landmarks::{
     LandmarkModel, Lbf, LbfConfig, Split, is_lbf, load_labelled, load_lbf, train_lbf,
 };
-use drogue_synth::{DatasetSpec, Existing, Framing, SampleOptions, Scenario, write_dataset};
 
+/// The scheme LBF's mean shape makes sense in: landmark 1 always at the same image angle
+/// (major-axis labels flip with the ellipse's orientation).
 fn dataset(dir: &Path) {
-    let spec = DatasetSpec {
-        scenario: Scenario::preset("flight").unwrap(),
-        count: 60,
-        seed: 4,
-        options: SampleOptions {
-            framing: Framing::Crop {
-                size: 48,
-                margin: 0.25,
-            },
-            grey: true,
-            // The scheme LBF's mean shape makes sense in: landmark 1 always at the same
-            // image angle (major-axis labels flip with the ellipse's orientation).
-            scheme: LandmarkScheme::ImageAxis,
-            ..Default::default()
-        },
-        platform: None,
-        drogue_free: false,
-    };
-    write_dataset(&spec, dir, Existing::Refuse, |_| {}).unwrap();
+    common::dataset(dir, 60, 4, LandmarkScheme::ImageAxis);
 }
 
 fn config(stages: usize) -> LbfConfig {

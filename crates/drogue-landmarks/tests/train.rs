@@ -2,6 +2,8 @@
 //! same model, an interrupted run resumes to the same model, and models load back.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod common;
+
 use drogue_nn::ParamSet;
 use std::path::Path;
 
@@ -9,25 +11,9 @@ use drogue_landmarks::{
     Arch, Augmentation, ConvSpec, NetConfig, Split, Start, TrainConfig, landmark_error,
     load_labelled, load_model, train,
 };
-use drogue_synth::{DatasetSpec, Existing, Framing, SampleOptions, Scenario, write_dataset};
 
 fn dataset(dir: &Path) {
-    let spec = DatasetSpec {
-        scenario: Scenario::preset("flight").unwrap(),
-        count: 40,
-        seed: 1,
-        options: SampleOptions {
-            framing: Framing::Crop {
-                size: 48,
-                margin: 0.25,
-            },
-            grey: true,
-            ..Default::default()
-        },
-        platform: None,
-        drogue_free: false,
-    };
-    write_dataset(&spec, dir, Existing::Refuse, |_| {}).unwrap();
+    common::dataset(dir, 40, 1, drogue_geometry::LandmarkScheme::MajorAxis);
 }
 
 fn config(arch: Arch, iterations: u64) -> TrainConfig {

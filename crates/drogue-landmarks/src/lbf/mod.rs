@@ -15,17 +15,16 @@ mod ridge;
 mod train;
 mod tree;
 
-use std::collections::HashMap;
 use std::path::Path;
 
 use drogue_geometry::nalgebra::Point2;
 use drogue_geometry::{BoundingBox, LandmarkScheme};
-use drogue_nn::{NnError, ParamSet, Result, Tensor, load_weights, read_config, save_weights};
+use drogue_nn::{NnError, ParamSet, Result, Tensor, load_weights, read_config};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::data::{Augmentation, LabelledDrogue, denormalise, prepare};
-use crate::model::CONFIG_FILE;
+use crate::model::{CONFIG_FILE, config_arch, save_folder};
 
 pub use train::{LbfProgress, LbfState, train_lbf};
 
@@ -542,10 +541,7 @@ impl ParamSet for Lbf {
 /// assert!(!drogue_landmarks::is_lbf(dir.path()));
 /// ```
 pub fn is_lbf(dir: &Path) -> bool {
-    std::fs::read_to_string(dir.join(CONFIG_FILE))
-        .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        .is_some_and(|v| v.get("arch").and_then(|a| a.as_str()) == Some("lbf"))
+    config_arch(dir).as_deref() == Some("lbf")
 }
 
 /// Write an LBF model folder: `config.json` and `model.safetensors`, each atomically.
@@ -559,13 +555,7 @@ pub fn is_lbf(dir: &Path) -> bool {
 /// assert_eq!(drogue_landmarks::load_lbf(dir.path()).unwrap(), lbf);
 /// ```
 pub fn save_lbf(lbf: &Lbf, dir: &Path) -> Result<()> {
-    let metadata = HashMap::from([
-        ("arch".to_string(), "lbf".to_string()),
-        ("format".to_string(), "drogue-lbf 1".to_string()),
-    ]);
-    save_weights(lbf, dir, Some(metadata))?;
-    drogue_data::write_json_atomic(&dir.join(CONFIG_FILE), &lbf.config)?;
-    Ok(())
+    save_folder(lbf, &lbf.config, dir, "lbf", "drogue-lbf 1")
 }
 
 /// Read an LBF model folder written by [`save_lbf`] or by training: the configuration
