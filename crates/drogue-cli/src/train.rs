@@ -26,11 +26,12 @@ pub struct TrainArgs {
     data: Vec<PathBuf>,
 
     /// Method: the networks mpdcnn, sc1, sc2, flownet, smnet, svnet, smcnet, tnet, sdn, the
-    /// cascaded CNN cascnn, or the non-deep LBF cascade lbf (docs/NETWORK.md).
+    /// cascaded CNN cascnn, the cascaded FCN casfcn, or the non-deep LBF cascade lbf
+    /// (docs/NETWORK.md).
     #[arg(long, default_value = "mpdcnn", value_parser = |s: &str| s.parse::<Method>())]
     arch: Method,
 
-    /// The settings of LBF (--arch lbf) or of the cascaded CNN (--arch cascnn): a JSON file
+    /// The settings of LBF (--arch lbf) or of a cascade (--arch cascnn, casfcn): a JSON file
     /// naming only what it changes, e.g. {"stages": 6, "ridge": 0.1} or {"levels": [{"patch":
     /// 0.3, "shift": 0.05, "iterations": 2000}]}; fields and defaults in docs/NETWORK.md.
     #[arg(long, value_name = "FILE")]
@@ -111,26 +112,42 @@ pub enum Method {
     Network(Arch),
     /// The LBF cascade.
     Lbf,
-    /// The cascaded CNN.
-    Cascade,
+    /// The cascaded CNN or FCN.
+    Cascade(drogue_landmarks::CascadeArch),
+}
+
+/// What a cascade is called in messages.
+fn cascade_name(arch: drogue_landmarks::CascadeArch) -> &'static str {
+    match arch {
+        drogue_landmarks::CascadeArch::Cascnn => "the cascaded CNN",
+        drogue_landmarks::CascadeArch::Casfcn => "the cascaded FCN",
+    }
 }
 
 impl std::str::FromStr for Method {
     type Err = String;
     fn from_str(s: &str) -> std::result::Result<Self, String> {
-        match s {
-            "lbf" => return Ok(Method::Lbf),
-            "cascnn" => return Ok(Method::Cascade),
-            "cascnn-level1" | "cascnn-patch" => {
+        if s == "lbf" {
+            return Ok(Method::Lbf);
+        }
+        for cascade in drogue_landmarks::CascadeArch::ALL {
+            if s == cascade.name() {
+                return Ok(Method::Cascade(cascade));
+            }
+            if [cascade.level1(), cascade.refiner()]
+                .map(|a| a.name())
+                .contains(&s)
+            {
                 return Err(format!(
-                    "`{s}` is a part of the cascaded CNN: train the cascade with --arch cascnn"
+                    "`{s}` is a part of {}: train the cascade with --arch {}",
+                    cascade_name(cascade),
+                    cascade.name()
                 ));
             }
-            _ => {}
         }
         s.parse::<Arch>()
             .map(Method::Network)
-            .map_err(|e| format!("{e}, cascnn or lbf"))
+            .map_err(|e| format!("{e}, cascnn, casfcn or lbf"))
     }
 }
 
@@ -379,7 +396,7 @@ pub fn run(args: &TrainArgs) -> Result<ExitCode> {
         }
     }
     let arch = match args.arch {
-        Method::Lbf | Method::Cascade => None,
+        Method::Lbf | Method::Cascade(_) => None,
         Method::Network(arch) => Some(arch),
     };
     check_flags(args)?;
@@ -391,7 +408,7 @@ pub fn run(args: &TrainArgs) -> Result<ExitCode> {
         _ => None,
     };
     let cascade_config = match args.arch {
-        Method::Cascade => Some(cascade_config(args)?),
+        Method::Cascade(cascade) => Some(cascade_config(args, cascade)?),
         _ => None,
     };
     let mut train_set = Vec::new();
@@ -494,16 +511,15 @@ fn check_flags(args: &TrainArgs) -> Result<()> {
         given("--fine-tune", args.fine_tune.is_some()),
     ];
     match args.arch {
-        Method::Lbf | Method::Cascade => {
+        Method::Lbf | Method::Cascade(_) => {
             let used: Vec<String> = network_only.into_iter().flatten().collect();
             if !used.is_empty() {
                 bail!(
                     "{} train networks: {} takes its settings from --config (docs/NETWORK.md)",
                     used.join(", "),
-                    if args.arch == Method::Lbf {
-                        "LBF"
-                    } else {
-                        "the cascaded CNN"
+                    match args.arch {
+                        Method::Cascade(cascade) => cascade_name(cascade),
+                        _ => "LBF",
                     }
                 );
             }
@@ -511,7 +527,7 @@ fn check_flags(args: &TrainArgs) -> Result<()> {
         Method::Network(arch) => {
             if args.config.is_some() {
                 bail!(
-                    "--config holds the settings of LBF or the cascaded CNN (--arch lbf, cascnn); {} takes flags",
+                    "--config holds the settings of LBF or a cascade (--arch lbf, cascnn, casfcn); {} takes flags",
                     arch.name()
                 );
             }
@@ -551,10 +567,30 @@ fn settings_file<T: serde::de::DeserializeOwned + Default>(
     }
 }
 
-/// The cascaded CNN's settings: the defaults, the --config file's changes, then --input,
+/// A cascade's settings: the defaults, the --config file's changes, then --arch, --input,
 /// --seed and --jitter.
-fn cascade_config(args: &TrainArgs) -> Result<drogue_landmarks::CascadeConfig> {
-    let mut config: drogue_landmarks::CascadeConfig = settings_file(args, "cascaded CNN")?;
+fn cascade_config(
+    args: &TrainArgs,
+    arch: drogue_landmarks::CascadeArch,
+) -> Result<drogue_landmarks::CascadeConfig> {
+    let mut config: drogue_landmarks::CascadeConfig =
+        settings_file(args, &format!("{} cascade", arch.name()))?;
+    // `arch` may be left out (--arch chooses) but must not name the other cascade.
+    if let Some(path) = &args.config {
+        let named = std::fs::read_to_string(path)
+            .ok()
+            .and_then(|text| serde_json::from_str::<serde_json::Value>(&text).ok())
+            .and_then(|v| v.get("arch").cloned());
+        if named.is_some() && config.arch != arch {
+            bail!(
+                "{}: `arch` says {}, but --arch {} (leave `arch` out: --arch chooses the cascade)",
+                path.display(),
+                config.arch.name(),
+                arch.name()
+            );
+        }
+    }
+    config.arch = arch;
     config.input = args.input as usize;
     config.seed = args.seed;
     config.jitter = args.jitter;
@@ -562,7 +598,7 @@ fn cascade_config(args: &TrainArgs) -> Result<drogue_landmarks::CascadeConfig> {
     Ok(config)
 }
 
-/// Train the cascaded CNN into `args.out`: its first level (a network run with its own
+/// Train a cascade (CNN or FCN) into `args.out`: its first level (a network run with its own
 /// checkpoints in OUT/level1), then each refinement level (a checkpoint each).
 fn run_cascade(
     args: &TrainArgs,
@@ -573,7 +609,8 @@ fn run_cascade(
     let scheme = train_set.first().map(|d| d.scheme).unwrap_or_default();
     let config = drogue_landmarks::CascadeConfig { scheme, ..config };
     let total = config.level1_iterations + 48 * config.levels.len() as u64;
-    let bar = progress_bar(total, "{prefix:>8} [{bar:30}] {msg}, eta {eta}", "cascnn")?;
+    let name = config.arch.name();
+    let bar = progress_bar(total, "{prefix:>8} [{bar:30}] {msg}, eta {eta}", name)?;
     let started = std::time::Instant::now();
     let level1 = config.level1_iterations;
     let (cascade, state) = drogue_landmarks::train_cascade(
@@ -613,7 +650,7 @@ fn run_cascade(
     let seconds = started.elapsed().as_secs_f64();
     let validation_error = state.validation.last().map(|e| e.1).unwrap_or(f64::NAN);
     let record = json!({
-        "arch": "cascnn",
+        "arch": name,
         "command": std::env::args().collect::<Vec<_>>().join(" "),
         "seed": args.seed,
         "data": args.data,
@@ -627,7 +664,7 @@ fn run_cascade(
     });
     drogue_data::write_json_atomic(&args.out.join("training.json"), &record)?;
     eprintln!(
-        "cascnn: {} levels, validation landmark error e = {:.2} % → {}",
+        "{name}: {} levels, validation landmark error e = {:.2} % → {}",
         1 + cascade.config().levels.len(),
         100.0 * validation_error,
         args.out.display()

@@ -432,6 +432,66 @@ fn the_cascaded_cnn_trains_from_a_settings_file_and_is_evaluated() {
         ]),
         &["bad.json", "levels[0].shift"],
     );
+    // The cascaded FCN: the same settings, its own name in the record and the evaluation.
+    let fcn = root.path().join("casfcn");
+    let out = drogue(&[
+        "train",
+        "--data",
+        s(&data),
+        "--arch",
+        "casfcn",
+        "--input",
+        "48",
+        "--config",
+        &config,
+        "--out",
+        s(&fcn),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let record: Value =
+        serde_json::from_slice(&std::fs::read(fcn.join("training.json")).unwrap()).unwrap();
+    assert_eq!(record["arch"], "casfcn");
+    let out = drogue(&[
+        "eval",
+        "--data",
+        s(&data),
+        "--model",
+        s(&fcn),
+        "--split",
+        "all",
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["models"][0]["evaluation"]["arch"], "casfcn");
+    common::refused(
+        &drogue(&[
+            "train",
+            "--data",
+            s(&data),
+            "--arch",
+            "casfcn-patch",
+            "--out",
+            s(&root.path().join("r")),
+        ]),
+        &["--arch casfcn"],
+    );
+    // Settings naming the other cascade: refused, not silently overridden.
+    let other = common::settings(root.path(), "other.json", r#"{"arch": "casfcn"}"#);
+    common::refused(
+        &drogue(&[
+            "train",
+            "--data",
+            s(&data),
+            "--arch",
+            "cascnn",
+            "--config",
+            &other,
+            "--out",
+            s(&root.path().join("t")),
+        ]),
+        &["other.json", "casfcn"],
+    );
 }
 
 #[test]

@@ -5,7 +5,8 @@ use rayon::prelude::*;
 use drogue_geometry::INNER_LANDMARKS;
 use drogue_nn::{NnError, ParamSet, Result, ops};
 
-use crate::config::Part;
+use crate::config::{Part, Readout};
+use crate::heatmap;
 
 use crate::layers::{dense_backward, scatter_add};
 use crate::net::{Network, Workspace};
@@ -50,19 +51,33 @@ impl Network {
             }
             let [fc1, fc2] = &self.heads[hi];
             let [g1, g2] = &mut grads.heads[hi];
-            // fc2.
-            let d_hidden = &mut ws.scratch2;
-            dense_backward(fc2, g2, &cache.hidden, d_out, count, Some(d_hidden));
-            ops::through_tanh(d_hidden, &cache.hidden);
-            // fc1, into this head's input features.
-            dense_backward(
-                fc1,
-                g1,
-                &cache.input,
-                d_hidden,
-                count,
-                Some(&mut ws.d_input),
-            );
+            match h.readout {
+                Readout::Dense => {
+                    // fc2.
+                    let d_hidden = &mut ws.scratch2;
+                    dense_backward(fc2, g2, &cache.hidden, d_out, count, Some(d_hidden));
+                    ops::through_tanh(d_hidden, &cache.hidden);
+                    // fc1, into this head's input features.
+                    dense_backward(
+                        fc1,
+                        g1,
+                        &cache.input,
+                        d_hidden,
+                        count,
+                        Some(&mut ws.d_input),
+                    );
+                }
+                Readout::Heatmap(map) => heatmap::backward(
+                    (fc1, fc2),
+                    (g1, g2),
+                    map,
+                    count,
+                    &cache.output,
+                    d_out,
+                    &mut cache.heatmap,
+                    &mut ws.d_input,
+                ),
+            }
             scatter_add(
                 &ws.d_input,
                 &h.sources,

@@ -43,13 +43,59 @@ const LANDMARKS: usize = 48;
 /// The first level's folder inside a cascade's folder.
 pub const LEVEL1_DIR: &str = "level1";
 
-/// The `arch` of a cascade folder's configuration: always `cascnn`.
+/// Which cascade: the `arch` of a cascade folder's configuration.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum CascadeArch {
-    /// The cascaded CNN.
+    /// The cascaded CNN: fully connected heads.
     #[default]
     Cascnn,
+    /// The cascaded FCN: the same cascade with fully convolutional heads (1 × 1
+    /// convolutions into score maps read by a soft-argmax).
+    Casfcn,
+}
+
+impl CascadeArch {
+    /// Both cascades.
+    pub const ALL: [CascadeArch; 2] = [CascadeArch::Cascnn, CascadeArch::Casfcn];
+
+    /// The name in files and on the command line.
+    ///
+    /// ```
+    /// assert_eq!(drogue_landmarks::CascadeArch::Casfcn.name(), "casfcn");
+    /// ```
+    pub fn name(&self) -> &'static str {
+        match self {
+            CascadeArch::Cascnn => "cascnn",
+            CascadeArch::Casfcn => "casfcn",
+        }
+    }
+
+    /// The first level's architecture.
+    ///
+    /// ```
+    /// use drogue_landmarks::{Arch, CascadeArch};
+    /// assert_eq!(CascadeArch::Casfcn.level1(), Arch::Casfcn);
+    /// ```
+    pub fn level1(&self) -> Arch {
+        match self {
+            CascadeArch::Cascnn => Arch::Cascnn,
+            CascadeArch::Casfcn => Arch::Casfcn,
+        }
+    }
+
+    /// The refinement networks' architecture.
+    ///
+    /// ```
+    /// use drogue_landmarks::{Arch, CascadeArch};
+    /// assert_eq!(CascadeArch::Cascnn.refiner(), Arch::CascnnPatch);
+    /// ```
+    pub fn refiner(&self) -> Arch {
+        match self {
+            CascadeArch::Cascnn => Arch::CascnnPatch,
+            CascadeArch::Casfcn => Arch::CasfcnPatch,
+        }
+    }
 }
 
 /// One refinement level.
@@ -71,7 +117,8 @@ pub struct CascadeLevel {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct CascadeConfig {
-    /// Always `cascnn`: tells a cascade's folder from a network's.
+    /// `cascnn` or `casfcn`: which cascade, and what tells a cascade's folder from a
+    /// network's.
     pub arch: CascadeArch,
     /// Side of the first level's input crop, pixels.
     pub input: usize,
@@ -189,7 +236,7 @@ impl CascadeConfig {
 
     /// The first level's network configuration.
     fn level1(&self) -> NetConfig {
-        let mut c = NetConfig::preset(Arch::Cascnn);
+        let mut c = NetConfig::preset(self.arch.level1());
         if self.input != c.input {
             c.convs[0].kernel = ((self.input as f64 / 64.0) * 5.0).round().clamp(2.0, 7.0) as usize;
             c.input = self.input;
@@ -209,7 +256,7 @@ impl CascadeConfig {
                 .wrapping_add(1000 * (level as u64 + 1))
                 .wrapping_add(landmark as u64),
             scheme: self.scheme,
-            ..NetConfig::preset(Arch::CascnnPatch)
+            ..NetConfig::preset(self.arch.refiner())
         }
     }
 }
@@ -426,14 +473,20 @@ impl Cascade {
     }
 }
 
-/// Whether the folder `dir` holds a cascade (its `config.json` says `"arch": "cascnn"`).
+/// Whether the folder `dir` holds a cascade (its `config.json` says `"arch": "cascnn"` or
+/// `"casfcn"`).
 ///
 /// ```
 /// let dir = tempfile::tempdir().unwrap();
 /// assert!(!drogue_landmarks::is_cascade(dir.path()));
 /// ```
 pub fn is_cascade(dir: &Path) -> bool {
-    config_arch(dir).as_deref() == Some("cascnn")
+    config_arch(dir).is_some_and(|arch| is_cascade_arch(&arch))
+}
+
+/// Whether `arch` (a folder's `config.json` `arch`) names a cascade.
+pub(crate) fn is_cascade_arch(arch: &str) -> bool {
+    CascadeArch::ALL.iter().any(|a| a.name() == arch)
 }
 
 /// Write the refinement levels and the configuration of `cascade` into `dir` (the first
@@ -443,7 +496,7 @@ fn save_levels(cascade: &Cascade, dir: &Path) -> Result<()> {
         &cascade.refiners,
         &cascade.config,
         dir,
-        "cascnn",
+        cascade.config.arch.name(),
         "drogue-cascade 1",
     )
 }
@@ -465,12 +518,15 @@ pub fn load_cascade(dir: &Path) -> Result<Cascade> {
     })?;
     let mut cascade = Cascade::new(config)?;
     let level1 = load_model(&dir.join(LEVEL1_DIR))?;
-    if level1.config().arch != Arch::Cascnn {
+    let expected = cascade.config.arch.level1();
+    if level1.config().arch != expected {
         return Err(NnError::Model {
             path: dir.join(LEVEL1_DIR).join(CONFIG_FILE),
             message: format!(
-                "is a {} network, a cascade's first level is cascnn-level1",
-                level1.config().arch.name()
+                "is a {} network, a {} cascade's first level is {}",
+                level1.config().arch.name(),
+                cascade.config.arch.name(),
+                expected.name()
             ),
         });
     }
@@ -695,7 +751,13 @@ pub fn train_cascade(
 /// e (equation 16) of the cascade's first `levels` refinement levels on `drogues`.
 fn cascade_error(cascade: &Cascade, drogues: &[LabelledDrogue], levels: usize) -> Result<f64> {
     let predicted = cascade.predict_levels(drogues, levels)?;
-    Ok(evaluate_predictions("cascnn", [true, true], &predicted, drogues)?.landmark_error)
+    Ok(evaluate_predictions(
+        cascade.config.arch.name(),
+        [true, true],
+        &predicted,
+        drogues,
+    )?
+    .landmark_error)
 }
 
 /// Train the refinement network of `landmark` at refinement level `level` on patches

@@ -6,6 +6,8 @@ use serde::{Deserialize, Serialize};
 use drogue_geometry::{INNER_LANDMARKS, LandmarkScheme, OUTER_LANDMARKS};
 use drogue_nn::{NnError, Result};
 
+pub(crate) use crate::heatmap::MapShape;
+
 /// Which network.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -39,11 +41,20 @@ pub enum Arch {
     /// around one landmark, one head for that landmark's position in the patch.
     #[serde(rename = "cascnn-patch")]
     CascnnPatch,
+    /// The cascaded FCN's first level (Table II): the cascaded CNN's trunk without its last
+    /// pooling, its fully connected layers as 1 × 1 convolutions giving one score map per
+    /// landmark, read by a spatial soft-argmax.
+    #[serde(rename = "casfcn-level1")]
+    Casfcn,
+    /// A refinement network of the cascaded FCN: the cascaded CNN's patch trunk without its
+    /// last pooling, one score map read by a soft-argmax.
+    #[serde(rename = "casfcn-patch")]
+    CasfcnPatch,
 }
 
 impl Arch {
     /// All architectures, MPDCNN first.
-    pub const ALL: [Arch; 11] = [
+    pub const ALL: [Arch; 13] = [
         Arch::Mpdcnn,
         Arch::Sc1,
         Arch::Sc2,
@@ -55,6 +66,8 @@ impl Arch {
         Arch::Sdn,
         Arch::Cascnn,
         Arch::CascnnPatch,
+        Arch::Casfcn,
+        Arch::CasfcnPatch,
     ];
 
     /// The name used in files and on the command line.
@@ -75,6 +88,8 @@ impl Arch {
             Arch::Sdn => "sdn",
             Arch::Cascnn => "cascnn-level1",
             Arch::CascnnPatch => "cascnn-patch",
+            Arch::Casfcn => "casfcn-level1",
+            Arch::CasfcnPatch => "casfcn-patch",
         }
     }
 
@@ -85,7 +100,7 @@ impl Arch {
     /// assert!(!drogue_landmarks::Arch::Sc2.predicts_inner());
     /// ```
     pub fn predicts_inner(&self) -> bool {
-        !matches!(self, Arch::Sc2 | Arch::CascnnPatch)
+        !matches!(self, Arch::Sc2 | Arch::CascnnPatch | Arch::CasfcnPatch)
     }
 
     /// Whether it predicts the 32 rim landmarks.
@@ -94,7 +109,18 @@ impl Arch {
     /// assert!(!drogue_landmarks::Arch::Sc1.predicts_outer());
     /// ```
     pub fn predicts_outer(&self) -> bool {
-        !matches!(self, Arch::Sc1 | Arch::CascnnPatch)
+        !matches!(self, Arch::Sc1 | Arch::CascnnPatch | Arch::CasfcnPatch)
+    }
+
+    /// Whether its heads are fully convolutional: 1 × 1 convolutions into one score map
+    /// per landmark, read by a soft-argmax (the cascaded FCN's networks).
+    ///
+    /// ```
+    /// assert!(drogue_landmarks::Arch::Casfcn.is_fully_convolutional());
+    /// assert!(!drogue_landmarks::Arch::Cascnn.is_fully_convolutional());
+    /// ```
+    pub fn is_fully_convolutional(&self) -> bool {
+        matches!(self, Arch::Casfcn | Arch::CasfcnPatch)
     }
 }
 
@@ -255,8 +281,10 @@ impl NetConfig {
     /// first two groups (64 → 58 → 29 → 23 → 11 → 5); the cascaded CNN's first level is the
     /// four-convolution trunk with its last convolution's features only (Sun et al.'s fc1
     /// reads conv4), its refinement networks conv 20 4×4 and 40 3×3, both pooled, on a
-    /// 16 × 16 patch (16 → 13 → 6 → 4 → 2) with 60 hidden units. The choices where the
-    /// papers are silent are in docs/NETWORK.md.
+    /// 16 × 16 patch (16 → 13 → 6 → 4 → 2) with 60 hidden units; the cascaded FCN's
+    /// networks are those trunks without their last pooling (64 → … → 12 → 10 and
+    /// 16 → 6 → 4), with 120 and 60 channels in the 1 × 1 convolution that replaces `fc1`.
+    /// The choices where the papers are silent are in docs/NETWORK.md.
     ///
     /// ```
     /// use drogue_landmarks::{Arch, NetConfig};
@@ -277,6 +305,19 @@ impl NetConfig {
                 vec![ConvSpec::new(20, 4), ConvSpec::new(40, 3).pooled(true)],
                 Features::Last,
             ),
+            Arch::Casfcn => (
+                vec![
+                    ConvSpec::new(20, 5).pooled(true),
+                    ConvSpec::new(40, 3).pooled(true),
+                    ConvSpec::new(60, 3).pooled(false),
+                    ConvSpec::new(80, 3).pooled(false),
+                ],
+                Features::Last,
+            ),
+            Arch::CasfcnPatch => (
+                vec![ConvSpec::new(20, 4).pooled(true), ConvSpec::new(40, 3)],
+                Features::Last,
+            ),
             Arch::Sdn => (
                 [12, 24, 48]
                     .into_iter()
@@ -290,7 +331,7 @@ impl NetConfig {
             _ => (sun_convs([5, 3, 3, 3]), Features::LastTwo),
         };
         let (input, hidden) = match arch {
-            Arch::CascnnPatch => (16, 60),
+            Arch::CascnnPatch | Arch::CasfcnPatch => (16, 60),
             _ => (64, 120),
         };
         Self {
@@ -428,6 +469,12 @@ impl NetConfig {
                 c.kernel
             )));
         }
+        if self.arch.is_fully_convolutional() && self.features != Features::Last {
+            return Err(NnError::Config(format!(
+                "features `last-two`: a {} network's head reads its last map only (features `last`)",
+                self.arch.name()
+            )));
+        }
         let shape = self.shape()?;
         let layout = Layout::of(self, &shape);
         let conv: u128 = (0..self.convs.len())
@@ -440,8 +487,8 @@ impl NetConfig {
             .heads
             .iter()
             .map(|h| {
-                (self.hidden as u128) * (h.features as u128 + 1)
-                    + (h.outputs as u128) * (self.hidden as u128 + 1)
+                (self.hidden as u128) * (h.first_inputs() as u128 + 1)
+                    + (h.second_outputs() as u128) * (self.hidden as u128 + 1)
             })
             .sum();
         let total = conv * layout.branches.len() as u128 + heads;
@@ -476,7 +523,11 @@ impl NetConfig {
         let heads: u64 = layout
             .heads
             .iter()
-            .map(|h| (h.features * self.hidden + self.hidden * h.outputs) as u64)
+            .map(|h| {
+                (h.positions()
+                    * (h.first_inputs() * self.hidden + self.hidden * h.second_outputs()))
+                    as u64
+            })
             .sum();
         Ok(branch * layout.branches.len() as u64 + heads)
     }
@@ -503,6 +554,16 @@ impl Part {
     }
 }
 
+/// How a head reads its features.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Readout {
+    /// `fc1` (tanh) and `fc2` on the flattened features.
+    Dense,
+    /// Two 1 × 1 convolutions over the map (tanh between) into one score map per landmark,
+    /// each read by a soft-argmax ([`crate::heatmap`]).
+    Heatmap(MapShape),
+}
+
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct HeadLayout {
     pub(crate) name: &'static str,
@@ -511,9 +572,34 @@ pub(crate) struct HeadLayout {
     pub(crate) features: usize,
     pub(crate) part: Part,
     pub(crate) outputs: usize,
+    pub(crate) readout: Readout,
 }
 
 impl HeadLayout {
+    /// Inputs of the head's first layer (a cell's channels for a heatmap head).
+    pub(crate) fn first_inputs(&self) -> usize {
+        match self.readout {
+            Readout::Dense => self.features,
+            Readout::Heatmap(map) => map.channels,
+        }
+    }
+
+    /// Outputs of the head's second layer (one score per landmark for a heatmap head).
+    pub(crate) fn second_outputs(&self) -> usize {
+        match self.readout {
+            Readout::Dense => self.outputs,
+            Readout::Heatmap(_) => self.outputs / 2,
+        }
+    }
+
+    /// Positions the head's layers run at (a heatmap head's every cell).
+    pub(crate) fn positions(&self) -> usize {
+        match self.readout {
+            Readout::Dense => 1,
+            Readout::Heatmap(map) => map.area(),
+        }
+    }
+
     /// Where this head's values start in a sample's 96 landmark values.
     pub(crate) fn offset(&self) -> usize {
         match self.part {
@@ -538,6 +624,17 @@ impl Layout {
             sources,
             part,
             outputs: part.outputs(),
+            readout: Readout::Dense,
+        };
+        // A fully convolutional head reads the last tap's map (`validate` allows it only
+        // with `Features::Last` and one branch).
+        let map = MapShape {
+            channels: s.taps.last().map_or(0, |t| t.channels),
+            side: s.sides.last().copied().unwrap_or(0),
+        };
+        let heatmap = |name, part: Part| HeadLayout {
+            readout: Readout::Heatmap(map),
+            ..head(name, vec![0], part)
         };
         match config.arch {
             Arch::Mpdcnn => Layout {
@@ -584,6 +681,14 @@ impl Layout {
             Arch::CascnnPatch => Layout {
                 branches: vec!["trunk"],
                 heads: vec![head("head", vec![0], Part::Point)],
+            },
+            Arch::Casfcn => Layout {
+                branches: vec!["trunk"],
+                heads: vec![heatmap("head", Part::All)],
+            },
+            Arch::CasfcnPatch => Layout {
+                branches: vec!["trunk"],
+                heads: vec![heatmap("head", Part::Point)],
             },
         }
     }

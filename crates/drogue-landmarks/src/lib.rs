@@ -11,6 +11,7 @@ mod cascade;
 mod config;
 mod data;
 mod eval;
+mod heatmap;
 mod infer;
 mod layers;
 mod lbf;

@@ -8,7 +8,7 @@ use drogue_geometry::nalgebra::Point2;
 use drogue_geometry::{BoundingBox, LandmarkScheme};
 use drogue_nn::Result;
 
-use crate::cascade::{Cascade, load_cascade};
+use crate::cascade::{Cascade, is_cascade_arch, load_cascade};
 use crate::data::LabelledDrogue;
 use crate::eval::{Evaluation, evaluate_predictions};
 use crate::lbf::{Lbf, load_lbf};
@@ -41,7 +41,7 @@ impl LandmarkModel {
         // One read of the config picks the loader; each loader reads it in full.
         match config_arch(dir).as_deref() {
             Some("lbf") => load_lbf(dir).map(LandmarkModel::Lbf),
-            Some("cascnn") => load_cascade(dir).map(LandmarkModel::Cascade),
+            Some(arch) if is_cascade_arch(arch) => load_cascade(dir).map(LandmarkModel::Cascade),
             _ => load_model(dir).map(LandmarkModel::Network),
         }
     }
@@ -57,7 +57,7 @@ impl LandmarkModel {
         match self {
             LandmarkModel::Network(n) => n.config().arch.name(),
             LandmarkModel::Lbf(_) => "lbf",
-            LandmarkModel::Cascade(_) => "cascnn",
+            LandmarkModel::Cascade(c) => c.config().arch.name(),
         }
     }
 

@@ -20,6 +20,8 @@
 //! | `smcnet` | inner, outer (one conv each) | one head on both branches' features |
 //! | `tnet` | inner, outer (two convs each) | one head on both branches' features |
 //! | `sdn` | trunk (nine convs) | one head regressing all 48 landmarks |
+//! | `cascnn-level1`, `cascnn-patch` | trunk | one head: all 48 landmarks, or one in a patch |
+//! | `casfcn-level1`, `casfcn-patch` | trunk (last stage unpooled) | one fully convolutional head: 1 × 1 convolutions into a score map per landmark, read by a soft-argmax ([`crate::heatmap`]) |
 //!
 //! Layer names are the checkpoint keys: `inner.conv1.weight`, `outer_head.fc2.bias`, …
 
@@ -28,7 +30,8 @@ use std::sync::Arc;
 use drogue_nn::{FastCache, Kernels, NnError, ParamSet, Result, Tensor, ops};
 use rand::{RngExt, SeedableRng};
 
-use crate::config::{BranchShape, Layout, NetConfig};
+use crate::config::{BranchShape, Layout, NetConfig, Readout};
+use crate::heatmap::{self, HeatmapCache};
 use crate::layers::{Conv, Dense, dense_forward, gather};
 use crate::packed::{Buffers, Packed, Parts, run_packed};
 
@@ -106,6 +109,8 @@ pub(crate) struct HeadCache {
     pub(crate) input: Vec<f32>,
     pub(crate) hidden: Vec<f32>,
     pub(crate) output: Vec<f32>,
+    /// A heatmap head's values (the two fields above stay empty).
+    pub(crate) heatmap: HeatmapCache,
 }
 
 fn uniform_init(rng: &mut rand_chacha::ChaCha8Rng, n: usize, fan_in: usize) -> Vec<f32> {
@@ -152,17 +157,18 @@ impl Network {
             .heads
             .iter()
             .map(|h| {
+                let (inputs, outputs) = (h.first_inputs(), h.second_outputs());
                 let fc1 = Dense {
-                    weight: uniform_init(&mut rng, config.hidden * h.features, h.features),
-                    bias: uniform_init(&mut rng, config.hidden, h.features),
-                    inputs: h.features,
+                    weight: uniform_init(&mut rng, config.hidden * inputs, inputs),
+                    bias: uniform_init(&mut rng, config.hidden, inputs),
+                    inputs,
                     outputs: config.hidden,
                 };
                 let fc2 = Dense {
-                    weight: uniform_init(&mut rng, h.outputs * config.hidden, config.hidden),
-                    bias: uniform_init(&mut rng, h.outputs, config.hidden),
+                    weight: uniform_init(&mut rng, outputs * config.hidden, config.hidden),
+                    bias: uniform_init(&mut rng, outputs, config.hidden),
                     inputs: config.hidden,
-                    outputs: h.outputs,
+                    outputs,
                 };
                 [fc1, fc2]
             })
@@ -426,15 +432,28 @@ impl Network {
                 &mut cache.input,
             );
             let [fc1, fc2] = layers;
-            dense_forward(fc1, &cache.input, n, &mut cache.hidden);
-            ops::tanh_in_place(&mut cache.hidden);
-            dense_forward(fc2, &cache.hidden, n, &mut cache.output);
+            match h.readout {
+                Readout::Dense => {
+                    dense_forward(fc1, &cache.input, n, &mut cache.hidden);
+                    ops::tanh_in_place(&mut cache.hidden);
+                    dense_forward(fc2, &cache.hidden, n, &mut cache.output);
+                }
+                Readout::Heatmap(map) => heatmap::forward(
+                    (fc1, fc2),
+                    map,
+                    &cache.input,
+                    n,
+                    &mut cache.heatmap,
+                    &mut cache.output,
+                ),
+            }
         }
     }
 }
 
 /// Layer names are the checkpoint keys: `{branch}.conv{i}.{weight|bias}` for the branches,
-/// then `{head}.fc{i}.{weight|bias}` for the heads.
+/// then `{head}.fc{i}.{weight|bias}` for the heads (`{head}.pointwise{i}.…`, shaped as
+/// 1 × 1 convolutions, for a fully convolutional head).
 ///
 /// ```
 /// use drogue_landmarks::{Arch, NetConfig, Network};
@@ -463,14 +482,22 @@ impl ParamSet for Network {
             }
         }
         for (h, layers) in self.layout.heads.iter().zip(&self.heads) {
+            let (layer, pointwise) = match h.readout {
+                Readout::Dense => ("fc", false),
+                Readout::Heatmap(_) => ("pointwise", true),
+            };
             for (i, d) in layers.iter().enumerate() {
+                let mut shape = vec![d.outputs, d.inputs];
+                if pointwise {
+                    shape.extend([1, 1]);
+                }
                 out.push(Tensor {
-                    name: format!("{}.fc{}.weight", h.name, i + 1),
-                    shape: vec![d.outputs, d.inputs],
+                    name: format!("{}.{layer}{}.weight", h.name, i + 1),
+                    shape,
                     values: &d.weight,
                 });
                 out.push(Tensor {
-                    name: format!("{}.fc{}.bias", h.name, i + 1),
+                    name: format!("{}.{layer}{}.bias", h.name, i + 1),
                     shape: vec![d.outputs],
                     values: &d.bias,
                 });
@@ -515,6 +542,8 @@ mod tests {
             (Arch::Sdn, 223_488, 19.8),
             (Arch::Cascnn, 238_036, 11.4),
             (Arch::CascnnPatch, 17_362, 0.18),
+            (Arch::Casfcn, 88_228, 16.4),
+            (Arch::CasfcnPatch, 10_101, 0.21),
         ];
         for (arch, parameters, mega_macs) in sizes {
             let config = NetConfig::preset(arch);
@@ -541,5 +570,49 @@ mod tests {
             assert!(sample[..2].iter().all(|v| v.is_finite()));
             assert!(sample[2..].iter().all(|v| v.is_nan()));
         }
+        // The cascaded FCN's trunks keep a map: 10 × 10 and 4 × 4 cells.
+        let level1 = NetConfig::preset(Arch::Casfcn).shape().unwrap();
+        assert_eq!(level1.sides, [64, 30, 14, 12, 10]);
+        let patch = NetConfig::preset(Arch::CasfcnPatch).shape().unwrap();
+        assert_eq!(patch.sides, [16, 6, 4]);
+    }
+
+    /// A fully convolutional head's outputs are expected cell positions: inside the grid's
+    /// span, the centre for a map of equal scores, and not the fully connected head's.
+    #[test]
+    fn a_fully_convolutional_head_reads_positions_inside_its_grid() {
+        let mut net = Network::new(NetConfig::preset(Arch::Casfcn)).unwrap();
+        let images: Vec<f32> = (0..3 * 64 * 64)
+            .map(|i| ((i * 37) % 101) as f32 / 100.0)
+            .collect();
+        let out = net.forward(&images, 3, &mut Workspace::default()).unwrap();
+        assert!(
+            out.values.iter().all(|v| (0.05..=0.95).contains(v)),
+            "{:?}",
+            &out.values[..8]
+        );
+        // Zero scores everywhere: every landmark reads the grid's centre.
+        net.heads[0][1].weight.fill(0.0);
+        net.heads[0][1].bias.fill(0.0);
+        net.fast.reset();
+        let out = net
+            .forward(&images[..64 * 64], 1, &mut Workspace::default())
+            .unwrap();
+        assert!(
+            out.values.iter().all(|v| (v - 0.5).abs() < 1e-5),
+            "{:?}",
+            &out.values[..8]
+        );
+        let names: Vec<String> = net.parameters().into_iter().map(|(n, _)| n).collect();
+        assert!(
+            names.contains(&"head.pointwise2.weight".to_string()),
+            "{names:?}"
+        );
+        let shapes = net.tensors();
+        let w = shapes
+            .iter()
+            .find(|t| t.name == "head.pointwise1.weight")
+            .unwrap();
+        assert_eq!(w.shape, [120, 80, 1, 1]);
     }
 }

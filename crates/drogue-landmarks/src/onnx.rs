@@ -7,14 +7,17 @@
 //! fourth convolution of its branches, then `Gemm` → `Tanh` → `Gemm`; the output `landmarks`
 //! `[N, K]` is the heads' outputs side by side (equation 4's box-normalised `x, y` pairs:
 //! K = 96 — 16 hub then 32 rim landmarks — for MPDCNN, FlowNet and SMNet; 32 for SC1, 64 for
-//! SC2). Node and initialiser names are the checkpoint keys.
+//! SC2). Other trunks hand their last stage on alone; a fully convolutional head (the
+//! cascaded FCN's) runs `Conv 1×1` → `Tanh` → `Conv 1×1` on the last map, `Softmax` over
+//! each landmark's cells and `MatMul` by the cells' positions. Node and initialiser names
+//! are the checkpoint keys.
 //!
 //! The protobuf is written here directly (a few message types of `onnx.proto`), so the
 //! export needs no dependency.
 
 use drogue_nn::ParamSet;
 
-use crate::config::Part;
+use crate::config::{MapShape, Part, Readout};
 use crate::net::Network;
 
 /// ONNX IR version 7 goes with opset 13.
@@ -22,6 +25,8 @@ const IR_VERSION: i64 = 7;
 const OPSET: i64 = 13;
 /// `TensorProto.DataType.FLOAT`.
 const FLOAT: i64 = 1;
+/// `TensorProto.DataType.INT64`.
+const INT64: i64 = 7;
 
 /// A protobuf message being written.
 #[derive(Default)]
@@ -102,6 +107,14 @@ fn tensor(name: &str, dims: &[usize], values: &[f32]) -> Message {
     t
 }
 
+fn int64_tensor(name: &str, values: &[i64]) -> Message {
+    let mut t = Message::default();
+    t.int(1, values.len() as i64).int(2, INT64).string(8, name);
+    let raw: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+    t.bytes(9, &raw);
+    t
+}
+
 /// `ValueInfoProto` of a float tensor; `None` dimensions are the symbolic batch `N`.
 fn value_info(name: &str, dims: &[Option<usize>]) -> Message {
     let mut shape = Message::default();
@@ -123,6 +136,70 @@ fn value_info(name: &str, dims: &[Option<usize>]) -> Message {
 }
 
 impl Network {
+    /// A fully convolutional head's nodes on the map `x`: `Conv 1×1` → `Tanh` → `Conv 1×1`
+    /// (one score map per landmark), `Flatten` to one row per landmark, `Softmax` over the
+    /// cells, `MatMul` by the cells' normalised positions, `Reshape` to `[N, outputs]`.
+    /// Returns the output's name.
+    fn heatmap_nodes(
+        &self,
+        head: &str,
+        x: &str,
+        map: MapShape,
+        outputs: usize,
+        graph: &mut Message,
+        nodes: &mut Vec<Message>,
+    ) -> String {
+        let mut x = x.to_string();
+        for i in 1..=2 {
+            let layer = format!("{head}.pointwise{i}");
+            let (w, b) = (format!("{layer}.weight"), format!("{layer}.bias"));
+            nodes.push(node(
+                "Conv",
+                &layer,
+                &[&x, &w, &b],
+                &layer,
+                &[ints_attribute("kernel_shape", &[1, 1])],
+            ));
+            x = layer;
+            if i == 1 {
+                let tanh = format!("{x}.tanh");
+                nodes.push(node("Tanh", &tanh, &[&x], &tanh, &[]));
+                x = tanh;
+            }
+        }
+        let rows = format!("{head}.scores");
+        nodes.push(node(
+            "Flatten",
+            &rows,
+            &[&x],
+            &rows,
+            &[int_attribute("axis", 2)],
+        ));
+        let softmax = format!("{head}.softmax");
+        nodes.push(node(
+            "Softmax",
+            &softmax,
+            &[&rows],
+            &softmax,
+            &[int_attribute("axis", 1)],
+        ));
+        let grid = format!("{head}.grid");
+        let cells: Vec<f32> = (0..map.area())
+            .flat_map(|a| {
+                let (x, y) = map.cell(a);
+                [x, y]
+            })
+            .collect();
+        graph.message(5, &tensor(&grid, &[map.area(), 2], &cells));
+        let points = format!("{head}.points");
+        nodes.push(node("MatMul", &points, &[&softmax, &grid], &points, &[]));
+        let shape = format!("{head}.shape");
+        graph.message(5, &int64_tensor(&shape, &[-1, outputs as i64]));
+        let out = format!("{head}.landmarks");
+        nodes.push(node("Reshape", &out, &[&points, &shape], &out, &[]));
+        out
+    }
+
     /// The network as an ONNX model (the bytes of a `.onnx` file); see the module docs.
     ///
     /// ```
@@ -147,8 +224,9 @@ impl Network {
         ];
         let mut nodes = Vec::new();
         // Per branch, the names of its flattened features (Flat3 and Flat4 in the paper's
-        // networks: `flat{i}` is conv i's stage output).
+        // networks: `flat{i}` is conv i's stage output), and of its last tapped map.
         let mut flats: Vec<Vec<String>> = Vec::new();
+        let mut maps: Vec<String> = Vec::new();
         for (branch, convs) in self.layout.branches.iter().zip(&self.branches) {
             let mut x = "image".to_string();
             let mut taps = Vec::new();
@@ -174,6 +252,7 @@ impl Network {
                     x = pooled;
                 }
                 if self.shape.taps.iter().any(|t| t.conv == i) {
+                    maps.push(x.clone());
                     let flat = format!("{branch}.flat{}", i + 1);
                     nodes.push(node(
                         "Flatten",
@@ -190,6 +269,19 @@ impl Network {
         let mut head_outputs = Vec::new();
         let mut outputs = 0;
         for h in &self.layout.heads {
+            if let Readout::Heatmap(map) = h.readout {
+                let x = self.heatmap_nodes(
+                    h.name,
+                    &maps[h.sources[0]],
+                    map,
+                    h.outputs,
+                    &mut graph,
+                    &mut nodes,
+                );
+                outputs += h.outputs;
+                head_outputs.push((h.part, x));
+                continue;
+            }
             let sources: Vec<&str> = h
                 .sources
                 .iter()

@@ -7,7 +7,8 @@ use drogue_nn::kernels::{
 };
 use drogue_nn::{Kernels, ops};
 
-use crate::config::{BranchShape, Layout};
+use crate::config::{BranchShape, Layout, Readout};
+use crate::heatmap::{self, HeatmapCache};
 use crate::layers::{Conv, Dense};
 
 /// The parts of a network that its packing reads.
@@ -69,6 +70,7 @@ struct HeadPlan {
     width: usize,
     /// Where its values go in the 96.
     offset: usize,
+    readout: Readout,
 }
 
 /// A network's weights packed for the kernels, and the sizes of the buffers they need.
@@ -113,14 +115,16 @@ impl Packed {
         for (h, [fc1, _]) in network.layout.heads.iter().zip(network.heads) {
             let first = *h.sources.first()?;
             if h.sources.iter().enumerate().any(|(i, b)| *b != first + i)
-                || fc1.inputs != per_branch * h.sources.len()
+                || h.features != per_branch * h.sources.len()
+                || fc1.inputs != h.first_inputs()
             {
                 return None;
             }
             heads.push(HeadPlan {
                 start: first * per_branch,
-                width: fc1.inputs,
+                width: h.features,
                 offset: h.offset(),
+                readout: h.readout,
             });
         }
         let b0 = branches.first()?;
@@ -158,6 +162,8 @@ pub(crate) struct Buffers {
     maps: [Vec<f32>; 2],
     features: Vec<f32>,
     hidden: Vec<f32>,
+    /// A heatmap head's values and output.
+    heatmap: (HeatmapCache, Vec<f32>),
 }
 
 impl Buffers {
@@ -195,6 +201,7 @@ pub(crate) fn run_packed(
         maps,
         features,
         hidden,
+        heatmap: (heatmap_cache, heatmap_out),
     } = buffers;
     let input: &[f32] = input;
     for (bi, layers) in packed.branches.iter().enumerate() {
@@ -212,8 +219,13 @@ pub(crate) fn run_packed(
         }
     }
     for (i, (plan, [fc1, fc2])) in packed.heads.iter().zip(heads).enumerate() {
-        let h = &mut hidden[i * units..(i + 1) * units];
         let x = &features[plan.start..plan.start + plan.width];
+        if let Readout::Heatmap(map) = plan.readout {
+            heatmap::forward((fc1, fc2), map, x, 1, heatmap_cache, heatmap_out);
+            out[plan.offset..plan.offset + heatmap_out.len()].copy_from_slice(heatmap_out);
+            continue;
+        }
+        let h = &mut hidden[i * units..(i + 1) * units];
         dense(packed.kernels, &fc1.weight, &fc1.bias, x, h);
         for v in h.iter_mut() {
             *v = ops::tanh(*v);

@@ -1,6 +1,6 @@
 //! The cascaded CNN end to end on a few generated samples: it trains, loads back as a
 //! landmark model, an interrupted run resumes (and may add a level) to the same cascade,
-//! and other settings are refused.
+//! and other settings are refused; the cascaded FCN trains and loads the same way.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod common;
@@ -9,8 +9,8 @@ use std::path::Path;
 
 use drogue_geometry::LandmarkScheme;
 use drogue_landmarks::{
-    CascadeConfig, CascadeLevel, LandmarkModel, Split, is_cascade, load_cascade, load_labelled,
-    train_cascade,
+    Arch, CascadeArch, CascadeConfig, CascadeLevel, LandmarkModel, Split, is_cascade, load_cascade,
+    load_labelled, train_cascade,
 };
 
 fn dataset(dir: &Path) {
@@ -105,4 +105,55 @@ fn a_tiny_cascade_trains_loads_and_resumes() {
     .unwrap_err()
     .to_string();
     assert!(e.contains("nothing to resume"), "{e}");
+}
+
+#[test]
+fn a_tiny_cascaded_fcn_trains_and_loads_with_its_own_networks() {
+    let root = tempfile::tempdir().unwrap();
+    dataset(&root.path().join("data"));
+    let (drogues, _) = load_labelled(&root.path().join("data")).unwrap();
+    let (train_set, held_out): (Vec<_>, Vec<_>) = drogues
+        .into_iter()
+        .partition(|d| Split::of(d.image_id) != Split::Test);
+    let fcn = CascadeConfig {
+        arch: CascadeArch::Casfcn,
+        ..config(1)
+    };
+    let dir = root.path().join("fcn");
+    let (cascade, state) = train_cascade(&fcn, &train_set, &held_out, &dir, false, |_| {}).unwrap();
+    assert_eq!(state.validation.len(), 2);
+    assert!(is_cascade(&dir));
+    let model = LandmarkModel::load(&dir).unwrap();
+    assert_eq!(model.name(), "casfcn");
+    let LandmarkModel::Cascade(loaded) = model else {
+        panic!("not a cascade")
+    };
+    assert_eq!(loaded, cascade);
+    assert_eq!(loaded.level1().config().arch, Arch::Casfcn);
+    // Every prediction lies inside the box's grid span (a soft-argmax cannot leave it).
+    let predicted = cascade.predict_all(&held_out).unwrap();
+    for (points, bbox) in &predicted {
+        for p in points {
+            assert!(
+                p.x > bbox.x - 0.2 * bbox.width && p.x < bbox.x + 1.2 * bbox.width,
+                "{p} outside {bbox:?}"
+            );
+        }
+    }
+    let single = cascade
+        .predict(&held_out[0].image, &held_out[0].bbox)
+        .unwrap();
+    for (a, b) in single.iter().zip(&predicted[0].0) {
+        assert!((a - b).norm() < 1e-3, "{a} vs {b}");
+    }
+    // A cascaded CNN's first level in an FCN's folder is refused, naming both.
+    let cnn = root.path().join("cnn");
+    train_cascade(&config(0), &train_set, &held_out, &cnn, false, |_| {}).unwrap();
+    std::fs::remove_dir_all(dir.join("level1")).unwrap();
+    std::fs::rename(cnn.join("level1"), dir.join("level1")).unwrap();
+    let e = load_cascade(&dir).unwrap_err().to_string();
+    assert!(
+        e.contains("cascnn-level1") && e.contains("casfcn-level1"),
+        "{e}"
+    );
 }
