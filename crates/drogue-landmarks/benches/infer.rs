@@ -55,7 +55,7 @@ fn bench_inference(bencher: Bencher, arch: &str, kernels: Kernels) {
 
 /// Every architecture (Tables II and III's speed column: crops/s at batch 1, one core).
 #[divan::bench(
-    args = ["mpdcnn", "sc1", "sc2", "flownet", "smnet", "svnet", "smcnet", "tnet", "sdn", "cascnn-level1", "cascnn-patch"],
+    args = ["mpdcnn", "sc1", "sc2", "flownet", "smnet", "svnet", "smcnet", "tnet", "sdn", "cascnn-level1", "cascnn-patch", "casfcn-level1", "casfcn-patch"],
     sample_count = 300
 )]
 fn inference(bencher: Bencher, arch: &str) {
@@ -99,13 +99,21 @@ fn inference_lbf(bencher: Bencher) {
         .bench_local(|| lbf.predict(divan::black_box(&image)).map(|o| o[0]).unwrap());
 }
 
-/// The cascaded CNN at its default size (the first level, then 2 × 48 refinement networks,
-/// each at batch 1) on a 200 × 200 image, freshly initialised weights; the crop and the
-/// 96 patches are sampled from the image inside the timed call.
-#[divan::bench(sample_count = 100)]
-fn inference_cascnn(bencher: Bencher) {
-    use drogue_landmarks::{Cascade, CascadeConfig};
-    let cascade = Cascade::new(CascadeConfig::default()).unwrap();
+/// The cascaded CNN and FCN at their default size (the first level, then 2 × 48 refinement
+/// networks, each at batch 1) on a 200 × 200 image, freshly initialised weights; the crop
+/// and the 96 patches are sampled from the image inside the timed call.
+#[divan::bench(args = ["cascnn", "casfcn"], sample_count = 100)]
+fn inference_cascade(bencher: Bencher, arch: &str) {
+    use drogue_landmarks::{Cascade, CascadeArch, CascadeConfig};
+    let arch = CascadeArch::ALL
+        .into_iter()
+        .find(|a| a.name() == arch)
+        .unwrap();
+    let cascade = Cascade::new(CascadeConfig {
+        arch,
+        ..CascadeConfig::default()
+    })
+    .unwrap();
     let image = image::GrayImage::from_fn(200, 200, |x, y| {
         image::Luma([((x * 7 + y * 13) % 251) as u8])
     });

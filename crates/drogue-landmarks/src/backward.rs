@@ -12,8 +12,8 @@ use crate::layers::{dense_backward, scatter_add};
 use crate::net::{Network, Workspace};
 
 impl Network {
-    /// Loss of equation 1 (the sum of the parts' Euclidean losses, `1/(2N)·Σ‖p − p̂‖²` each)
-    /// over a batch, and its gradient added into `grads` (scaled for a batch of `total`
+    /// Loss of equation 1 (the sum of the parts' Euclidean losses, `1/(2N)·Σ‖p − p̂‖²` each;
+    /// plus a fully convolutional head's score-map regulariser, [`crate::heatmap`]) over a batch, and its gradient added into `grads` (scaled for a batch of `total`
     /// samples, of which these `count` are a share).
     fn loss_and_backward(
         &self,
@@ -67,16 +67,24 @@ impl Network {
                         Some(&mut ws.d_input),
                     );
                 }
-                Readout::Heatmap(map) => heatmap::backward(
-                    (fc1, fc2),
-                    (g1, g2),
-                    map,
-                    count,
-                    &cache.output,
-                    d_out,
-                    &mut cache.heatmap,
-                    &mut ws.d_input,
-                ),
+                Readout::Heatmap(map) => {
+                    let head_targets = &mut ws.scratch2;
+                    head_targets.clear();
+                    for n in 0..count {
+                        let at = n * 96 + offset;
+                        head_targets.extend_from_slice(&targets[at..at + h.outputs]);
+                    }
+                    loss += heatmap::backward(
+                        (fc1, fc2),
+                        (g1, g2),
+                        map,
+                        count,
+                        (&cache.output, d_out),
+                        (head_targets, scale),
+                        &mut cache.heatmap,
+                        &mut ws.d_input,
+                    );
+                }
             }
             scatter_add(
                 &ws.d_input,

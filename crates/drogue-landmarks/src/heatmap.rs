@@ -9,9 +9,23 @@
 //! landmarks are: the grid spans the whole input (the trunk's valid convolutions leave the
 //! cells' receptive-field centres in its middle half, where a landmark near the box's edge
 //! could not be reached).
+//!
+//! Trained on the coordinates alone, such a head learns slowly from scratch (validation e
+//! 14 % after 500 steps where the cascaded CNN's first level had 3.2 %): nothing tells the
+//! score maps where to peak until their expectations move. As Nibali et al. do, the maps
+//! are regularised towards a Gaussian at the target: the loss adds
+//! `REGULARISER · KL(q ‖ p)` per landmark, `q` a Gaussian of `SIGMA_CELLS` cells about the
+//! true position over the grid, `p` the softmax (their "Kullback–Leibler" variant; its
+//! gradient is simply `p − q`).
 
 use crate::layers::{Dense, dense_backward, dense_forward};
 use drogue_nn::ops;
+
+/// Weight of the score maps' regulariser against equation 1's coordinate loss (Nibali et
+/// al.'s λ = 1).
+pub(crate) const REGULARISER: f64 = 1.0;
+/// Width of the target Gaussian, cells (Nibali et al.'s σ = 1 heatmap pixel).
+pub(crate) const SIGMA_CELLS: f32 = 1.0;
 
 /// The size of the map a heatmap head reads.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -44,8 +58,13 @@ pub(crate) struct HeatmapCache {
     rows: Vec<f32>,
     /// tanh outputs of the first 1 × 1 convolution: `[N·A][H]`.
     hidden: Vec<f32>,
-    /// Scores, then (in place) each landmark's softmax over the cells: `[N·A][L]`.
+    /// Scores: `[N·A][L]`.
+    scores: Vec<f32>,
+    /// Each landmark's softmax over the cells: `[N·A][L]`.
     probabilities: Vec<f32>,
+    /// `ln Σ exp(score)` of each sample's landmark, in f64 for the regulariser's loss:
+    /// `[N][L]`.
+    log_normaliser: Vec<f64>,
     /// Gradients of the backward pass.
     d_scores: Vec<f32>,
     d_hidden: Vec<f32>,
@@ -75,21 +94,27 @@ pub(crate) fn forward(
     }
     dense_forward(pointwise1, &cache.rows, n * a, &mut cache.hidden);
     ops::tanh_in_place(&mut cache.hidden);
-    dense_forward(pointwise2, &cache.hidden, n * a, &mut cache.probabilities);
+    dense_forward(pointwise2, &cache.hidden, n * a, &mut cache.scores);
+    cache.probabilities.resize(n * a * l, 0.0);
+    cache.log_normaliser.resize(n * l, 0.0);
     out.clear();
     out.resize(n * 2 * l, 0.0);
     for s in 0..n {
+        let z = &cache.scores[s * a * l..(s + 1) * a * l];
         let p = &mut cache.probabilities[s * a * l..(s + 1) * a * l];
         for k in 0..l {
             let max = (0..a)
-                .map(|i| p[i * l + k])
+                .map(|i| z[i * l + k])
                 .fold(f32::NEG_INFINITY, f32::max);
             let mut sum = 0.0;
+            let mut sum64 = 0.0f64;
             for i in 0..a {
-                let e = (p[i * l + k] - max).exp();
+                let e = (z[i * l + k] - max).exp();
                 p[i * l + k] = e;
                 sum += e;
+                sum64 += f64::from(z[i * l + k] - max).exp();
             }
+            cache.log_normaliser[s * l + k] = f64::from(max) + sum64.ln();
             let (mut x, mut y) = (0.0, 0.0);
             for i in 0..a {
                 let w = p[i * l + k] / sum;
@@ -104,31 +129,64 @@ pub(crate) fn forward(
     }
 }
 
+/// The target Gaussian of a landmark at `(x, y)` (normalised) over the cells, into `q`.
+fn target_map(map: MapShape, (x, y): (f32, f32), q: &mut [f32]) {
+    let side = map.side as f32;
+    let mut sum = 0.0;
+    for (i, v) in q.iter_mut().enumerate() {
+        let (gx, gy) = map.cell(i);
+        let d2 = ((gx - x) * side).powi(2) + ((gy - y) * side).powi(2);
+        *v = (-d2 / (2.0 * SIGMA_CELLS * SIGMA_CELLS)).exp();
+        sum += *v;
+    }
+    // At least the nearest cell is within a cell of any point of the grid's span; a
+    // target far outside it could underflow every value.
+    if sum > 0.0 {
+        q.iter_mut().for_each(|v| *v /= sum);
+    } else {
+        q.fill(1.0 / q.len() as f32);
+    }
+}
+
 /// The backward pass of [`forward`]'s last call on `cache`: accumulates the two layers'
 /// gradients and writes the gradient of the input map (same layout as `input`) to
-/// `d_input`. `output` is that call's `out`, `d_output` the loss's gradient of it.
+/// `d_input`. `output` is that call's `out`, `d_output` the coordinate loss's gradient of
+/// it; `targets` (per sample `2L` values) place the regulariser's Gaussians, and `scale`
+/// (1 / the batch) weighs it as the coordinate loss is weighed. Returns the regulariser's
+/// loss (`REGULARISER · Σ KL / batch`).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn backward(
     (pointwise1, pointwise2): (&Dense, &Dense),
     (grad1, grad2): (&mut Dense, &mut Dense),
     map: MapShape,
     n: usize,
-    output: &[f32],
-    d_output: &[f32],
+    (output, d_output): (&[f32], &[f32]),
+    (targets, scale): (&[f32], f32),
     cache: &mut HeatmapCache,
     d_input: &mut Vec<f32>,
-) {
+) -> f64 {
     let (c, a, l) = (map.channels, map.area(), pointwise2.outputs);
-    // d score_i = p_i · ((gx_i − x)·dx + (gy_i − y)·dy).
+    let mut loss = 0.0f64;
+    let mut q = vec![0.0; a];
+    // d score_i = p_i · ((gx_i − x)·dx + (gy_i − y)·dy) + λ·scale·(p_i − q_i).
     cache.d_scores.resize(n * a * l, 0.0);
+    let weight = (REGULARISER * f64::from(scale)) as f32;
     for s in 0..n {
         for k in 0..l {
-            let (x, y) = (output[s * 2 * l + 2 * k], output[s * 2 * l + 2 * k + 1]);
-            let (dx, dy) = (d_output[s * 2 * l + 2 * k], d_output[s * 2 * l + 2 * k + 1]);
-            for i in 0..a {
+            let at = s * 2 * l + 2 * k;
+            let (x, y) = (output[at], output[at + 1]);
+            let (dx, dy) = (d_output[at], d_output[at + 1]);
+            target_map(map, (targets[at], targets[at + 1]), &mut q);
+            let log_normaliser = cache.log_normaliser[s * l + k];
+            for (i, qi) in q.iter().enumerate() {
                 let at = (s * a + i) * l + k;
                 let (gx, gy) = map.cell(i);
-                cache.d_scores[at] = cache.probabilities[at] * ((gx - x) * dx + (gy - y) * dy);
+                let p = cache.probabilities[at];
+                if *qi > 0.0 {
+                    let log_p = f64::from(cache.scores[at]) - log_normaliser;
+                    loss += f64::from(*qi) * (f64::from(*qi).ln() - log_p);
+                }
+                cache.d_scores[at] = p * ((gx - x) * dx + (gy - y) * dy) + weight * (p - qi);
             }
         }
     }
@@ -159,6 +217,7 @@ pub(crate) fn backward(
             }
         }
     }
+    REGULARISER * f64::from(scale) * loss
 }
 
 #[cfg(test)]
@@ -225,13 +284,27 @@ mod tests {
         let target: Vec<f32> = (0..n * 2 * landmarks)
             .map(|_| rng.random_range(0.0..1.0))
             .collect();
+        // Equation 1's coordinate loss and the regulariser, as `backward` weighs them.
         let loss = |p1: &Dense, p2: &Dense, input: &[f32]| {
             let (mut cache, mut out) = (HeatmapCache::default(), Vec::new());
             forward((p1, p2), map, input, n, &mut cache, &mut out);
+            let mut kl = 0.0;
+            let mut q = vec![0.0; map.area()];
+            for s in 0..n {
+                for k in 0..landmarks {
+                    let at = s * 2 * landmarks + 2 * k;
+                    target_map(map, (target[at], target[at + 1]), &mut q);
+                    for (i, qi) in q.iter().enumerate() {
+                        let p = cache.probabilities[(s * map.area() + i) * landmarks + k];
+                        kl += f64::from(*qi) * (f64::from(*qi).ln() - f64::from(p).ln());
+                    }
+                }
+            }
             out.iter()
                 .zip(&target)
                 .map(|(o, t)| 0.5 * f64::from(o - t).powi(2))
                 .sum::<f64>()
+                + REGULARISER * kl
         };
         let (mut cache, mut out) = (HeatmapCache::default(), Vec::new());
         forward((&p1, &p2), map, &input, n, &mut cache, &mut out);
@@ -243,15 +316,21 @@ mod tests {
         };
         let (mut g1, mut g2) = (zero(&p1), zero(&p2));
         let mut d_input = Vec::new();
-        backward(
+        let regulariser = backward(
             (&p1, &p2),
             (&mut g1, &mut g2),
             map,
             n,
-            &out,
-            &d_out,
+            (&out, &d_out),
+            (&target, 1.0),
             &mut cache,
             &mut d_input,
+        );
+        let coordinates: f64 = d_out.iter().map(|d| 0.5 * f64::from(*d).powi(2)).sum();
+        let total = loss(&p1, &p2, &input);
+        assert!(
+            regulariser > 0.0 && (coordinates + regulariser - total).abs() < 1e-4 * total,
+            "{coordinates} + {regulariser} against {total}"
         );
         let h = 1e-3f32;
         let check = |analytic: f32, plus: f64, minus: f64, what: &str| {
