@@ -282,8 +282,9 @@ impl NetConfig {
     /// four-convolution trunk with its last convolution's features only (Sun et al.'s fc1
     /// reads conv4), its refinement networks conv 20 4×4 and 40 3×3, both pooled, on a
     /// 16 × 16 patch (16 → 13 → 6 → 4 → 2) with 60 hidden units; the cascaded FCN's
-    /// networks are those trunks without their last pooling (64 → … → 12 → 10 and
-    /// 16 → 6 → 4), with 120 and 60 channels in the 1 × 1 convolution that replaces `fc1`.
+    /// networks are those trunks without their last pooling, the first level's with `fc1`
+    /// as a 120-channel 5 × 5 convolution (64 → … → 12 → 10 → 6, each cell seeing 60 of
+    /// the 64 pixels), then 1 × 1 convolutions of 120 and 60 channels.
     /// The choices where the papers are silent are in docs/NETWORK.md.
     ///
     /// ```
@@ -311,6 +312,7 @@ impl NetConfig {
                     ConvSpec::new(40, 3).pooled(true),
                     ConvSpec::new(60, 3).pooled(false),
                     ConvSpec::new(80, 3).pooled(false),
+                    ConvSpec::new(120, 5).pooled(false),
                 ],
                 Features::Last,
             ),

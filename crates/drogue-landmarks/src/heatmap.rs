@@ -4,11 +4,11 @@
 //!
 //! The soft-argmax (Nibali et al., "Numerical coordinate regression with convolutional
 //! neural networks", 2018) keeps the head differentiable and trained on equation 1's
-//! coordinate loss like every other head. Cell `(row, col)` of a `side × side` map stands
-//! for the point `((col + ½) / side, (row + ½) / side)` of the input, normalised as the
-//! landmarks are: the grid spans the whole input (the trunk's valid convolutions leave the
-//! cells' receptive-field centres in its middle half, where a landmark near the box's edge
-//! could not be reached).
+//! coordinate loss like every other head. The cells of a `side × side` map stand for
+//! points of the input (normalised as the landmarks are) evenly spaced from `-MARGIN` to
+//! `1 + MARGIN` in x and y: the grid spans the whole input and a little more (the trunk's
+//! valid convolutions leave the cells' receptive-field centres in its middle, where a
+//! landmark on the box's edge could not be reached).
 //!
 //! Trained on the coordinates alone, such a head learns slowly from scratch (validation e
 //! 14 % after 500 steps where the cascaded CNN's first level had 3.2 %): nothing tells the
@@ -24,6 +24,10 @@ use drogue_nn::ops;
 /// Weight of the score maps' regulariser against equation 1's coordinate loss (Nibali et
 /// al.'s λ = 1).
 pub(crate) const REGULARISER: f64 = 1.0;
+/// How far past the input's edges the grid's outer cells sit, a fraction of its side:
+/// a soft-argmax cannot leave its cells' hull, and the rim's landmarks lie on the box's
+/// edges (a tenth of their coordinates within 0.026 of them).
+pub(crate) const MARGIN: f32 = 0.1;
 /// Width of the target Gaussian, cells (Nibali et al.'s σ = 1 heatmap pixel).
 pub(crate) const SIGMA_CELLS: f32 = 1.0;
 
@@ -41,13 +45,17 @@ impl MapShape {
         self.side * self.side
     }
 
-    /// The normalised input position cell `a` stands for.
+    /// The normalised input position cell `a` stands for: the cells' centres run evenly
+    /// from `-MARGIN` to `1 + MARGIN` (a single cell stands for the centre).
     pub(crate) fn cell(&self, a: usize) -> (f32, f32) {
-        let s = self.side as f32;
-        (
-            (((a % self.side) as f32) + 0.5) / s,
-            ((a / self.side) as f32 + 0.5) / s,
-        )
+        let at = |j: usize| {
+            if self.side == 1 {
+                0.5
+            } else {
+                -MARGIN + (1.0 + 2.0 * MARGIN) * j as f32 / (self.side - 1) as f32
+            }
+        };
+        (at(a % self.side), at(a / self.side))
     }
 }
 
@@ -260,8 +268,9 @@ mod tests {
         input[2 * 4 + 1] = 1.0; // row 2, col 1
         let (mut cache, mut out) = (HeatmapCache::default(), Vec::new());
         forward((&p1, &p2), map, &input, 1, &mut cache, &mut out);
-        assert!((out[0] - 1.5 / 4.0).abs() < 1e-6, "{out:?}");
-        assert!((out[1] - 2.5 / 4.0).abs() < 1e-6, "{out:?}");
+        // Cells at −0.1, 0.3, 0.7, 1.1 of the input.
+        assert!((out[0] - 0.3).abs() < 1e-6, "{out:?}");
+        assert!((out[1] - 0.7).abs() < 1e-6, "{out:?}");
         forward((&p1, &p2), map, &[0.3; 16], 1, &mut cache, &mut out);
         assert!((out[0] - 0.5).abs() < 1e-6 && (out[1] - 0.5).abs() < 1e-6);
     }

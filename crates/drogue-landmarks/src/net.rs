@@ -542,7 +542,7 @@ mod tests {
             (Arch::Sdn, 223_488, 19.8),
             (Arch::Cascnn, 238_036, 11.4),
             (Arch::CascnnPatch, 17_362, 0.18),
-            (Arch::Casfcn, 88_228, 16.4),
+            (Arch::Casfcn, 333_148, 24.2),
             (Arch::CasfcnPatch, 10_101, 0.21),
         ];
         for (arch, parameters, mega_macs) in sizes {
@@ -570,9 +570,9 @@ mod tests {
             assert!(sample[..2].iter().all(|v| v.is_finite()));
             assert!(sample[2..].iter().all(|v| v.is_nan()));
         }
-        // The cascaded FCN's trunks keep a map: 10 × 10 and 4 × 4 cells.
+        // The cascaded FCN's trunks keep a map: 6 × 6 and 4 × 4 cells.
         let level1 = NetConfig::preset(Arch::Casfcn).shape().unwrap();
-        assert_eq!(level1.sides, [64, 30, 14, 12, 10]);
+        assert_eq!(level1.sides, [64, 30, 14, 12, 10, 6]);
         let patch = NetConfig::preset(Arch::CasfcnPatch).shape().unwrap();
         assert_eq!(patch.sides, [16, 6, 4]);
     }
@@ -613,6 +613,6 @@ mod tests {
             .iter()
             .find(|t| t.name == "head.pointwise1.weight")
             .unwrap();
-        assert_eq!(w.shape, [120, 80, 1, 1]);
+        assert_eq!(w.shape, [120, 120, 1, 1]);
     }
 }

@@ -135,7 +135,7 @@ fn a_tiny_cascaded_fcn_trains_and_loads_with_its_own_networks() {
     for (points, bbox) in &predicted {
         for p in points {
             assert!(
-                p.x > bbox.x - 0.2 * bbox.width && p.x < bbox.x + 1.2 * bbox.width,
+                p.x > bbox.x - 0.35 * bbox.width && p.x < bbox.x + 1.35 * bbox.width,
                 "{p} outside {bbox:?}"
             );
         }

@@ -20,6 +20,9 @@ fn tiny(arch: Arch) -> NetConfig {
         .map(|(i, c)| {
             let (channels, kernel) = match preset.convs.len() {
                 ..=4 => sun[i],
+                // The cascaded FCN's first level: a 2 × 2 score map (12 → 5 → 2 → 2 → 2 → 2),
+                // so that the soft-argmax has cells to weigh.
+                5 => (2 + i % 3, if i < 2 { 2 } else { 1 }),
                 _ => (2 + i % 3, if i < 3 { 2 } else { 1 }),
             };
             ConvSpec {
@@ -58,6 +61,17 @@ fn loss(net: &Network, images: &[f32], targets: &[f32], n: usize) -> f64 {
 fn gradients_match_finite_differences() {
     for arch in Arch::ALL {
         let net = Network::new(tiny(arch)).unwrap();
+        if arch.is_fully_convolutional() {
+            // Every tiny score map has more than one cell (a single cell reads a constant).
+            let probe = net
+                .forward(&batch(1, SIDE).0, 1, &mut Workspace::default())
+                .unwrap();
+            assert!(
+                probe.values[..2].iter().all(|v| (v - 0.5).abs() > 1e-6),
+                "{arch:?}: {:?}",
+                &probe.values[..2]
+            );
+        }
         let n = 2;
         let (images, targets) = batch(n, SIDE);
         let mut ws = vec![Workspace::default(), Workspace::default()];
