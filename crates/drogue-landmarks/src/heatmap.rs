@@ -13,10 +13,13 @@
 //! Trained on the coordinates alone, such a head learns slowly from scratch (validation e
 //! 14 % after 500 steps where the cascaded CNN's first level had 3.2 %): nothing tells the
 //! score maps where to peak until their expectations move. As Nibali et al. do, the maps
-//! are regularised towards a Gaussian at the target: the loss adds
-//! `REGULARISER · KL(q ‖ p)` per landmark, `q` a Gaussian of `SIGMA_CELLS` cells about the
-//! true position over the grid, `p` the softmax (their "Kullback–Leibler" variant; its
-//! gradient is simply `p − q`).
+//! are regularised towards a target distribution: the loss adds `REGULARISER · KL(q ‖ p)`
+//! per landmark, `p` the softmax, its gradient simply `p − q`. Their `q` is a Gaussian
+//! about the true position; on maps of a few cells a Gaussian's mean is pulled inwards at
+//! the grid's edges, against the coordinate loss, so `q` here is the bilinear split of the
+//! true position over its four nearest cells (as Li et al.'s distribution focal loss splits
+//! a target between two bins): its expected position is the true one, and both losses have
+//! the same optimum.
 
 use crate::layers::{Dense, dense_backward, dense_forward};
 use drogue_nn::ops;
@@ -28,8 +31,6 @@ pub(crate) const REGULARISER: f64 = 1.0;
 /// a soft-argmax cannot leave its cells' hull, and the rim's landmarks lie on the box's
 /// edges (a tenth of their coordinates within 0.026 of them).
 pub(crate) const MARGIN: f32 = 0.1;
-/// Width of the target Gaussian, cells (Nibali et al.'s σ = 1 heatmap pixel).
-pub(crate) const SIGMA_CELLS: f32 = 1.0;
 
 /// The size of the map a heatmap head reads.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -137,29 +138,35 @@ pub(crate) fn forward(
     }
 }
 
-/// The target Gaussian of a landmark at `(x, y)` (normalised) over the cells, into `q`.
+/// The target distribution of a landmark at `(x, y)` (normalised) over the cells, into
+/// `q`: bilinear weights on the four cells around it, so that its expected position is
+/// the landmark itself (a target outside the grid is moved onto its edge).
 fn target_map(map: MapShape, (x, y): (f32, f32), q: &mut [f32]) {
-    let side = map.side as f32;
-    let mut sum = 0.0;
-    for (i, v) in q.iter_mut().enumerate() {
-        let (gx, gy) = map.cell(i);
-        let d2 = ((gx - x) * side).powi(2) + ((gy - y) * side).powi(2);
-        *v = (-d2 / (2.0 * SIGMA_CELLS * SIGMA_CELLS)).exp();
-        sum += *v;
+    q.fill(0.0);
+    let side = map.side;
+    if side == 1 {
+        q[0] = 1.0;
+        return;
     }
-    // At least the nearest cell is within a cell of any point of the grid's span; a
-    // target far outside it could underflow every value.
-    if sum > 0.0 {
-        q.iter_mut().for_each(|v| *v /= sum);
-    } else {
-        q.fill(1.0 / q.len() as f32);
+    // Position in cell units along one axis: the lower cell and the upper one's weight.
+    let split = |v: f32| {
+        let u =
+            ((v + MARGIN) / (1.0 + 2.0 * MARGIN) * (side - 1) as f32).clamp(0.0, (side - 1) as f32);
+        let low = (u.floor() as usize).min(side - 2);
+        (low, u - low as f32)
+    };
+    let ((cx, wx), (cy, wy)) = (split(x), split(y));
+    for (dy, fy) in [(0, 1.0 - wy), (1, wy)] {
+        for (dx, fx) in [(0, 1.0 - wx), (1, wx)] {
+            q[(cy + dy) * side + cx + dx] += fy * fx;
+        }
     }
 }
 
 /// The backward pass of [`forward`]'s last call on `cache`: accumulates the two layers'
 /// gradients and writes the gradient of the input map (same layout as `input`) to
 /// `d_input`. `output` is that call's `out`, `d_output` the coordinate loss's gradient of
-/// it; `targets` (per sample `2L` values) place the regulariser's Gaussians, and `scale`
+/// it; `targets` (per sample `2L` values) place the regulariser's targets, and `scale`
 /// (1 / the batch) weighs it as the coordinate loss is weighed. Returns the regulariser's
 /// loss (`REGULARISER · Σ KL / batch`).
 #[allow(clippy::too_many_arguments)]
@@ -246,6 +253,39 @@ mod tests {
     }
 
     #[test]
+    fn the_regulariser_target_has_the_landmark_as_its_expected_position() {
+        let map = MapShape {
+            channels: 1,
+            side: 6,
+        };
+        let mut q = vec![0.0; 36];
+        for (x, y) in [
+            (0.0, 1.0),
+            (0.5, 0.5),
+            (0.013, 0.77),
+            (-0.1, 1.1),
+            (0.99, 0.2),
+        ] {
+            target_map(map, (x, y), &mut q);
+            let sum: f32 = q.iter().sum();
+            let (ex, ey) = (0..36).fold((0.0, 0.0), |(ex, ey), i| {
+                let (gx, gy) = map.cell(i);
+                (ex + q[i] * gx, ey + q[i] * gy)
+            });
+            assert!((sum - 1.0).abs() < 1e-6, "{sum}");
+            assert!(
+                (ex - x).abs() < 1e-5 && (ey - y).abs() < 1e-5,
+                "({x}, {y}) → ({ex}, {ey})"
+            );
+            assert!(q.iter().filter(|v| **v > 0.0).count() <= 4);
+        }
+        // Outside the grid: onto its edge.
+        target_map(map, (-0.5, 0.5), &mut q);
+        let ex: f32 = (0..36).map(|i| q[i] * map.cell(i).0).sum();
+        assert!((ex + 0.1).abs() < 1e-6, "{ex}");
+    }
+
+    #[test]
     fn a_peaked_map_reads_its_peak_and_a_flat_one_the_centre() {
         let map = MapShape {
             channels: 1,
@@ -303,7 +343,7 @@ mod tests {
                 for k in 0..landmarks {
                     let at = s * 2 * landmarks + 2 * k;
                     target_map(map, (target[at], target[at + 1]), &mut q);
-                    for (i, qi) in q.iter().enumerate() {
+                    for (i, qi) in q.iter().enumerate().filter(|(_, qi)| **qi > 0.0) {
                         let p = cache.probabilities[(s * map.area() + i) * landmarks + k];
                         kl += f64::from(*qi) * (f64::from(*qi).ln() - f64::from(p).ln());
                     }
