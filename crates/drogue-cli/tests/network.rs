@@ -358,7 +358,6 @@ fn lbf_trains_from_a_settings_file_resumes_and_is_evaluated() {
 fn the_cascaded_cnn_trains_from_a_settings_file_and_is_evaluated() {
     let root = tempfile::tempdir().unwrap();
     let data = root.path().join("data");
-    let model = root.path().join("cascnn");
     common::synth(
         &data,
         "--preset flight --count 20 --seed 10 --grey --scheme image-axis",
@@ -368,38 +367,45 @@ fn the_cascaded_cnn_trains_from_a_settings_file_and_is_evaluated() {
         "cascade.json",
         r#"{"level1_iterations": 3, "batch": 4, "levels": [{"patch": 0.34, "shift": 0.05, "iterations": 2}]}"#,
     );
-    let out = drogue(&[
-        "train",
-        "--data",
-        s(&data),
-        "--arch",
-        "cascnn",
-        "--input",
-        "48",
-        "--config",
-        &config,
-        "--out",
-        s(&model),
-    ]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    let record: Value =
-        serde_json::from_slice(&std::fs::read(model.join("training.json")).unwrap()).unwrap();
-    assert_eq!(record["levels"], 2);
-    assert!(model.join("level1/model.safetensors").is_file());
-    let out = drogue(&[
-        "eval",
-        "--data",
-        s(&data),
-        "--model",
-        s(&model),
-        "--split",
-        "all",
-        "--json",
-    ]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(v["models"][0]["evaluation"]["arch"], "cascnn");
-    assert!(v["landmark_error"].as_f64().unwrap().is_finite());
+    // Both cascades from the same settings, each under its own name.
+    for arch in ["cascnn", "casfcn"] {
+        let model = root.path().join(arch);
+        let out = drogue(&[
+            "train",
+            "--data",
+            s(&data),
+            "--arch",
+            arch,
+            "--input",
+            "48",
+            "--config",
+            &config,
+            "--out",
+            s(&model),
+        ]);
+        assert!(out.status.success(), "{arch}: {}", text(&out.stderr));
+        let record: Value =
+            serde_json::from_slice(&std::fs::read(model.join("training.json")).unwrap()).unwrap();
+        assert_eq!(
+            (record["arch"].as_str(), record["levels"].as_u64()),
+            (Some(arch), Some(2))
+        );
+        assert!(model.join("level1/model.safetensors").is_file());
+        let out = drogue(&[
+            "eval",
+            "--data",
+            s(&data),
+            "--model",
+            s(&model),
+            "--split",
+            "all",
+            "--json",
+        ]);
+        assert!(out.status.success(), "{arch}: {}", text(&out.stderr));
+        let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(v["models"][0]["evaluation"]["arch"], arch);
+        assert!(v["landmark_error"].as_f64().unwrap().is_finite());
+    }
     // Its parts are not methods of their own; a bad level names its field.
     common::refused(
         &drogue(&[
@@ -432,38 +438,6 @@ fn the_cascaded_cnn_trains_from_a_settings_file_and_is_evaluated() {
         ]),
         &["bad.json", "levels[0].shift"],
     );
-    // The cascaded FCN: the same settings, its own name in the record and the evaluation.
-    let fcn = root.path().join("casfcn");
-    let out = drogue(&[
-        "train",
-        "--data",
-        s(&data),
-        "--arch",
-        "casfcn",
-        "--input",
-        "48",
-        "--config",
-        &config,
-        "--out",
-        s(&fcn),
-    ]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    let record: Value =
-        serde_json::from_slice(&std::fs::read(fcn.join("training.json")).unwrap()).unwrap();
-    assert_eq!(record["arch"], "casfcn");
-    let out = drogue(&[
-        "eval",
-        "--data",
-        s(&data),
-        "--model",
-        s(&fcn),
-        "--split",
-        "all",
-        "--json",
-    ]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(v["models"][0]["evaluation"]["arch"], "casfcn");
     common::refused(
         &drogue(&[
             "train",

@@ -8,13 +8,22 @@ mod common;
 use std::path::Path;
 
 use drogue_geometry::LandmarkScheme;
+use drogue_geometry::nalgebra::Point2;
 use drogue_landmarks::{
-    Arch, CascadeArch, CascadeConfig, CascadeLevel, LandmarkModel, Split, is_cascade, load_cascade,
-    load_labelled, train_cascade,
+    Arch, Cascade, CascadeArch, CascadeConfig, CascadeLevel, LabelledDrogue, LandmarkModel,
+    is_cascade, load_cascade, train_cascade,
 };
 
 fn dataset(dir: &Path) {
     common::dataset(dir, 30, 5, LandmarkScheme::ImageAxis);
+}
+
+/// `cascade` on `drogue` alone (batch 1) places its landmarks where `batched` does.
+fn assert_batch_1_matches(cascade: &Cascade, drogue: &LabelledDrogue, batched: &[Point2<f64>]) {
+    let single = cascade.predict(&drogue.image, &drogue.bbox).unwrap();
+    for (a, b) in single.iter().zip(batched) {
+        assert!((a - b).norm() < 1e-3, "{a} vs {b}");
+    }
 }
 
 fn config(levels: usize) -> CascadeConfig {
@@ -37,10 +46,7 @@ fn config(levels: usize) -> CascadeConfig {
 fn a_tiny_cascade_trains_loads_and_resumes() {
     let root = tempfile::tempdir().unwrap();
     dataset(&root.path().join("data"));
-    let (drogues, _) = load_labelled(&root.path().join("data")).unwrap();
-    let (train_set, held_out): (Vec<_>, Vec<_>) = drogues
-        .into_iter()
-        .partition(|d| Split::of(d.image_id) != Split::Test);
+    let (train_set, held_out) = common::split(&root.path().join("data"));
 
     let a = root.path().join("a");
     let (cascade, state) =
@@ -67,13 +73,11 @@ fn a_tiny_cascade_trains_loads_and_resumes() {
     );
 
     // One crop at a time (batch 1) gives what the batched evaluation gives.
-    let batched = cascade.predict_all(&held_out[..1]).unwrap();
-    let single = cascade
-        .predict(&held_out[0].image, &held_out[0].bbox)
-        .unwrap();
-    for (a, b) in single.iter().zip(&batched[0].0) {
-        assert!((a - b).norm() < 1e-3, "{a} vs {b}");
-    }
+    assert_batch_1_matches(
+        &cascade,
+        &held_out[0],
+        &cascade.predict_all(&held_out[..1]).unwrap()[0].0,
+    );
 
     // One level, then resumed with a second: the same cascade as both at once.
     let b = root.path().join("b");
@@ -111,10 +115,7 @@ fn a_tiny_cascade_trains_loads_and_resumes() {
 fn a_tiny_cascaded_fcn_trains_and_loads_with_its_own_networks() {
     let root = tempfile::tempdir().unwrap();
     dataset(&root.path().join("data"));
-    let (drogues, _) = load_labelled(&root.path().join("data")).unwrap();
-    let (train_set, held_out): (Vec<_>, Vec<_>) = drogues
-        .into_iter()
-        .partition(|d| Split::of(d.image_id) != Split::Test);
+    let (train_set, held_out) = common::split(&root.path().join("data"));
     let fcn = CascadeConfig {
         arch: CascadeArch::Casfcn,
         ..config(1)
@@ -140,12 +141,7 @@ fn a_tiny_cascaded_fcn_trains_and_loads_with_its_own_networks() {
             );
         }
     }
-    let single = cascade
-        .predict(&held_out[0].image, &held_out[0].bbox)
-        .unwrap();
-    for (a, b) in single.iter().zip(&predicted[0].0) {
-        assert!((a - b).norm() < 1e-3, "{a} vs {b}");
-    }
+    assert_batch_1_matches(&cascade, &held_out[0], &predicted[0].0);
     // A cascaded CNN's first level in an FCN's folder is refused, naming both.
     let cnn = root.path().join("cnn");
     train_cascade(&config(0), &train_set, &held_out, &cnn, false, |_| {}).unwrap();

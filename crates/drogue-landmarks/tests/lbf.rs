@@ -8,9 +8,7 @@ mod common;
 use std::path::Path;
 
 use drogue_geometry::LandmarkScheme;
-use drogue_landmarks::{
-    LandmarkModel, Lbf, LbfConfig, Split, is_lbf, load_labelled, load_lbf, train_lbf,
-};
+use drogue_landmarks::{LandmarkModel, Lbf, LbfConfig, is_lbf, load_lbf, train_lbf};
 
 /// The scheme LBF's mean shape makes sense in: landmark 1 always at the same image angle
 /// (major-axis labels flip with the ellipse's orientation).
@@ -35,10 +33,7 @@ fn config(stages: usize) -> LbfConfig {
 fn a_small_cascade_learns_is_reproducible_and_resumes() {
     let root = tempfile::tempdir().unwrap();
     dataset(&root.path().join("data"));
-    let (drogues, _) = load_labelled(&root.path().join("data")).unwrap();
-    let (train_set, held_out): (Vec<_>, Vec<_>) = drogues
-        .into_iter()
-        .partition(|d| Split::of(d.image_id) != Split::Test);
+    let (train_set, held_out) = common::split(&root.path().join("data"));
     assert!(train_set.len() > 30 && !held_out.is_empty());
 
     let a = root.path().join("a");

@@ -4,6 +4,7 @@
 use std::path::Path;
 
 use drogue_geometry::LandmarkScheme;
+use drogue_landmarks::{LabelledDrogue, Split, load_labelled};
 use drogue_synth::{DatasetSpec, Existing, Framing, SampleOptions, Scenario, write_dataset};
 
 /// Render `count` grey `flight` crops of 48 × 48 px (seed `seed`) labelled in `scheme`
@@ -26,4 +27,13 @@ pub fn dataset(dir: &Path, count: u64, seed: u64, scheme: LandmarkScheme) {
         drogue_free: false,
     };
     write_dataset(&spec, dir, Existing::Refuse, |_| {}).unwrap();
+}
+
+/// The labelled drogues of `dir`, split into training (train and validation splits) and
+/// held-out (test split) ones.
+pub fn split(dir: &Path) -> (Vec<LabelledDrogue>, Vec<LabelledDrogue>) {
+    let (drogues, _) = load_labelled(dir).unwrap();
+    drogues
+        .into_iter()
+        .partition(|d| Split::of(d.image_id) != Split::Test)
 }
