@@ -1,7 +1,9 @@
 //! The cascaded CNN of Table II (Sun, Wang and Tang, CVPR 2013, "Deep convolutional network
 //! cascade for facial point detection"): a first network on the whole box predicts all 48
 //! landmarks; each later level refines every landmark with its own small network on a
-//! patch around the current estimate, the patches shrinking from level to level.
+//! patch around the current estimate, the patches shrinking from level to level. The
+//! cascaded FCN ([`CascadeArch::Casfcn`]) is the same cascade with fully convolutional
+//! networks ([`Arch::Casfcn`], [`Arch::CasfcnPatch`]: score maps read by a soft-argmax).
 //!
 //! The first level is an ordinary network ([`Arch::Cascnn`], Sun's F1 scaled to 64 × 64)
 //! trained by [`crate::train`]; a refinement network ([`Arch::CascnnPatch`]) sees a 16 × 16

@@ -16,6 +16,12 @@ use drogue_nn::{Kernels, NnError, Result};
 use crate::net::{Network, Workspace};
 use crate::packed::{Buffers, Packed, run_packed};
 
+/// A network's batch-1 inference path: its packed weights (when this CPU has the kernels)
+/// and the buffers of one image, reused between calls.
+///
+/// ```
+/// use drogue_landmarks::{Arch, Inference, NetConfig, Network, Workspace};
+/// let net = Network::new(NetConfig::preset(Arch::Mpdcnn)).unwrap();
 /// let image = vec![0.5f32; 64 * 64];
 /// let mut fast = Inference::new(&net);
 /// let out = fast.run(&image).unwrap();
