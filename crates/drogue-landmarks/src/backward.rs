@@ -13,8 +13,9 @@ use crate::net::{Network, Workspace};
 
 impl Network {
     /// Loss of equation 1 (the sum of the parts' Euclidean losses, `1/(2N)·Σ‖p − p̂‖²` each;
-    /// plus a fully convolutional head's score-map regulariser, [`crate::heatmap`]) over a batch, and its gradient added into `grads` (scaled for a batch of `total`
-    /// samples, of which these `count` are a share).
+    /// plus a fully convolutional head's score-map regulariser, [`crate::heatmap`]) over a
+    /// batch, and its gradient added into `grads` (scaled for a batch of `total` samples, of
+    /// which these `count` are a share).
     fn loss_and_backward(
         &self,
         images: &[f32],

@@ -58,6 +58,27 @@ impl MapShape {
         };
         (at(a % self.side), at(a / self.side))
     }
+
+    /// Every cell's position, in cell order.
+    fn grid(&self) -> Vec<(f32, f32)> {
+        (0..self.area()).map(|a| self.cell(a)).collect()
+    }
+}
+
+/// Transpose each of `n` row-major `rows × cols` blocks of `src` into `dst` (a sample's
+/// channel-major map into rows of one cell, and back).
+fn transpose_samples(src: &[f32], n: usize, (rows, cols): (usize, usize), dst: &mut Vec<f32>) {
+    dst.resize(n * rows * cols, 0.0);
+    for (from, to) in src
+        .chunks_exact(rows * cols)
+        .zip(dst.chunks_exact_mut(rows * cols))
+    {
+        for r in 0..rows {
+            for c in 0..cols {
+                to[c * rows + r] = from[r * cols + c];
+            }
+        }
+    }
 }
 
 /// A heatmap head's values of one pass, kept for its backward pass.
@@ -91,16 +112,8 @@ pub(crate) fn forward(
     out: &mut Vec<f32>,
 ) {
     let (c, a, l) = (map.channels, map.area(), pointwise2.outputs);
-    cache.rows.resize(n * a * c, 0.0);
-    for s in 0..n {
-        let sample = &input[s * c * a..(s + 1) * c * a];
-        let rows = &mut cache.rows[s * a * c..(s + 1) * a * c];
-        for ch in 0..c {
-            for cell in 0..a {
-                rows[cell * c + ch] = sample[ch * a + cell];
-            }
-        }
-    }
+    let grid = map.grid();
+    transpose_samples(&input[..n * c * a], n, (c, a), &mut cache.rows);
     dense_forward(pointwise1, &cache.rows, n * a, &mut cache.hidden);
     ops::tanh_in_place(&mut cache.hidden);
     dense_forward(pointwise2, &cache.hidden, n * a, &mut cache.scores);
@@ -115,20 +128,19 @@ pub(crate) fn forward(
             let max = (0..a)
                 .map(|i| z[i * l + k])
                 .fold(f32::NEG_INFINITY, f32::max);
-            let mut sum = 0.0;
-            let mut sum64 = 0.0f64;
+            // Summed in f64: the regulariser's loss takes its logarithm.
+            let mut sum = 0.0f64;
             for i in 0..a {
                 let e = (z[i * l + k] - max).exp();
                 p[i * l + k] = e;
-                sum += e;
-                sum64 += f64::from(z[i * l + k] - max).exp();
+                sum += f64::from(e);
             }
-            cache.log_normaliser[s * l + k] = f64::from(max) + sum64.ln();
+            cache.log_normaliser[s * l + k] = f64::from(max) + sum.ln();
+            let sum = sum as f32;
             let (mut x, mut y) = (0.0, 0.0);
-            for i in 0..a {
+            for (i, (gx, gy)) in grid.iter().enumerate() {
                 let w = p[i * l + k] / sum;
                 p[i * l + k] = w;
-                let (gx, gy) = map.cell(i);
                 x += w * gx;
                 y += w * gy;
             }
@@ -181,6 +193,7 @@ pub(crate) fn backward(
     d_input: &mut Vec<f32>,
 ) -> f64 {
     let (c, a, l) = (map.channels, map.area(), pointwise2.outputs);
+    let grid = map.grid();
     let mut loss = 0.0f64;
     let mut q = vec![0.0; a];
     // d score_i = p_i · ((gx_i − x)·dx + (gy_i − y)·dy) + λ·scale·(p_i − q_i).
@@ -193,9 +206,8 @@ pub(crate) fn backward(
             let (dx, dy) = (d_output[at], d_output[at + 1]);
             target_map(map, (targets[at], targets[at + 1]), &mut q);
             let log_normaliser = cache.log_normaliser[s * l + k];
-            for (i, qi) in q.iter().enumerate() {
+            for (i, (qi, (gx, gy))) in q.iter().zip(&grid).enumerate() {
                 let at = (s * a + i) * l + k;
-                let (gx, gy) = map.cell(i);
                 let p = cache.probabilities[at];
                 if *qi > 0.0 {
                     let log_p = f64::from(cache.scores[at]) - log_normaliser;
@@ -222,16 +234,7 @@ pub(crate) fn backward(
         n * a,
         Some(&mut cache.d_rows),
     );
-    d_input.resize(n * c * a, 0.0);
-    for s in 0..n {
-        let rows = &cache.d_rows[s * a * c..(s + 1) * a * c];
-        let sample = &mut d_input[s * c * a..(s + 1) * c * a];
-        for ch in 0..c {
-            for cell in 0..a {
-                sample[ch * a + cell] = rows[cell * c + ch];
-            }
-        }
-    }
+    transpose_samples(&cache.d_rows, n, (a, c), d_input);
     REGULARISER * f64::from(scale) * loss
 }
 
@@ -381,52 +384,41 @@ mod tests {
             regulariser > 0.0 && (coordinates + regulariser - total).abs() < 1e-4 * total,
             "{coordinates} + {regulariser} against {total}"
         );
-        let h = 1e-3f32;
-        let check = |analytic: f32, plus: f64, minus: f64, what: &str| {
-            let numeric = (plus - minus) / (2.0 * f64::from(h));
-            assert!(
-                (f64::from(analytic) - numeric).abs() < 2e-3 * (1.0 + numeric.abs()),
-                "{what}: {analytic} against {numeric}"
-            );
+        // Each entry of `analytic` against a central difference of `shifted(entry, step)`.
+        let check = |what: &str, analytic: &[f32], shifted: &dyn Fn(usize, f32) -> f64| {
+            let h = 1e-3f32;
+            for (i, a) in analytic.iter().enumerate() {
+                let numeric = (shifted(i, h) - shifted(i, -h)) / (2.0 * f64::from(h));
+                assert!(
+                    (f64::from(*a) - numeric).abs() < 2e-3 * (1.0 + numeric.abs()),
+                    "{what}[{i}]: {a} against {numeric}"
+                );
+            }
         };
-        for i in 0..p1.weight.len() {
-            let (mut a, mut b) = (p1.clone(), p1.clone());
-            a.weight[i] += h;
-            b.weight[i] -= h;
-            check(
-                g1.weight[i],
-                loss(&a, &p2, &input),
-                loss(&b, &p2, &input),
-                "pointwise1",
-            );
-        }
-        for i in 0..p2.weight.len() {
-            let (mut a, mut b) = (p2.clone(), p2.clone());
-            a.weight[i] += h;
-            b.weight[i] -= h;
-            check(
-                g2.weight[i],
-                loss(&p1, &a, &input),
-                loss(&p1, &b, &input),
-                "pointwise2",
-            );
-        }
-        for i in 0..p2.bias.len() {
-            let (mut a, mut b) = (p2.clone(), p2.clone());
-            a.bias[i] += h;
-            b.bias[i] -= h;
-            check(
-                g2.bias[i],
-                loss(&p1, &a, &input),
-                loss(&p1, &b, &input),
-                "pointwise2 bias",
-            );
-        }
-        for i in 0..input.len() {
-            let (mut a, mut b) = (input.clone(), input.clone());
-            a[i] += h;
-            b[i] -= h;
-            check(d_input[i], loss(&p1, &p2, &a), loss(&p1, &p2, &b), "input");
-        }
+        check("pointwise1", &g1.weight, &|i, d| {
+            let mut a = p1.clone();
+            a.weight[i] += d;
+            loss(&a, &p2, &input)
+        });
+        check("pointwise1 bias", &g1.bias, &|i, d| {
+            let mut a = p1.clone();
+            a.bias[i] += d;
+            loss(&a, &p2, &input)
+        });
+        check("pointwise2", &g2.weight, &|i, d| {
+            let mut a = p2.clone();
+            a.weight[i] += d;
+            loss(&p1, &a, &input)
+        });
+        check("pointwise2 bias", &g2.bias, &|i, d| {
+            let mut a = p2.clone();
+            a.bias[i] += d;
+            loss(&p1, &a, &input)
+        });
+        check("input", &d_input, &|i, d| {
+            let mut a = input.clone();
+            a[i] += d;
+            loss(&p1, &p2, &a)
+        });
     }
 }

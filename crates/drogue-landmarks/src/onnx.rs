@@ -135,6 +135,37 @@ fn value_info(name: &str, dims: &[Option<usize>]) -> Message {
     v
 }
 
+/// A head's two layers on `x`: `{head}.{layer}1` → `Tanh` → `{head}.{layer}2`, each an `op`
+/// node (`Gemm` for `fc`, `Conv 1×1` for `pointwise`) with `attribute`. Returns the
+/// output's name.
+fn head_layers(
+    (op, attribute): (&str, &Message),
+    head: &str,
+    layer: &str,
+    x: &str,
+    nodes: &mut Vec<Message>,
+) -> String {
+    let mut x = x.to_string();
+    for i in 1..=2 {
+        let name = format!("{head}.{layer}{i}");
+        let (w, b) = (format!("{name}.weight"), format!("{name}.bias"));
+        nodes.push(node(
+            op,
+            &name,
+            &[&x, &w, &b],
+            &name,
+            std::slice::from_ref(attribute),
+        ));
+        x = name;
+        if i == 1 {
+            let tanh = format!("{x}.tanh");
+            nodes.push(node("Tanh", &tanh, &[&x], &tanh, &[]));
+            x = tanh;
+        }
+    }
+    x
+}
+
 impl Network {
     /// A fully convolutional head's nodes on the map `x`: `Conv 1×1` → `Tanh` → `Conv 1×1`
     /// (one score map per landmark), `Flatten` to one row per landmark, `Softmax` over the
@@ -149,24 +180,13 @@ impl Network {
         graph: &mut Message,
         nodes: &mut Vec<Message>,
     ) -> String {
-        let mut x = x.to_string();
-        for i in 1..=2 {
-            let layer = format!("{head}.pointwise{i}");
-            let (w, b) = (format!("{layer}.weight"), format!("{layer}.bias"));
-            nodes.push(node(
-                "Conv",
-                &layer,
-                &[&x, &w, &b],
-                &layer,
-                &[ints_attribute("kernel_shape", &[1, 1])],
-            ));
-            x = layer;
-            if i == 1 {
-                let tanh = format!("{x}.tanh");
-                nodes.push(node("Tanh", &tanh, &[&x], &tanh, &[]));
-                x = tanh;
-            }
-        }
+        let x = head_layers(
+            ("Conv", &ints_attribute("kernel_shape", &[1, 1])),
+            head,
+            "pointwise",
+            x,
+            nodes,
+        );
         let rows = format!("{head}.scores");
         nodes.push(node(
             "Flatten",
@@ -269,50 +289,38 @@ impl Network {
         let mut head_outputs = Vec::new();
         let mut outputs = 0;
         for h in &self.layout.heads {
-            if let Readout::Heatmap(map) = h.readout {
-                let x = self.heatmap_nodes(
+            let x = match h.readout {
+                Readout::Heatmap(map) => self.heatmap_nodes(
                     h.name,
                     &maps[h.sources[0]],
                     map,
                     h.outputs,
                     &mut graph,
                     &mut nodes,
-                );
-                outputs += h.outputs;
-                head_outputs.push((h.part, x));
-                continue;
-            }
-            let sources: Vec<&str> = h
-                .sources
-                .iter()
-                .flat_map(|&b| flats[b].iter().map(String::as_str))
-                .collect();
-            let features = format!("{}.features", h.name);
-            nodes.push(node(
-                "Concat",
-                &features,
-                &sources,
-                &features,
-                &[int_attribute("axis", 1)],
-            ));
-            let mut x = features;
-            for fc in ["fc1", "fc2"] {
-                let layer = format!("{}.{fc}", h.name);
-                let (w, b) = (format!("{layer}.weight"), format!("{layer}.bias"));
-                nodes.push(node(
-                    "Gemm",
-                    &layer,
-                    &[&x, &w, &b],
-                    &layer,
-                    &[int_attribute("transB", 1)],
-                ));
-                x = layer;
-                if fc == "fc1" {
-                    let tanh = format!("{}.{fc}.tanh", h.name);
-                    nodes.push(node("Tanh", &tanh, &[&x], &tanh, &[]));
-                    x = tanh;
+                ),
+                Readout::Dense => {
+                    let sources: Vec<&str> = h
+                        .sources
+                        .iter()
+                        .flat_map(|&b| flats[b].iter().map(String::as_str))
+                        .collect();
+                    let features = format!("{}.features", h.name);
+                    nodes.push(node(
+                        "Concat",
+                        &features,
+                        &sources,
+                        &features,
+                        &[int_attribute("axis", 1)],
+                    ));
+                    head_layers(
+                        ("Gemm", &int_attribute("transB", 1)),
+                        h.name,
+                        "fc",
+                        &features,
+                        &mut nodes,
+                    )
                 }
-            }
+            };
             outputs += h.outputs;
             head_outputs.push((h.part, x));
         }
