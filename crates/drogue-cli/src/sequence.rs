@@ -63,15 +63,19 @@ pub struct Sequence {
     colour: bool,
 }
 
+/// The extensions read as video: `drogue_video::VIDEO_EXTENSIONS`, repeated here so that a
+/// build without the `video` feature still names a video it cannot read (a test keeps the
+/// two lists equal).
+const VIDEO_EXTENSIONS: [&str; 6] = ["mp4", "m4v", "mov", "h264", "264", "avc"];
+
 /// Whether `path` names a video file (by its extension), whether or not this build reads
 /// video.
 pub fn is_video(path: &Path) -> bool {
     path.is_file()
-        && path.extension().and_then(|e| e.to_str()).is_some_and(|e| {
-            ["mp4", "m4v", "mov", "h264", "264", "avc"]
-                .iter()
-                .any(|v| e.eq_ignore_ascii_case(v))
-        })
+        && path
+            .extension()
+            .and_then(|e| e.to_str())
+            .is_some_and(|e| VIDEO_EXTENSIONS.iter().any(|v| e.eq_ignore_ascii_case(v)))
 }
 
 impl Sequence {
@@ -306,5 +310,13 @@ impl Iterator for Sequence {
                 }))
             }
         }
+    }
+}
+
+#[cfg(all(test, feature = "video"))]
+mod tests {
+    #[test]
+    fn the_video_extensions_are_the_video_crates() {
+        assert_eq!(super::VIDEO_EXTENSIONS, drogue_video::VIDEO_EXTENSIONS);
     }
 }

@@ -17,6 +17,42 @@ fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
+/// `drogue ARGS --json`, which must succeed, and its output as one JSON value.
+fn json_of(args: &[&str]) -> Value {
+    let out = drogue(&[args, &["--json"]].concat());
+    assert!(out.status.success(), "{args:?}: {}", text(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+/// `drogue eval` of `model` on every image of `data`.
+fn eval_all(data: &Path, model: &Path) -> Value {
+    json_of(&[
+        "eval",
+        "--data",
+        s(data),
+        "--model",
+        s(model),
+        "--split",
+        "all",
+    ])
+}
+
+/// `drogue experiment landmarks` of `model` on every image of `data`, with a report.
+fn experiment_landmarks(data: &Path, model: &Path, report: &Path) -> Value {
+    json_of(&[
+        "experiment",
+        "landmarks",
+        "--data",
+        s(data),
+        "--model",
+        s(model),
+        "--split",
+        "all",
+        "--report",
+        s(report),
+    ])
+}
+
 fn json_lines(bytes: &[u8]) -> Vec<Value> {
     text(bytes)
         .lines()
@@ -33,17 +69,14 @@ fn shipped_platform_model_meets_the_targets_on_the_platform_sequence() {
         &sequence,
         "--preset platform --platform-sequence --seed 1 --grey --scheme image-axis",
     );
-    let out = drogue(&[
+    let v = json_of(&[
         "experiment",
         "platform",
         "--data",
         s(&sequence),
         "--report",
         s(&report),
-        "--json",
     ]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["measurements"], 67);
     assert_eq!(v["failures"], 0);
     let error = |m: &str| v["average_relative_error"][m].as_f64().unwrap();
@@ -152,38 +185,13 @@ fn train_resume_eval_and_the_landmarks_experiment_on_a_tiny_set() {
     std::fs::remove_file(model.join("state.json")).unwrap();
     refused_and_untouched(train("8", &["--resume"]), "nothing to resume");
 
-    let out = drogue(&[
-        "eval",
-        "--data",
-        s(&data),
-        "--model",
-        s(&model),
-        "--split",
-        "all",
-        "--json",
-    ]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = eval_all(&data, &model);
     let e = v["landmark_error"].as_f64().unwrap();
     assert!(e.is_finite() && e > 0.0);
     assert!(v["ellipse_error"].as_f64().unwrap().is_finite());
     assert_eq!(v["images"], 24);
 
-    let out = drogue(&[
-        "experiment",
-        "landmarks",
-        "--data",
-        s(&data),
-        "--model",
-        s(&model),
-        "--split",
-        "all",
-        "--report",
-        s(&report),
-        "--json",
-    ]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = experiment_landmarks(&data, &model, &report);
     let evaluation = &v["models"][0]["evaluation"];
     assert_eq!(evaluation["per_landmark"].as_array().unwrap().len(), 48);
     assert_eq!(evaluation["landmark_error"].as_f64().unwrap(), e);
@@ -280,37 +288,12 @@ fn lbf_trains_from_a_settings_file_resumes_and_is_evaluated() {
     );
 
     // Evaluated beside a network like any model; a network's commands refuse it clearly.
-    let out = drogue(&[
-        "eval",
-        "--data",
-        s(&data),
-        "--model",
-        s(&model),
-        "--split",
-        "all",
-        "--json",
-    ]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = eval_all(&data, &model);
     assert_eq!(v["models"][0]["evaluation"]["arch"], "lbf");
     let e = v["landmark_error"].as_f64().unwrap();
     assert!(e.is_finite() && e > 0.0 && e < 0.5, "{e}");
     let report = root.path().join("report");
-    let out = drogue(&[
-        "experiment",
-        "landmarks",
-        "--data",
-        s(&data),
-        "--model",
-        s(&model),
-        "--split",
-        "all",
-        "--report",
-        s(&report),
-        "--json",
-    ]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = experiment_landmarks(&data, &model, &report);
     assert_eq!(
         v["models"][0]["evaluation"]["landmark_error"]
             .as_f64()
@@ -391,18 +374,7 @@ fn the_cascaded_cnn_trains_from_a_settings_file_and_is_evaluated() {
             (Some(arch), Some(2))
         );
         assert!(model.join("level1/model.safetensors").is_file());
-        let out = drogue(&[
-            "eval",
-            "--data",
-            s(&data),
-            "--model",
-            s(&model),
-            "--split",
-            "all",
-            "--json",
-        ]);
-        assert!(out.status.success(), "{arch}: {}", text(&out.stderr));
-        let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+        let v = eval_all(&data, &model);
         assert_eq!(v["models"][0]["evaluation"]["arch"], arch);
         assert!(v["landmark_error"].as_f64().unwrap().is_finite());
     }
