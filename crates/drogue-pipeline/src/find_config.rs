@@ -319,8 +319,20 @@ impl FindConfig {
         positive("tracking.filter.depth_noise", f.depth_noise)?;
         positive("tracking.filter.initial_speed", f.initial_speed)?;
         positive("tracking.filter.gate", f.gate)?;
-        if !(f.covariance_floor.is_finite() && f.covariance_floor >= 0.0) {
-            return Err(bad("tracking.filter.covariance_floor", "a number ≥ 0"));
+        positive("tracking.filter.max_speed", f.max_speed)?;
+        if !(f.max_agility.is_finite() && f.max_agility >= 1.0) {
+            return Err(bad(
+                "tracking.filter.max_agility",
+                &format!("a number ≥ 1, got {}", f.max_agility),
+            ));
+        }
+        for (field, v) in [
+            ("tracking.filter.covariance_floor", f.covariance_floor),
+            ("tracking.filter.network_rim_floor", f.network_rim_floor),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(bad(field, &format!("a number ≥ 0, got {v}")));
+            }
         }
         Ok(())
     }

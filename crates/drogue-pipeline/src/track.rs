@@ -36,10 +36,18 @@ pub struct FilterConfig {
     /// A measurement whose squared Mahalanobis distance from the prediction exceeds this
     /// is an outlier and is not used. Default 16.27 (χ², 3 degrees of freedom, 0.1 %).
     pub gate: f64,
-    /// After this many outliers in a row, each within the measurement noise of the one
-    /// before, the filter restarts from the last (the drogue really moved, e.g. under the
-    /// bow wave; outliers that scatter are bad measurements, not a new place). Default 3.
+    /// After this many outliers in a row that lie on one constant-velocity path (a
+    /// straight line in time fitted to them, its residuals within the gate per degree of
+    /// freedom of their measurement noise), the filter restarts on that path: its position
+    /// and velocity (the drogue really moved, e.g. under the bow wave, or the frames come
+    /// at another rate than assumed; outliers that scatter are bad measurements, not a new
+    /// path). Default 3. With 2, two outliers within the gate of each other restart it.
     pub restart_after_outliers: usize,
+    /// The fastest the drogue may move relative to the camera, m/s: a run of outliers on a
+    /// faster path is not a restart (a look that slid from the drogue onto a wing edge and
+    /// on along it). Default 30 (the receiver closes at a few m/s; a folder of frames timed
+    /// at a third of their real rate triples that).
+    pub max_speed: f64,
     /// Use a measurement's own covariance (the joint fit's) as its noise where it has one,
     /// instead of `lateral_noise` and `depth_noise`. Default true.
     pub measured_covariance: bool,
@@ -47,6 +55,19 @@ pub struct FilterConfig {
     /// Z, for what the covariance does not know (the contours' own bias, the landmark
     /// network's). Default 0.002.
     pub covariance_floor: f64,
+    /// Added likewise where the rim's points are the network's landmarks (the contour stage
+    /// refused or skipped the rim): a share of Z. Default 0.01 (the network's 64 × 64 view
+    /// puts such a rim 1–3 % off close up, where a measured covariance says less, and a
+    /// filter that trusted them drifted there and then refused the good measurements that
+    /// followed: docs/DETECTION.md).
+    pub network_rim_floor: f64,
+    /// How far the filter may raise its process noise (a factor on the accelerations'
+    /// variances) when its innovations keep one sign: the drogue manoeuvres harder than
+    /// the accelerations allow, or the frames come at a lower rate than their times say.
+    /// The factor doubles on each measurement while the innovations' running mean
+    /// (whitened, smoothed over about four frames) is beyond its 1 % bound, and falls back
+    /// towards 1 by a fifth per measurement otherwise. Default 100; 1 keeps the noise fixed.
+    pub max_agility: f64,
 }
 
 impl Default for FilterConfig {
@@ -59,8 +80,11 @@ impl Default for FilterConfig {
             initial_speed: 5.0,
             gate: 16.27,
             restart_after_outliers: 3,
+            max_speed: 30.0,
             measured_covariance: true,
             covariance_floor: 0.002,
+            network_rim_floor: 0.01,
+            max_agility: 100.0,
         }
     }
 }
@@ -92,10 +116,20 @@ pub enum FilterOutcome {
 pub struct PositionFilter {
     config: FilterConfig,
     state: Option<(Vector6<f64>, Matrix6<f64>, f64)>,
-    outliers: usize,
-    /// The last outlier of the current run, to tell a new place from scatter.
-    last_outlier: Option<Vector3<f64>>,
+    /// The current run of outliers (time, position, noise), oldest first, at most
+    /// `restart_after_outliers` long: to tell a new path from scatter.
+    outliers: Vec<(f64, Vector3<f64>, Matrix3<f64>)>,
+    /// The factor on the process noise ([`FilterConfig::max_agility`]).
+    agility: f64,
+    /// The running mean of the whitened innovations.
+    bias: Vector3<f64>,
 }
+
+/// The weight of the newest innovation in the running mean that tells a lagging filter.
+const LAG_SMOOTHING: f64 = 0.25;
+/// χ², 3 degrees of freedom, 1 %: the bound on the running mean's squared length, scaled to
+/// unit variance.
+const LAG_BOUND: f64 = 11.34;
 
 impl PositionFilter {
     /// An empty filter.
@@ -108,8 +142,9 @@ impl PositionFilter {
         Self {
             config,
             state: None,
-            outliers: 0,
-            last_outlier: None,
+            outliers: Vec::new(),
+            agility: 1.0,
+            bias: Vector3::zeros(),
         }
     }
 
@@ -124,8 +159,9 @@ impl PositionFilter {
     /// ```
     pub fn reset(&mut self) {
         self.state = None;
-        self.outliers = 0;
-        self.last_outlier = None;
+        self.outliers.clear();
+        self.agility = 1.0;
+        self.bias = Vector3::zeros();
     }
 
     /// The current position estimate.
@@ -209,8 +245,8 @@ impl PositionFilter {
     /// The state and covariance predicted for time `t` (no earlier than the state's).
     fn predicted_state(&self, t: f64) -> Option<(Vector6<f64>, Matrix6<f64>)> {
         let (lateral, along) = (
-            self.config.lateral_acceleration.powi(2),
-            self.config.depth_acceleration.powi(2),
+            self.agility * self.config.lateral_acceleration.powi(2),
+            self.agility * self.config.depth_acceleration.powi(2),
         );
         let (x, p, t0) = self.state.as_ref()?;
         // Process noise across and along the line of sight to the drogue.
@@ -253,8 +289,45 @@ impl PositionFilter {
     /// assert!(near < 1.0 && far > 16.27);
     /// ```
     pub fn distance(&self, t: f64, z: &Vector3<f64>) -> Option<f64> {
+        self.distance_with(t, z, None)
+    }
+
+    /// [`PositionFilter::distance`] of a measurement with its own covariance, as
+    /// [`PositionFilter::update_with`] would weigh it.
+    ///
+    /// ```
+    /// use drogue_geometry::nalgebra::{Matrix3, Vector3};
+    /// let mut f = drogue_pipeline::PositionFilter::new(Default::default());
+    /// f.update(0.0, &Vector3::new(0.0, 0.0, 10.0));
+    /// let z = Vector3::new(0.3, 0.0, 10.0);
+    /// let loose = f.distance_with(0.033, &z, Some(&(Matrix3::identity() * 1.0))).unwrap();
+    /// assert!(loose < f.distance(0.033, &z).unwrap());
+    /// ```
+    pub fn distance_with(
+        &self,
+        t: f64,
+        z: &Vector3<f64>,
+        covariance: Option<&Matrix3<f64>>,
+    ) -> Option<f64> {
         let (x, p) = self.predicted_state(t)?;
-        Self::innovation(&x, &p, z, &self.measurement_noise(z)).map(|i| i.d2)
+        Self::innovation(&x, &p, z, &self.noise_of(z, covariance)).map(|i| i.d2)
+    }
+
+    /// A measurement's noise: its own covariance plus the floor where it has a usable one
+    /// (and the settings use it), else the fixed model.
+    fn noise_of(&self, z: &Vector3<f64>, covariance: Option<&Matrix3<f64>>) -> Matrix3<f64> {
+        let measured = covariance.filter(|c| {
+            self.config.measured_covariance
+                && c.iter().all(|v| v.is_finite())
+                && c.cholesky().is_some()
+        });
+        match measured {
+            Some(c) => {
+                let floor = (self.config.covariance_floor * z.z.abs().max(0.1)).max(1e-4);
+                c + Matrix3::identity() * floor * floor
+            }
+            None => self.measurement_noise(z),
+        }
     }
 
     /// The innovation of measurement `z` (noise `r`) against state `x`, covariance `p`;
@@ -285,13 +358,79 @@ impl PositionFilter {
         h
     }
 
-    /// Whether two measurements could be of one place (their difference within the gate
-    /// of both measurements' noise).
-    fn same_place(&self, a: &Vector3<f64>, b: &Vector3<f64>) -> bool {
-        let s = self.measurement_noise(a) + self.measurement_noise(b);
-        let d = a - b;
-        s.try_inverse()
-            .is_some_and(|s_inv| (d.transpose() * s_inv * d)[(0, 0)] <= self.config.gate)
+    /// The state (at the last outlier's time) of the constant-velocity path through the
+    /// run of outliers, if they lie on one ([`FilterConfig::restart_after_outliers`]) no
+    /// faster than [`FilterConfig::max_speed`]: a least-squares line in time per axis,
+    /// accepted when its residuals' χ² (each in its measurement's noise) is within the
+    /// gate per 3 degrees of freedom. One outlier is its own path (at rest, the velocity
+    /// unknown); two must lie within the gate of each other (then at rest too: two points
+    /// always make a line).
+    fn path_of_outliers(&self) -> Option<(Vector6<f64>, Matrix6<f64>)> {
+        let run = &self.outliers;
+        let &(t_last, z_last, r_last) = run.last()?;
+        let unknown_velocity = Matrix3::identity() * self.config.initial_speed.powi(2);
+        let at_rest = |position: Vector3<f64>, r: Matrix3<f64>| {
+            let mut p = Matrix6::zeros();
+            p.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
+            p.fixed_view_mut::<3, 3>(3, 3).copy_from(&unknown_velocity);
+            let x = Vector6::new(position.x, position.y, position.z, 0.0, 0.0, 0.0);
+            (x, p)
+        };
+        match run.len() {
+            0 => return None,
+            1 => return Some(at_rest(z_last, r_last)),
+            2 => {
+                let (_, a, ra) = run[0];
+                let d = z_last - a;
+                let d2 = (ra + r_last)
+                    .try_inverse()
+                    .map(|s| (d.transpose() * s * d)[(0, 0)])?;
+                return (d2 <= self.config.gate).then(|| at_rest(z_last, r_last));
+            }
+            _ => {}
+        }
+        // x(t) = a + b (t − t_last): the normal equations' 2 × 2 matrix is the same for
+        // every axis.
+        let n = run.len() as f64;
+        let (st, stt) = run.iter().fold((0.0, 0.0), |(s, ss), (t, _, _)| {
+            let u = t - t_last;
+            (s + u, ss + u * u)
+        });
+        let det = n * stt - st * st;
+        if !(det > 1e-12) {
+            return None;
+        }
+        let (sz, stz) = run
+            .iter()
+            .fold((Vector3::zeros(), Vector3::zeros()), |(s, ss), (t, z, _)| {
+                (s + z, ss + z * (t - t_last))
+            });
+        let a = (sz * stt - stz * st) / det;
+        let b = (stz * n - sz * st) / det;
+        if !(b.norm() <= self.config.max_speed) {
+            return None;
+        }
+        let chi2 = run.iter().try_fold(0.0, |acc, (t, z, r)| {
+            let e = z - (a + b * (t - t_last));
+            let r_inv = r.try_inverse()?;
+            Some(acc + (e.transpose() * r_inv * e)[(0, 0)])
+        })?;
+        let dof = 3.0 * (n - 2.0);
+        if !(chi2 <= self.config.gate * dof / 3.0) {
+            return None;
+        }
+        // The line's covariance with the run's mean noise on every point.
+        let r_mean = run.iter().fold(Matrix3::zeros(), |acc, (_, _, r)| acc + r) / n;
+        let mut p = Matrix6::zeros();
+        p.fixed_view_mut::<3, 3>(0, 0)
+            .copy_from(&(r_mean * (stt / det)));
+        p.fixed_view_mut::<3, 3>(0, 3)
+            .copy_from(&(r_mean * (-st / det)));
+        p.fixed_view_mut::<3, 3>(3, 0)
+            .copy_from(&(r_mean * (-st / det)));
+        p.fixed_view_mut::<3, 3>(3, 3)
+            .copy_from(&(r_mean * (n / det)));
+        Some((Vector6::new(a.x, a.y, a.z, b.x, b.y, b.z), p))
     }
 
     fn measurement_noise(&self, z: &Vector3<f64>) -> Matrix3<f64> {
@@ -313,8 +452,9 @@ impl PositionFilter {
         }
         let x = Vector6::new(z.x, z.y, z.z, 0.0, 0.0, 0.0);
         self.state = Some((x, p, t));
-        self.outliers = 0;
-        self.last_outlier = None;
+        self.outliers.clear();
+        self.agility = 1.0;
+        self.bias = Vector3::zeros();
     }
 
     /// Predict to `t` and use the measured position `z` unless it is an outlier.
@@ -363,18 +503,7 @@ impl PositionFilter {
             return FilterOutcome::Started;
         }
         self.predict(t);
-        let measured = covariance.filter(|c| {
-            self.config.measured_covariance
-                && c.iter().all(|v| v.is_finite())
-                && c.cholesky().is_some()
-        });
-        let r = match measured {
-            Some(c) => {
-                let floor = (self.config.covariance_floor * z.z.abs().max(0.1)).max(1e-4);
-                c + Matrix3::identity() * floor * floor
-            }
-            None => self.measurement_noise(z),
-        };
+        let r = self.noise_of(z, covariance);
         let Some((x, p, _)) = self.state.as_mut() else {
             return FilterOutcome::Started;
         };
@@ -388,24 +517,37 @@ impl PositionFilter {
             return FilterOutcome::Restarted;
         };
         if d2 > self.config.gate {
-            let run_goes_on = self.outliers > 0
-                && self
-                    .last_outlier
-                    .is_some_and(|previous| self.same_place(&previous, z));
-            self.outliers = if run_goes_on { self.outliers + 1 } else { 1 };
-            self.last_outlier = Some(*z);
-            if self.outliers >= self.config.restart_after_outliers {
-                self.start(t, z);
-                return FilterOutcome::Restarted;
+            let needed = self.config.restart_after_outliers.max(1);
+            self.outliers.push((t, *z, r));
+            if self.outliers.len() > needed {
+                self.outliers.remove(0);
+            }
+            if self.outliers.len() >= needed {
+                if let Some((x, p)) = self.path_of_outliers() {
+                    self.state = Some((x, p, t));
+                    self.outliers.clear();
+                    self.bias = Vector3::zeros();
+                    return FilterOutcome::Restarted;
+                }
             }
             return FilterOutcome::Rejected(d2);
         }
-        self.outliers = 0;
-        self.last_outlier = None;
+        self.outliers.clear();
         let h = Self::observation();
         let k = *p * h.transpose() * s_inv;
         *x += k * residual;
         *p = (Matrix6::identity() - k * h) * *p;
+        // Innovations that keep one sign: the motion model lags, so let it move more.
+        if let Some(l) = s_inv.cholesky() {
+            let whitened = l.l().transpose() * residual;
+            self.bias = self.bias * (1.0 - LAG_SMOOTHING) + whitened * LAG_SMOOTHING;
+            let scaled = self.bias.norm_squared() * (2.0 - LAG_SMOOTHING) / LAG_SMOOTHING;
+            self.agility = if scaled > LAG_BOUND {
+                (self.agility * 2.0).min(self.config.max_agility.max(1.0))
+            } else {
+                (self.agility * 0.8).max(1.0)
+            };
+        }
         FilterOutcome::Accepted(d2)
     }
 }
@@ -450,9 +592,13 @@ pub struct TrackerConfig {
     #[serde(skip)]
     pub refinement: Refinement,
     /// Refinement of the box while tracking (the region detector's box, or the predicted
-    /// one). Default: one fine pass, no polish (the measurement's own landmark-network
-    /// pass follows), the rim snap (measured: docs/DETECTION.md).
+    /// one). Default: the detector's own chain (one refiner pass, two fine, two finer, the
+    /// polish, the rim snap, washed-out canopies), so that a tracked frame is measured as
+    /// well as a frame detected afresh (a shorter chain drifted: docs/DETECTION.md).
     pub track_refinement: Refinement,
+    /// Check a doubtful tracked measurement by detecting afresh on the whole frame before
+    /// it is reported ([`Recheck`]; `None`: never).
+    pub recheck: Option<Recheck>,
     /// While tracking, the detector looks at the region around the predicted box on every
     /// this many frames (1: every frame; 0: never); the frames between start from the
     /// predicted box itself. Default 1.
@@ -474,18 +620,46 @@ impl Default for TrackerConfig {
             filter: FilterConfig::default(),
             refinement: Refinement::default(),
             track_refinement: Refinement {
-                passes: crate::StagePasses::from_array([0, 1, 0, 0]),
-                polish: false,
                 closer_look: None,
-                snap: Some(crate::RimSnap::default()),
-                washed_canopy: Some(crate::WashedCanopy::default()),
                 coarse_retry: None,
                 verification: None,
+                ..Refinement::default()
             },
+            recheck: Some(Recheck::default()),
             look_every: 1,
             region_input: 128.0,
             max_gap: 0.5,
             max_lost: 15,
+        }
+    }
+}
+
+/// When a tracked measurement is doubtful and the detector looks at the whole frame
+/// before it is reported: its rim was large enough for the full-resolution contour stage
+/// but the stage refused it (the tracked box is off the rim, or the region look boxed
+/// something else), or the filter would reject it as an outlier. The fresh detection's
+/// measurement replaces the tracked one when it has more contours refined, or as many
+/// and it is nearer the filter's prediction; a fresh look that finds nothing keeps the
+/// tracked one.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Recheck {
+    /// Recheck when the rim contour was refused although its semi-minor axis is at least
+    /// the contour stage's smallest (`contours.min_semi_minor_px`). Default true.
+    pub rim_refused: bool,
+    /// Recheck when the hub contour was refused likewise. Default false (close up the
+    /// hub's edge is often refused in fresh detections too: the look would only cost).
+    pub hub_refused: bool,
+    /// Recheck when the filter would reject the measurement as an outlier. Default true.
+    pub outlier: bool,
+}
+
+impl Default for Recheck {
+    fn default() -> Self {
+        Self {
+            rim_refused: true,
+            hub_refused: false,
+            outlier: true,
         }
     }
 }
@@ -574,6 +748,77 @@ impl Tracker {
         self.last_washed = false;
         self.lost = 0;
         self.since_look = 0;
+    }
+
+    /// The covariance the filter weighs measurement `m` with: the headline's, widened by
+    /// [`FilterConfig::network_rim_floor`] where the rim is the network's.
+    fn noise(&self, m: &FrameMeasurement) -> Option<Matrix3<f64>> {
+        let c = m.headline.covariance?;
+        if m.contours.outer.source == drogue_data::ContourSource::Refined {
+            return Some(c);
+        }
+        let floor = self.config.filter.network_rim_floor * m.headline.position.z.abs();
+        Some(c + Matrix3::identity() * floor * floor)
+    }
+
+    /// Why a tracked measurement `m` at `t` is doubtful ([`Recheck`]), or `None`.
+    fn doubt(
+        &self,
+        pipeline: &crate::Pipeline,
+        t: f64,
+        m: &FrameMeasurement,
+        recheck: &Recheck,
+    ) -> Option<&'static str> {
+        if recheck.outlier {
+            let d2 = self
+                .filter
+                .distance_with(t, &m.headline.position, self.noise(m).as_ref());
+            if d2.is_some_and(|d2| d2 > self.config.filter.gate) {
+                return Some("far from the track's prediction");
+            }
+        }
+        if m.washed_hub.is_some() {
+            return None;
+        }
+        let min_semi_minor = pipeline.contours()?.min_semi_minor_px;
+        let refusable = |contour: &crate::Contour,
+                         circle: &drogue_geometry::Result<drogue_geometry::CircleMeasurement>| {
+            contour.source == drogue_data::ContourSource::Network
+                && circle
+                    .as_ref()
+                    .is_ok_and(|c| c.fit.ellipse.semi_minor() >= min_semi_minor)
+        };
+        let d = &m.measurement;
+        if recheck.rim_refused && refusable(&m.contours.outer, &d.outer) {
+            return Some("its rim contour refused");
+        }
+        if recheck.hub_refused && refusable(&m.contours.inner, &d.inner) {
+            return Some("its hub contour refused");
+        }
+        None
+    }
+
+    /// Whether measurement `a` is better than `b` at `t`: more contours refined, or as
+    /// many and nearer the filter's prediction (or the first, with no track).
+    fn better(&self, t: f64, a: &FrameMeasurement, b: &FrameMeasurement) -> bool {
+        let refined = |m: &FrameMeasurement| {
+            [&m.contours.inner, &m.contours.outer]
+                .iter()
+                .filter(|c| c.source == drogue_data::ContourSource::Refined)
+                .count()
+        };
+        match refined(a).cmp(&refined(b)) {
+            std::cmp::Ordering::Greater => true,
+            std::cmp::Ordering::Less => false,
+            std::cmp::Ordering::Equal => {
+                let d = |m: &FrameMeasurement| {
+                    self.filter
+                        .distance_with(t, &m.headline.position, self.noise(m).as_ref())
+                        .unwrap_or(0.0)
+                };
+                d(a) <= d(b)
+            }
+        }
     }
 
     /// The box where the drogue should be at `t`: the filter's predicted hub centre
@@ -706,6 +951,12 @@ impl Tracker {
                 status = TrackStatus::Tracking;
             }
         }
+        // 1b. A doubtful tracked measurement is checked by a fresh detection.
+        let doubt = match (&result, self.config.recheck) {
+            (Some((_, m)), Some(recheck)) => self.doubt(pipeline, t, m, &recheck),
+            _ => None,
+        };
+        let tracked = if doubt.is_some() { result.take() } else { None };
         // 2. Otherwise ask the detector.
         if result.is_none() {
             self.since_look = 0;
@@ -729,14 +980,31 @@ impl Tracker {
                 Err(e) => notes.push(format!("detector: {e}")),
             }
         }
+        if let (Some(tracked), Some(why)) = (tracked, doubt) {
+            let keep_tracked = match &result {
+                None => true,
+                Some((_, fresh)) => !self.better(t, fresh, &tracked.1),
+            };
+            if keep_tracked {
+                notes.push(format!(
+                    "the tracked measurement was doubtful ({why}); the fresh detection was no better"
+                ));
+                (status, score) = (TrackStatus::Tracking, None);
+                result = Some(tracked);
+            } else {
+                notes.push(format!(
+                    "the tracked measurement was doubtful ({why}): re-detected"
+                ));
+            }
+        }
         let (bbox, measurement, outcome) = match result {
             Some((b, m)) => {
-                let outcome = self.filter.update_with(
-                    t,
-                    &m.headline.position,
-                    m.headline.covariance.as_ref(),
-                );
-                self.last_box = Some(b);
+                let covariance = self.noise(&m);
+                let outcome = self
+                    .filter
+                    .update_with(t, &m.headline.position, covariance.as_ref());
+                // The next frame starts from this frame's own evidence: the refined rim.
+                self.last_box = Some(refined_rim_box(&m).unwrap_or(b));
                 self.last_washed = m.washed_hub.is_some();
                 self.lost = 0;
                 (Some(b), Some(m), Some(outcome))
@@ -763,6 +1031,17 @@ impl Tracker {
             notes,
         }
     }
+}
+
+/// The tight box of the rim ellipse refined in the image, when the rim was refined (and
+/// not drawn from a washed-out canopy's hub).
+fn refined_rim_box(m: &FrameMeasurement) -> Option<BoundingBox> {
+    if m.washed_hub.is_some() || m.contours.outer.source != drogue_data::ContourSource::Refined {
+        return None;
+    }
+    let fit = drogue_geometry::fit_ellipse(&m.contours.outer.points).ok()?;
+    let b = BoundingBox::around_ellipse(&fit.ellipse);
+    (b.width.is_finite() && b.height.is_finite() && b.width > 0.0 && b.height > 0.0).then_some(b)
 }
 
 /// The detector's best box in a square region around `predicted` (six times its size,
@@ -819,8 +1098,11 @@ mod tests {
         initial_speed: 2.0,
         gate: 16.27,
         restart_after_outliers: 3,
+        max_speed: 30.0,
         measured_covariance: true,
         covariance_floor: 0.002,
+        network_rim_floor: 0.01,
+        max_agility: 100.0,
     };
 
     /// A drogue approaching at 2 m/s with a lateral swing, measured with noise of the
@@ -883,7 +1165,10 @@ mod tests {
             FilterOutcome::Rejected(_)
         ));
         assert_eq!(filter.update(1.2, &jumped), FilterOutcome::Restarted);
-        assert_eq!(filter.position(), Some(jumped));
+        let p = filter.position().unwrap_or_else(|| panic!("no state"));
+        assert!((p - jumped).norm() < 1e-9, "{p:?}");
+        let v = filter.velocity().unwrap_or_else(|| panic!("no state"));
+        assert!(v.norm() < 1e-9, "{v:?}");
     }
 
     /// Outliers that scatter (a look that slid onto a wing edge, then onto the hose) are
@@ -920,6 +1205,58 @@ mod tests {
             FilterOutcome::Rejected(_)
         ));
         assert_eq!(filter.update(1.5, &moved), FilterOutcome::Restarted);
+    }
+
+    /// Frames at a third of the rate they are timed at (a folder of every third frame
+    /// read at 30 frames/s): the drogue seems to close three times as fast as the filter
+    /// expects, and every measurement is an outlier of the old track. The run of outliers
+    /// lies on one path, and the filter restarts on it, velocity included, within the
+    /// three frames that make a run, and then follows.
+    #[test]
+    fn a_consistent_run_of_outliers_restarts_the_filter_on_their_path() {
+        let mut filter = PositionFilter::new(FilterConfig::default());
+        let truth = |t: f64| Vector3::new(0.2, -0.1, 25.0 - 24.0 * t);
+        let mut restarts = 0;
+        for k in 0..30 {
+            let t = k as f64 / 30.0;
+            // A steady approach first (the frames at their real rate), then the fast one.
+            let z = if k < 6 {
+                Vector3::new(0.2, -0.1, 25.0)
+            } else {
+                truth(t - 6.0 / 30.0)
+            };
+            // The joint fit's covariance: 0.3 % of the depth.
+            let tight = Matrix3::identity() * (0.003 * z.z).powi(2);
+            if filter.update_with(t, &z, Some(&tight)) == FilterOutcome::Restarted {
+                restarts += 1;
+            }
+            if k >= 10 {
+                let f = filter.position().unwrap_or_else(|| panic!("no state"));
+                assert!(
+                    (f - z).norm() / z.z < 0.01,
+                    "frame {k}: filtered {f:?}, measured {z:?}"
+                );
+            }
+        }
+        assert_eq!(restarts, 1);
+        let v = filter.velocity().unwrap_or_else(|| panic!("no state"));
+        assert!((v.z + 24.0).abs() < 1.0, "{v:?}");
+    }
+
+    /// A look that slid from a 30 m drogue onto a wing edge and along it (seed 14: Z 19.7,
+    /// 13.8, 9.3 m in three frames) lies roughly on a line, but one at 150 m/s: no restart.
+    #[test]
+    fn a_run_of_outliers_faster_than_the_drogue_can_move_does_not_restart() {
+        let mut filter = PositionFilter::new(FilterConfig::default());
+        for k in 0..30 {
+            filter.update(k as f64 / 30.0, &Vector3::new(0.5, 0.2, 30.0));
+        }
+        for (k, depth) in [19.7, 13.8, 9.3, 5.0].into_iter().enumerate() {
+            let outcome = filter.update((30 + k) as f64 / 30.0, &Vector3::new(0.4, 0.2, depth));
+            assert!(matches!(outcome, FilterOutcome::Rejected(_)), "{k}: {outcome:?}");
+        }
+        let p = filter.position().unwrap_or_else(|| panic!("no state"));
+        assert!((p.z - 30.0).abs() < 0.5, "{p:?}");
     }
 
     #[test]
