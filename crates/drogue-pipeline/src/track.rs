@@ -1259,6 +1259,39 @@ mod tests {
         assert!((p.z - 30.0).abs() < 0.5, "{p:?}");
     }
 
+    /// A braking far harder than the motion model's accelerations allow (30 m/s² along
+    /// the line of sight for a second: a closing receiver's braking in frames timed at a
+    /// third of their real rate is nine times harder), measured to 5 cm: with its process
+    /// noise raised while the innovations keep one sign, the filter lags it less than
+    /// with fixed noise, and calms down again once the motion is steady.
+    #[test]
+    fn the_process_noise_rises_while_the_filter_lags() {
+        let run = |max_agility: f64| {
+            let mut filter = PositionFilter::new(FilterConfig {
+                max_agility,
+                ..FilterConfig::default()
+            });
+            let tight = Matrix3::identity() * 2.5e-3;
+            let mut lag = 0.0;
+            for k in 0..90 {
+                let t = k as f64 / 30.0;
+                // 20 m/s braking to rest in the first 2/3 s, then at rest.
+                let braking = t.min(2.0 / 3.0);
+                let z = Vector3::new(0.3, 0.0, 30.0 - 20.0 * braking + 15.0 * braking * braking);
+                filter.update_with(t, &z, Some(&tight));
+                if (5..45).contains(&k) {
+                    let f = filter.position().unwrap_or_else(|| panic!("no state"));
+                    lag += (f - z).norm();
+                }
+            }
+            (lag / 40.0, filter.agility)
+        };
+        let (fixed, _) = run(1.0);
+        let (agile, calm) = run(100.0);
+        assert!(agile < 0.9 * fixed, "agile {agile} m, fixed {fixed} m");
+        assert!(calm < 2.0, "agility {calm} a second after the braking");
+    }
+
     #[test]
     fn prediction_follows_the_velocity() {
         let mut filter = PositionFilter::new(SMOOTH);
