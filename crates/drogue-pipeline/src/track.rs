@@ -639,8 +639,8 @@ impl Default for TrackerConfig {
 /// but the stage refused it (the tracked box is off the rim, or the region look boxed
 /// something else), or the filter would reject it as an outlier. The fresh detection's
 /// measurement replaces the tracked one when it has more contours refined, or as many
-/// and it is nearer the filter's prediction; a fresh look that finds nothing keeps the
-/// tracked one.
+/// and the tracked one is an outlier while it is not; a fresh look that finds nothing
+/// keeps the tracked one.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Recheck {
@@ -798,8 +798,11 @@ impl Tracker {
         None
     }
 
-    /// Whether measurement `a` is better than `b` at `t`: more contours refined, or as
-    /// many and nearer the filter's prediction (or the first, with no track).
+    /// Whether the fresh measurement `a` should replace the tracked `b` at `t`: it has more
+    /// contours refined, or as many and `b` is an outlier of the filter while `a` is not.
+    /// Otherwise the tracked one stays: on `flight` seed 25 fresh detections with as many
+    /// contours refined but nearer a drifting prediction were 2–6 % off where the tracked
+    /// ones were at 0.1–0.3 %.
     fn better(&self, t: f64, a: &FrameMeasurement, b: &FrameMeasurement) -> bool {
         let refined = |m: &FrameMeasurement| {
             [&m.contours.inner, &m.contours.outer]
@@ -811,12 +814,12 @@ impl Tracker {
             std::cmp::Ordering::Greater => true,
             std::cmp::Ordering::Less => false,
             std::cmp::Ordering::Equal => {
-                let d = |m: &FrameMeasurement| {
+                let outlier = |m: &FrameMeasurement| {
                     self.filter
                         .distance_with(t, &m.headline.position, self.noise(m).as_ref())
-                        .unwrap_or(0.0)
+                        .is_some_and(|d2| d2 > self.config.filter.gate)
                 };
-                d(a) <= d(b)
+                outlier(b) && !outlier(a)
             }
         }
     }
