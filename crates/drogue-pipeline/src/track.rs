@@ -400,11 +400,10 @@ impl PositionFilter {
         if !(det > 1e-12) {
             return None;
         }
-        let (sz, stz) = run
-            .iter()
-            .fold((Vector3::zeros(), Vector3::zeros()), |(s, ss), (t, z, _)| {
-                (s + z, ss + z * (t - t_last))
-            });
+        let (sz, stz) = run.iter().fold(
+            (Vector3::zeros(), Vector3::zeros()),
+            |(s, ss), (t, z, _)| (s + z, ss + z * (t - t_last)),
+        );
         let a = (sz * stt - stz * st) / det;
         let b = (stz * n - sz * st) / det;
         if !(b.norm() <= self.config.max_speed) {
@@ -781,13 +780,14 @@ impl Tracker {
             return None;
         }
         let min_semi_minor = pipeline.contours()?.min_semi_minor_px;
-        let refusable = |contour: &crate::Contour,
-                         circle: &drogue_geometry::Result<drogue_geometry::CircleMeasurement>| {
-            contour.source == drogue_data::ContourSource::Network
-                && circle
-                    .as_ref()
-                    .is_ok_and(|c| c.fit.ellipse.semi_minor() >= min_semi_minor)
-        };
+        let refusable =
+            |contour: &crate::Contour,
+             circle: &drogue_geometry::Result<drogue_geometry::CircleMeasurement>| {
+                contour.source == drogue_data::ContourSource::Network
+                    && circle
+                        .as_ref()
+                        .is_ok_and(|c| c.fit.ellipse.semi_minor() >= min_semi_minor)
+            };
         let d = &m.measurement;
         if recheck.rim_refused && refusable(&m.contours.outer, &d.outer) {
             return Some("its rim contour refused");
@@ -1256,7 +1256,10 @@ mod tests {
         }
         for (k, depth) in [19.7, 13.8, 9.3, 5.0].into_iter().enumerate() {
             let outcome = filter.update((30 + k) as f64 / 30.0, &Vector3::new(0.4, 0.2, depth));
-            assert!(matches!(outcome, FilterOutcome::Rejected(_)), "{k}: {outcome:?}");
+            assert!(
+                matches!(outcome, FilterOutcome::Rejected(_)),
+                "{k}: {outcome:?}"
+            );
         }
         let p = filter.position().unwrap_or_else(|| panic!("no state"));
         assert!((p.z - 30.0).abs() < 0.5, "{p:?}");
