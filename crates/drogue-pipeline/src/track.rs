@@ -640,6 +640,15 @@ impl Default for TrackerConfig {
 /// measurement replaces the tracked one when it has more contours refined, or as many
 /// and the tracked one is an outlier while it is not; a fresh look that finds nothing
 /// keeps the tracked one.
+///
+/// ```
+/// use drogue_pipeline::FindConfig;
+/// let c = FindConfig::from_json(r#"{"tracking": {"recheck": {"hub_refused": true}}}"#).unwrap();
+/// let r = c.tracking.recheck.unwrap();
+/// assert!(r.hub_refused && r.rim_refused && r.outlier);
+/// let off = FindConfig::from_json(r#"{"tracking": {"recheck": null}}"#).unwrap();
+/// assert!(off.tracking.recheck.is_none());
+/// ```
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Recheck {
