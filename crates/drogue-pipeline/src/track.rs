@@ -598,6 +598,12 @@ pub struct TrackerConfig {
     /// Check a doubtful tracked measurement by detecting afresh on the whole frame before
     /// it is reported ([`Recheck`]; `None`: never).
     pub recheck: Option<Recheck>,
+    /// Where the previous frame's rim was refined in the image, start from it (moved by
+    /// the prediction) with only the chain's precise end (the last refiner's passes, the
+    /// polish and the snap), without the region look: the image's edge, not a network's
+    /// box, fixed its scale, and a rim the contour stage refuses in this frame brings the
+    /// recheck. Default true.
+    pub from_refined_rim: bool,
     /// While tracking, the detector looks at the region around the predicted box on every
     /// this many frames (1: every frame; 0: never); the frames between start from the
     /// predicted box itself. Default 1.
@@ -625,6 +631,7 @@ impl Default for TrackerConfig {
                 ..Refinement::default()
             },
             recheck: Some(Recheck::default()),
+            from_refined_rim: true,
             look_every: 1,
             region_input: 128.0,
             max_gap: 0.5,
@@ -701,6 +708,8 @@ pub struct Tracker {
     last_box: Option<BoundingBox>,
     /// Whether the last box was a rim drawn from a washed-out canopy's hub.
     last_washed: bool,
+    /// Whether the last box is the tight box of a rim refined in the image.
+    last_refined_rim: bool,
     last_time: Option<f64>,
     last_size: Option<(u32, u32)>,
     lost: usize,
@@ -721,6 +730,7 @@ impl Tracker {
             filter: PositionFilter::new(config.filter),
             last_box: None,
             last_washed: false,
+            last_refined_rim: false,
             last_time: None,
             last_size: None,
             lost: 0,
@@ -754,6 +764,7 @@ impl Tracker {
         self.filter.reset();
         self.last_box = None;
         self.last_washed = false;
+        self.last_refined_rim = false;
         self.lost = 0;
         self.since_look = 0;
     }
@@ -945,13 +956,21 @@ impl Tracker {
                 .filter(|_| self.last_washed)
                 .and_then(|w| pipeline.measure_hub_in(frame, &predicted, w, &mut ws.network));
             if result.is_none() {
-                let start = if look {
+                let from_rim = self.config.from_refined_rim && self.last_refined_rim;
+                let (start, refinement) = if from_rim {
+                    (
+                        predicted,
+                        refinement.precise_end(finder.refinement_stages()),
+                    )
+                } else if look {
                     self.since_look = 0;
-                    look_around(detector, frame, &predicted, self.config.region_input, ws)
-                        .unwrap_or(predicted)
+                    let start =
+                        look_around(detector, frame, &predicted, self.config.region_input, ws)
+                            .unwrap_or(predicted);
+                    (start, refinement)
                 } else {
                     self.since_look += 1;
-                    predicted
+                    (predicted, refinement)
                 };
                 let refined = finder.refine_box(frame, &start, refinement, ws);
                 match pipeline.measure_refined(frame, &refined, washed, &mut ws.network) {
@@ -1016,7 +1035,9 @@ impl Tracker {
                     .filter
                     .update_with(t, &m.headline.position, covariance.as_ref());
                 // The next frame starts from this frame's own evidence: the refined rim.
-                self.last_box = Some(refined_rim_box(&m).unwrap_or(b));
+                let rim = refined_rim_box(&m);
+                self.last_refined_rim = rim.is_some();
+                self.last_box = Some(rim.unwrap_or(b));
                 self.last_washed = m.washed_hub.is_some();
                 self.lost = 0;
                 (Some(b), Some(m), Some(outcome))
