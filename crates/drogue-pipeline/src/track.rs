@@ -667,6 +667,11 @@ pub struct Recheck {
     pub hub_refused: bool,
     /// Recheck when the filter would reject the measurement as an outlier. Default true.
     pub outlier: bool,
+    /// After a recheck for a refused contour that the fresh detection did not win, this
+    /// many frames are not rechecked for their contours (outliers still are): where the
+    /// contour stage refuses the rim frame after frame (a noisy close-up edge), a fresh
+    /// detection on each would cost its 15 ms for nothing. Default 0.
+    pub contour_cooldown: usize,
 }
 
 impl Default for Recheck {
@@ -675,9 +680,13 @@ impl Default for Recheck {
             rim_refused: true,
             hub_refused: false,
             outlier: true,
+            contour_cooldown: 0,
         }
     }
 }
+
+/// Why a measurement the filter would reject is doubtful.
+const FAR_FROM_PREDICTION: &str = "far from the track's prediction";
 
 /// One tracked frame.
 #[derive(Debug, Clone)]
@@ -710,6 +719,8 @@ pub struct Tracker {
     last_washed: bool,
     /// Whether the last box is the tight box of a rim refined in the image.
     last_refined_rim: bool,
+    /// Frames left without a recheck for refused contours ([`Recheck::contour_cooldown`]).
+    cooldown: usize,
     last_time: Option<f64>,
     last_size: Option<(u32, u32)>,
     lost: usize,
@@ -731,6 +742,7 @@ impl Tracker {
             last_box: None,
             last_washed: false,
             last_refined_rim: false,
+            cooldown: 0,
             last_time: None,
             last_size: None,
             lost: 0,
@@ -765,6 +777,7 @@ impl Tracker {
         self.last_box = None;
         self.last_washed = false;
         self.last_refined_rim = false;
+        self.cooldown = 0;
         self.lost = 0;
         self.since_look = 0;
     }
@@ -793,10 +806,10 @@ impl Tracker {
                 .filter
                 .distance_with(t, &m.headline.position, self.noise(m).as_ref());
             if d2.is_some_and(|d2| d2 > self.config.filter.gate) {
-                return Some("far from the track's prediction");
+                return Some(FAR_FROM_PREDICTION);
             }
         }
-        if m.washed_hub.is_some() {
+        if m.washed_hub.is_some() || self.cooldown > 0 {
             return None;
         }
         let min_semi_minor = pipeline.contours()?.min_semi_minor_px;
@@ -988,6 +1001,7 @@ impl Tracker {
             _ => None,
         };
         let tracked = if doubt.is_some() { result.take() } else { None };
+        self.cooldown = self.cooldown.saturating_sub(1);
         // 2. Otherwise ask the detector.
         if result.is_none() {
             self.since_look = 0;
@@ -1020,6 +1034,9 @@ impl Tracker {
                 notes.push(format!(
                     "the tracked measurement was doubtful ({why}); the fresh detection was no better"
                 ));
+                if why != FAR_FROM_PREDICTION {
+                    self.cooldown = self.config.recheck.map_or(0, |r| r.contour_cooldown);
+                }
                 (status, score) = (TrackStatus::Tracking, None);
                 result = Some(tracked);
             } else {
