@@ -29,8 +29,8 @@ pub use refinement::{
 };
 pub use snap::{RimSnap, snap_rim};
 pub use track::{
-    FilterConfig, FilterOutcome, PositionFilter, Recheck, TrackFrame, TrackStatus, Tracker,
-    TrackerConfig,
+    FilterConfig, FilterOutcome, FreshLook, PositionFilter, Recheck, TrackFrame, TrackStatus,
+    Tracker, TrackerConfig,
 };
 pub use washed::{WashedCanopy, rim_from_hub, washed_out_hub};
 

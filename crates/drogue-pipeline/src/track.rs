@@ -672,6 +672,24 @@ pub struct Recheck {
     /// contour stage refuses the rim frame after frame (a noisy close-up edge), a fresh
     /// detection on each would cost its 15 ms for nothing. Default 0.
     pub contour_cooldown: usize,
+    /// Where a measurement doubtful for a refused contour looks again ([`FreshLook`]);
+    /// an outlier is always looked for on the whole frame. Default `region`.
+    pub contour_look: FreshLook,
+}
+
+/// Where a doubtful tracked measurement is looked for again ([`Recheck::contour_look`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FreshLook {
+    /// The detector's region look around the predicted box and the whole refinement
+    /// chain, as a tracked frame without a refined rim before it (a few milliseconds);
+    /// only where the tracked frame started from the previous frame's refined rim.
+    Region,
+    /// A detection on the whole frame ([`crate::Finder::find`], with the verifier: about
+    /// 15 ms on one core).
+    Frame,
+    /// The region look first, then the whole frame if that was no better.
+    RegionThenFrame,
 }
 
 impl Default for Recheck {
@@ -681,6 +699,7 @@ impl Default for Recheck {
             hub_refused: false,
             outlier: true,
             contour_cooldown: 0,
+            contour_look: FreshLook::Region,
         }
     }
 }
@@ -954,8 +973,10 @@ impl Tracker {
         let mut status = TrackStatus::Lost;
         let mut result: Option<(BoundingBox, FrameMeasurement)> = None;
         let mut score = None;
+        let predicted_box = self.predicted_box(&camera, t);
+        let mut from_rim = false;
         // 1. Look where the track says the drogue is.
-        if let Some(predicted) = self.predicted_box(&camera, t) {
+        if let Some(predicted) = predicted_box {
             // The detector on the region around the predicted box gives a fresh coarse box
             // (a chain of refinements from the last box alone drifts in size); the
             // predicted box is the fallback.
@@ -969,7 +990,7 @@ impl Tracker {
                 .filter(|_| self.last_washed)
                 .and_then(|w| pipeline.measure_hub_in(frame, &predicted, w, &mut ws.network));
             if result.is_none() {
-                let from_rim = self.config.from_refined_rim && self.last_refined_rim;
+                from_rim = self.config.from_refined_rim && self.last_refined_rim;
                 let (start, refinement) = if from_rim {
                     (
                         predicted,
@@ -1000,8 +1021,52 @@ impl Tracker {
             (Some((_, m)), Some(recheck)) => self.doubt(pipeline, t, m, &recheck),
             _ => None,
         };
-        let tracked = if doubt.is_some() { result.take() } else { None };
         self.cooldown = self.cooldown.saturating_sub(1);
+        let mut tracked = None;
+        // (`result.take()` runs only for a doubtful measurement.)
+        if let (Some(why), Some(recheck)) = (doubt, self.config.recheck)
+            && let Some(current) = result.take()
+        {
+            let contour = why != FAR_FROM_PREDICTION;
+            let mut best = current;
+            let mut improved = false;
+            // A tracked frame from the previous rim is looked at again as one without it.
+            if contour && from_rim && recheck.contour_look != FreshLook::Frame {
+                if let Some(predicted) = predicted_box {
+                    let start =
+                        look_around(detector, frame, &predicted, self.config.region_input, ws)
+                            .unwrap_or(predicted);
+                    let refinement = self.config.track_refinement;
+                    let refined = finder.refine_box(frame, &start, refinement, ws);
+                    let washed = refinement.washed_canopy.as_ref();
+                    if let Ok(again) =
+                        pipeline.measure_refined(frame, &refined, washed, &mut ws.network)
+                        && self.better(t, &again.1, &best.1)
+                    {
+                        best = again;
+                        improved = true;
+                    }
+                }
+            }
+            let whole_frame = !contour
+                || (!improved && recheck.contour_look != FreshLook::Region)
+                || (!from_rim && recheck.contour_look == FreshLook::Region);
+            if whole_frame {
+                tracked = Some(best);
+            } else {
+                notes.push(if improved {
+                    format!("the tracked measurement was doubtful ({why}): looked again around it")
+                } else {
+                    format!(
+                        "the tracked measurement was doubtful ({why}); the look around it was no better"
+                    )
+                });
+                if !improved {
+                    self.cooldown = recheck.contour_cooldown;
+                }
+                result = Some(best);
+            }
+        }
         // 2. Otherwise ask the detector.
         if result.is_none() {
             self.since_look = 0;
