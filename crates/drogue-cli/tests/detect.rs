@@ -728,6 +728,98 @@ fn track_follows_a_sequence_and_states_a_broken_frame() {
     assert!(text(&out.stderr).contains("empty"), "{}", text(&out.stderr));
 }
 
+/// The mean over frames of the relative error (section VI-B) of `position` in `records`
+/// against the tracker's truth by image id; with how many frames had both.
+fn mean_error(
+    records: &[Value],
+    truth: &std::collections::HashMap<i64, Vec<f64>>,
+    position: &str,
+) -> (f64, usize) {
+    let errors: Vec<f64> = records
+        .iter()
+        .filter_map(|r| {
+            let t = truth.get(&r["image_id"].as_i64()?)?;
+            let p: Vec<f64> = r[position]
+                .as_array()?
+                .iter()
+                .filter_map(Value::as_f64)
+                .collect();
+            (p.len() == 3).then(|| (0..3).map(|k| (p[k] - t[k]).abs()).sum::<f64>() / 3.0 / t[2])
+        })
+        .collect();
+    (
+        errors.iter().sum::<f64>() / errors.len().max(1) as f64,
+        errors.len(),
+    )
+}
+
+/// Issue 35's headline, pinned: on a 1.5 s segment of a `flight` approach (14 → 9 m, grey,
+/// seed 8) every frame is tracked, and the filtered position is better than detecting every
+/// frame afresh. Documented (docs/DETECTION.md, AMD EPYC): filtered 0.104 %, per-frame
+/// detection 0.238 %; the previous tracked frame (one fine pass, no recheck) 0.252 %.
+#[test]
+fn tracking_is_no_worse_than_detecting_every_frame() {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let out = drogue(&["synth", "--print-sequence", "flight"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let mut spec: Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}"));
+    spec["frames"] = 45.into();
+    spec["start_distance"] = 14.0.into();
+    spec["end_distance"] = 9.0.into();
+    let spec_file = dir.path().join("segment.json");
+    std::fs::write(&spec_file, spec.to_string()).unwrap_or_else(|e| panic!("{e}"));
+    let seq = dir.path().join("seq");
+    let s = seq.to_str().unwrap_or_default();
+    synth(&[
+        "--sequence",
+        "--preset",
+        "flight",
+        "--sequence-config",
+        spec_file.to_str().unwrap_or_default(),
+        "--seed",
+        "8",
+        "--out",
+        s,
+    ]);
+    let out = drogue(&["track", "--data", s, "--json"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let tracked = json_lines(&out.stdout);
+    let frames: Vec<&Value> = tracked.iter().filter(|r| r["summary"].is_null()).collect();
+    assert_eq!(frames.len(), 45);
+    assert!(frames.iter().all(|r| r["status"] != "lost"), "a frame lost");
+    let truth: std::collections::HashMap<i64, Vec<f64>> = frames
+        .iter()
+        .filter_map(|r| {
+            let t: Vec<f64> = r["truth_position"]
+                .as_array()?
+                .iter()
+                .filter_map(Value::as_f64)
+                .collect();
+            Some((r["image_id"].as_i64()?, t))
+        })
+        .collect();
+    assert_eq!(truth.len(), 45);
+    let frames: Vec<Value> = frames.into_iter().cloned().collect();
+    let (filtered, n) = mean_error(&frames, &truth, "filtered_position");
+    assert_eq!(n, 45);
+    let out = drogue(&["measure", "--data", s, "--detect", "--json"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let (detected, m) = mean_error(&json_lines(&out.stdout), &truth, "position");
+    assert_eq!(m, 45, "per-frame detection measured {m} of 45 frames");
+    assert!(
+        filtered <= detected,
+        "tracked {:.3} % against per-frame detection {:.3} %",
+        100.0 * filtered,
+        100.0 * detected
+    );
+    // 1.25 × the documented 0.104 %.
+    assert!(
+        filtered <= 0.0013,
+        "tracked {:.3} % (documented 0.104 %)",
+        100.0 * filtered
+    );
+}
+
 #[test]
 fn measure_without_a_box_uses_the_detector() {
     let (_dir, data) = rendered("flight", 2, 78);
