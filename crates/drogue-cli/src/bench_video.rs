@@ -79,7 +79,7 @@ pub fn run(video: &Path, model: Option<&Path>, json_out: bool) -> Result<()> {
     let cpu = cpu_name();
     let summary = reader.summary();
     if json_out {
-        println!(
+        outln!(
             "{}",
             json!({
                 "video": video.display().to_string(),
@@ -93,25 +93,25 @@ pub fn run(video: &Path, model: Option<&Path>, json_out: bool) -> Result<()> {
             })
         );
     } else {
-        println!("{} on one thread of {cpu}:", video.display());
-        println!(
+        outln!("{} on one thread of {cpu}:", video.display());
+        outln!(
             "  {frames} frames in {wall:.2} s: {fps:.1} frames/s with the decode ({})",
             summary.describe()
         );
-        println!(
+        outln!(
             "  decode per frame: median {:.2} ms, p90 {:.2} ms, mean {:.2} ms",
             1e3 * d[0],
             1e3 * d[1],
             1e3 * total_decode / frames as f64
         );
-        println!(
+        outln!(
             "  tracking per frame: median {:.2} ms, p90 {:.2} ms, mean {:.2} ms",
             1e3 * t[0],
             1e3 * t[1],
             1e3 * total_track / frames as f64
         );
         let s: Vec<String> = statuses.iter().map(|(k, v)| format!("{k} {v}")).collect();
-        println!("  status: {}", s.join(", "));
+        outln!("  status: {}", s.join(", "));
     }
     Ok(())
 }

@@ -140,32 +140,38 @@ enum Source {
     Video(PathBuf),
 }
 
-fn sources(args: &DetectArgs) -> Result<Vec<Source>> {
+/// The frames to look at, and how many records their datasets left out (each named on
+/// opening it).
+fn sources(args: &DetectArgs) -> Result<(Vec<Source>, usize)> {
     if !args.data.is_empty() {
-        return args
-            .data
-            .iter()
-            .map(|dir| {
-                Ok(if crate::sequence::is_video(dir) {
-                    Source::Video(dir.clone())
-                } else {
-                    Source::Files(dataset_items(dir)?)
-                })
-            })
-            .collect();
+        let mut left_out = 0;
+        let mut sources = Vec::new();
+        for dir in &args.data {
+            sources.push(if crate::sequence::is_video(dir) {
+                Source::Video(dir.clone())
+            } else {
+                let (items, left) = dataset_items(dir)?;
+                left_out += left;
+                Source::Files(items)
+            });
+        }
+        return Ok((sources, left_out));
     }
-    Ok(vec![Source::Files(
-        args.images
-            .iter()
-            .enumerate()
-            .map(|(i, f)| Item {
-                image_id: i as u64,
-                file: f.clone(),
-                truth: None,
-                hidden: false,
-            })
-            .collect(),
-    )])
+    Ok((
+        vec![Source::Files(
+            args.images
+                .iter()
+                .enumerate()
+                .map(|(i, f)| Item {
+                    image_id: i as u64,
+                    file: f.clone(),
+                    truth: None,
+                    hidden: false,
+                })
+                .collect(),
+        )],
+        0,
+    ))
 }
 
 /// Per item its outcome, and whether its drogue is blank in the frame, the images read
@@ -242,7 +248,7 @@ fn find_in_video(
     Ok((items, outcomes, blank))
 }
 
-fn dataset_items(dir: &Path) -> Result<Vec<Item>> {
+fn dataset_items(dir: &Path) -> Result<(Vec<Item>, usize)> {
     let opened = crate::images::open_data(dir)?;
     // A folder of frames has no annotations: whether a drogue is there is unknown, not no.
     let annotated = opened.skipped.is_none();
@@ -276,7 +282,7 @@ fn dataset_items(dir: &Path) -> Result<Vec<Item>> {
     if out.is_empty() {
         bail!("{}: the dataset has no images", dir.display());
     }
-    Ok(out)
+    Ok((out, dataset.left_out.len()))
 }
 
 /// A drogue found in an image.
@@ -476,7 +482,7 @@ fn gate_score(refinement: &Refinement) -> f32 {
 pub fn run(args: &DetectArgs) -> Result<ExitCode> {
     let find = args.settings.load()?;
     if args.settings.print_config {
-        println!("{}", find.to_json());
+        outln!("{}", find.to_json());
         return Ok(ExitCode::SUCCESS);
     }
     if args.data.is_empty() && args.images.is_empty() {
@@ -502,7 +508,8 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
     )?;
     let refinement = find.refinement;
     let (mut items, mut outcomes, mut blank) = (Vec::new(), Vec::new(), Vec::new());
-    for source in sources(args)? {
+    let (sources, left_out) = sources(args)?;
+    for source in sources {
         let (i, o, b) = match source {
             Source::Files(files) => find_in_files(&finder, refinement, files),
             Source::Video(video) => find_in_video(&finder, refinement, &video, items.len())?,
@@ -521,16 +528,19 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
         },
         None => outcomes,
     };
-    let mut failures = 0;
+    // The records the datasets left out count as failures.
+    let mut failures = left_out;
     let (mut hidden, mut blank_frames) = (0usize, 0usize);
     // Drogues not found at IoU 0.5, by why.
     let mut misses = std::collections::BTreeMap::<&str, usize>::new();
     let mut coarse_results = Vec::new();
     let mut refined_results = Vec::new();
     if !args.json {
-        println!(
+        outln!(
             "{:>8}  {:<40} {:>6}  box [x, y, w, h]",
-            "image", "file", "score"
+            "image",
+            "file",
+            "score"
         );
     }
     for ((item, outcome), &blank) in items.iter().zip(&outcomes).zip(&blank) {
@@ -539,7 +549,7 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
             Err(e) => {
                 failures += 1;
                 if args.json {
-                    println!("{}", json!({"image_id": item.image_id, "error": e}));
+                    outln!("{}", json!({"image_id": item.image_id, "error": e}));
                 } else {
                     eprintln!("error: {e}");
                 }
@@ -596,7 +606,7 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
                             _ => serde_json::Value::Null,
                         };
                     }
-                    println!("{record}");
+                    outln!("{record}");
                 } else {
                     match found {
                         Some(Hit {
@@ -604,7 +614,7 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
                             score,
                             washed,
                             ..
-                        }) => println!(
+                        }) => outln!(
                             "{:>8}  {:<40} {:>6.3}  [{:.1}, {:.1}, {:.1}, {:.1}]{}",
                             item.image_id,
                             name,
@@ -620,7 +630,7 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
                             }
                         ),
                         None => {
-                            println!("{:>8}  {:<40} {:>6}  no drogue", item.image_id, name, "-")
+                            outln!("{:>8}  {:<40} {:>6}  no drogue", item.image_id, name, "-")
                         }
                     }
                 }
@@ -634,7 +644,7 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
             .as_ref()
             .map(|v| v.detector().config().score_threshold);
         if args.json {
-            println!(
+            outln!(
                 "{}",
                 json!({"summary": {"refined": refined, "coarse": coarse, "failed": failures,
                     "hidden_drogue_frames": hidden, "blank_drogue_frames": blank_frames,
@@ -644,8 +654,8 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
                     "refinement": finder.describe_refinement(refinement)}})
             );
         } else {
-            println!();
-            println!(
+            outln!();
+            outln!(
                 "{} frames with a drogue, {} without (threshold {:.3}{}; refinement: {})",
                 refined.drogue_frames,
                 refined.empty_frames,
@@ -656,23 +666,27 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
                 finder.describe_refinement(refinement)
             );
             if hidden > 0 {
-                println!("{hidden} frame(s) whose drogue is wholly hidden left out of the scores");
+                outln!("{hidden} frame(s) whose drogue is wholly hidden left out of the scores");
             }
             if blank_frames > 0 {
-                println!(
+                outln!(
                     "{blank_frames} frame(s) whose drogue is blank in the image (its box one even grey) left out of the scores"
                 );
             }
             if !misses.is_empty() {
                 let parts: Vec<String> = misses.iter().map(|(k, n)| format!("{n} {k}")).collect();
-                println!("drogues missed at IoU 0.5: {}", parts.join(", "));
+                outln!("drogues missed at IoU 0.5: {}", parts.join(", "));
             }
-            println!(
+            outln!(
                 "{:<8} {:>10} {:>11} {:>12} {:>13}",
-                "box", "median IoU", "recall@0.5", "recall@0.75", "false alarms"
+                "box",
+                "median IoU",
+                "recall@0.5",
+                "recall@0.75",
+                "false alarms"
             );
             for (name, s) in [("coarse", coarse), ("refined", refined)] {
-                println!(
+                outln!(
                     "{:<8} {:>10.3} {:>10.1} % {:>10.1} % {:>11.1} %",
                     name,
                     s.median_iou,
@@ -684,7 +698,7 @@ pub fn run(args: &DetectArgs) -> Result<ExitCode> {
         }
     }
     if failures > 0 {
-        eprintln!("{failures} image(s) failed; the others were detected");
+        eprintln!("{failures} image(s) failed or were left out; the others were detected");
         return Ok(ExitCode::FAILURE);
     }
     Ok(ExitCode::SUCCESS)

@@ -94,15 +94,18 @@ fn pct(v: Option<f64>) -> String {
     v.map_or("-".to_string(), |x| format!("{:.2}", 100.0 * x))
 }
 
-/// The drogues of `split` in the datasets `data` (skipped annotations are warned about).
-pub fn load_drogues(data: &[PathBuf], split: Which) -> Result<Vec<LabelledDrogue>> {
+/// The drogues of `split` in the datasets `data`, and how many records were left out or
+/// skipped (each is warned about, with its id).
+pub fn load_drogues(data: &[PathBuf], split: Which) -> Result<(Vec<LabelledDrogue>, usize)> {
     let mut drogues = Vec::new();
+    let mut left_out = 0;
     for dir in data {
         let (all, skipped) =
             load_labelled(dir).with_context(|| format!("reading {}", dir.display()))?;
         for s in &skipped {
             eprintln!("warning: {}: skipped {s}", dir.display());
         }
+        left_out += skipped.len();
         drogues.extend(all.into_iter().filter(|d| match split {
             Which::All => true,
             Which::Test => Split::of(d.image_id) == Split::Test,
@@ -113,7 +116,7 @@ pub fn load_drogues(data: &[PathBuf], split: Which) -> Result<Vec<LabelledDrogue
     if drogues.is_empty() {
         bail!("no images in the {split:?} split of the datasets");
     }
-    Ok(drogues)
+    Ok((drogues, left_out))
 }
 
 /// Evaluate every model on `drogues`; where SC1 and SC2 are both among them, their
@@ -172,8 +175,18 @@ pub fn run(args: &EvalArgs) -> Result<ExitCode> {
     } else {
         args.models.clone()
     };
-    let drogues = load_drogues(&args.data, args.split)?;
+    let (drogues, left_out) = load_drogues(&args.data, args.split)?;
     let evaluations = evaluate_models(&models, &drogues)?;
+    // Scored without the records left out; the exit status says some were.
+    let status = if left_out > 0 {
+        eprintln!(
+            "{left_out} record(s) left out (named above); the other {} drogue(s) were scored",
+            drogues.len()
+        );
+        ExitCode::FAILURE
+    } else {
+        ExitCode::SUCCESS
+    };
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
     if args.json {
@@ -182,11 +195,12 @@ pub fn run(args: &EvalArgs) -> Result<ExitCode> {
             "landmark_error": first.landmark_error,
             "ellipse_error": first.ellipse_error,
             "images": first.images,
+            "left_out": left_out,
             "split": format!("{:?}", args.split).to_lowercase(),
             "models": evaluations.iter().map(|(p, e)| serde_json::json!({"model": p, "evaluation": e})).collect::<Vec<_>>(),
         });
         writeln!(out, "{}", serde_json::to_string(&value)?)?;
-        return Ok(ExitCode::SUCCESS);
+        return Ok(status);
     }
     writeln!(
         out,
@@ -251,5 +265,5 @@ pub fn run(args: &EvalArgs) -> Result<ExitCode> {
             )?;
         }
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(status)
 }

@@ -321,8 +321,8 @@ fn annotated_frames(
         }
         kinds_done.push(&frame.kind);
         let path = sequence.join(&frame.file_name);
-        let image = image::open(&path)
-            .with_context(|| format!("{}: cannot read", path.display()))?
+        let image = crate::images::open(&path)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?
             .to_rgb8();
         let m = drogue_geometry::measure(
             pipeline.camera(),

@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use clap::Args;
 use drogue_nn::ParamSet;
 
@@ -43,12 +43,7 @@ pub fn run(args: &ExportArgs) -> Result<ExitCode> {
         .map(|e| e.path())
         .collect();
     crate::output::refuse_input(&args.onnx, &inputs, "--onnx path")?;
-    if args.onnx.exists() && !args.force {
-        bail!(
-            "{}: exists (use --force to replace it)",
-            args.onnx.display()
-        );
-    }
+    crate::output::replaceable(&args.onnx, args.force)?;
     let network = crate::eval::load_network(&model)?;
     let bytes = network.to_onnx();
     drogue_data::write_bytes_atomic(&args.onnx, &bytes)

@@ -21,6 +21,7 @@ pub fn open_grey(path: &Path) -> Result<GrayImage, String> {
 
 /// `path` decoded as it is stored (grey or colour), the error as [`open_grey`]'s.
 pub fn open(path: &Path) -> Result<image::DynamicImage, String> {
+    drogue_data::check_image_file(path)?;
     image::open(path).map_err(why)
 }
 
@@ -51,8 +52,25 @@ fn why(error: image::ImageError) -> String {
 /// counts the other files skipped). `skipped` is `None` for an annotated dataset.
 pub fn open_data(dir: &Path) -> anyhow::Result<drogue_data::OpenedData> {
     use anyhow::Context;
+    if dir.is_file() {
+        anyhow::bail!(
+            "{}: is a file, but neither a dataset folder nor a video this build reads ({}): convert another video first, e.g. `ffmpeg -i IN -c:v libx264 -bf 0 OUT.mp4`",
+            dir.display(),
+            crate::sequence::VIDEO_EXTENSIONS
+                .iter()
+                .map(|e| format!(".{e}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
     let opened = drogue_data::Dataset::open_data(dir)
         .with_context(|| format!("reading the data folder {}", dir.display()))?;
+    for record in &opened.dataset.left_out {
+        eprintln!(
+            "warning: {}: {record}",
+            dir.join(drogue_data::ANNOTATIONS_FILE).display()
+        );
+    }
     if let Some(skipped) = &opened.skipped {
         let others = match skipped.len() {
             0 => String::new(),

@@ -77,9 +77,7 @@ pub fn run(args: &LabelArgs) -> Result<ExitCode> {
         args.input.clone()
     };
     crate::output::refuse_input(&args.out, std::slice::from_ref(&input), "--out")?;
-    if args.out.exists() && !args.force {
-        bail!("{}: exists (use --force to replace it)", args.out.display());
-    }
+    crate::output::replaceable(&args.out, args.force)?;
     // What a tool's file held that could not be read as a drogue counts as a failure.
     let mut left_out = 0usize;
     let mut coco: CocoDataset = match drogue_data::read_tool_labels(&input)? {
@@ -110,6 +108,11 @@ pub fn run(args: &LabelArgs) -> Result<ExitCode> {
     }
     let mut failures = left_out;
     let mut labelled = Vec::new();
+    let sizes: std::collections::HashMap<u64, (u32, u32)> = coco
+        .images
+        .iter()
+        .map(|i| (i.id, (i.width, i.height)))
+        .collect();
     for mut a in std::mem::take(&mut coco.annotations) {
         let result = (|| -> Result<(), String> {
             let (inner, outer) = match (&a.contours, &a.ellipses) {
@@ -138,6 +141,10 @@ pub fn run(args: &LabelArgs) -> Result<ExitCode> {
                     return Err("neither `contours` nor `ellipses` to label from".into());
                 }
             };
+            // Impossible geometry is refused, never labelled (and then scored).
+            if let Some(why) = drogue_geometry::impossible_pair(&inner.0, &outer.0) {
+                return Err(why);
+            }
             let landmarks = DrogueLandmarks::new(inner.1, outer.1).map_err(|e| e.to_string())?;
             a.set_landmarks(&landmarks, &[2; 48]);
             a.ellipses = Some(EllipsePair {
@@ -148,6 +155,11 @@ pub fn run(args: &LabelArgs) -> Result<ExitCode> {
                 let b = BoundingBox::around_ellipse(&outer.0);
                 a.bbox = [b.x, b.y, b.width, b.height];
                 a.area = b.width * b.height;
+            }
+            if let Some(&(w, h)) = sizes.get(&a.image_id)
+                && let Some(why) = drogue_data::box_problem(a.bbox, w, h)
+            {
+                return Err(why);
             }
             Ok(())
         })();

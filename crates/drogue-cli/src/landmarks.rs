@@ -429,7 +429,7 @@ pub fn run(args: &LandmarksArgs) -> Result<ExitCode> {
     } else {
         (args.data.clone(), args.split.unwrap_or(Which::Test))
     };
-    let drogues = load_drogues(&data, split)?;
+    let (drogues, _) = load_drogues(&data, split)?;
     let evaluations = evaluate_models(&models, &drogues)?;
     let stdout = std::io::stdout();
     let mut out = stdout.lock();

@@ -1,5 +1,18 @@
 //! `drogue`: monocular drogue position measurement for probe-and-drogue aerial refuelling.
 
+/// `println!` that hands a failed write back with `?` instead of panicking: standard output
+/// closed by its reader (`drogue … | head -1`) ends the run quietly in [`main`].
+macro_rules! outln {
+    () => {{
+        use std::io::Write as _;
+        writeln!(std::io::stdout())?
+    }};
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        writeln!(std::io::stdout(), $($arg)*)?
+    }};
+}
+
 mod bench;
 mod bench_video;
 mod config;

@@ -5,7 +5,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use clap::Args;
 use drogue_data::{DrogueTruth, ErrorRecord, MeasurementRecord, load_camera, load_geometry};
 use drogue_geometry::nalgebra::Vector3;
@@ -110,10 +110,11 @@ enum Boxes {
     File(PathBuf),
 }
 
-/// A value of numbers and commas is a box; anything else a file.
+/// A value of numbers and commas is a box, and so is a value with commas that names no
+/// file (`600,400,NaN,40` is a bad box, not a missing file); anything else a file.
 fn parse_boxes(s: &str) -> std::result::Result<Boxes, String> {
     let numeric = |c: char| c.is_ascii_digit() || ".,+-eE ".contains(c);
-    if s.contains(',') && s.chars().all(numeric) {
+    if s.contains(',') && (s.chars().all(numeric) || !Path::new(s).exists()) {
         parse_box(s).map(Boxes::One)
     } else {
         Ok(Boxes::File(PathBuf::from(s)))
@@ -179,7 +180,7 @@ fn display_id(id: &Value) -> String {
 /// Run `drogue measure`.
 pub fn run(args: &MeasureArgs) -> Result<ExitCode> {
     if args.settings.print_config {
-        println!("{}", args.settings.load()?.to_json());
+        outln!("{}", args.settings.load()?.to_json());
         return Ok(ExitCode::SUCCESS);
     }
     let camera = camera_or_default(args.camera.as_deref())?;
@@ -266,7 +267,9 @@ pub fn run(args: &MeasureArgs) -> Result<ExitCode> {
 
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
-    let mut failures = 0usize;
+    // The records the dataset left out count as failures (each was named on opening it).
+    let left_out = opened.as_ref().map_or(0, |o| o.dataset.left_out.len());
+    let mut failures = left_out;
     let mut measured = 0usize;
     let mut cases: BTreeMap<&'static str, usize> = BTreeMap::new();
     let mut summary = Summary::default();
@@ -380,6 +383,16 @@ pub fn run(args: &MeasureArgs) -> Result<ExitCode> {
         eprintln!("measured {measured} of {} frames", measured + failures);
     }
     out.flush().context("writing the output")?;
+    if measured + failures == 0 {
+        bail!(
+            "nothing to measure: {} gave no frame",
+            args.data
+                .as_deref()
+                .or(args.landmarks.as_deref())
+                .unwrap_or(Path::new("the input"))
+                .display()
+        );
+    }
     Ok(if failures == 0 {
         ExitCode::SUCCESS
     } else {
@@ -828,7 +841,9 @@ fn annotate(
     camera: &Camera,
     id: &Value,
 ) -> Result<()> {
-    let pixels = image::open(image)?.to_rgb8();
+    let pixels = crate::images::open(image)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", image.display()))?
+        .to_rgb8();
     let m = &measured.measurement;
     let mut overlay = drogue_viz::Overlay {
         bbox: Some(measured.bbox),

@@ -50,6 +50,35 @@ pub fn refuse_input(output: &Path, inputs: &[PathBuf], flag: &str) -> Result<()>
     Ok(())
 }
 
+/// Refuse to write the file `path` where something is there already, unless `force`; and
+/// even with `force` where what is there is not a regular file (a folder, a device such
+/// as `/dev/null`, a pipe, a socket, or a link to one): the atomic rename would put a
+/// regular file in its place.
+pub fn replaceable(path: &Path, force: bool) -> Result<()> {
+    let Ok(link) = std::fs::symlink_metadata(path) else {
+        return Ok(());
+    };
+    // A link is judged by what it points to (a dangling link is replaced like a file).
+    let kind = std::fs::metadata(path)
+        .map(|m| m.file_type())
+        .unwrap_or(link.file_type());
+    if !kind.is_file() && !kind.is_symlink() {
+        let what = if kind.is_dir() {
+            "a folder"
+        } else {
+            "not a regular file (a device, a pipe or a socket)"
+        };
+        bail!(
+            "{}: is {what}; an output is written only over a regular file, even with --force",
+            path.display()
+        );
+    }
+    if !force {
+        bail!("{}: exists (use --force to replace it)", path.display());
+    }
+    Ok(())
+}
+
 impl OutputDir {
     /// Open `root` for writing: refused where it exists and is not empty, unless `force`;
     /// created where missing.
@@ -128,12 +157,7 @@ impl OutputDir {
                 candidate.display()
             );
         }
-        if candidate.exists() && !self.force {
-            bail!(
-                "{}: exists (use --force to replace it)",
-                candidate.display()
-            );
-        }
+        replaceable(&candidate, self.force)?;
         if let Some(parent) = candidate.parent() {
             std::fs::create_dir_all(parent)
                 .with_context(|| format!("{}: cannot create", parent.display()))?;

@@ -66,7 +66,7 @@ pub struct Sequence {
 /// The extensions read as video: `drogue_video::VIDEO_EXTENSIONS`, repeated here so that a
 /// build without the `video` feature still names a video it cannot read (a test keeps the
 /// two lists equal).
-const VIDEO_EXTENSIONS: [&str; 6] = ["mp4", "m4v", "mov", "h264", "264", "avc"];
+pub const VIDEO_EXTENSIONS: [&str; 6] = ["mp4", "m4v", "mov", "h264", "264", "avc"];
 
 /// Whether `path` names a video file (by its extension), whether or not this build reads
 /// video.

@@ -55,6 +55,12 @@ pub struct ShowArgs {
 /// Run `drogue show`.
 pub fn run(args: &ShowArgs) -> Result<ExitCode> {
     let dataset = Dataset::open(&args.dataset)?;
+    for record in &dataset.left_out {
+        eprintln!(
+            "warning: {}: {record}",
+            args.dataset.join(drogue_data::ANNOTATIONS_FILE).display()
+        );
+    }
     let mut out_dir = crate::output::OutputDir::create(&args.out, args.force)?;
     let sheet_name = Path::new(&args.sheet);
     if sheet_name.components().count() != 1 {
@@ -68,10 +74,11 @@ pub fn run(args: &ShowArgs) -> Result<ExitCode> {
     }
     let by_image = dataset.coco.annotations_by_image();
     let mut tiles = Vec::new();
-    let mut failures = 0;
+    // A record left out is not drawn: the exit status says so.
+    let mut failures = dataset.left_out.len();
     for image in dataset.coco.images.iter().take(args.limit) {
         let path = dataset.image_path(image);
-        let pixels = match image::open(&path) {
+        let pixels = match crate::images::open(&path) {
             Ok(p) => p.to_rgb8(),
             Err(e) => {
                 eprintln!("error: {}: {e}", path.display());

@@ -150,14 +150,14 @@ fn parse_scheme(s: &str) -> std::result::Result<LandmarkScheme, String> {
 /// Run `drogue synth`.
 pub fn run(args: &SynthArgs) -> Result<ExitCode> {
     if let Some(name) = &args.print_preset {
-        println!(
+        outln!(
             "{}",
             serde_json::to_string_pretty(&Scenario::preset(name)?)?
         );
         return Ok(ExitCode::SUCCESS);
     }
     if let Some(name) = &args.print_sequence {
-        println!(
+        outln!(
             "{}",
             serde_json::to_string_pretty(&SequenceSpec::preset(name)?)?
         );

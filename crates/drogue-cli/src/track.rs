@@ -126,12 +126,7 @@ impl AnnotatedVideo {
     #[cfg(feature = "video")]
     fn create(file: &std::path::Path, fps: f64, force: bool, inputs: &[PathBuf]) -> Result<Self> {
         crate::output::refuse_input(file, inputs, "--annotate-video")?;
-        if file.exists() && !force {
-            bail!("{}: exists (use --force to replace it)", file.display());
-        }
-        if file.is_dir() {
-            bail!("{}: is a folder, not a video file", file.display());
-        }
+        crate::output::replaceable(file, force)?;
         Ok(Self {
             writer: drogue_video::VideoWriter::create(file, fps)?,
             other_size: 0,
@@ -215,7 +210,7 @@ fn xyz(v: &Vector3<f64>) -> serde_json::Value {
 pub fn run(args: &TrackArgs) -> Result<ExitCode> {
     let find = args.settings.load()?;
     if args.settings.print_config {
-        println!("{}", find.to_json());
+        outln!("{}", find.to_json());
         return Ok(ExitCode::SUCCESS);
     }
     let Some(data) = &args.data else {
@@ -244,6 +239,8 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
     let mut previous_time: Option<f64> = None;
     let mut report_frames = Vec::new();
     let mut frames_seen = 0usize;
+    let mut unreadable = 0usize;
+    let left_out = sequence.dataset().map_or(0, |d| d.left_out.len());
     // The outputs, before any work: never among the frames (its figures would be frames the
     // next time), refused where they hold files without --force; the frames are never
     // written over.
@@ -281,7 +278,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
     };
     let mut finder: Option<Finder> = None;
     if !args.json {
-        println!(
+        outln!(
             "{:>6} {:>8}  {:<11} {:>28}  {:>26}  {:>26}",
             "frame",
             "t (s)",
@@ -338,7 +335,10 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
                 }
                 frame
             }
-            Err(e) => tracker.missing_frame(t, e.clone()),
+            Err(e) => {
+                unreadable += 1;
+                tracker.missing_frame(t, e.clone())
+            }
         };
         notes.extend(frame.notes.iter().cloned());
         notes.extend(
@@ -392,7 +392,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
             });
         }
         if args.json {
-            println!(
+            outln!(
                 "{}",
                 json!({
                     "frame": index,
@@ -423,7 +423,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
                 v.map(|v| format!("{:8.3} {:8.3} {:8.3}", v.x, v.y, v.z))
                     .unwrap_or_else(|| "-".into())
             };
-            println!(
+            outln!(
                 "{:>6} {:>8.3}  {:<11} {:>28}  {:>26}  {:>26}",
                 index,
                 t,
@@ -433,7 +433,7 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
                 p(frame.filtered)
             );
             for n in &notes {
-                println!("{:>17}note: {n}", "");
+                outln!("{:>17}note: {n}", "");
             }
         }
     }
@@ -487,24 +487,40 @@ pub fn run(args: &TrackArgs) -> Result<ExitCode> {
         eprintln!("report written to {}", index.display());
     }
     if args.json {
-        println!("{}", json!({ "summary": summary }));
+        outln!("{}", json!({ "summary": summary }));
     } else {
-        println!();
+        outln!();
         let status: Vec<String> = counts.iter().map(|(k, v)| format!("{k} {v}")).collect();
-        println!(
+        outln!(
             "{} frames: {}; longest run of lost frames {}",
             frames_seen,
             status.join(", "),
             longest_lost
         );
         if let (Some(r), Some(f)) = (mean(&raw_errors), mean(&filtered_errors)) {
-            println!(
+            outln!(
                 "mean relative error over the {} measured frames with truth: raw {:.3} %, filtered {:.3} %",
                 raw_errors.len(),
                 100.0 * r,
                 100.0 * f
             );
         }
+    }
+    if frames_seen == 0 {
+        bail!("{}: no frame could be read", data.display());
+    }
+    if unreadable == frames_seen {
+        bail!(
+            "{}: none of its {frames_seen} frame(s) could be read (each is named above)",
+            data.display()
+        );
+    }
+    // Tracked through what could be read; the exit status says something could not.
+    if unreadable + left_out > 0 {
+        eprintln!(
+            "{unreadable} frame(s) could not be read and {left_out} record(s) were left out; the others were tracked"
+        );
+        return Ok(ExitCode::FAILURE);
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -189,7 +189,7 @@ fn bad_requests_are_refused_clearly() {
     ]);
     assert_eq!(out.status.code(), Some(1));
     assert!(
-        text(&out.stderr).contains("missing: images/000001.png"),
+        text(&out.stderr).contains("image 2 (images/000001.png) left out: its file"),
         "{}",
         text(&out.stderr)
     );

@@ -22,7 +22,8 @@ use serde_json::{Map, Value};
 use crate::camera_file::CameraSpec;
 use crate::error::{DataError, Result};
 use crate::landmarks_file::DrogueTruth;
-use crate::parse::{from_json, read_text};
+use crate::parse::read_text;
+use crate::screen::{LeftOut, read_records, screen};
 
 /// The annotation file's name inside a dataset folder.
 pub const ANNOTATIONS_FILE: &str = "annotations.json";
@@ -343,8 +344,14 @@ pub struct CocoDataset {
 pub struct Dataset {
     /// The folder.
     pub root: PathBuf,
-    /// The parsed `annotations.json`.
+    /// The parsed `annotations.json`: the records that can be used.
     pub coco: CocoDataset,
+    /// The records left out, each with why ([`Dataset::open`]); a command that reads the
+    /// dataset reports them and says so in its exit status.
+    pub left_out: Vec<LeftOut>,
+    /// Files whose names are not UTF-8, by image id (a folder of frames): `file_name`
+    /// shows such a name lossily, [`Dataset::image_path`] gives the file.
+    pub(crate) paths: HashMap<u64, PathBuf>,
 }
 
 impl CocoDataset {
@@ -473,14 +480,23 @@ impl CocoDataset {
 }
 
 impl Dataset {
-    /// Read `DIR/annotations.json`, check its structure, and check that every image it names
-    /// exists (all missing images are named in one error).
+    /// Read `DIR/annotations.json` record by record. The file is refused only where it is
+    /// not a JSON object of images, categories and annotations; a record that cannot be
+    /// used (it does not read, its id is taken, its image file is missing, its box lies
+    /// outside its image, …) is left out and listed in [`Dataset::left_out`] with why, and
+    /// the rest are kept.
     ///
     /// ```
     /// let dir = tempfile::tempdir().unwrap();
     /// let d = drogue_data::CocoDataset::new(serde_json::Value::Null);
     /// drogue_data::write_json_atomic(&dir.path().join("annotations.json"), &d).unwrap();
     /// assert!(drogue_data::Dataset::open(dir.path()).unwrap().coco.images.is_empty());
+    /// // An image whose file is missing is left out, with its id and why.
+    /// std::fs::write(dir.path().join("annotations.json"), r#"{"images": [
+    ///     {"id": 4, "file_name": "a.png", "width": 8, "height": 8}]}"#).unwrap();
+    /// let d = drogue_data::Dataset::open(dir.path()).unwrap();
+    /// assert!(d.coco.images.is_empty());
+    /// assert!(d.left_out[0].to_string().starts_with("image 4 (a.png) left out: its file"));
     /// ```
     pub fn open(root: &Path) -> Result<Self> {
         let path = root.join(ANNOTATIONS_FILE);
@@ -490,49 +506,33 @@ impl Dataset {
                 source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such dataset folder"),
             });
         }
-        let coco: CocoDataset = from_json(&path, &read_text(&path)?, 0)?;
-        let problems = coco.problems();
-        if !problems.is_empty() {
-            return Err(DataError::invalid(&path, "", problems.join("; ")));
-        }
-        let missing: Vec<&str> = coco
-            .images
-            .iter()
-            .filter(|i| !root.join(&i.file_name).is_file())
-            .map(|i| i.file_name.as_str())
-            .collect();
-        if !missing.is_empty() {
-            let shown: Vec<&str> = missing.iter().take(10).copied().collect();
-            let more = if missing.len() > 10 {
-                format!(" and {} more", missing.len() - 10)
-            } else {
-                String::new()
-            };
-            return Err(DataError::invalid(
-                &path,
-                "images",
-                format!(
-                    "{} image file(s) missing: {}{more}",
-                    missing.len(),
-                    shown.join(", ")
-                ),
-            ));
-        }
+        let mut left_out = Vec::new();
+        let coco = screen(
+            root,
+            read_records(&path, &read_text(&path)?)?,
+            &mut left_out,
+        );
         Ok(Self {
             root: root.to_path_buf(),
             coco,
+            left_out,
+            paths: HashMap::new(),
         })
     }
 
     /// The full path of an image of the dataset.
     ///
     /// ```
-    /// # let d = drogue_data::Dataset { root: "data".into(), coco: drogue_data::CocoDataset::new(serde_json::Value::Null) };
-    /// # let image: drogue_data::CocoImage = serde_json::from_str(r#"{"id": 1, "file_name": "images/a.png", "width": 4, "height": 4}"#).unwrap();
-    /// assert!(d.image_path(&image).ends_with("images/a.png"));
+    /// let dir = tempfile::tempdir().unwrap();
+    /// std::fs::write(dir.path().join("a.png"), b"").unwrap();
+    /// let (d, _) = drogue_data::Dataset::frames(dir.path()).unwrap();
+    /// assert_eq!(d.image_path(&d.coco.images[0]), dir.path().join("a.png"));
     /// ```
     pub fn image_path(&self, image: &CocoImage) -> PathBuf {
-        self.root.join(&image.file_name)
+        match self.paths.get(&image.id) {
+            Some(path) => path.clone(),
+            None => self.root.join(&image.file_name),
+        }
     }
 }
 
@@ -702,7 +702,7 @@ mod tests {
     }
 
     #[test]
-    fn missing_images_are_named() {
+    fn missing_images_are_left_out_and_named() {
         let dir = tempfile::tempdir().unwrap();
         let mut d = CocoDataset::new(Value::Null);
         for (id, name) in [(1, "here.png"), (2, "gone.png"), (3, "sub/also-gone.png")] {
@@ -719,10 +719,18 @@ mod tests {
         }
         std::fs::write(dir.path().join("here.png"), b"x").unwrap();
         write_json_atomic(&dir.path().join(ANNOTATIONS_FILE), &d).unwrap();
-        let message = Dataset::open(dir.path()).unwrap_err().to_string();
+        let d = Dataset::open(dir.path()).unwrap();
+        let kept: Vec<u64> = d.coco.images.iter().map(|i| i.id).collect();
+        assert_eq!(kept, [1]);
+        let said: Vec<String> = d.left_out.iter().map(|l| l.to_string()).collect();
+        assert_eq!(said.len(), 2, "{said:?}");
         assert!(
-            message.contains("2 image file(s) missing: gone.png, sub/also-gone.png"),
-            "{message}"
+            said[0].starts_with("image 2 (gone.png) left out: its file"),
+            "{said:?}"
+        );
+        assert!(
+            said[1].starts_with("image 3 (sub/also-gone.png) left out"),
+            "{said:?}"
         );
         let message = Dataset::open(&dir.path().join("nope"))
             .unwrap_err()

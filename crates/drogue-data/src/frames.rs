@@ -88,14 +88,18 @@ impl Dataset {
         let mut skipped = Vec::new();
         for entry in std::fs::read_dir(root).map_err(read_error)? {
             let entry = entry.map_err(read_error)?;
-            let name = entry.file_name().to_string_lossy().into_owned();
-            let is_frame = Path::new(&name)
+            let os_name = entry.file_name();
+            let name = os_name.to_string_lossy().into_owned();
+            let is_frame = Path::new(&os_name)
                 .extension()
                 .and_then(|e| e.to_str())
                 .is_some_and(|e| FRAME_EXTENSIONS.iter().any(|x| e.eq_ignore_ascii_case(x)));
-            match entry.file_type() {
+            // What a link points to decides: only regular files are frames.
+            let kind = std::fs::metadata(entry.path()).map(|m| m.file_type());
+            match kind {
                 Ok(t) if t.is_dir() => {}
-                _ if is_frame => names.push(name),
+                Ok(t) if t.is_file() && is_frame => names.push((name, os_name)),
+                _ if is_frame => skipped.push(format!("{name} (not a regular file)")),
                 _ => skipped.push(name),
             }
         }
@@ -109,16 +113,23 @@ impl Dataset {
                 ),
             ));
         }
-        names.sort_by(|a, b| natural_order(a, b));
+        names.sort_by(|a, b| natural_order(&a.0, &b.0));
         skipped.sort_by(|a, b| natural_order(a, b));
         let mut coco = CocoDataset::new(json!({
             "description": "a folder of frames without annotations",
             "frames": names.len(),
         }));
+        // A name that is not UTF-8 is shown lossily but read under its own bytes.
+        let mut paths = std::collections::HashMap::new();
+        for (k, (_, os_name)) in names.iter().enumerate() {
+            if os_name.to_str().is_none() {
+                paths.insert(k as u64 + 1, root.join(os_name));
+            }
+        }
         coco.images = names
             .into_iter()
             .enumerate()
-            .map(|(k, file_name)| CocoImage {
+            .map(|(k, (file_name, _))| CocoImage {
                 id: k as u64 + 1,
                 file_name,
                 width: 0,
@@ -133,6 +144,8 @@ impl Dataset {
             Self {
                 root: root.to_path_buf(),
                 coco,
+                left_out: Vec::new(),
+                paths,
             },
             skipped,
         ))
@@ -162,6 +175,35 @@ impl Dataset {
             skipped: Some(skipped),
         })
     }
+}
+
+/// The largest image file read, bytes (1 GiB): a PNG or JPEG frame is a few MiB; a file
+/// past this is refused before it is read.
+pub const MAX_IMAGE_FILE_BYTES: u64 = 1 << 30;
+
+/// Whether `path` can be read as an image file: a regular file (a link to one is followed)
+/// of at most [`MAX_IMAGE_FILE_BYTES`]. A device, a pipe or a socket named `.png` would
+/// block or never end; `Err` says which, for the caller to prefix with the path.
+///
+/// ```
+/// assert!(drogue_data::check_image_file("/dev/zero".as_ref()).unwrap_err().contains("not a regular file"));
+/// assert!(drogue_data::check_image_file("no/such.png".as_ref()).is_err());
+/// ```
+pub fn check_image_file(path: &Path) -> std::result::Result<(), String> {
+    let meta = std::fs::metadata(path).map_err(|e| format!("cannot read the image: {e}"))?;
+    if !meta.is_file() {
+        return Err(
+            "cannot read the image: not a regular file (a device, a pipe or a socket)".into(),
+        );
+    }
+    if meta.len() > MAX_IMAGE_FILE_BYTES {
+        return Err(format!(
+            "cannot read the image: the file is {} MiB, more than the {} MiB read",
+            meta.len() >> 20,
+            MAX_IMAGE_FILE_BYTES >> 20
+        ));
+    }
+    Ok(())
 }
 
 #[cfg(test)]

@@ -22,6 +22,7 @@ mod landmarks_file;
 mod parse;
 mod plausible;
 mod record;
+mod screen;
 mod tool_labels;
 
 pub use boxes_file::{BoxLine, read_box_lines};
@@ -32,14 +33,17 @@ pub use coco::{
     write_bytes_atomic, write_json_atomic,
 };
 pub use error::{DataError, Result};
-pub use frames::{FRAME_EXTENSIONS, OpenedData, natural_order};
+pub use frames::{
+    FRAME_EXTENSIONS, MAX_IMAGE_FILE_BYTES, OpenedData, check_image_file, natural_order,
+};
 pub use geometry_file::{GeometrySpec, load_geometry};
 pub use landmarks_file::{
     DrogueTruth, FrameError, LandmarkFrame, LandmarkLines, landmark_lines, read_landmark_lines,
 };
-pub use plausible::{camera_warnings, geometry_warnings};
+pub use plausible::{camera_warnings, geometry_warnings, readable};
 pub use record::{
     ContourRecord, ContourSource, ContoursRecord, EllipseRecord, ErrorRecord, ErrorsRecord,
     JointFitRecord, MeasurementRecord, PositionErrorRecord, matrix_rows,
 };
+pub use screen::{LeftOut, box_problem};
 pub use tool_labels::{LabelFormat, ToolLabels, read_tool_labels};

@@ -3,6 +3,24 @@
 
 use drogue_geometry::{Camera, DrogueGeometry};
 
+/// A number as a person reads it in a message: as Rust shows it, except that a very large
+/// or very small one is in scientific notation (Rust writes `1e300` as 301 digits).
+///
+/// ```
+/// assert_eq!(drogue_data::readable(1e300), "1e300");
+/// assert_eq!(drogue_data::readable(2.5e-9), "2.5e-9");
+/// assert_eq!(drogue_data::readable(1333.5), "1333.5");
+/// assert_eq!(drogue_data::readable(f64::NAN), "NaN");
+/// ```
+pub fn readable(v: f64) -> String {
+    let a = v.abs();
+    if v.is_finite() && v != 0.0 && !(1e-5..1e15).contains(&a) {
+        format!("{v:e}")
+    } else {
+        v.to_string()
+    }
+}
+
 /// What looks wrong about a camera's values, one message each (none: nothing odd).
 ///
 /// ```
@@ -17,18 +35,21 @@ pub fn camera_warnings(camera: &Camera) -> Vec<String> {
     if k.fx.min(k.fy) < 50.0 {
         out.push(format!(
             "focal length fx = {}, fy = {}: expected pixels (the focal length over the pixel pitch, typically 300–5000); a value this small is often metres or millimetres",
-            k.fx, k.fy
+            readable(k.fx),
+            readable(k.fy)
         ));
     } else if k.fx.max(k.fy) > 100_000.0 {
         out.push(format!(
             "focal length fx = {}, fy = {} pixels is unusually long (typically 300–5000)",
-            k.fx, k.fy
+            readable(k.fx),
+            readable(k.fy)
         ));
     }
     if k.fx > 0.0 && k.fy > 0.0 && (k.fx / k.fy).max(k.fy / k.fx) > 1.5 {
         out.push(format!(
             "fx = {} and fy = {} differ by more than half: square pixels have equal ones",
-            k.fx, k.fy
+            readable(k.fx),
+            readable(k.fy)
         ));
     }
     if let Some([w, h]) = camera.image_size() {
@@ -36,7 +57,8 @@ pub fn camera_warnings(camera: &Camera) -> Vec<String> {
         if !(0.0..=w).contains(&k.cx) || !(0.0..=h).contains(&k.cy) {
             out.push(format!(
                 "principal point ({}, {}) lies outside the {w}×{h} image",
-                k.cx, k.cy
+                readable(k.cx),
+                readable(k.cy)
             ));
         }
     }
@@ -54,11 +76,13 @@ pub fn geometry_warnings(geometry: &DrogueGeometry) -> Vec<String> {
     let r = geometry.outer_radius();
     if r > 3.0 {
         vec![format!(
-            "a rim radius of {r} m: expected metres (a refuelling drogue's rim is about 0.3 m); a value this large is often millimetres"
+            "a rim radius of {} m: expected metres (a refuelling drogue's rim is about 0.3 m); a value this large is often millimetres",
+            readable(r)
         )]
     } else if r < 0.02 {
         vec![format!(
-            "a rim radius of {r} m is unusually small (a refuelling drogue's rim is about 0.3 m; a 1/3-scale model's 0.1 m)"
+            "a rim radius of {} m is unusually small (a refuelling drogue's rim is about 0.3 m; a 1/3-scale model's 0.1 m)",
+            readable(r)
         )]
     } else {
         Vec::new()

@@ -483,10 +483,12 @@ pub fn read_tool_labels(path: &Path) -> Result<Option<ToolLabels>> {
         path: path.to_path_buf(),
         source,
     })?;
+    // A byte-order mark (Windows editors write one) is not content.
+    let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
     if text.trim_start().starts_with('<') {
-        return read_cvat(path, &text).map(Some);
+        return read_cvat(path, text).map(Some);
     }
-    let value: Value = serde_json::from_str(&text)
+    let value: Value = serde_json::from_str(text)
         .map_err(|e| DataError::invalid(path, "", format!("neither XML nor JSON: {e}")))?;
     match &value {
         Value::Array(tasks) => read_label_studio(path, tasks).map(Some),

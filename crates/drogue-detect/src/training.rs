@@ -109,6 +109,7 @@ where
         .map_init(DetectorWorkspace::default, |ws, image| {
             let path = dataset.image_path(image);
             let source = path.display().to_string();
+            drogue_data::check_image_file(&path).map_err(|e| format!("{source}: {e}"))?;
             let frame = image::open(&path)
                 .map_err(|e| format!("{source}: cannot read the image: {e}"))?
                 .to_luma8();

@@ -71,8 +71,8 @@ pub use joint::{
 };
 pub use measure::{
     BoundingBox, COAXIAL_OFFSET_WEIGHT, CircleMeasurement, CoaxialResidual, DrogueGeometry,
-    DrogueLandmarks, DrogueMeasurement, FitMethod, FusionCase, MeasureConfig, fusion_case, measure,
-    measure_contours,
+    DrogueLandmarks, DrogueMeasurement, FitMethod, FusionCase, MeasureConfig, fusion_case,
+    impossible_pair, measure, measure_contours,
 };
 pub use metrics::{LandmarkErrors, PositionError, PositionErrorSummary, axis_angle};
 pub use pose::{ChenHuang, CirclePose, chen_huang, closed_form, viewing_cone};

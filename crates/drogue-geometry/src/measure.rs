@@ -632,6 +632,38 @@ pub fn measure(
     )
 }
 
+/// Why a hub's and a rim's image ellipses cannot be one drogue's, if they cannot: the hub
+/// is the smaller circle and sits inside the rim, whatever the view (the rim is the larger
+/// circle and the nearer one). A hub not smaller than its rim is most often the two
+/// contours swapped; a hub centred outside the rim another object taken for it.
+///
+/// ```
+/// use drogue_geometry::{Ellipse, impossible_pair, nalgebra::Point2};
+/// let rim = Ellipse::new(Point2::new(320.0, 240.0), 86.0, 80.0, 0.0).unwrap();
+/// let hub = Ellipse::new(Point2::new(322.0, 241.0), 34.0, 32.0, 0.0).unwrap();
+/// assert_eq!(impossible_pair(&hub, &rim), None);
+/// assert!(impossible_pair(&rim, &hub).unwrap().contains("swapped"));
+/// let far = Ellipse::new(Point2::new(710.0, 240.0), 34.0, 32.0, 0.0).unwrap();
+/// assert!(impossible_pair(&far, &rim).unwrap().contains("outside the rim"));
+/// ```
+pub fn impossible_pair(hub: &crate::Ellipse, rim: &crate::Ellipse) -> Option<String> {
+    if hub.semi_major() >= rim.semi_major() {
+        return Some(format!(
+            "the hub's ellipse (semi-major axis {:.1} px) is not smaller than the rim's ({:.1} px): are the hub and the rim swapped?",
+            hub.semi_major(),
+            rim.semi_major()
+        ));
+    }
+    let apart = (hub.centre() - rim.centre()).norm();
+    if apart > rim.semi_major() {
+        return Some(format!(
+            "the hub's centre is {apart:.1} px from the rim's, outside the rim (semi-major axis {:.1} px)",
+            rim.semi_major()
+        ));
+    }
+    None
+}
+
 /// [`measure`] from any number of points on each contour (observed pixels): the hub's
 /// and the rim's edge points of the full-resolution contour stage, or the landmarks.
 /// At least five points per contour (a contour with fewer is unusable, as in `measure`).
@@ -684,6 +716,9 @@ pub fn measure_contours(
             });
         }
         (Ok((fi, pi)), Ok((fo, po))) => {
+            if let Some(why) = impossible_pair(&fi.ellipse, &fo.ellipse) {
+                return Err(GeometryError::InconsistentParameters(why));
+            }
             let (i, j, residual) = coaxial_pair(&pi, &po, depth, config.coaxial_offset_weight);
             let ci = circle(fi, pi, i, merged(&pi));
             let co = circle(fo, po, j, merged(&po));

@@ -117,16 +117,18 @@ pub fn load_labelled(dir: &Path) -> Result<(Vec<LabelledDrogue>, Vec<String>)> {
     let dataset = Dataset::open(dir)?;
     let by_image = dataset.coco.annotations_by_image();
     let mut out = Vec::new();
-    let mut skipped = Vec::new();
+    let mut skipped: Vec<String> = dataset.left_out.iter().map(|l| l.to_string()).collect();
     for image in &dataset.coco.images {
         let Some(annotations) = by_image.get(&image.id) else {
             continue;
         };
         let path = dataset.image_path(image);
-        let pixels = match image::open(&path) {
+        let pixels = match drogue_data::check_image_file(&path)
+            .and_then(|()| image::open(&path).map_err(|e| format!("cannot read the image: {e}")))
+        {
             Ok(p) => p.to_luma8(),
             Err(e) => {
-                skipped.push(format!("{}: cannot read the image: {e}", path.display()));
+                skipped.push(format!("{}: {e}", path.display()));
                 continue;
             }
         };

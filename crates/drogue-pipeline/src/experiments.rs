@@ -348,6 +348,8 @@ pub fn sequence_landmarks(dir: &Path, pipeline: &Pipeline) -> Result<SequenceLan
             };
             let path = dataset.image_path(image);
             let result = (|| -> std::result::Result<_, String> {
+                drogue_data::check_image_file(&path)
+                    .map_err(|e| format!("{}: {e}", path.display()))?;
                 let grey = image::open(&path)
                     .map_err(|e| format!("{}: {e}", path.display()))?
                     .to_luma8();

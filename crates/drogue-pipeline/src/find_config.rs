@@ -147,7 +147,10 @@ fn unit(field: &str, v: f32) -> Result<()> {
     if (0.0..=1.0).contains(&v) {
         Ok(())
     } else {
-        Err(bad(field, &format!("in [0, 1], got {v}")))
+        Err(bad(
+            field,
+            &format!("in [0, 1], got {}", drogue_data::readable(f64::from(v))),
+        ))
     }
 }
 
@@ -155,7 +158,10 @@ fn positive(field: &str, v: f64) -> Result<()> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
-        Err(bad(field, &format!("a positive number, got {v}")))
+        Err(bad(
+            field,
+            &format!("a positive number, got {}", drogue_data::readable(v)),
+        ))
     }
 }
 
@@ -166,6 +172,10 @@ fn passes(field: &str, v: usize) -> Result<()> {
         Err(bad(field, &format!("0 to 4 passes, got {v}")))
     }
 }
+
+/// The largest side, in pixels, of the detector's input for a region (a side of 2048
+/// is 16 MiB of input; the defaults are 128).
+const MAX_REGION_INPUT: u32 = 2048;
 
 fn refinement(prefix: &str, r: &Refinement) -> Result<()> {
     for (k, &n) in r.passes.as_slice().iter().enumerate() {
@@ -181,10 +191,16 @@ fn refinement(prefix: &str, r: &Refinement) -> Result<()> {
                 "at least 1",
             ));
         }
-        if c.region_input < 16 {
+        if !(1..=64).contains(&c.downscale) {
+            return Err(bad(
+                &format!("{prefix}.closer_look.downscale"),
+                &format!("1 to 64, got {}", c.downscale),
+            ));
+        }
+        if !(16..=MAX_REGION_INPUT).contains(&c.region_input) {
             return Err(bad(
                 &format!("{prefix}.closer_look.region_input"),
-                "at least 16 pixels",
+                &format!("16 to {MAX_REGION_INPUT} pixels, got {}", c.region_input),
             ));
         }
     }
@@ -212,6 +228,14 @@ fn refinement(prefix: &str, r: &Refinement) -> Result<()> {
     }
     if let Some(c) = &r.coarse_retry {
         unit(&format!("{prefix}.coarse_retry.min_score"), c.min_score)?;
+    }
+    if let Some(s) = &r.snap {
+        s.validate()
+            .map_err(|e| PipelineError::Config(format!("{prefix}.snap.{e}")))?;
+    }
+    if let Some(w) = &r.washed_canopy {
+        w.validate()
+            .map_err(|e| PipelineError::Config(format!("{prefix}.washed_canopy.{e}")))?;
     }
     Ok(())
 }
@@ -302,12 +326,24 @@ impl FindConfig {
             ("covariance.network_px", self.covariance.network_px),
         ] {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(bad(field, &format!("a number ≥ 0 (pixels), got {v}")));
+                return Err(bad(
+                    field,
+                    &format!("a number ≥ 0 (pixels), got {}", drogue_data::readable(v)),
+                ));
             }
         }
         let t = &self.tracking;
         refinement("tracking.track_refinement", &t.track_refinement)?;
         positive("tracking.region_input", t.region_input)?;
+        if t.region_input > f64::from(MAX_REGION_INPUT) {
+            return Err(bad(
+                "tracking.region_input",
+                &format!(
+                    "at most {MAX_REGION_INPUT} pixels, got {}",
+                    drogue_data::readable(t.region_input)
+                ),
+            ));
+        }
         positive("tracking.max_gap", t.max_gap)?;
         let f = &t.filter;
         positive(
@@ -331,7 +367,10 @@ impl FindConfig {
             ("tracking.filter.network_rim_floor", f.network_rim_floor),
         ] {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(bad(field, &format!("a number ≥ 0, got {v}")));
+                return Err(bad(
+                    field,
+                    &format!("a number ≥ 0, got {}", drogue_data::readable(v)),
+                ));
             }
         }
         Ok(())
@@ -383,5 +422,76 @@ impl FindConfig {
     /// ```
     pub fn to_json(&self) -> String {
         serde_json::to_string_pretty(self).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn refused(json: &str) -> String {
+        match FindConfig::from_json(json) {
+            Ok(_) => panic!("{json} was accepted"),
+            Err(e) => e.to_string(),
+        }
+    }
+
+    #[test]
+    fn every_section_is_checked_with_its_path_named() {
+        // Each was accepted before: 4e9 rays aborted on a 64 GB allocation; 0 rays and a
+        // negative band made detection silently worse.
+        for (json, path) in [
+            (
+                r#"{"refinement": {"snap": {"rays": 4000000000}}}"#,
+                "refinement.snap.rays",
+            ),
+            (
+                r#"{"refinement": {"snap": {"rays": 0}}}"#,
+                "refinement.snap.rays",
+            ),
+            (
+                r#"{"refinement": {"snap": {"band": -1}}}"#,
+                "refinement.snap.band",
+            ),
+            (
+                r#"{"refinement": {"snap": {"gamma": 0}}}"#,
+                "refinement.snap.gamma",
+            ),
+            (
+                r#"{"refinement": {"washed_canopy": {"snap": {"rays": 3}}}}"#,
+                "refinement.washed_canopy.snap.rays",
+            ),
+            (
+                r#"{"refinement": {"washed_canopy": {"ring": [2.3, 1.4]}}}"#,
+                "refinement.washed_canopy.ring",
+            ),
+            (
+                r#"{"refinement": {"washed_canopy": {"min_roundness": 2}}}"#,
+                "refinement.washed_canopy.min_roundness",
+            ),
+            (
+                r#"{"tracking": {"track_refinement": {"snap": {"min_share": 1.5}}}}"#,
+                "tracking.track_refinement.snap.min_share",
+            ),
+            (
+                r#"{"refinement": {"closer_look": {"region_input": 4000000000}}}"#,
+                "refinement.closer_look.region_input",
+            ),
+            (
+                r#"{"refinement": {"closer_look": {"downscale": 100000}}}"#,
+                "refinement.closer_look.downscale",
+            ),
+            (
+                r#"{"tracking": {"region_input": 1e9}}"#,
+                "tracking.region_input",
+            ),
+        ] {
+            let e = refused(json);
+            assert!(e.starts_with(&format!("{path}: must be")), "{json}: {e}");
+        }
+        // The defaults of every section pass, and a sound change is kept.
+        let c = FindConfig::from_json(r#"{"refinement": {"snap": {"rays": 128}}}"#)
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(c.refinement.snap.map(|s| s.rays), Some(128));
     }
 }

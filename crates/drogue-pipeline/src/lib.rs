@@ -27,7 +27,7 @@ pub use find_config::{FindConfig, GivenBoxes};
 pub use refinement::{
     CloserLook, CoarseRetry, MAX_STAGES, Refinement, StagePasses, Verification, verified_score,
 };
-pub use snap::{RimSnap, snap_rim};
+pub use snap::{MAX_SNAP_RAYS, RimSnap, snap_rim};
 pub use track::{
     FilterConfig, FilterOutcome, FreshLook, PositionFilter, Recheck, TrackFrame, TrackStatus,
     Tracker, TrackerConfig,

@@ -57,6 +57,70 @@ impl Default for RimSnap {
     }
 }
 
+/// The most rays a snap casts: each is a few hundred samples; more only costs time.
+pub const MAX_SNAP_RAYS: usize = 4096;
+
+impl RimSnap {
+    /// Checks every value's range; `Err` names the first field out of it (relative to the
+    /// settings) and what it must be.
+    ///
+    /// ```
+    /// use drogue_pipeline::RimSnap;
+    /// assert!(RimSnap::DEFAULT.validate().is_ok());
+    /// let e = RimSnap { rays: 0, ..RimSnap::DEFAULT }.validate().unwrap_err();
+    /// assert!(e.starts_with("rays: must be 8 to 4096"), "{e}");
+    /// assert!(RimSnap { band: -1.0, ..RimSnap::DEFAULT }.validate().unwrap_err().starts_with("band"));
+    /// ```
+    pub fn validate(&self) -> Result<(), String> {
+        let bad = |field: &str, expected: &str, got: String| {
+            Err(format!("{field}: must be {expected}, got {got}"))
+        };
+        if !(self.band.is_finite() && self.band > 0.0 && self.band < 1.0) {
+            return bad(
+                "band",
+                "above 0 and below 1 (a share of the radius)",
+                drogue_data::readable(self.band),
+            );
+        }
+        if !(8..=MAX_SNAP_RAYS).contains(&self.rays) {
+            return bad(
+                "rays",
+                &format!("8 to {MAX_SNAP_RAYS}"),
+                self.rays.to_string(),
+            );
+        }
+        if !(self.min_step.is_finite() && self.min_step >= 0.0) {
+            return bad(
+                "min_step",
+                "a number ≥ 0 (grey levels per pixel)",
+                drogue_data::readable(self.min_step),
+            );
+        }
+        if !(self.min_share.is_finite() && (0.0..=1.0).contains(&self.min_share)) {
+            return bad(
+                "min_share",
+                "in [0, 1]",
+                drogue_data::readable(self.min_share),
+            );
+        }
+        if !(self.max_residual.is_finite() && self.max_residual > 0.0) {
+            return bad(
+                "max_residual",
+                "a positive number of pixels",
+                drogue_data::readable(self.max_residual),
+            );
+        }
+        if !(self.gamma.is_finite() && self.gamma > 0.0 && self.gamma <= 10.0) {
+            return bad(
+                "gamma",
+                "above 0 and at most 10",
+                drogue_data::readable(self.gamma),
+            );
+        }
+        Ok(())
+    }
+}
+
 /// Grey levels back to light on the 0–255 scale, for a display gamma `gamma`.
 fn linear_table(gamma: f64) -> [f64; 256] {
     let mut table = [0.0; 256];

@@ -65,6 +65,61 @@ impl Default for WashedCanopy {
     }
 }
 
+impl WashedCanopy {
+    /// Checks every value's range; `Err` names the first field out of it (relative to the
+    /// settings) and what it must be.
+    ///
+    /// ```
+    /// use drogue_pipeline::WashedCanopy;
+    /// assert!(WashedCanopy::default().validate().is_ok());
+    /// let e = WashedCanopy { ring: [2.0, 1.0], ..Default::default() }.validate().unwrap_err();
+    /// assert!(e.starts_with("ring"), "{e}");
+    /// let mut w = WashedCanopy::default();
+    /// w.snap.rays = 4_000_000_000;
+    /// assert!(w.validate().unwrap_err().starts_with("snap.rays"));
+    /// ```
+    pub fn validate(&self) -> Result<(), String> {
+        self.snap.validate().map_err(|e| format!("snap.{e}"))?;
+        for (k, &s) in self.box_scales.iter().enumerate() {
+            if !(s.is_finite() && s > 0.0 && s <= 4.0) {
+                return Err(format!(
+                    "box_scales[{k}]: must be above 0 and at most 4, got {s}"
+                ));
+            }
+        }
+        let [inner, outer] = self.ring;
+        if !(inner.is_finite()
+            && outer.is_finite()
+            && inner > 0.0
+            && inner < outer
+            && outer <= 10.0)
+        {
+            return Err(format!(
+                "ring: must be two radii, 0 < inner < outer ≤ 10 (hub radii), got [{inner}, {outer}]"
+            ));
+        }
+        if !(self.min_contrast.is_finite() && (0.0..1.0).contains(&self.min_contrast)) {
+            return Err(format!(
+                "min_contrast: must be in [0, 1), got {}",
+                self.min_contrast
+            ));
+        }
+        if !(self.max_spread.is_finite() && self.max_spread >= 0.0) {
+            return Err(format!(
+                "max_spread: must be a number ≥ 0, got {}",
+                self.max_spread
+            ));
+        }
+        if !(self.min_roundness.is_finite() && (0.0..=1.0).contains(&self.min_roundness)) {
+            return Err(format!(
+                "min_roundness: must be in [0, 1], got {}",
+                self.min_roundness
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// Grey levels of `image` inside `e` scaled by `to`, on at most about 96 × 96 samples.
 fn disc_levels(image: &GrayImage, e: &Ellipse, to: f64) -> Vec<u8> {
     let (s, c) = e.angle().sin_cos();

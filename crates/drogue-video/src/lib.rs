@@ -34,6 +34,7 @@
 
 mod container;
 mod error;
+mod guard;
 mod reader;
 mod writer;
 

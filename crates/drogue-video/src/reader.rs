@@ -3,7 +3,6 @@
 use std::collections::VecDeque;
 use std::fs::File;
 use std::io::{BufReader, Read, Seek, SeekFrom};
-use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};
 
 use image::{GrayImage, RgbImage};
@@ -12,6 +11,7 @@ use openh264::formats::YUVSource;
 
 use crate::container::{Patched, TopBox, check_index, length_prefixed_to_annex_b, top_boxes};
 use crate::error::{Result, VideoError};
+use crate::guard::catch_quietly;
 
 /// What is known of a video before it is decoded.
 #[derive(Debug, Clone, PartialEq)]
@@ -130,6 +130,15 @@ impl DecodeSummary {
     }
 }
 
+/// The samples' sizes as the index gives them: one for all, or one each.
+enum SampleSizes {
+    Fixed(u32),
+    Table(Vec<u32>),
+}
+
+/// The most samples an index is read for: 77 hours at 60 frames/s.
+const MAX_SAMPLES: u32 = 1 << 24;
+
 /// Where the H.264 packets come from.
 enum Packets {
     /// An MP4 track read through its index, sample by sample.
@@ -140,8 +149,8 @@ enum Packets {
         count: u32,
         /// The bytes of each sample's NAL length field.
         length_size: usize,
-        /// Each sample's size (from `stsz`), checked before it is read.
-        sizes: Vec<u32>,
+        /// The samples' sizes (from `stsz`), checked before each is read.
+        sizes: SampleSizes,
         file_len: u64,
     },
     /// Length-prefixed NAL units read straight from an MP4 file's media data (no index).
@@ -196,6 +205,14 @@ impl VideoReader {
             path: path.to_path_buf(),
             source,
         };
+        // Only a regular file: a FIFO would block the open, a device never end.
+        let kind = std::fs::metadata(path).map_err(io)?;
+        if !kind.is_file() {
+            return Err(VideoError::Container {
+                path: path.to_path_buf(),
+                why: "it is not a regular file (a device, a pipe or a socket): a video is read only from a file".into(),
+            });
+        }
         let mut file = File::open(path).map_err(io)?;
         let len = file.metadata().map_err(io)?.len();
         let mut head = [0u8; 4];
@@ -291,11 +308,9 @@ impl VideoReader {
             }
             None => Patched::new(reader),
         };
-        let mp4 = catch_unwind(AssertUnwindSafe(|| {
-            mp4::Mp4Reader::read_header(patched, len)
-        }))
-        .map_err(|_| container("its index cannot be parsed".into()))?
-        .map_err(|e| container(format!("its index cannot be parsed: {e}")))?;
+        let mp4 = catch_quietly(|| mp4::Mp4Reader::read_header(patched, len))
+            .map_err(|_| container("its index cannot be parsed".into()))?
+            .map_err(|e| container(format!("its index cannot be parsed: {e}")))?;
         if mp4.is_fragmented() {
             return Err(container(
                 "fragmented MP4 (`moof` boxes) is not read: remux it into a plain MP4 first (e.g. `ffmpeg -i IN -c copy OUT.mp4`)".into(),
@@ -350,12 +365,48 @@ impl VideoReader {
             preamble.extend_from_slice(&[0, 0, 0, 1]);
             preamble.extend_from_slice(&unit.bytes);
         }
-        let count = stbl.stsz.sample_count;
+        // Every count below is bounded by what the file can hold before anything is sized
+        // from it: a sample of a fixed size takes that many bytes of the file, a table's
+        // entries are inside the (bounded) index.
+        let mut count = stbl.stsz.sample_count;
         let sizes = if stbl.stsz.sample_size > 0 {
-            vec![stbl.stsz.sample_size; count as usize]
+            let fit = len / u64::from(stbl.stsz.sample_size);
+            if u64::from(count) > fit {
+                notes.push(format!(
+                    "its index (`stsz`) claims {count} samples of {} bytes, more than the file's {len} bytes hold: only {fit} are read",
+                    stbl.stsz.sample_size
+                ));
+                count = u32::try_from(fit).unwrap_or(u32::MAX);
+            }
+            SampleSizes::Fixed(stbl.stsz.sample_size)
         } else {
-            stbl.stsz.sample_sizes.clone()
+            SampleSizes::Table(stbl.stsz.sample_sizes.clone())
         };
+        if let SampleSizes::Table(table) = &sizes {
+            count = count.min(u32::try_from(table.len()).unwrap_or(u32::MAX));
+        }
+        if count > MAX_SAMPLES {
+            return Err(container(format!(
+                "its index claims {count} samples, more than the {MAX_SAMPLES} read (77 hours at 60 frames/s)"
+            )));
+        }
+        // The `mp4` crate sums these tables' counts with a panic on overflow: refused here.
+        fn overflows(mut counts: impl Iterator<Item = u32>) -> bool {
+            counts.try_fold(1u32, |sum, n| sum.checked_add(n)).is_none()
+        }
+        if overflows(stbl.stts.entries.iter().map(|e| e.sample_count)) {
+            return Err(container(
+                "its time table (`stts`) counts more samples than an MP4 index can number".into(),
+            ));
+        }
+        if let Some(ctts) = &stbl.ctts
+            && overflows(ctts.entries.iter().map(|e| e.sample_count))
+        {
+            return Err(container(
+                "its time-offset table (`ctts`) counts more samples than an MP4 index can number"
+                    .into(),
+            ));
+        }
         // Presentation times from the decoding times (stts) and their offsets (ctts).
         let timescale = track.trak.mdia.mdhd.timescale;
         let mut times = Vec::with_capacity(count as usize);
@@ -369,7 +420,6 @@ impl VideoReader {
                 decode_time = decode_time.saturating_add(u64::from(e.sample_delta));
             }
         }
-        let mut count = count.min(sizes.len() as u32);
         if times.len() < count as usize {
             notes.push(format!(
                 "its index times {} of its {count} samples: the rest are not read",
@@ -551,13 +601,18 @@ impl VideoReader {
                 }
                 let id = *next;
                 *next += 1;
-                let size = u64::from(sizes.get(id as usize - 1).copied().unwrap_or(0));
+                let size = match sizes {
+                    SampleSizes::Fixed(size) => u64::from(*size),
+                    SampleSizes::Table(table) => {
+                        u64::from(table.get(id as usize - 1).copied().unwrap_or(0))
+                    }
+                };
                 if size > *file_len {
                     return Err(format!(
                         "sample {id} claims {size} bytes, more than the whole file"
                     ));
                 }
-                let read = catch_unwind(AssertUnwindSafe(|| reader.read_sample(*track, id)));
+                let read = catch_quietly(|| reader.read_sample(*track, id));
                 let sample = match read {
                     Ok(Ok(Some(s))) => s,
                     Ok(Ok(None)) => return Err(format!("sample {id} is not in the index")),

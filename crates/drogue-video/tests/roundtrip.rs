@@ -265,3 +265,54 @@ fn the_writer_refuses_bad_frames_and_leaves_no_partial_file() {
     let reader = VideoReader::open(&path).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(reader.info().size, Some((320, 240)));
 }
+
+/// `data` with the four bytes at `at + offset` (where `at` is the first `tag`) set to `value`.
+fn patch_after(data: &mut [u8], tag: &[u8; 4], offset: usize, value: u32) {
+    let at = data
+        .windows(4)
+        .position(|w| w == tag)
+        .unwrap_or_else(|| panic!("no {tag:?} box"));
+    data[at + offset..at + offset + 4].copy_from_slice(&value.to_be_bytes());
+}
+
+#[test]
+fn counts_in_the_index_are_bounded_by_what_the_file_holds() {
+    let (dir, path) = temp();
+    write(&path, 6, 30.0);
+    let valid = std::fs::read(&path).unwrap_or_else(|e| panic!("{e}"));
+    // `stsz`: version and flags, then the sample size and the count. A fixed size of 1000
+    // bytes for 0xFFFFFFF0 samples made the reader allocate 32 GiB and abort.
+    let mut sizes = valid.clone();
+    patch_after(&mut sizes, b"stsz", 8, 1000);
+    patch_after(&mut sizes, b"stsz", 12, 0xFFFF_FFF0);
+    let damaged = dir.path().join("stsz.mp4");
+    std::fs::write(&damaged, &sizes).unwrap_or_else(|e| panic!("{e}"));
+    let mut reader = VideoReader::open(&damaged).unwrap_or_else(|e| panic!("{e}"));
+    let note = reader.info().notes.join(" ");
+    assert!(note.contains("more than the file's"), "{note}");
+    assert!(reader.info().frames.unwrap_or(u64::MAX) <= valid.len() as u64 / 1000);
+    assert!(reader.by_ref().count() <= 6);
+    // `stts`: version and flags, the entry count, then the first entry's sample count. One
+    // of 0xFFFFFFFF made the `mp4` crate panic while reading a sample.
+    let mut times = valid.clone();
+    patch_after(&mut times, b"stts", 12, 0xFFFF_FFFF);
+    let damaged = dir.path().join("stts.mp4");
+    std::fs::write(&damaged, &times).unwrap_or_else(|e| panic!("{e}"));
+    let e = VideoReader::open(&damaged).unwrap_err().to_string();
+    assert!(
+        e.contains("stts.mp4") && e.contains("time table (`stts`)"),
+        "{e}"
+    );
+}
+
+#[cfg(unix)]
+#[test]
+fn only_regular_files_are_read_as_video() {
+    let e = VideoReader::open(Path::new("/dev/zero"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("/dev/zero") && e.contains("not a regular file"),
+        "{e}"
+    );
+}
