@@ -11,6 +11,8 @@ use anyhow::{Context, Result, bail};
 /// A command's output folder and what the run has written into it.
 #[derive(Debug)]
 pub struct OutputDir {
+    /// Held while the run writes: a second run into the folder is refused.
+    _lock: drogue_data::FolderLock,
     root: PathBuf,
     force: bool,
     inputs: HashSet<PathBuf>,
@@ -94,11 +96,13 @@ impl OutputDir {
         }
         std::fs::create_dir_all(root)
             .with_context(|| format!("{}: cannot create", root.display()))?;
+        let lock = drogue_data::FolderLock::acquire(root)?;
         if force {
             // What an interrupted earlier run was writing (never a finished file).
             drogue_data::remove_temporaries(root, 8)?;
         }
         Ok(Self {
+            _lock: lock,
             root: root.to_path_buf(),
             force,
             inputs: HashSet::new(),
@@ -194,6 +198,10 @@ mod tests {
         );
         // An input inside the folder (written into with --force) is never replaced.
         std::fs::write(out.join("source.png"), b"input").unwrap_or_else(|e| panic!("{e}"));
+        // While one run holds the folder, a second is refused, even with --force.
+        let e = OutputDir::create(&out, true).unwrap_err().to_string();
+        assert!(e.contains("being written by another run"), "{e}");
+        drop(o);
         let mut o = OutputDir::create(&out, true).unwrap_or_else(|e| panic!("{e}"));
         o.protect(&out.join("source.png"));
         let e = o.path(Path::new("source.png")).unwrap_err().to_string();

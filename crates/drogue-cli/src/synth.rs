@@ -222,6 +222,8 @@ pub fn run(args: &SynthArgs) -> Result<ExitCode> {
             }),
         drogue_free: args.no_drogue,
     };
+    // One writer at a time: a second run into the folder is refused while this one runs.
+    let _lock = lock_output(out)?;
     let bar = progress_bar(count, "samples", &spec.scenario.name)?;
     let pool = thread_pool(args)?;
     let start = std::time::Instant::now();
@@ -229,6 +231,15 @@ pub fn run(args: &SynthArgs) -> Result<ExitCode> {
         pool.install(|| write_dataset(&spec, out, existing(args), |n| bar.set_position(n)))?;
     bar.finish_and_clear();
     Ok(report(&summary, "samples", out, start))
+}
+
+/// The output folder's lock ([`drogue_data::FolderLock`]); none for a path that is a file
+/// (the writer refuses it, saying so).
+fn lock_output(out: &std::path::Path) -> Result<Option<drogue_data::FolderLock>> {
+    if out.is_file() {
+        return Ok(None);
+    }
+    Ok(Some(drogue_data::FolderLock::acquire(out)?))
 }
 
 fn existing(args: &SynthArgs) -> Existing {
@@ -336,6 +347,8 @@ fn run_sequence(args: &SynthArgs, scenario: Scenario) -> Result<ExitCode> {
             supersampling: args.supersampling,
         },
     };
+    // One writer at a time: a second run into the folder is refused while this one runs.
+    let _lock = lock_output(out)?;
     let bar = progress_bar(run.sequence.frames, "frames", &run.scenario.name)?;
     let pool = thread_pool(args)?;
     let start = std::time::Instant::now();

@@ -383,6 +383,7 @@ fn steps_done(dir: &Path) -> Option<u64> {
 /// Run `drogue train`.
 pub fn run(args: &TrainArgs) -> Result<ExitCode> {
     refuse_non_empty(&args.out, args.resume, args.force)?;
+    let _lock = drogue_data::FolderLock::acquire(&args.out)?;
     if args.resume {
         // Checkpoints interrupted while they replaced the last ones are finished first.
         for dir in [

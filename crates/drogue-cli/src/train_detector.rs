@@ -112,6 +112,7 @@ fn parse_channels(s: &str) -> std::result::Result<[usize; 4], String> {
 /// Run `drogue train-detector`.
 pub fn train(args: &TrainDetectorArgs) -> Result<ExitCode> {
     crate::train::refuse_non_empty(&args.out, args.resume, args.force)?;
+    let _lock = drogue_data::FolderLock::acquire(&args.out)?;
     if !(0.0..1.0).contains(&args.max_false_alarms) {
         bail!(
             "--max-false-alarms {} must be within [0, 1)",

@@ -572,6 +572,29 @@ fn an_installed_binary_finds_its_models_beside_it() {
 /// Legal but odd values (a focal length in metres, radii in millimetres) are measured as
 /// given, with a warning naming the file and the likely unit mistake.
 #[test]
+fn swapped_contours_are_an_error_not_a_position() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let first = std::fs::read_to_string(sample("landmarks.jsonl")).expect("sample");
+    let mut line: serde_json::Value =
+        serde_json::from_str(first.lines().next().expect("a line")).expect("JSON");
+    // The rim's points as the hub's 16 and the hub's (each twice) as the rim's 32.
+    let (hub, rim) = (line["inner"].take(), line["outer"].take());
+    let as_list = |v: &serde_json::Value| v.as_array().expect("points").clone();
+    line["inner"] = as_list(&rim).into_iter().step_by(2).collect();
+    line["outer"] = as_list(&hub)
+        .into_iter()
+        .flat_map(|p| [p.clone(), p])
+        .collect();
+    let path = dir.path().join("swapped.jsonl");
+    std::fs::write(&path, format!("{line}\n")).expect("written");
+    let out = drogue(&["measure", "--landmarks", &path.to_string_lossy(), "--json"]);
+    assert_no_panic(&out);
+    assert_eq!(out.status.code(), Some(1));
+    let record: ErrorRecord = serde_json::from_slice(&out.stdout).expect("an error record");
+    assert!(record.error.contains("swapped"), "{}", record.error);
+}
+
+#[test]
 fn implausible_units_are_warned_about() {
     let dir = tempfile::tempdir().expect("a temporary folder");
     let camera = dir.path().join("camera.json");

@@ -668,7 +668,13 @@ fn track_follows_a_sequence_and_states_a_broken_frame() {
     // Frame 3 cannot be read.
     std::fs::write(seq.join("images/000003.png"), b"broken").unwrap_or_else(|e| panic!("{e}"));
     let out = drogue(&["track", "--data", s, "--json"]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
+    // Tracked through the broken frame; the exit status says one could not be read.
+    assert_eq!(out.status.code(), Some(1), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("1 frame(s) could not be read"),
+        "{}",
+        text(&out.stderr)
+    );
     let records = json_lines(&out.stdout);
     assert_eq!(records.len(), 7);
     let status: Vec<&str> = records[..6]
@@ -703,7 +709,7 @@ fn track_follows_a_sequence_and_states_a_broken_frame() {
         r#"{"refinement": {"snap": null}, "tracking": {"track_refinement": {"snap": null}}}"#,
     );
     let out = drogue(&["track", "--data", s, "--json", "--config", &no_snap]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert_eq!(out.status.code(), Some(1), "{}", text(&out.stderr));
     let unsnapped = json_lines(&out.stdout);
     assert_eq!(unsnapped.len(), 7);
     assert_ne!(

@@ -230,3 +230,16 @@ fn a_video_with_no_frame_is_not_measured_as_if_it_were_fine() {
     let out = drogue(&["measure", "--data", s(&video), "--detect"]);
     refused(&out, &["nothing to measure", "cut.mp4"]);
 }
+
+#[test]
+fn other_videos_are_named_with_the_command_that_converts_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let mkv = dir.path().join("flight.mkv");
+    std::fs::write(&mkv, b"\x1a\x45\xdf\xa3 a Matroska file").unwrap();
+    let out = drogue(&["track", "--data", s(&mkv)]);
+    refused(&out, &["flight.mkv", "is a file", ".mp4", "ffmpeg -i IN"]);
+    // A value with commas that names no file is a bad box, not a missing file.
+    let out = drogue(&["measure", "--boxes", "600,400,NaN,40", "--image", "x.png"]);
+    let stderr = refused(&out, &["finite"]);
+    assert!(!stderr.contains("No such file"), "{stderr}");
+}

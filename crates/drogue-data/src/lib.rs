@@ -19,6 +19,7 @@ mod error;
 mod frames;
 mod geometry_file;
 mod landmarks_file;
+mod lock;
 mod parse;
 mod plausible;
 mod record;
@@ -40,6 +41,7 @@ pub use geometry_file::{GeometrySpec, load_geometry};
 pub use landmarks_file::{
     DrogueTruth, FrameError, LandmarkFrame, LandmarkLines, landmark_lines, read_landmark_lines,
 };
+pub use lock::FolderLock;
 pub use plausible::{camera_warnings, geometry_warnings, readable};
 pub use record::{
     ContourRecord, ContourSource, ContoursRecord, EllipseRecord, ErrorRecord, ErrorsRecord,

@@ -652,4 +652,22 @@ mod tests {
         let e = read_tool_labels(&xml).unwrap_err().to_string();
         assert!(e.contains("root is <annotations>"), "{e}");
     }
+
+    #[test]
+    fn a_byte_order_mark_is_not_content() {
+        let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+        let samples = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../samples/labels");
+        for name in ["cvat.xml", "label_studio.json"] {
+            let text =
+                std::fs::read_to_string(samples.join(name)).unwrap_or_else(|e| panic!("{e}"));
+            let marked = write(dir.path(), name, &format!("\u{feff}{text}"));
+            let plain = read_tool_labels(&samples.join(name)).unwrap_or_else(|e| panic!("{e}"));
+            let read = read_tool_labels(&marked).unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert_eq!(
+                read.map(|t| t.dataset.annotations.len()),
+                plain.map(|t| t.dataset.annotations.len()),
+                "{name}"
+            );
+        }
+    }
 }

@@ -330,12 +330,103 @@ const EXTREMES: [&str; 12] = [
 /// a change of its bytes.
 pub fn mutate(input: &[u8], other: &[u8], rng: &mut impl Rng, max_len: usize) -> Vec<u8> {
     if rng.random_range(0..2) == 0
+        && let Some(mut out) = mutate_mp4_table(input, rng).or_else(|| mutate_nal_units(input, rng))
+    {
+        out.truncate(max_len);
+        return out;
+    }
+    if rng.random_range(0..2) == 0
         && let Some(mut out) = mutate_json_text(input, rng)
     {
         out.truncate(max_len);
         return out;
     }
     mutate_bytes(input, other, rng, max_len)
+}
+
+/// The MP4 index boxes whose counts and sizes size what a reader allocates or loops over.
+const MP4_TABLES: [&[u8; 4]; 12] = [
+    b"stsz", b"stts", b"ctts", b"stsc", b"stco", b"co64", b"stss", b"mdhd", b"tkhd", b"mvhd",
+    b"avcC", b"stsd",
+];
+
+/// Counts and sizes that break careless readers: zero, one, the largest, just below the
+/// largest, and the sign bit.
+const U32_EXTREMES: [u32; 7] = [
+    0,
+    1,
+    0xFFFF_FFFF,
+    0xFFFF_FFF0,
+    0x7FFF_FFFF,
+    0x8000_0000,
+    0x10000,
+];
+
+/// An MP4 file with one 32-bit field of an index table (a sample count, a size, an entry
+/// count, a time scale; within the first 32 bytes after the box's type) set to an extreme
+/// value or to a random one; `None` when `input` holds none of those boxes. Random bytes
+/// seldom hit these fields, and they are what a reader sizes its memory and loops from.
+fn mutate_mp4_table(input: &[u8], rng: &mut impl Rng) -> Option<Vec<u8>> {
+    if input.get(4..8) != Some(b"ftyp") && input.get(4..8) != Some(b"moov") {
+        return None;
+    }
+    let found: Vec<usize> = input
+        .windows(4)
+        .enumerate()
+        .filter(|(_, w)| MP4_TABLES.iter().any(|t| *w == &t[..]))
+        .map(|(i, _)| i)
+        .collect();
+    let &at = found.get(rng.random_range(0..found.len().max(1)))?;
+    let field = at + 4 + 4 * rng.random_range(0..8);
+    let value = if rng.random_range(0..4) == 0 {
+        rng.random()
+    } else {
+        U32_EXTREMES[rng.random_range(0..U32_EXTREMES.len())]
+    };
+    let mut out = input.to_vec();
+    out.get_mut(field..field + 4)?
+        .copy_from_slice(&value.to_be_bytes());
+    Some(out)
+}
+
+/// A raw H.264 stream with its NAL units (split at start codes) dropped, repeated, swapped
+/// or cut short, one of them; `None` when `input` is not one.
+fn mutate_nal_units(input: &[u8], rng: &mut impl Rng) -> Option<Vec<u8>> {
+    if !input.starts_with(&[0, 0, 0, 1]) {
+        return None;
+    }
+    let starts: Vec<usize> = input
+        .windows(4)
+        .enumerate()
+        .filter(|(_, w)| *w == [0, 0, 0, 1])
+        .map(|(i, _)| i)
+        .collect();
+    let mut units: Vec<&[u8]> = starts
+        .iter()
+        .zip(starts.iter().skip(1).chain([&input.len()]))
+        .map(|(&a, &b)| &input[a..b])
+        .collect();
+    let k = rng.random_range(0..units.len());
+    match rng.random_range(0..4) {
+        0 if units.len() > 1 => {
+            units.remove(k);
+        }
+        1 => {
+            let unit = units[k];
+            for _ in 0..rng.random_range(1..8) {
+                units.insert(k, unit);
+            }
+        }
+        2 if units.len() > 1 => {
+            let j = rng.random_range(0..units.len());
+            units.swap(k, j);
+        }
+        _ => {
+            let unit = units[k];
+            units[k] = &unit[..rng.random_range(4..=unit.len().max(4)).min(unit.len())];
+        }
+    }
+    Some(units.concat())
 }
 
 /// A safetensors file with its JSON header changed by [`mutate_json`] (shapes, offsets,
@@ -625,5 +716,31 @@ mod tests {
         assert_eq!(run(9), run(9));
         assert_ne!(run(9), run(10));
         assert!(run(9).iter().all(|m| m.len() <= 4096));
+    }
+
+    #[test]
+    fn video_mutations_change_one_index_field_or_the_units_of_a_stream() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(6);
+        let by_name = |name: &str| {
+            corpus(Target::Video)
+                .into_iter()
+                .find(|(p, _)| p.ends_with(name))
+                .unwrap()
+                .1
+        };
+        let mp4 = by_name("seed-mp4");
+        for _ in 0..50 {
+            let out = mutate_mp4_table(&mp4, &mut rng).unwrap();
+            assert_eq!(out.len(), mp4.len());
+            let differ = out.iter().zip(&mp4).filter(|(a, b)| a != b).count();
+            assert!(differ <= 4, "{differ} bytes changed");
+        }
+        let stream = by_name("seed-h264");
+        assert!(mutate_mp4_table(&stream, &mut rng).is_none());
+        let changed = (0..50)
+            .filter(|_| mutate_nal_units(&stream, &mut rng).unwrap() != stream)
+            .count();
+        assert!(changed > 25, "{changed} of 50 changed");
+        assert!(mutate_nal_units(&mp4, &mut rng).is_none());
     }
 }

@@ -279,6 +279,24 @@ fn write_seeds() -> Result<()> {
         rest = &rest[4 + n..];
     }
     std::fs::write(video.join("seed-h264"), raw)?;
+    // Issue 38's index fields: a fixed sample size of 1000 bytes for 0xFFFFFFF0 samples
+    // (a 32 GiB allocation before), and a time table counting 0xFFFFFFFF samples (a panic
+    // in the `mp4` crate before).
+    let patched = |tag: &[u8; 4], fields: &[(usize, u32)]| -> Option<Vec<u8>> {
+        let at = bytes.windows(4).position(|w| w == tag)?;
+        let mut out = bytes.clone();
+        for &(offset, value) in fields {
+            out.get_mut(at + offset..at + offset + 4)?
+                .copy_from_slice(&value.to_be_bytes());
+        }
+        Some(out)
+    };
+    if let Some(stsz) = patched(b"stsz", &[(8, 1000), (12, 0xFFFF_FFF0)]) {
+        std::fs::write(video.join("seed-stsz-count"), stsz)?;
+    }
+    if let Some(stts) = patched(b"stts", &[(12, 0xFFFF_FFFF)]) {
+        std::fs::write(video.join("seed-stts-count"), stts)?;
+    }
     let settings = corpus_dir().join(Target::Settings.name());
     std::fs::create_dir_all(&settings)?;
     std::fs::write(

@@ -757,8 +757,18 @@ impl VideoReader {
             .copied()
             .unwrap_or(index as f64 / self.fallback_fps);
         self.summary.decoded += 1;
-        if self.info.size.is_none() {
-            self.info.size = Some(frame.grey.dimensions());
+        let decoded = frame.grey.dimensions();
+        match self.info.size {
+            None => self.info.size = Some(decoded),
+            // The frames are what is measured: their size, not the container's, is told.
+            Some(stated) if stated != decoded => {
+                self.info.notes.push(format!(
+                    "its frames are {} × {} pixels, not the {} × {} its container states",
+                    decoded.0, decoded.1, stated.0, stated.1
+                ));
+                self.info.size = Some(decoded);
+            }
+            Some(_) => {}
         }
     }
 }

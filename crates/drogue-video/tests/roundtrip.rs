@@ -316,3 +316,27 @@ fn only_regular_files_are_read_as_video() {
         "{e}"
     );
 }
+
+#[test]
+fn the_frames_size_is_told_where_the_container_states_another() {
+    let (dir, path) = temp();
+    write(&path, 3, 30.0);
+    let mut bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{e}"));
+    // The `avc1` sample entry's width: 24 bytes into its fields.
+    let at = bytes
+        .windows(4)
+        .position(|w| w == b"avc1")
+        .unwrap_or_else(|| panic!("no avc1"));
+    bytes[at + 28..at + 30].copy_from_slice(&999u16.to_be_bytes());
+    let lying = dir.path().join("lying.mp4");
+    std::fs::write(&lying, &bytes).unwrap_or_else(|e| panic!("{e}"));
+    let mut reader = VideoReader::open(&lying).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(reader.info().size, Some((999, 240)));
+    assert_eq!(reader.by_ref().count(), 3);
+    assert_eq!(reader.info().size, Some((320, 240)));
+    let notes = reader.info().notes.join(" ");
+    assert!(
+        notes.contains("320 × 240 pixels, not the 999 × 240"),
+        "{notes}"
+    );
+}
