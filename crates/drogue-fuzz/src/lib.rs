@@ -377,7 +377,12 @@ fn mutate_mp4_table(input: &[u8], rng: &mut impl Rng) -> Option<Vec<u8>> {
         .map(|(i, _)| i)
         .collect();
     let &at = found.get(rng.random_range(0..found.len().max(1)))?;
-    let field = at + 4 + 4 * rng.random_range(0..8);
+    // One of the (up to) eight fields after the type that lie inside the file.
+    let room = ((input.len() - at - 4) / 4).min(8);
+    if room == 0 {
+        return None;
+    }
+    let field = at + 4 + 4 * rng.random_range(0..room);
     let value = if rng.random_range(0..4) == 0 {
         rng.random()
     } else {
