@@ -163,6 +163,7 @@ pub(crate) fn check_index(data: &[u8], parent: &str) -> Result<(), String> {
         }
         let payload = &rest[header as usize..size as usize];
         let inner = format!("{parent}/{name}");
+        table_fits(&kind, payload).map_err(|why| format!("box `{inner}` {why}"))?;
         if CONTAINERS.contains(&&kind) {
             // (`mp4a`'s children follow its 28 bytes of fields.)
             let skip = if &kind == b"mp4a" { 28 } else { 0 };
@@ -180,6 +181,48 @@ pub(crate) fn check_index(data: &[u8], parent: &str) -> Result<(), String> {
             check_index(payload.get(8..).unwrap_or_default(), &inner)?;
         }
         at += size as usize;
+    }
+    Ok(())
+}
+
+/// Checks that a table box's entry count fits its payload (version and flags, then the
+/// count, then the entries of at least a known size each): the `mp4` crate loops over the
+/// count it reads, past the box if need be (a `dref` claiming 16 M entries in 28 bytes
+/// kept it seeking for 40 s).
+fn table_fits(kind: &[u8; 4], payload: &[u8]) -> Result<(), String> {
+    let word = |at: usize| {
+        payload
+            .get(at..at + 4)
+            .map(|b| u64::from(u32::from_be_bytes([b[0], b[1], b[2], b[3]])))
+    };
+    // (where the count is, where the entries start, the least bytes of an entry)
+    let (count_at, entries_at, entry) = match kind {
+        b"stts" | b"ctts" | b"co64" => (4, 8, 8),
+        b"stss" | b"stco" => (4, 8, 4),
+        b"stsc" => (4, 8, 12),
+        b"dref" | b"stsd" => (4, 8, 8),
+        b"elst" => (4, 8, if payload.first() == Some(&1) { 20 } else { 12 }),
+        b"stsz" => {
+            // A table of sizes only where the fixed sample size is 0.
+            if word(4) != Some(0) {
+                return Ok(());
+            }
+            (8, 12, 4)
+        }
+        _ => return Ok(()),
+    };
+    let Some(count) = word(count_at) else {
+        return Err(format!(
+            "is {} bytes, too short for its entry count",
+            payload.len()
+        ));
+    };
+    let room = (payload.len() as u64).saturating_sub(entries_at as u64) / entry;
+    if count > room {
+        return Err(format!(
+            "claims {count} entries where its {} bytes hold at most {room}",
+            payload.len()
+        ));
     }
     Ok(())
 }
@@ -302,5 +345,31 @@ mod tests {
         assert!(length_prefixed_to_annex_b(&data, 4, &mut out).is_some());
         assert_eq!(out, [0, 0, 0, 1, 0x65, 1, 0, 0, 0, 1, 0x41]);
         assert!(length_prefixed_to_annex_b(&[0, 0, 0, 9, 1], 4, &mut Vec::new()).is_none());
+    }
+
+    #[test]
+    fn a_table_whose_count_its_box_cannot_hold_is_refused() {
+        // `dref`: version and flags, an entry count of 16 M, one 12-byte `url ` entry.
+        let mut dref = vec![0, 0, 0, 0];
+        dref.extend_from_slice(&0x0100_0000u32.to_be_bytes());
+        dref.extend_from_slice(&boxed(b"url ", &[0, 0, 0, 1]));
+        let index = boxed(b"dinf", &boxed(b"dref", &dref));
+        let e = check_index(&index, "moov").unwrap_err();
+        assert!(
+            e.contains("moov/dinf/dref") && e.contains("claims 16777216 entries"),
+            "{e}"
+        );
+        // The same with its true count passes; so does a fixed-size `stsz` of any count.
+        dref[4..8].copy_from_slice(&1u32.to_be_bytes());
+        assert_eq!(
+            check_index(&boxed(b"dinf", &boxed(b"dref", &dref)), "moov"),
+            Ok(())
+        );
+        let mut stsz = vec![0, 0, 0, 0];
+        stsz.extend_from_slice(&1000u32.to_be_bytes());
+        stsz.extend_from_slice(&0xFFFF_FFF0u32.to_be_bytes());
+        assert_eq!(check_index(&boxed(b"stsz", &stsz), "stbl"), Ok(()));
+        stsz[4..8].copy_from_slice(&0u32.to_be_bytes());
+        assert!(check_index(&boxed(b"stsz", &stsz), "stbl").is_err());
     }
 }

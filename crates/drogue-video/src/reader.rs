@@ -268,27 +268,53 @@ impl VideoReader {
         };
         let mut notes = Vec::new();
         let mut file = file;
-        // The index, checked before the `mp4` crate reads it (a box of size 0 inside would
-        // keep it reading the same header for ever).
-        if let Some(moov) = boxes
+        // What the `mp4` crate is shown: the top-level boxes up to the first that is not a
+        // box (a size less than its header would make it seek back and read the same
+        // header for ever), and a cut-off last box only where it is the media data (a
+        // recording stopped mid-write with its index first); another box cut off, and
+        // anything past it, is left out.
+        let cut = boxes.iter().find(|b| b.truncated(len));
+        let whole: Vec<&TopBox> = boxes.iter().filter(|b| !b.truncated(len)).collect();
+        let whole_end = whole.last().map_or(0, |b| b.offset + b.size);
+        let (view_end, patch) = match cut {
+            Some(c) if &c.kind == b"mdat" => (len, Some(c)),
+            Some(c) => {
+                notes.push(format!(
+                    "its last box, `{}`, is cut off and is not read",
+                    String::from_utf8_lossy(&c.kind)
+                ));
+                (c.offset, None)
+            }
+            None => (whole_end, None),
+        };
+        if view_end < len && cut.is_none() {
+            notes.push(format!(
+                "its last {} bytes are not MP4 boxes and are not read",
+                len - view_end
+            ));
+        }
+        // Every index the crate reads, checked before it reads it (a box of size 0 inside
+        // would keep it reading the same header for ever).
+        for index_box in whole
             .iter()
-            .find(|b| &b.kind == b"moov" && !b.truncated(len))
+            .filter(|b| matches!(&b.kind, b"moov" | b"moof"))
         {
-            if moov.size > MAX_INDEX_BYTES {
+            let name = String::from_utf8_lossy(&index_box.kind).into_owned();
+            if index_box.size > MAX_INDEX_BYTES {
                 return Err(container(format!(
-                    "its index (`moov`) is {} MiB, more than the {} MiB read",
-                    moov.size >> 20,
+                    "its index (`{name}`) is {} MiB, more than the {} MiB read",
+                    index_box.size >> 20,
                     MAX_INDEX_BYTES >> 20
                 )));
             }
-            let mut index = vec![0u8; (moov.size - moov.header) as usize];
-            file.seek(SeekFrom::Start(moov.offset + moov.header))
+            let mut index = vec![0u8; (index_box.size - index_box.header) as usize];
+            file.seek(SeekFrom::Start(index_box.offset + index_box.header))
                 .and_then(|_| file.read_exact(&mut index))
                 .map_err(|source| VideoError::Io {
                     path: path.to_path_buf(),
                     source,
                 })?;
-            check_index(&index, "moov")
+            check_index(&index, &name)
                 .map_err(|why| container(format!("its index is damaged: {why}")))?;
         }
         file.seek(SeekFrom::Start(0))
@@ -297,7 +323,7 @@ impl VideoReader {
                 source,
             })?;
         let reader = BufReader::new(file);
-        let patched = match boxes.iter().find(|b| b.truncated(len)) {
+        let patched = match patch {
             Some(cut) => {
                 notes.push(format!(
                     "the file ends {} bytes early (its last box, `{}`, is cut off): frames are decoded as far as the data goes",
@@ -308,7 +334,7 @@ impl VideoReader {
             }
             None => Patched::new(reader),
         };
-        let mp4 = catch_quietly(|| mp4::Mp4Reader::read_header(patched, len))
+        let mp4 = catch_quietly(|| mp4::Mp4Reader::read_header(patched, view_end))
             .map_err(|_| container("its index cannot be parsed".into()))?
             .map_err(|e| container(format!("its index cannot be parsed: {e}")))?;
         if mp4.is_fragmented() {

@@ -322,11 +322,17 @@ fn the_frames_size_is_told_where_the_container_states_another() {
     let (dir, path) = temp();
     write(&path, 3, 30.0);
     let mut bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{e}"));
-    // The `avc1` sample entry's width: 24 bytes into its fields.
-    let at = bytes
+    // The `avc1` sample entry's width, 24 bytes into its fields (the entry inside `stsd`,
+    // not the brand of that name in `ftyp`).
+    let stsd = bytes
         .windows(4)
-        .position(|w| w == b"avc1")
-        .unwrap_or_else(|| panic!("no avc1"));
+        .position(|w| w == b"stsd")
+        .unwrap_or_else(|| panic!("no stsd"));
+    let at = stsd
+        + bytes[stsd..]
+            .windows(4)
+            .position(|w| w == b"avc1")
+            .unwrap_or_else(|| panic!("no avc1"));
     bytes[at + 28..at + 30].copy_from_slice(&999u16.to_be_bytes());
     let lying = dir.path().join("lying.mp4");
     std::fs::write(&lying, &bytes).unwrap_or_else(|e| panic!("{e}"));
