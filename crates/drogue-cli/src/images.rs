@@ -47,6 +47,16 @@ fn why(error: image::ImageError) -> String {
     }
 }
 
+/// A warning on standard error for each record the dataset in `dir` left out.
+pub fn warn_left_out(dir: &Path, dataset: &drogue_data::Dataset) {
+    for record in &dataset.left_out {
+        eprintln!(
+            "warning: {}: {record}",
+            dir.join(drogue_data::ANNOTATIONS_FILE).display()
+        );
+    }
+}
+
 /// The `--data` folder `dir`: its `annotations.json`, or, without one, its PNG and JPEG
 /// files as frames in natural order of their names (a note on standard error says so and
 /// counts the other files skipped). `skipped` is `None` for an annotated dataset.
@@ -65,12 +75,7 @@ pub fn open_data(dir: &Path) -> anyhow::Result<drogue_data::OpenedData> {
     }
     let opened = drogue_data::Dataset::open_data(dir)
         .with_context(|| format!("reading the data folder {}", dir.display()))?;
-    for record in &opened.dataset.left_out {
-        eprintln!(
-            "warning: {}: {record}",
-            dir.join(drogue_data::ANNOTATIONS_FILE).display()
-        );
-    }
+    warn_left_out(dir, &opened.dataset);
     if let Some(skipped) = &opened.skipped {
         let others = match skipped.len() {
             0 => String::new(),

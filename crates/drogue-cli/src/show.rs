@@ -55,12 +55,7 @@ pub struct ShowArgs {
 /// Run `drogue show`.
 pub fn run(args: &ShowArgs) -> Result<ExitCode> {
     let dataset = Dataset::open(&args.dataset)?;
-    for record in &dataset.left_out {
-        eprintln!(
-            "warning: {}: {record}",
-            args.dataset.join(drogue_data::ANNOTATIONS_FILE).display()
-        );
-    }
+    crate::images::warn_left_out(&args.dataset, &dataset);
     let mut out_dir = crate::output::OutputDir::create(&args.out, args.force)?;
     let sheet_name = Path::new(&args.sheet);
     if sheet_name.components().count() != 1 {

@@ -139,24 +139,16 @@ fn one_bad_record_is_named_and_left_out_and_the_rest_are_scored() {
     // (5000, 5000) made the error 29 before.
     assert_eq!(v["images"], 1, "{v}");
     assert!(v["landmark_error"].as_f64().unwrap() < 0.05, "{v}");
-    let measure = drogue(&["measure", "--data", s(&data), "--json"]);
-    let stderr = text(&measure.stderr);
-    assert_eq!(measure.status.code(), Some(1), "{stderr}");
-    named(&stderr);
-    let measured = text(&measure.stdout)
-        .lines()
-        .filter(|l| l.contains("\"position\""))
-        .count();
-    assert_eq!(measured, 1, "{}", text(&measure.stdout));
-    let detect = drogue(&["detect", "--data", s(&data), "--json"]);
-    let stderr = text(&detect.stderr);
-    assert_eq!(detect.status.code(), Some(1), "{stderr}");
-    named(&stderr);
-    let images = text(&detect.stdout)
-        .lines()
-        .filter(|l| l.contains("\"image_id\""))
-        .count();
-    assert_eq!(images, 1, "{}", text(&detect.stdout));
+    // One record per image each command gets to: a measured position, a detection.
+    for (command, key) in [("measure", "\"position\""), ("detect", "\"image_id\"")] {
+        let out = drogue(&[command, "--data", s(&data), "--json"]);
+        let stderr = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{command}: {stderr}");
+        named(&stderr);
+        let stdout = text(&out.stdout);
+        let records = stdout.lines().filter(|l| l.contains(key)).count();
+        assert_eq!(records, 1, "{command}: {stdout}");
+    }
 }
 
 #[cfg(unix)]

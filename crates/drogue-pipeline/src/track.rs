@@ -1006,8 +1006,7 @@ impl Tracker {
                     self.since_look += 1;
                     (predicted, refinement)
                 };
-                let refined = finder.refine_box(frame, &start, refinement, ws);
-                match pipeline.measure_refined(frame, &refined, washed, &mut ws.network) {
+                match refine_and_measure(finder, frame, &start, refinement, ws) {
                     Ok(found) => result = Some(found),
                     Err(e) => notes.push(format!("not at the predicted place ({e}); re-detecting")),
                 }
@@ -1036,11 +1035,8 @@ impl Tracker {
                     let start =
                         look_around(detector, frame, &predicted, self.config.region_input, ws)
                             .unwrap_or(predicted);
-                    let refinement = self.config.track_refinement;
-                    let refined = finder.refine_box(frame, &start, refinement, ws);
-                    let washed = refinement.washed_canopy.as_ref();
                     if let Ok(again) =
-                        pipeline.measure_refined(frame, &refined, washed, &mut ws.network)
+                        refine_and_measure(finder, frame, &start, self.config.track_refinement, ws)
                         && self.better(t, &again.1, &best.1)
                     {
                         best = again;
@@ -1163,6 +1159,22 @@ fn refined_rim_box(m: &FrameMeasurement) -> Option<BoundingBox> {
 /// at least 384 pixels, inside the frame; downscaled to at most `region_input` pixels a
 /// side, or by the detector's own factor if that is more), in frame pixels; `None` when
 /// the region is too small or the best cell's box is not near the predicted one.
+/// `start` refined by `refinement` and measured, a washed-out canopy found by
+/// `refinement`'s settings for it.
+fn refine_and_measure(
+    finder: &Finder,
+    frame: &GrayImage,
+    start: &BoundingBox,
+    refinement: Refinement,
+    ws: &mut FinderWorkspace,
+) -> crate::Result<(BoundingBox, FrameMeasurement)> {
+    let refined = finder.refine_box(frame, start, refinement, ws);
+    let washed = refinement.washed_canopy.as_ref();
+    finder
+        .pipeline()
+        .measure_refined(frame, &refined, washed, &mut ws.network)
+}
+
 fn look_around(
     detector: &Detector,
     frame: &GrayImage,
